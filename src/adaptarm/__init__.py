@@ -1,0 +1,3 @@
+"""adaptarm: payload-adaptive control of robot manipulators."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,69 @@
+"""Computed torque with a fixed model (Egeland 1987, eq. 2).
+
+``tau = M(q) u + C(q, qd) qd + g(q) = RNEA(q, qd, u)`` with ``u = qdd_r + Kp e + Kd e'`` and
+``e = q_r - q``. The model is the controller's own :class:`~adaptarm.robots.Robot`: give it
+the bare robot for the *nominal* baseline, or ``plant.with_payload(true_payload)`` for the
+*oracle*. Egeland's ``G1 = -Kp``, ``G2 = -Kd``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..robots import Robot
+from .base import (
+    Measurement,
+    ReferenceSample,
+    VelocityFromPosition,
+    positive_gains,
+    velocity_source,
+)
+
+
+class ComputedTorque:
+    """Computed-torque control on a fixed model.
+
+    Parameters
+    ----------
+    model_robot : Robot
+        The controller's model of the arm (may carry a wrong payload).
+    kp_per_s2, kd_per_s : float or array_like (n,)
+        Position and velocity gains of the linearised loop, both > 0.
+    name : str
+        Label in results and leaderboards.
+    """
+
+    def __init__(
+        self,
+        model_robot: Robot,
+        *,
+        kp_per_s2=1000.0,
+        kd_per_s=45.0,
+        name: str = "computed_torque",
+        velocity_filter_cutoff_hz: float = 50.0,
+    ) -> None:
+        self.robot = model_robot
+        self.name = name
+        n = model_robot.n
+        self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)
+        self.kd = positive_gains("controller.kd_per_s", kd_per_s, n)
+        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
+        self.signals: dict[str, np.ndarray] = {}
+
+    def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
+        self.model = self.robot.model
+        self.data = self.model.createData()
+        self.u = np.zeros(self.robot.n)
+        self._vel.reset(measurement.q, sample_period_s)
+        self.signals = {"u": self.u}
+
+    def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
+        q = measurement.q
+        qd = velocity_source(measurement, self._vel)
+        u = self.u
+        np.subtract(reference.q, q, out=u)
+        u *= self.kp
+        u += reference.qdd
+        u += self.kd * (reference.qd - qd)
+        return pin.rnea(self.model, self.data, q, qd, u)

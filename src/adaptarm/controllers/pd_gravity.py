@@ -1,0 +1,63 @@
+"""PD control plus gravity compensation from the nominal model.
+
+``tau = Kp e + Kd e' + g(q)``, with ``g`` from the controller's own robot model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..robots import Robot
+from .base import (
+    Measurement,
+    ReferenceSample,
+    VelocityFromPosition,
+    positive_gains,
+    velocity_source,
+)
+
+
+class PDGravity:
+    """PD plus gravity.
+
+    Parameters
+    ----------
+    model_robot : Robot
+        Supplies the gravity model (normally the bare robot).
+    kp_Nm_per_rad, kd_Nms_per_rad : float or array_like (n,)
+        Joint-space stiffness and damping, > 0.
+    """
+
+    def __init__(
+        self,
+        model_robot: Robot,
+        *,
+        kp_Nm_per_rad=400.0,
+        kd_Nms_per_rad=40.0,
+        name: str = "pd_gravity",
+        velocity_filter_cutoff_hz: float = 50.0,
+    ) -> None:
+        self.robot = model_robot
+        self.name = name
+        n = model_robot.n
+        self.kp = positive_gains("controller.kp_Nm_per_rad", kp_Nm_per_rad, n)
+        self.kd = positive_gains("controller.kd_Nms_per_rad", kd_Nms_per_rad, n)
+        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
+        self.signals: dict[str, np.ndarray] = {}
+
+    def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
+        self.model = self.robot.model
+        self.data = self.model.createData()
+        self.tau = np.zeros(self.robot.n)
+        self._vel.reset(measurement.q, sample_period_s)
+
+    def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
+        q = measurement.q
+        qd = velocity_source(measurement, self._vel)
+        tau = self.tau
+        np.subtract(reference.q, q, out=tau)
+        tau *= self.kp
+        tau += self.kd * (reference.qd - qd)
+        tau += pin.computeGeneralizedGravity(self.model, self.data, q)
+        return tau

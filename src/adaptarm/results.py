@@ -1,0 +1,188 @@
+"""Simulation results: named arrays, metrics, CSV export and a standard plot."""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .robots import Robot
+
+DEG = 180.0 / np.pi
+
+
+def band_entry_time(
+    t: np.ndarray, x: np.ndarray, target: np.ndarray, rel_tol: float, abs_floor: float
+) -> float | None:
+    """First time after which every column of ``x`` stays within ``rel_tol`` of ``target``.
+
+    ``x`` and ``target`` have shape (N, p). The band is ``rel_tol * max(|target|, abs_floor)``.
+    Returns ``None`` if the last sample is outside the band.
+    """
+    if len(t) == 0:
+        return None
+    band = rel_tol * np.maximum(np.abs(target), abs_floor)
+    outside = np.any(np.abs(x - target) > band, axis=1)
+    if outside[-1]:
+        return None
+    idx = np.flatnonzero(outside)
+    return float(t[0]) if idx.size == 0 else float(t[idx[-1] + 1])
+
+
+@dataclass
+class SimResult:
+    """Output of :func:`adaptarm.simulation.simulate`.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+        Sample instants [s].
+    q, qd : ndarray (N, n)
+        True plant state at the samples [rad, rad/s].
+    q_ref, qd_ref, qdd_ref, r : ndarray (N, n)
+        Reference and command.
+    tau : ndarray (N, n)
+        Torque applied over the following sample period [N m].
+    signals : dict[str, ndarray]
+        Controller signals per sample (``theta_hat``, ``P``, ...) and ``theta_true``.
+    step_time_ns : ndarray (N,)
+        Wall time of each controller step.
+    status : {"ok", "diverged"}
+    message : str
+        Why the run stopped early, if it did.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    q_ref: np.ndarray
+    qd_ref: np.ndarray
+    qdd_ref: np.ndarray
+    r: np.ndarray
+    tau: np.ndarray
+    signals: dict[str, np.ndarray]
+    step_time_ns: np.ndarray
+    robot: Robot
+    controller_name: str
+    parameter_names: tuple[str, ...] = ()
+    meta: dict[str, Any] = field(default_factory=dict)
+    status: str = "ok"
+    message: str = ""
+    wall_time_s: float = 0.0
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error ``q_ref - q`` (N, n) [rad]."""
+        return self.q_ref - self.q
+
+    def tool_positions(self) -> np.ndarray:
+        """World position of the tool point at every sample, shape (N, 3) [m]."""
+        import pinocchio as pin
+
+        model = self.robot.bare_model
+        data = model.createData()
+        j, x = self.robot.tool_joint_id, self.robot.tool_placement
+        out = np.empty((len(self.t), 3))
+        for k, qk in enumerate(self.q):
+            pin.forwardKinematics(model, data, qk)
+            out[k] = (data.oMi[j] * x).translation
+        return out
+
+    def settling_time_s(self, tol: float = 0.02) -> float | None:
+        """Time after which every moving joint stays within ``tol`` of its move to the final reference."""
+        if len(self.t) < 2:
+            return None
+        final = self.q_ref[-1]
+        move = np.abs(final - self.q[0])
+        moving = move > 1e-6
+        if not moving.any():
+            return 0.0
+        outside = np.any(np.abs(self.q[:, moving] - final[moving]) > tol * move[moving], axis=1)
+        if outside[-1]:
+            return None
+        idx = np.flatnonzero(outside)
+        return float(self.t[0]) if idx.size == 0 else float(self.t[idx[-1] + 1])
+
+    def estimate_within_after_s(
+        self, rel_tol: float = 0.02, abs_floor: float = 1e-3
+    ) -> float | None:
+        """Time after which every estimated parameter stays within ``rel_tol`` of the truth."""
+        if "theta_hat" not in self.signals or "theta_true" not in self.signals:
+            return None
+        return band_entry_time(
+            self.t, self.signals["theta_hat"], self.signals["theta_true"], rel_tol, abs_floor
+        )
+
+    def metrics(self) -> dict[str, Any]:
+        """Summary numbers (JSON-serialisable); see ``docs/scenarios.md`` for each key."""
+        e = self.error * DEG
+        m: dict[str, Any] = dict(self.meta)
+        m.update(
+            status=self.status,
+            message=self.message,
+            samples=len(self.t),
+            max_abs_tracking_error_deg=np.abs(e).max(axis=0).tolist() if len(e) else None,
+            rms_tracking_error_deg=np.sqrt(np.mean(e**2, axis=0)).tolist() if len(e) else None,
+            peak_abs_torque_Nm=np.abs(self.tau).max(axis=0).tolist() if len(e) else None,
+            rms_torque_Nm=np.sqrt(np.mean(self.tau**2, axis=0)).tolist() if len(e) else None,
+            settling_time_2pct_s=self.settling_time_s(),
+            parameter_names=list(self.parameter_names),
+            theta_true=None,
+            theta_hat_final=None,
+            estimate_within_2pct_after_s=None,
+            tool_position_final_m=self.tool_positions()[-1].tolist() if len(e) else None,
+            controller_step_median_us=float(np.median(self.step_time_ns) / 1e3) if len(e) else None,
+            wall_time_s=self.wall_time_s,
+        )
+        if "theta_hat" in self.signals and len(e):
+            m["theta_true"] = self.signals["theta_true"][-1].tolist()
+            m["theta_hat_final"] = self.signals["theta_hat"][-1].tolist()
+            m["estimate_within_2pct_after_s"] = self.estimate_within_after_s()
+        return m
+
+    def columns(self) -> tuple[list[str], np.ndarray]:
+        """Column names and the (N, k) table written by :meth:`to_csv`."""
+        n = self.q.shape[1]
+        names, cols = ["t_s"], [self.t[:, None]]
+        for label, arr in (
+            ("q_rad", self.q),
+            ("qd_rad_s", self.qd),
+            ("q_ref_rad", self.q_ref),
+            ("qd_ref_rad_s", self.qd_ref),
+            ("tau_Nm", self.tau),
+        ):
+            names += [f"{label}_{i + 1}" for i in range(n)]
+            cols.append(arr)
+        for name, arr in self.signals.items():
+            flat = arr.reshape(len(self.t), -1)
+            if flat.shape[1] == 1:
+                names.append(name)
+            else:
+                names += [f"{name}_{i + 1}" for i in range(flat.shape[1])]
+            cols.append(flat)
+        return names, np.hstack(cols) if cols else np.zeros((0, 0))
+
+    def to_csv(self, path: str | Path | None = None) -> str:
+        """Write the time series as CSV (atomically, if ``path`` is given); return the text."""
+        names, table = self.columns()
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(names)
+        for row in table:
+            w.writerow([f"{x:.10g}" for x in row])
+        text = buf.getvalue()
+        if path is not None:
+            from .io import atomic_write_text
+
+            atomic_write_text(Path(path), text)
+        return text
+
+    def plot(self, path: str | Path | None = None, *, title: str | None = None):
+        """Joint tracking, errors, torques and (if any) parameter estimates; returns the figure."""
+        from .plotting import plot_result
+
+        return plot_result(self, path, title=title)

@@ -1,0 +1,122 @@
+"""Build a Pinocchio model from a standard Denavit-Hartenberg table.
+
+Pinocchio has no DH builder. In standard DH, link frame ``i`` follows from frame ``i-1`` by
+
+    T_{i-1,i} = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i),   theta_i = q_i + offset_i,
+
+and body ``i`` moves with frame ``i``. Pinocchio's joint ``i`` frame is frame ``i-1`` rotated
+by ``q_i`` about its z axis, so the constant part ``X_i = Tz(d_i) Tx(a_i) Rx(alpha_i)`` becomes
+the placement of joint ``i+1`` in joint ``i``, and the body's inertia (given in frame ``i``) is
+moved into joint ``i``'s frame by ``X_i``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+
+@dataclass(frozen=True)
+class DHLink:
+    """One row of a standard DH table plus the link's inertial data.
+
+    Parameters
+    ----------
+    a_m, alpha_rad, d_m : float
+        DH link length, twist and offset.
+    offset_rad : float
+        Added to the joint variable: ``theta = q + offset``.
+    mass_kg : float
+    com_m : array_like, shape (3,)
+        Centre of mass in link frame ``i``.
+    inertia_about_com_kgm2 : array_like, shape (3, 3)
+        About the centre of mass, frame-``i`` axes.
+    armature_kgm2 : float
+        Reflected rotor inertia ``G^2 J_m``.
+    """
+
+    a_m: float
+    alpha_rad: float
+    d_m: float
+    offset_rad: float = 0.0
+    mass_kg: float = 0.0
+    com_m: Sequence[float] = (0.0, 0.0, 0.0)
+    inertia_about_com_kgm2: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    armature_kgm2: float = 0.0
+
+    def transform(self, q: float = 0.0) -> np.ndarray:
+        """Homogeneous 4x4 transform ``T_{i-1,i}`` for joint value ``q``."""
+        th = q + self.offset_rad
+        ct, st = np.cos(th), np.sin(th)
+        ca, sa = np.cos(self.alpha_rad), np.sin(self.alpha_rad)
+        return np.array(
+            [
+                [ct, -st * ca, st * sa, self.a_m * ct],
+                [st, ct * ca, -ct * sa, self.a_m * st],
+                [0.0, sa, ca, self.d_m],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+
+
+def _constant_part(link: DHLink) -> pin.SE3:
+    rot = pin.utils.rotate("x", link.alpha_rad)
+    return pin.SE3(rot, np.array([link.a_m, 0.0, link.d_m]))
+
+
+def build_dh_model(
+    links: Sequence[DHLink],
+    *,
+    name: str = "dh_robot",
+    gravity_mps2: float = 9.81,
+    base: pin.SE3 | None = None,
+    joint_names: Sequence[str] | None = None,
+) -> tuple[pin.Model, pin.SE3]:
+    """Build the model and return it with the placement of link frame ``n`` in the last joint.
+
+    Parameters
+    ----------
+    links : sequence of DHLink
+        Base to tip.
+    gravity_mps2 : float
+        Gravity acts along ``-z0``.
+    base : pinocchio.SE3, optional
+        Pose of frame 0 in the world (default identity).
+
+    Returns
+    -------
+    model : pinocchio.Model
+    last_frame : pinocchio.SE3
+        Frame ``n`` (the DH frame of the last link) relative to the last joint.
+    """
+    model = pin.Model()
+    model.name = name
+    model.gravity = pin.Motion(np.array([0.0, 0.0, -gravity_mps2]), np.zeros(3))
+    parent = 0
+    placement = pin.SE3.Identity() if base is None else base
+    names = joint_names or [f"joint{i + 1}" for i in range(len(links))]
+    for i, link in enumerate(links):
+        jp = placement * pin.SE3(pin.utils.rotate("z", link.offset_rad), np.zeros(3))
+        jid = model.addJoint(parent, pin.JointModelRZ(), jp, names[i])
+        x_i = _constant_part(link)
+        body = pin.Inertia(
+            float(link.mass_kg),
+            np.asarray(link.com_m, dtype=float),
+            np.asarray(link.inertia_about_com_kgm2, dtype=float),
+        )
+        model.appendBodyToJoint(jid, x_i.act(body), pin.SE3.Identity())
+        model.addFrame(pin.Frame(f"link{i + 1}", jid, x_i, pin.FrameType.BODY))
+        model.armature[jid - 1] = link.armature_kgm2
+        parent, placement = jid, x_i
+    return model, placement
+
+
+def dh_forward_kinematics(links: Sequence[DHLink], q: np.ndarray) -> np.ndarray:
+    """Hand product of the DH transforms: pose of frame ``n`` in frame 0 (4x4)."""
+    t = np.eye(4)
+    for link, qi in zip(links, q, strict=True):
+        t = t @ link.transform(float(qi))
+    return t

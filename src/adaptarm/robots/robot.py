@@ -1,0 +1,232 @@
+"""The immutable :class:`Robot`: a Pinocchio model plus what a controller needs to know.
+
+A ``Robot`` never changes after construction. :meth:`Robot.with_payload` returns a new robot
+whose tool body carries the payload; the original is untouched. The convenience methods
+(:meth:`Robot.mass_matrix`, ...) allocate a fresh ``pinocchio.Data`` per call: they are for
+scripts and tests. Hot paths (controllers, the simulator) keep their own ``Data``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import ConfigError
+from ..payload import Payload, inertia_problem, transform_matrix
+
+
+def _frozen(a, dtype=float) -> np.ndarray:
+    arr = np.array(a, dtype=dtype)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """An immutable serial manipulator.
+
+    Parameters
+    ----------
+    name : str
+        Identifier, e.g. ``"puma600"``.
+    model : pinocchio.Model
+        Rigid-body model *including* the payload, if any. Treat it as read-only.
+    tool_joint_id : int
+        Pinocchio joint index of the body the tool (and payload) is attached to.
+    tool_placement : pinocchio.SE3
+        Tool frame relative to that joint's frame.
+    position_limits_rad : ndarray, shape (n, 2)
+        Lower and upper joint limits [rad].
+    torque_limits_Nm : ndarray, shape (n,)
+        Symmetric actuator torque limits [N m].
+    poses : Mapping[str, ndarray]
+        Named joint configurations [rad].
+    viscous_friction_Nms : ndarray, shape (n,)
+        Joint-side viscous friction [N m s/rad]; used by the plant only if ``friction``.
+    coulomb_friction_Nm : ndarray, shape (n,)
+        Joint-side Coulomb friction [N m]; used by the plant only if ``friction``.
+    friction : bool
+        Whether the plant applies the friction terms.
+    rated_payload_kg : float
+        The manufacturer's rated load, used by comparisons.
+    payload : Payload or None
+        The payload currently carried.
+    description : str
+        One line for ``adaptarm robots``.
+    """
+
+    name: str
+    model: pin.Model
+    tool_joint_id: int
+    tool_placement: pin.SE3
+    position_limits_rad: np.ndarray
+    torque_limits_Nm: np.ndarray
+    poses: Mapping[str, np.ndarray] = field(default_factory=dict)
+    viscous_friction_Nms: np.ndarray | None = None
+    coulomb_friction_Nm: np.ndarray | None = None
+    friction: bool = False
+    rated_payload_kg: float = 0.0
+    payload: Payload | None = None
+    description: str = ""
+    _bare_model: pin.Model | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        n = self.model.nv
+        if self.model.nq != n:
+            raise ConfigError(
+                "robot.model", "only joints with nq == nv (revolute, prismatic) are supported"
+            )
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        lim = _frozen(self.position_limits_rad)
+        if lim.shape != (n, 2) or np.any(lim[:, 0] > lim[:, 1]):
+            raise ConfigError("robot.position_limits_rad", f"expected {n}x2 with lower <= upper")
+        set_("position_limits_rad", lim)
+        tl = _frozen(self.torque_limits_Nm)
+        if tl.shape != (n,) or np.any(tl <= 0):
+            raise ConfigError("robot.torque_limits_Nm", f"expected {n} positive values")
+        set_("torque_limits_Nm", tl)
+        set_(
+            "viscous_friction_Nms",
+            _frozen(
+                np.zeros(n) if self.viscous_friction_Nms is None else self.viscous_friction_Nms
+            ),
+        )
+        set_(
+            "coulomb_friction_Nm",
+            _frozen(np.zeros(n) if self.coulomb_friction_Nm is None else self.coulomb_friction_Nm),
+        )
+        set_("poses", MappingProxyType({k: _frozen(v) for k, v in self.poses.items()}))
+        if self._bare_model is None:
+            set_("_bare_model", self.model)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.model.nv
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Names of the actuated joints, base to tip."""
+        return tuple(self.model.names[1:])
+
+    @property
+    def bare_model(self) -> pin.Model:
+        """The model without any payload."""
+        return self._bare_model
+
+    @property
+    def payload_transform(self) -> np.ndarray:
+        """10x10 map from tool-frame payload parameters to tool-joint-frame parameters."""
+        return transform_matrix(self.tool_placement)
+
+    # ------------------------------------------------------------------ payloads
+    def with_payload(self, payload: Payload | None) -> Robot:
+        """A new robot carrying ``payload`` at the tool (``None`` removes it)."""
+        model = pin.Model(self._bare_model)
+        if payload is not None and payload.mass_kg > 0.0:
+            j = self.tool_joint_id
+            model.inertias[j] = model.inertias[j] + self.tool_placement.act(payload.inertia)
+        return dataclasses.replace(self, model=model, payload=payload)
+
+    # ------------------------------------------------------------------ dynamics
+    def _data(self) -> pin.Data:
+        return self.model.createData()
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space inertia matrix M(q), shape (n, n), including rotor inertia."""
+        m = pin.crba(self.model, self._data(), np.asarray(q, dtype=float))
+        return np.triu(m) + np.triu(m, 1).T
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """Torque that holds the arm still at ``q`` against gravity, shape (n,) [N m]."""
+        return pin.computeGeneralizedGravity(
+            self.model, self._data(), np.asarray(q, dtype=float)
+        ).copy()
+
+    def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
+        """Torque giving acceleration ``qdd`` at ``(q, qd)``, friction excluded (RNEA)."""
+        f = lambda a: np.asarray(a, dtype=float)  # noqa: E731
+        return pin.rnea(self.model, self._data(), f(q), f(qd), f(qdd)).copy()
+
+    def friction_torque(self, qd: np.ndarray) -> np.ndarray:
+        """Friction torque acting on the joints at velocity ``qd`` (zero unless ``friction``).
+
+        Coulomb friction is smoothed as ``Fc * tanh(qd / 1e-3)`` so that fixed-step
+        integration stays well-posed.
+        """
+        if not self.friction:
+            return np.zeros(self.n)
+        qd = np.asarray(qd, dtype=float)
+        return -(self.viscous_friction_Nms * qd + self.coulomb_friction_Nm * np.tanh(qd / 1e-3))
+
+    def forward_dynamics(self, q, qd, tau) -> np.ndarray:
+        """Acceleration under torque ``tau`` (ABA), friction included if enabled."""
+        f = lambda a: np.asarray(a, dtype=float)  # noqa: E731
+        tau = f(tau) + self.friction_torque(qd)
+        return pin.aba(self.model, self._data(), f(q), f(qd), tau).copy()
+
+    def energy(self, q, qd) -> float:
+        """Kinetic plus potential energy [J]."""
+        data = self._data()
+        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+        kin = pin.computeKineticEnergy(self.model, data, q, qd)
+        pot = pin.computePotentialEnergy(self.model, data, q)
+        return float(kin + pot)
+
+    def tool_pose(self, q: np.ndarray) -> pin.SE3:
+        """Pose of the tool frame in the world frame."""
+        data = self._data()
+        pin.forwardKinematics(self.model, data, np.asarray(q, dtype=float))
+        return data.oMi[self.tool_joint_id] * self.tool_placement
+
+    def tool_position(self, q: np.ndarray) -> np.ndarray:
+        """Position of the tool point in the world frame, shape (3,) [m]."""
+        return np.array(self.tool_pose(q).translation)
+
+    def tool_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Jacobian of the tool point's world position, shape (3, n)."""
+        data = self._data()
+        q = np.asarray(q, dtype=float)
+        j = pin.computeJointJacobian(self.model, data, q, self.tool_joint_id)
+        o_m_j = data.oMi[self.tool_joint_id]
+        # Local joint Jacobian -> world linear velocity of the tool point.
+        p_local = self.tool_placement.translation
+        lin = j[:3] - _skew(p_local) @ j[3:]
+        return o_m_j.rotation @ lin
+
+    def check_configuration(self, field_name: str, q: np.ndarray) -> np.ndarray:
+        """Validate a joint vector's shape, finiteness and limits; return it as an array."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.n,):
+            raise ConfigError(field_name, f"expected {self.n} joint values, got shape {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise ConfigError(field_name, "contains a non-finite value")
+        lo, hi = self.position_limits_rad[:, 0], self.position_limits_rad[:, 1]
+        bad = np.flatnonzero((q < lo - 1e-9) | (q > hi + 1e-9))
+        if bad.size:
+            i = int(bad[0])
+            raise ConfigError(
+                field_name,
+                f"joint {i + 1} at {np.degrees(q[i]):.2f} deg is outside its limits "
+                f"[{np.degrees(lo[i]):.1f}, {np.degrees(hi[i]):.1f}] deg",
+            )
+        return q
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def check_link_inertias(model: pin.Model, name: str) -> None:
+    """Warn (not fail) for robot links whose published inertia is not physical."""
+    for j in range(1, model.njoints):
+        problem = inertia_problem(np.asarray(model.inertias[j].inertia), tol=1e-9)
+        if problem:
+            warnings.warn(f"{name}: link {j} {problem} (published value kept)", stacklevel=3)

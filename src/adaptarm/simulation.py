@@ -1,0 +1,353 @@
+"""Sampled-data simulation: a continuous-time plant under a discrete-time controller.
+
+The plant is integrated by fixed-step RK4 on Pinocchio's forward dynamics (ABA). The
+controller runs once per sample period on the (noisy, quantised) measurement; its torque is
+held constant in between (zero-order hold). The plant step must divide the sample period.
+Payload events change the plant at sample instants; the controller is not told.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .controllers.base import Controller, Measurement, ReferenceSample
+from .errors import ConfigError, DivergenceError
+from .payload import Payload
+from .results import SimResult
+from .robots import Robot
+from .trajectories import Reference
+
+MEASUREMENT_MODES = ("position", "position_velocity")
+
+
+@dataclass(frozen=True)
+class MeasurementModel:
+    """How the controller sees the plant.
+
+    Parameters
+    ----------
+    mode : {"position", "position_velocity"}
+    position_noise_std_rad, velocity_noise_std_rad_s : float
+        Standard deviations of additive Gaussian noise.
+    position_resolution_rad : float
+        Encoder quantisation step (0 for none).
+    """
+
+    mode: str = "position_velocity"
+    position_noise_std_rad: float = 0.0
+    velocity_noise_std_rad_s: float = 0.0
+    position_resolution_rad: float = 0.0
+
+    def __post_init__(self):
+        if self.mode not in MEASUREMENT_MODES:
+            raise ConfigError(
+                "measurement.mode", f"must be one of {MEASUREMENT_MODES}, got {self.mode!r}"
+            )
+        for key in (
+            "position_noise_std_rad",
+            "velocity_noise_std_rad_s",
+            "position_resolution_rad",
+        ):
+            v = getattr(self, key)
+            if not (np.isfinite(v) and v >= 0):
+                raise ConfigError(f"measurement.{key}", f"must be a finite number >= 0, got {v}")
+
+    @property
+    def has_velocity(self) -> bool:
+        return self.mode == "position_velocity"
+
+
+@dataclass(frozen=True)
+class PayloadEvent:
+    """At ``t_s`` the plant's payload becomes ``payload`` (``None`` drops it)."""
+
+    t_s: float
+    payload: Payload | None
+
+
+class Plant:
+    """RK4 integrator for one robot; owns its ``pinocchio.Data`` and scratch buffers."""
+
+    def __init__(self, robot: Robot) -> None:
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()
+        n = robot.n
+        self._friction = robot.friction
+        self._visc = np.array(robot.viscous_friction_Nms)
+        self._coul = np.array(robot.coulomb_friction_Nm)
+        self._tau = np.zeros(n)
+        self._q = np.zeros(n)
+        self._v = np.zeros(n)
+
+    def acceleration(self, q, v, tau) -> np.ndarray:
+        """qdd = ABA(q, v, tau + friction(v)), a fresh array."""
+        if self._friction:
+            t = self._tau
+            np.multiply(self._visc, v, out=t)
+            t += self._coul * np.tanh(v / 1e-3)
+            np.subtract(tau, t, out=t)
+            return pin.aba(self.model, self.data, q, v, t).copy()
+        return pin.aba(self.model, self.data, q, v, tau).copy()
+
+    def rk4(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float) -> None:
+        """Advance ``(q, v)`` in place by one RK4 step of length ``h`` with ``tau`` held."""
+        acc = self.acceleration
+        qt, vt = self._q, self._v
+        a1 = acc(q, v, tau)
+        np.multiply(a1, 0.5 * h, out=vt)
+        vt += v
+        v1 = vt.copy()
+        np.multiply(v, 0.5 * h, out=qt)
+        qt += q
+        a2 = acc(qt, v1, tau)
+        np.multiply(v1, 0.5 * h, out=qt)
+        qt += q
+        np.multiply(a2, 0.5 * h, out=vt)
+        vt += v
+        v2 = vt.copy()
+        a3 = acc(qt, v2, tau)
+        np.multiply(v2, h, out=qt)
+        qt += q
+        np.multiply(a3, h, out=vt)
+        vt += v
+        a4 = acc(qt, vt, tau)
+        # q += h/6 (v + 2 v1 + 2 v2 + v3); v += h/6 (a1 + 2 a2 + 2 a3 + a4)
+        v1 += v2
+        v1 *= 2.0
+        v1 += v
+        v1 += vt
+        a2 += a3
+        a2 *= 2.0
+        a2 += a1
+        a2 += a4
+        q += (h / 6.0) * v1
+        v += (h / 6.0) * a2
+
+
+def _steps_per_sample(sample_period_s: float, plant_step_s: float) -> int:
+    if not (np.isfinite(sample_period_s) and sample_period_s > 0):
+        raise ConfigError("simulation.sample_period_s", f"must be > 0, got {sample_period_s}")
+    if not (np.isfinite(plant_step_s) and plant_step_s > 0):
+        raise ConfigError("simulation.plant_step_s", f"must be > 0, got {plant_step_s}")
+    ratio = sample_period_s / plant_step_s
+    k = round(ratio)
+    if k < 1 or abs(ratio - k) > 1e-9 * max(1.0, ratio):
+        raise ConfigError(
+            "simulation.plant_step_s",
+            f"{plant_step_s} s does not divide the sample period {sample_period_s} s exactly",
+        )
+    return k
+
+
+def simulate(
+    plant: Robot,
+    controller: Controller,
+    reference: Reference,
+    *,
+    duration_s: float,
+    sample_period_s: float,
+    plant_step_s: float | None = None,
+    measurement: MeasurementModel | None = None,
+    q0_rad: np.ndarray | None = None,
+    qd0_rad_s: np.ndarray | None = None,
+    saturate_torque: bool = False,
+    events: Sequence[PayloadEvent] = (),
+    rng: np.random.Generator | None = None,
+    pre_roll_s: float = 0.0,
+    max_speed_rad_s: float = 1e3,
+    scenario: str = "",
+) -> SimResult:
+    """Simulate ``plant`` under ``controller`` tracking ``reference``.
+
+    Parameters
+    ----------
+    plant : Robot
+        The true arm, with its initial payload.
+    controller : Controller
+        Reset at the first sample, stepped every ``sample_period_s``.
+    reference : Reference
+        Joint reference; sampled at every control instant.
+    duration_s : float
+        Logged duration; samples at ``t = 0, T, ..., duration_s``.
+    sample_period_s : float
+        Controller period ``T``.
+    plant_step_s : float, optional
+        RK4 step; must divide ``T`` (default ``T``).
+    measurement : MeasurementModel, optional
+        Default: positions and velocities, noise-free.
+    q0_rad, qd0_rad_s : array_like (n,), optional
+        Initial state (default: the reference at the first instant, at rest).
+    saturate_torque : bool
+        Clip torques at ``plant.torque_limits_Nm``.
+    events : sequence of PayloadEvent
+        Payload changes, applied at the first sample at or after their time.
+    rng : numpy.random.Generator, optional
+        Source of measurement noise (default ``default_rng(0)``).
+    pre_roll_s : float
+        Run the loop for this long before ``t = 0`` on the reference's value there (not
+        logged). Lets adaptive gains reach equilibrium (Kim & Shin's ``Delta K(0)``).
+    max_speed_rad_s : float
+        A joint faster than this counts as divergence.
+
+    Returns
+    -------
+    SimResult
+        ``status`` is ``"ok"`` or ``"diverged"`` (the logs then stop at the offending sample).
+    """
+    if not (np.isfinite(duration_s) and duration_s > 0):
+        raise ConfigError("simulation.duration_s", f"must be > 0, got {duration_s}")
+    if not (np.isfinite(pre_roll_s) and pre_roll_s >= 0):
+        raise ConfigError("simulation.pre_roll_s", f"must be >= 0, got {pre_roll_s}")
+    T = float(sample_period_s)
+    sub = _steps_per_sample(T, T if plant_step_s is None else float(plant_step_s))
+    h = T / sub
+    meas_model = measurement or MeasurementModel()
+    rng = rng if rng is not None else np.random.default_rng(0)
+    n = plant.n
+    if reference.n != n:
+        raise ConfigError("reference", f"has {reference.n} joints, the robot {n}")
+
+    n_pre = int(round(pre_roll_s / T))
+    n_log = int(round(duration_s / T)) + 1
+    k_all = np.arange(-n_pre, n_log)
+    times = k_all * T
+    ref_q, ref_qd, ref_qdd, ref_r = reference.sample_many(times)
+
+    q = plant.check_configuration(
+        "simulation.q0_deg", ref_q[0] if q0_rad is None else q0_rad
+    ).copy()
+    v = np.zeros(n) if qd0_rad_s is None else np.array(qd0_rad_s, dtype=float)
+    if v.shape != (n,):
+        raise ConfigError("simulation.qd0_deg_s", f"expected {n} values")
+
+    # Plants for each payload state, switched at sample instants.
+    evs = sorted(events, key=lambda e: e.t_s)
+    plants = [Plant(plant)] + [Plant(plant.with_payload(e.payload)) for e in evs]
+    switch_k = [int(np.ceil(e.t_s / T - 1e-9)) for e in evs]
+    pmap = getattr(controller, "parameter_map", None)
+    theta_states = [pmap.theta_of(p.robot.payload) for p in plants] if pmap is not None else None
+
+    meas = Measurement(q=np.zeros(n), qd=np.zeros(n) if meas_model.has_velocity else None)
+    refs = ReferenceSample(q=np.zeros(n), qd=np.zeros(n), qdd=np.zeros(n), r=np.zeros(n))
+    tau_hold = np.zeros(n)
+    tau_lim = np.asarray(plant.torque_limits_Nm)
+
+    sig_q = meas_model.position_noise_std_rad
+    sig_v = meas_model.velocity_noise_std_rad_s
+    res = meas_model.position_resolution_rad
+
+    def measure() -> None:
+        meas.q[:] = q
+        if sig_q > 0:
+            meas.q += sig_q * rng.standard_normal(n)
+        if res > 0:
+            np.round(meas.q / res, out=meas.q)
+            meas.q *= res
+        if meas.qd is not None:
+            meas.qd[:] = v
+            if sig_v > 0:
+                meas.qd += sig_v * rng.standard_normal(n)
+
+    log_q = np.zeros((n_log, n))
+    log_qd = np.zeros((n_log, n))
+    log_tau = np.zeros((n_log, n))
+    log_step_ns = np.zeros(n_log, dtype=np.int64)
+    log_sig: dict[str, np.ndarray] = {}
+    log_plant = np.zeros(n_log, dtype=np.int64)
+
+    status, message = "ok", ""
+    wall0 = time.perf_counter()
+    measure()
+    controller.reset(float(times[0]), meas, T)
+    active = 0
+    k_end = n_log
+    perf = time.perf_counter_ns
+    for idx in range(len(k_all)):
+        k = int(k_all[idx])
+        t = float(times[idx])
+        while active < len(switch_k) and k >= switch_k[active]:
+            active += 1
+        p = plants[active]
+        measure()
+        refs.q, refs.qd, refs.qdd, refs.r = ref_q[idx], ref_qd[idx], ref_qdd[idx], ref_r[idx]
+        c0 = perf()
+        tau = controller.step(t, meas, refs)
+        c1 = perf()
+        tau_hold[:] = tau
+        if saturate_torque:
+            np.clip(tau_hold, -tau_lim, tau_lim, out=tau_hold)
+        bad = _first_bad(t, controller, tau_hold, q, v, max_speed_rad_s)
+        if k >= 0:
+            log_q[k], log_qd[k], log_tau[k] = q, v, tau_hold
+            log_step_ns[k] = c1 - c0
+            log_plant[k] = active
+            for name, val in controller.signals.items():
+                buf = log_sig.get(name)
+                if buf is None:
+                    buf = log_sig[name] = np.full((n_log, *np.shape(val)), np.nan)
+                buf[k] = val
+        if bad is not None:
+            status, message = "diverged", str(bad)
+            k_end = max(k + 1, 0)
+            break
+        if k < n_log - 1:
+            for _ in range(sub):
+                p.rk4(q, v, tau_hold, h)
+    wall = time.perf_counter() - wall0
+
+    sl = slice(0, k_end)
+    signals = {name: buf[sl] for name, buf in log_sig.items()}
+    if theta_states is not None:
+        signals["theta_true"] = np.array([theta_states[i] for i in log_plant[sl]])
+    li = n_pre  # index of t = 0 in the reference arrays
+    return SimResult(
+        t=times[li : li + k_end],
+        q=log_q[sl],
+        qd=log_qd[sl],
+        q_ref=ref_q[li : li + k_end],
+        qd_ref=ref_qd[li : li + k_end],
+        qdd_ref=ref_qdd[li : li + k_end],
+        r=ref_r[li : li + k_end],
+        tau=log_tau[sl],
+        signals=signals,
+        step_time_ns=log_step_ns[sl],
+        robot=plant,
+        controller_name=controller.name,
+        parameter_names=tuple(pmap.names) if pmap is not None else (),
+        meta={
+            "robot": plant.name,
+            "controller": controller.name,
+            "scenario": scenario,
+            "sample_period_s": T,
+            "plant_step_s": h,
+            "duration_s": float(duration_s),
+            "pre_roll_s": n_pre * T,
+            "measurement": meas_model.mode,
+            "payload_events": [
+                (e.t_s, None if e.payload is None else e.payload.mass_kg) for e in evs
+            ],
+        },
+        status=status,
+        message=message,
+        wall_time_s=wall,
+    )
+
+
+def _first_bad(t, controller, tau, q, v, max_speed) -> DivergenceError | None:
+    name = controller.name
+    if not np.all(np.isfinite(tau)):
+        return DivergenceError(t, "tau", name)
+    if not np.all(np.isfinite(q)):
+        return DivergenceError(t, "q", name)
+    if not np.all(np.isfinite(v)) or np.any(np.abs(v) > max_speed):
+        return DivergenceError(t, "qd", name, f"|qd| > {max_speed:g} rad/s")
+    for sname, val in controller.signals.items():
+        if not np.all(np.isfinite(val)):
+            return DivergenceError(t, sname, name)
+    return None

@@ -57,9 +57,7 @@ class DivergenceError(AdaptarmError):
         )
 
 
-def check_array(
-    field: str, value, shape: tuple[int | None, ...], *, finite: bool = True
-):  # -> np.ndarray
+def check_array(field: str, value, shape: tuple[int | None, ...], *, finite: bool = True):  # -> np.ndarray
     """Convert ``value`` to a float array of the given shape or raise :class:`ConfigError`.
 
     ``None`` in ``shape`` accepts any length along that axis.

@@ -41,10 +41,7 @@ def inertia_problem(inertia: np.ndarray, *, tol: float = _TRIANGLE_TOL) -> str |
     if eig[0] < -tol * scale:
         return f"inertia is not positive semidefinite (eigenvalue {eig[0]:.3g})"
     if eig[0] + eig[1] < eig[2] - tol * scale:
-        return (
-            f"principal moments {eig[0]:.4g}, {eig[1]:.4g}, {eig[2]:.4g} violate the "
-            "triangle inequality"
-        )
+        return f"principal moments {eig[0]:.4g}, {eig[1]:.4g}, {eig[2]:.4g} violate the triangle inequality"
     return None
 
 
@@ -104,9 +101,7 @@ class Payload:
     @property
     def inertia(self) -> pin.Inertia:
         """The payload as a :class:`pinocchio.Inertia` in the tool frame."""
-        return pin.Inertia(
-            self.mass_kg, np.array(self.com_m), np.array(self.inertia_about_com_kgm2)
-        )
+        return pin.Inertia(self.mass_kg, np.array(self.com_m), np.array(self.inertia_about_com_kgm2))
 
     def dynamic_parameters(self) -> np.ndarray:
         """The 10-vector ``[m, m c, I_origin]`` in the tool frame (Pinocchio's order)."""
@@ -192,9 +187,7 @@ class ParameterMap:
         """
         if kind == "mass":
             c = check_array("estimator.point_m", point_m, (3,))
-            col = np.concatenate(
-                [[1.0], c, _pin_from_sym(float(c @ c) * np.eye(3) - np.outer(c, c))]
-            )
+            col = np.concatenate([[1.0], c, _pin_from_sym(float(c @ c) * np.eye(3) - np.outer(c, c))])
             return cls(kind, ("m_kg",), col[:, None], np.zeros(10))
         if kind == "mass_first_moment":
             s = np.zeros((10, 4))

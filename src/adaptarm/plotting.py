@@ -23,9 +23,7 @@ STYLE = {
 }
 
 
-def figure(
-    nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height_per_row: float = 2.2, **kw
-):
+def figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height_per_row: float = 2.2, **kw):
     """A figure in the house style."""
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(
@@ -65,9 +63,7 @@ def plot_result(result, path=None, *, title: str | None = None):
         ax[1].plot(t, result.error[:, i] * DEG, color=c, label=f"joint {i + 1}")
         ax[2].plot(t, result.tau[:, i], color=c, label=f"tau{i + 1}")
     ax[0].set_ylabel("joint angle [deg]")
-    ax[0].legend(
-        ncol=min(n, 6), fontsize=7, title="solid: plant, dashed: reference", title_fontsize=7
-    )
+    ax[0].legend(ncol=min(n, 6), fontsize=7, title="solid: plant, dashed: reference", title_fontsize=7)
     ax[1].set_ylabel("error q_ref - q [deg]")
     ax[2].set_ylabel("torque [N m]")
     if has_theta:

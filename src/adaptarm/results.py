@@ -107,9 +107,7 @@ class SimResult:
         idx = np.flatnonzero(outside)
         return float(self.t[0]) if idx.size == 0 else float(self.t[idx[-1] + 1])
 
-    def estimate_within_after_s(
-        self, rel_tol: float = 0.02, abs_floor: float = 1e-3
-    ) -> float | None:
+    def estimate_within_after_s(self, rel_tol: float = 0.02, abs_floor: float = 1e-3) -> float | None:
         """Time after which every estimated parameter stays within ``rel_tol`` of the truth."""
         if "theta_hat" not in self.signals or "theta_true" not in self.signals:
             return None

@@ -45,9 +45,7 @@ class MeasurementModel:
 
     def __post_init__(self):
         if self.mode not in MEASUREMENT_MODES:
-            raise ConfigError(
-                "measurement.mode", f"must be one of {MEASUREMENT_MODES}, got {self.mode!r}"
-            )
+            raise ConfigError("measurement.mode", f"must be one of {MEASUREMENT_MODES}, got {self.mode!r}")
         for key in (
             "position_noise_std_rad",
             "velocity_noise_std_rad_s",
@@ -182,7 +180,8 @@ def simulate(
     measurement : MeasurementModel, optional
         Default: positions and velocities, noise-free.
     q0_rad, qd0_rad_s : array_like (n,), optional
-        Initial state (default: the reference at the first instant, at rest).
+        Initial state (default: at rest where the reference is just before the first instant,
+        so a step at ``t = 0`` is a real step).
     saturate_torque : bool
         Clip torques at ``plant.torque_limits_Nm``.
     events : sequence of PayloadEvent
@@ -219,9 +218,9 @@ def simulate(
     times = k_all * T
     ref_q, ref_qd, ref_qdd, ref_r = reference.sample_many(times)
 
-    q = plant.check_configuration(
-        "simulation.q0_deg", ref_q[0] if q0_rad is None else q0_rad
-    ).copy()
+    if q0_rad is None:  # at rest where the reference is just before the first instant
+        q0_rad = reference.sample_many(np.array([times[0] - 1e-9]))[0][0]
+    q = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
     v = np.zeros(n) if qd0_rad_s is None else np.array(qd0_rad_s, dtype=float)
     if v.shape != (n,):
         raise ConfigError("simulation.qd0_deg_s", f"expected {n} values")
@@ -329,9 +328,7 @@ def simulate(
             "duration_s": float(duration_s),
             "pre_roll_s": n_pre * T,
             "measurement": meas_model.mode,
-            "payload_events": [
-                (e.t_s, None if e.payload is None else e.payload.mass_kg) for e in evs
-            ],
+            "payload_events": [(e.t_s, None if e.payload is None else e.payload.mass_kg) for e in evs],
         },
         status=status,
         message=message,

@@ -95,9 +95,7 @@ class SaturatedRamp(_Base):
         c = np.asarray(self.target_rad) - np.asarray(self.start_rad)
         frac = np.clip(t / self.ramp_time_s, 0.0, 1.0)
         q = np.asarray(self.start_rad) + c * frac
-        qd = np.where((t >= 0) & (t < self.ramp_time_s), c / self.ramp_time_s, 0.0) * np.ones_like(
-            q
-        )
+        qd = np.where((t >= 0) & (t < self.ramp_time_s), c / self.ramp_time_s, 0.0) * np.ones_like(q)
         return q, qd, np.zeros_like(q), q.copy()
 
     def breakpoints(self) -> tuple[float, ...]:
@@ -179,9 +177,7 @@ class ReferenceModel(_Base):
     def __init__(self, command, natural_frequency_rad_s, damping_ratio=1.0) -> None:
         self.command = command
         self.n = command.n
-        self.omega = check_array(
-            "reference.natural_frequency_rad_s", natural_frequency_rad_s, (self.n,)
-        )
+        self.omega = check_array("reference.natural_frequency_rad_s", natural_frequency_rad_s, (self.n,))
         self.zeta = check_array("reference.damping_ratio", damping_ratio, (self.n,))
         if np.any(self.omega <= 0):
             raise ConfigError("reference.natural_frequency_rad_s", "must be > 0")

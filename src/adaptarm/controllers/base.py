@@ -59,9 +59,7 @@ class Controller(Protocol):
 
     def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None: ...
 
-    def step(
-        self, t_s: float, measurement: Measurement, reference: ReferenceSample
-    ) -> np.ndarray: ...
+    def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray: ...
 
 
 class VelocityFromPosition:
@@ -78,9 +76,7 @@ class VelocityFromPosition:
 
     def __init__(self, cutoff_hz: float = 50.0) -> None:
         if not cutoff_hz > 0:
-            raise ConfigError(
-                "controller.velocity_filter_cutoff_hz", f"must be > 0, got {cutoff_hz}"
-            )
+            raise ConfigError("controller.velocity_filter_cutoff_hz", f"must be > 0, got {cutoff_hz}")
         self.cutoff_hz = float(cutoff_hz)
 
     def reset(self, q: np.ndarray, sample_period_s: float) -> None:

@@ -34,9 +34,7 @@ def get(name: str, **options) -> Robot:
     try:
         return factory(**options)
     except TypeError as exc:
-        raise ConfigError(
-            "robot", f"{name} does not accept options {sorted(options)}: {exc}"
-        ) from None
+        raise ConfigError("robot", f"{name} does not accept options {sorted(options)}: {exc}") from None
 
 
 __all__ = [

@@ -101,9 +101,7 @@ _P560_JM = [200e-6, 200e-6, 200e-6, 33e-6, 33e-6, 33e-6]
 _P560_G = [-62.6111, 107.815, -53.7063, 76.0364, 71.923, 76.686]
 _P560_B = [1.48e-3, 0.817e-3, 1.38e-3, 71.2e-6, 82.6e-6, 36.7e-6]  # motor side
 _P560_TC = [0.395, 0.126, 0.132, 11.2e-3, 9.26e-3, 3.96e-3]  # motor side, positive direction
-_P560_QLIM = (
-    np.array([[-160, 160], [-45, 225], [-225, 45], [-110, 170], [-100, 100], [-266, 266]]) * DEG
-)
+_P560_QLIM = np.array([[-160, 160], [-45, 225], [-225, 45], [-110, 170], [-100, 100], [-266, 266]]) * DEG
 _P560_TAU = np.array([97.6, 186.4, 89.4, 24.2, 20.1, 21.3])
 _P560_POSES = {
     "qz": np.zeros(6),
@@ -117,9 +115,7 @@ _P560_POSES = {
 def _p560_links() -> list[DHLink]:
     g = np.asarray(_P560_G)
     return [
-        DHLink(
-            a, al, d, mass_kg=m, com_m=c, inertia_about_com_kgm2=_diag(*i), armature_kgm2=gi**2 * jm
-        )
+        DHLink(a, al, d, mass_kg=m, com_m=c, inertia_about_com_kgm2=_diag(*i), armature_kgm2=gi**2 * jm)
         for (a, al, d), m, c, i, gi, jm in zip(
             _P560_DH, _P560_MASS, _P560_COM, _P560_I, g, _P560_JM, strict=True
         )

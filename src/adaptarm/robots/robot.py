@@ -79,9 +79,7 @@ class Robot:
     def __post_init__(self) -> None:
         n = self.model.nv
         if self.model.nq != n:
-            raise ConfigError(
-                "robot.model", "only joints with nq == nv (revolute, prismatic) are supported"
-            )
+            raise ConfigError("robot.model", "only joints with nq == nv (revolute, prismatic) are supported")
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         lim = _frozen(self.position_limits_rad)
         if lim.shape != (n, 2) or np.any(lim[:, 0] > lim[:, 1]):
@@ -93,9 +91,7 @@ class Robot:
         set_("torque_limits_Nm", tl)
         set_(
             "viscous_friction_Nms",
-            _frozen(
-                np.zeros(n) if self.viscous_friction_Nms is None else self.viscous_friction_Nms
-            ),
+            _frozen(np.zeros(n) if self.viscous_friction_Nms is None else self.viscous_friction_Nms),
         )
         set_(
             "coulomb_friction_Nm",
@@ -146,9 +142,7 @@ class Robot:
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """Torque that holds the arm still at ``q`` against gravity, shape (n,) [N m]."""
-        return pin.computeGeneralizedGravity(
-            self.model, self._data(), np.asarray(q, dtype=float)
-        ).copy()
+        return pin.computeGeneralizedGravity(self.model, self._data(), np.asarray(q, dtype=float)).copy()
 
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
         """Torque giving acceleration ``qdd`` at ``(q, qd)``, friction excluded (RNEA)."""

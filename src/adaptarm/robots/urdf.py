@@ -55,15 +55,9 @@ def from_urdf(
     lo, hi = np.array(model.lowerPositionLimit), np.array(model.upperPositionLimit)
     lo = np.where(np.isfinite(lo) & (lo < hi), lo, -np.pi)
     hi = np.where(np.isfinite(hi) & (lo < hi), hi, np.pi)
-    tau = (
-        np.array(model.effortLimit)
-        if torque_limits_Nm is None
-        else np.asarray(torque_limits_Nm, float)
-    )
+    tau = np.array(model.effortLimit) if torque_limits_Nm is None else np.asarray(torque_limits_Nm, float)
     if tau.shape != (model.nv,) or np.any(~np.isfinite(tau)) or np.any(tau <= 0):
-        raise ConfigError(
-            "robot.torque_limits_Nm", "URDF effort limits missing or not positive; give them"
-        )
+        raise ConfigError("robot.torque_limits_Nm", "URDF effort limits missing or not positive; give them")
     check_link_inertias(model, path.name)
     return Robot(
         name=name or model.name or path.stem,

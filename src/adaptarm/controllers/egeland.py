@@ -1,0 +1,229 @@
+"""Egeland (1987): computed torque on the latest RPEM estimate of the unknown load.
+
+Plant, eq. (1): ``M(q; theta) qdd = n(q, qd; theta) + tau``. Control, eq. (2) with the
+estimate: ``tau = M_hat u - n_hat = RNEA(q, qd, u; theta_hat)``. (The printed eq. (6) has
+``+ n_hat``; inserting it into (1) does not give (7b). Eq. (2)'s minus sign does.)
+
+Closed loop, eq. (7b): ``qdd = u + M^-1 [n - n_hat + (M_hat - M) u]``. The estimator
+predicts the decoupled double integrator (Euler, eq. 14) and differentiates the
+prediction with respect to the parameter. With ``Y_theta(q, qd, u) = d RNEA / d theta``
+(exact, from Pinocchio's joint-torque regressor), ``d n / d theta - (d M / d theta) u =
+-Y_theta``, so the last term of the velocity prediction has sensitivity
+
+    d xbar2(k+1) / d theta = ... - T M_hat^-1 Y_theta(q, qd, u(k)).
+
+Position measured only (eqs. 14-20)::
+
+    eps(k)    = y(k) - xbar1(k)                                       (15)-(16)
+    theta(k)  = RPEM(eps, Psi = Z1(k)^T)                              (8)-(10), (20)
+    xhat      = xbar + [K1; K2] eps                                   (17)
+    u(k)      = qdd_r + Kp (q_r - xhat1) + Kd (qd_r - xhat2)          (18), G1 = -Kp, G2 = -Kd
+    Z1(k+1)   = (I - K1 - T K2) Z1(k) + T Z2(k)                       (19a)
+    Z2(k+1)   = -K2 Z1(k) + Z2(k) - T M_hat^-1 Y_theta                 (19b)
+    xbar1(k+1)= xhat1 + T xhat2,  xbar2(k+1) = xhat2 + T u            (14)
+
+Position and velocity measured (eqs. 21-24): ``xhat = y``, ``Z1 = 0`` and
+
+    Z2(k+1) = -T M_hat^-1 Y_theta                                     (23b, sign corrected)
+    Psi(k)  = Z2(k)^T,  eps = y2(k) - xbar2(k)                        (24)
+
+The printed (23b) lacks the minus sign; with it missing the estimate runs away.
+``prediction="exact"`` adds the ``T^2/2 u`` term of the exact double-integrator
+discretisation to ``xbar1`` and ``Z1`` (an option beyond the paper).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import ConfigError
+from ..estimators.rpem import RPEMEstimator
+from ..payload import ParameterMap
+from ..robots import Robot
+from .base import Measurement, ReferenceSample, positive_gains
+
+MODES = ("position", "position_velocity")
+
+
+class EgelandAdaptiveCT:
+    """Adaptive computed torque with RPEM load estimation (Egeland 1987).
+
+    Parameters
+    ----------
+    model_robot : Robot
+        The known part of the model (normally the bare robot). Its payload, if any, is
+        replaced by the estimated one.
+    parameter_map : ParameterMap
+        How the unknown ``theta`` enters the tool body.
+    estimator : RPEMEstimator
+        Holds ``theta``, ``P``, ``V`` and ``W``.
+    mode : {"position", "position_velocity"}
+        What the estimator uses: eqs. (14)-(20) or (21)-(24).
+    kp_per_s2, kd_per_s : float or (n,)
+        Feedback gains; Egeland's ``G1 = -Kp``, ``G2 = -Kd`` (paper: 1000 and 45).
+    K1 : float or (n,)
+        Position-estimator gain (position mode; paper: 1).
+    K2_times_T : float or (n,)
+        ``K2 T`` (position mode; paper: 0.2, i.e. ``K2 = 0.2 / T``).
+    prediction : {"euler", "exact"}
+        Discretisation of the predictor (paper: Euler).
+
+    Attributes
+    ----------
+    signals : dict
+        ``theta_hat`` (p,), ``P_diag`` (p,), ``innovation`` (m,), ``x_hat`` (2n,).
+    """
+
+    def __init__(
+        self,
+        model_robot: Robot,
+        parameter_map: ParameterMap,
+        estimator: RPEMEstimator,
+        *,
+        mode: str = "position",
+        kp_per_s2=1000.0,
+        kd_per_s=45.0,
+        K1=1.0,
+        K2_times_T=0.2,
+        prediction: str = "euler",
+        name: str | None = None,
+    ) -> None:
+        if mode not in MODES:
+            raise ConfigError("controller.mode", f"must be one of {MODES}, got {mode!r}")
+        if prediction not in ("euler", "exact"):
+            raise ConfigError("controller.prediction", f"must be 'euler' or 'exact', got {prediction!r}")
+        if estimator.p != parameter_map.p:
+            raise ConfigError(
+                "estimator.theta0", f"has {estimator.p} entries, the parameterization {parameter_map.p}"
+            )
+        n = model_robot.n
+        self.robot = model_robot
+        self.parameter_map = parameter_map
+        self.estimator = estimator
+        self.mode = mode
+        self.prediction = prediction
+        self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)
+        self.kd = positive_gains("controller.kd_per_s", kd_per_s, n)
+        self.K1 = positive_gains("controller.K1", K1, n)
+        self.K2T = positive_gains("controller.K2_times_T", K2_times_T, n)
+        if np.any(np.abs(1.0 - self.K1 - self.K2T) >= 1.0):
+            raise ConfigError("controller.K1", "the position estimator is unstable: need |1 - K1 - K2 T| < 1")
+        self.name = name or f"egeland_{'pv' if mode == 'position_velocity' else 'p'}"
+        self.signals: dict[str, np.ndarray] = {}
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
+        r = self.robot
+        n, p = r.n, self.parameter_map.p
+        if self.mode == "position_velocity" and measurement.qd is None:
+            raise ConfigError(
+                "measurement.mode", "controller mode position_velocity needs velocity measurements"
+            )
+        self.T = T = float(sample_period_s)
+        self.model = pin.Model(r.bare_model)  # private workspace: its tool inertia tracks theta_hat
+        self.data = self.model.createData()
+        j = r.tool_joint_id
+        self._j = j
+        self._cols = slice(10 * (j - 1), 10 * j)
+        tmat = r.payload_transform
+        self._TS = tmat @ self.parameter_map.S  # (10, p)
+        self._pi_fixed = (
+            np.asarray(self.model.inertias[j].toDynamicParameters()) + tmat @ self.parameter_map.pi0
+        )
+        self._pi_all = np.concatenate(
+            [np.asarray(self.model.inertias[i].toDynamicParameters()) for i in range(1, self.model.njoints)]
+        )
+        self._armature = np.array(self.model.armature)
+        self.K2 = self.K2T / T
+        self._a1 = 1.0 - self.K1 - self.K2T  # (I - K1 - T K2) in (19a)
+        m = n if True else n
+        self.estimator.reset(m)
+        q0 = np.array(measurement.q, dtype=float)
+        qd0 = np.zeros(n) if measurement.qd is None else np.array(measurement.qd, dtype=float)
+        self.xbar1, self.xbar2 = q0.copy(), qd0.copy()
+        self.xhat1, self.xhat2 = q0.copy(), qd0.copy()
+        self.Z1 = np.zeros((n, p))
+        self.Z2 = np.zeros((n, p))
+        self.u = np.zeros(n)
+        self._A = np.zeros((n, p))
+        self._eps = np.zeros(n)
+        self._x_hat = np.zeros(2 * n)
+        self._P_diag = np.zeros(p)
+        self._set_inertia(self.estimator.theta)
+        self.signals = {
+            "theta_hat": self.estimator.theta,
+            "P_diag": self._P_diag,
+            "innovation": self.estimator.innovation,
+            "x_hat": self._x_hat,
+        }
+
+    def _set_inertia(self, theta: np.ndarray) -> None:
+        pi_tool = self._pi_fixed + self._TS @ theta
+        self._pi_all[self._cols] = pi_tool
+        self.model.inertias[self._j] = pin.Inertia.FromDynamicParameters(pi_tool)
+
+    # ------------------------------------------------------------------ one sample
+    def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
+        est = self.estimator
+        T = self.T
+        eps = self._eps
+        if self.mode == "position":
+            np.subtract(measurement.q, self.xbar1, out=eps)  # (16)
+            est.update(eps, self.Z1.T)  # Psi = Z1^T, (20)
+            np.multiply(self.K1, eps, out=self.xhat1)
+            self.xhat1 += self.xbar1  # (17a)
+            np.multiply(self.K2, eps, out=self.xhat2)
+            self.xhat2 += self.xbar2  # (17b)
+        else:
+            np.subtract(measurement.qd, self.xbar2, out=eps)  # eps_2 only: eps_1 is insensitive (22)
+            est.update(eps, self.Z2.T)  # (24)
+            self.xhat1[:] = measurement.q  # (21a)
+            self.xhat2[:] = measurement.qd  # (21b)
+        theta = est.theta
+        x1, x2, u = self.xhat1, self.xhat2, self.u
+        # (18): u = qdd_r - G1 (q_r - xhat1) ... with G1 = -Kp, G2 = -Kd
+        np.subtract(reference.q, x1, out=u)
+        u *= self.kp
+        u += self.kd * (reference.qd - x2)
+        u += reference.qdd
+
+        # One regressor call gives both tau_hat = Y pi_hat and Y_theta.
+        self._set_inertia(theta)
+        model, data = self.model, self.data
+        Y = pin.computeJointTorqueRegressor(model, data, x1, x2, u)
+        tau = Y @ self._pi_all
+        tau += self._armature * u  # rotor inertia is not in the regressor
+        y_theta = Y[:, self._cols] @ self._TS  # (n, p)
+
+        # M_hat^-1 Y_theta with one sparse Cholesky of M_hat.
+        pin.crba(model, data, x1)
+        pin.cholesky.decompose(model, data)
+        A = self._A
+        for c in range(A.shape[1]):
+            A[:, c] = pin.cholesky.solve(model, data, y_theta[:, c])
+
+        if self.mode == "position":
+            z1_old = self.Z1.copy()
+            # (19a): Z1 <- (I - K1 - T K2) Z1 + T Z2
+            self.Z1 *= self._a1[:, None]
+            self.Z1 += T * self.Z2
+            # (19b): Z2 <- Z2 - K2 Z1_old - T M^-1 Y_theta
+            self.Z2 -= self.K2[:, None] * z1_old
+            self.Z2 -= T * A
+            if self.prediction == "exact":
+                self.Z1 -= 0.5 * T * T * A
+            # (14): predictions for the next sample
+            np.multiply(x2, T, out=self.xbar1)
+            self.xbar1 += x1
+            if self.prediction == "exact":
+                self.xbar1 += 0.5 * T * T * u
+        else:
+            np.multiply(A, -T, out=self.Z2)  # (23b) with the minus sign restored
+        np.multiply(u, T, out=self.xbar2)
+        self.xbar2 += x2
+
+        self._x_hat[: len(x1)] = x1
+        self._x_hat[len(x1) :] = x2
+        np.copyto(self._P_diag, np.diagonal(est.P))
+        return tau

@@ -1,0 +1,5 @@
+"""Parameter estimators."""
+
+from .rpem import RPEMEstimator
+
+__all__ = ["RPEMEstimator"]

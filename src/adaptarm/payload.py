@@ -172,7 +172,7 @@ class ParameterMap:
         kind: str,
         *,
         point_m=(0.0, 0.0, 0.0),
-        nominal: Payload | None = None,
+        inertia_about_origin_kgm2=None,
     ) -> ParameterMap:
         """Build a standard map.
 
@@ -181,9 +181,9 @@ class ParameterMap:
         kind : {"mass", "mass_first_moment", "full"}
         point_m : array_like, shape (3,)
             For ``"mass"``: where the point load sits in the tool frame.
-        nominal : Payload, optional
-            For ``"mass_first_moment"``: supplies the rotational inertia about the tool origin
-            that is held fixed (default: none).
+        inertia_about_origin_kgm2 : array_like (3, 3), optional
+            For ``"mass_first_moment"``: the rotational inertia about the tool origin, held
+            fixed (default: zero).
         """
         if kind == "mass":
             c = check_array("estimator.point_m", point_m, (3,))
@@ -193,8 +193,9 @@ class ParameterMap:
             s = np.zeros((10, 4))
             s[:4, :4] = np.eye(4)
             pi0 = np.zeros(10)
-            if nominal is not None:
-                pi0[4:] = nominal.dynamic_parameters()[4:]
+            if inertia_about_origin_kgm2 is not None:
+                i_o = check_array("estimator.nominal_inertia_kgm2", inertia_about_origin_kgm2, (3, 3))
+                pi0[4:] = _pin_from_sym(i_o)
             return cls(kind, _FULL_NAMES[:4], s, pi0)
         if kind == "full":
             return cls(kind, _FULL_NAMES, np.eye(10), np.zeros(10))

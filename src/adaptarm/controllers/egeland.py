@@ -137,8 +137,7 @@ class EgelandAdaptiveCT:
         self._armature = np.array(self.model.armature)
         self.K2 = self.K2T / T
         self._a1 = 1.0 - self.K1 - self.K2T  # (I - K1 - T K2) in (19a)
-        m = n if True else n
-        self.estimator.reset(m)
+        self.estimator.reset(n)
         q0 = np.array(measurement.q, dtype=float)
         qd0 = np.zeros(n) if measurement.qd is None else np.array(measurement.qd, dtype=float)
         self.xbar1, self.xbar2 = q0.copy(), qd0.copy()
@@ -157,6 +156,8 @@ class EgelandAdaptiveCT:
             "innovation": self.estimator.innovation,
             "x_hat": self._x_hat,
         }
+        if self.estimator.track_information:
+            self.signals["information"] = self.estimator.information
 
     def _set_inertia(self, theta: np.ndarray) -> None:
         pi_tool = self._pi_fixed + self._TS @ theta

@@ -65,6 +65,8 @@ class RPEMEstimator:
         Box the estimate is projected onto after each update.
     dead_zone : float
         Skip updates whose normalised innovation ``sqrt(eps^T W^-1 eps / m)`` is below this.
+    track_information : bool
+        Accumulate ``information = sum Psi W^-1 Psi^T`` (p x p).
 
     Attributes
     ----------
@@ -87,6 +89,7 @@ class RPEMEstimator:
         theta_min=None,
         theta_max=None,
         dead_zone: float = 0.0,
+        track_information: bool = False,
     ) -> None:
         self.theta0 = check_array("estimator.theta0", theta0, (None,))
         p = len(self.theta0)
@@ -110,6 +113,7 @@ class RPEMEstimator:
         if not (np.isfinite(dead_zone) and dead_zone >= 0):
             raise ConfigError("estimator.dead_zone", f"must be >= 0, got {dead_zone}")
         self.dead_zone = float(dead_zone)
+        self.track_information = bool(track_information)
         self.p = p
         self.reset()
 
@@ -126,6 +130,7 @@ class RPEMEstimator:
         self.K = np.zeros((self.p, m))
         self.innovation = np.zeros(m)
         self._eye = np.eye(self.p)
+        self.information = np.zeros((self.p, self.p))
 
     def update(self, eps: np.ndarray, psi: np.ndarray) -> np.ndarray:
         """One RPEM step; returns the new ``theta`` (a view of the state).
@@ -139,6 +144,8 @@ class RPEMEstimator:
         """
         self.innovation[:] = eps
         P = self.P
+        if self.track_information:  # sum of Psi W^-1 Psi^T, for identifiability reports
+            self.information += psi @ self.Winv @ psi.T
         if self.dead_zone > 0 and np.sqrt(eps @ self.Winv @ eps / len(eps)) < self.dead_zone:
             self.K[:] = 0.0
             P += self.V

@@ -188,12 +188,11 @@ class Robot:
         """Jacobian of the tool point's world position, shape (3, n)."""
         data = self._data()
         q = np.asarray(q, dtype=float)
-        j = pin.computeJointJacobian(self.model, data, q, self.tool_joint_id)
-        o_m_j = data.oMi[self.tool_joint_id]
-        # Local joint Jacobian -> world linear velocity of the tool point.
-        p_local = self.tool_placement.translation
-        lin = j[:3] - _skew(p_local) @ j[3:]
-        return o_m_j.rotation @ lin
+        pin.computeJointJacobians(self.model, data, q)
+        j = self.tool_joint_id
+        jac = pin.getJointJacobian(self.model, data, j, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        offset = data.oMi[j].rotation @ self.tool_placement.translation  # joint origin -> tool, world axes
+        return jac[:3] - _skew(offset) @ jac[3:]
 
     def check_configuration(self, field_name: str, q: np.ndarray) -> np.ndarray:
         """Validate a joint vector's shape, finiteness and limits; return it as an array."""

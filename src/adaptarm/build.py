@@ -1,0 +1,333 @@
+"""Turn a validated :class:`~adaptarm.scenarios.Scenario` into objects and run it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import robots
+from .errors import ConfigError
+from .estimators.rpem import RPEMEstimator
+from .payload import ParameterMap, Payload
+from .results import SimResult
+from .robots import Robot
+from .scenarios import Scenario
+from .simulation import MeasurementModel, PayloadEvent, simulate
+from .trajectories import Hold, Quintic, ReferenceModel, SaturatedRamp, Step, SumOfSines
+
+DEG = np.pi / 180.0
+
+
+@dataclass
+class Setup:
+    """Everything :func:`adaptarm.simulation.simulate` needs, built from a scenario."""
+
+    scenario: Scenario
+    plant: Robot
+    model_robot: Robot
+    controller: Any
+    reference: Any
+    measurement: MeasurementModel
+    events: list[PayloadEvent]
+    rng: np.random.Generator
+
+    def run(self) -> SimResult:
+        sim = self.scenario.simulation
+        return simulate(
+            self.plant,
+            self.controller,
+            self.reference,
+            duration_s=sim.duration_s,
+            sample_period_s=sim.sample_period_s,
+            plant_step_s=sim.plant_step_s,
+            measurement=self.measurement,
+            saturate_torque=sim.saturate_torque,
+            events=self.events,
+            rng=self.rng,
+            pre_roll_s=sim.pre_roll_s,
+            scenario=self.scenario.name,
+        )
+
+
+def build_robot(sc: Scenario) -> Robot:
+    """The bare robot of the scenario (no payload)."""
+    rs = sc.robot
+    if rs.urdf:
+        path = Path(rs.urdf)
+        if not path.is_absolute() and sc.source:
+            path = Path(sc.source).parent / path
+        return robots.from_urdf(
+            path, tool_frame=rs.tool_frame or None, torque_limits_Nm=rs.torque_limits_Nm or None
+        )
+    options = {"friction": True} if rs.friction else {}
+    if rs.friction and rs.name not in ("puma560", "puma560-3"):
+        raise ConfigError("robot.friction", f"{rs.name} has no friction model", sc.source or None)
+    return robots.get(rs.name, **options)
+
+
+def _joint_vector(
+    robot: Robot, key: str, deg: list, pose: str, default: np.ndarray | None, source: str
+) -> np.ndarray:
+    if deg:
+        v = np.asarray(deg, dtype=float) * DEG
+        if v.shape != (robot.n,):
+            raise ConfigError(key, f"expected {robot.n} angles, got {len(deg)}", source or None)
+        return robot.check_configuration(key, v)
+    if pose:
+        if pose not in robot.poses:
+            raise ConfigError(
+                key.replace("_deg", "_pose"),
+                f"{robot.name} has no pose {pose!r}; it has {', '.join(robot.poses)}",
+                source or None,
+            )
+        return np.array(robot.poses[pose])
+    if default is None:
+        raise ConfigError(key, "is required for this reference type", source or None)
+    return default
+
+
+def solve_ik(
+    robot: Robot, target_m: np.ndarray, q_start: np.ndarray, *, field: str = "reference.tool_target_m"
+) -> np.ndarray:
+    """Joint configuration placing the tool point at ``target_m`` (damped least squares from ``q_start``)."""
+    q = np.array(q_start, dtype=float)
+    for _ in range(200):
+        err = target_m - robot.tool_position(q)
+        if np.linalg.norm(err) < 1e-12:
+            break
+        J = robot.tool_jacobian(q)
+        q += J.T @ np.linalg.solve(J @ J.T + 1e-9 * np.eye(3), err)
+    if np.linalg.norm(target_m - robot.tool_position(q)) > 1e-9:
+        raise ConfigError(field, f"tool target {target_m.tolist()} m is out of reach")
+    return robot.check_configuration(field, q)
+
+
+def build_reference(sc: Scenario, robot: Robot):
+    r = sc.reference
+    src = sc.source
+    default_start = np.array(robot.poses.get("start", robot.poses.get("zero", np.zeros(robot.n))))
+    start = _joint_vector(robot, "reference.start_deg", r.start_deg, r.start_pose, default_start, src)
+    if r.type == "hold":
+        return Hold(start)
+    if r.type == "sines":
+        amp = (
+            np.broadcast_to(np.asarray(r.amplitude_deg, float) * DEG, (robot.n,))
+            if len(r.amplitude_deg) in (1, robot.n)
+            else None
+        )
+        if amp is None:
+            raise ConfigError("reference.amplitude_deg", f"expected 1 or {robot.n} values", src or None)
+        if not r.frequencies_hz or min(r.frequencies_hz) <= 0:
+            raise ConfigError("reference.frequencies_hz", "expected positive frequencies", src or None)
+        return SumOfSines(start, np.array(amp), tuple(r.frequencies_hz))
+    if r.type == "cartesian_step":
+        if len(r.tool_target_m) != 3:
+            raise ConfigError("reference.tool_target_m", "expected [x, y, z]", src or None)
+        target = solve_ik(robot, np.asarray(r.tool_target_m, float), start)
+    else:
+        target = _joint_vector(robot, "reference.target_deg", r.target_deg, r.target_pose, None, src)
+    if r.type in ("step", "cartesian_step"):
+        return Step(start, target, r.t_step_s)
+    if r.type == "ramp":
+        return SaturatedRamp(start, target, r.ramp_time_s)
+    if r.type == "quintic":
+        return Quintic(start, target, r.t_start_s, r.move_time_s)
+    if r.type == "reference_model":
+        cmd = Step(start, target, 0.0) if r.command == "step" else SaturatedRamp(start, target, r.ramp_time_s)
+        return ReferenceModel(cmd, r.natural_frequency_rad_s, r.damping_ratio)
+    raise AssertionError(r.type)
+
+
+def sym6(v, key: str, source: str) -> np.ndarray:
+    """3x3 symmetric matrix from the six numbers Ixx, Iyy, Izz, Ixy, Ixz, Iyz."""
+    if not isinstance(v, list) or len(v) != 6:
+        raise ConfigError(key, "expected 6 numbers: Ixx, Iyy, Izz, Ixy, Ixz, Iyz", source or None)
+    ixx, iyy, izz, ixy, ixz, iyz = v
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def build_payload(sc: Scenario) -> tuple[Payload | None, list[PayloadEvent]]:
+    """Initial plant payload and the events that change it."""
+    p = sc.payload
+    inertia = sym6(p.inertia_kgm2, "payload.inertia_kgm2", sc.source)
+    if not isinstance(p.com_m, list) or len(p.com_m) != 3:
+        raise ConfigError("payload.com_m", "expected [x, y, z]", sc.source or None)
+    try:
+        full = Payload(p.mass_kg, np.asarray(p.com_m, float), inertia) if p.mass_kg > 0 else None
+    except ConfigError as exc:
+        raise ConfigError(exc.field, exc.problem, sc.source or None) from None
+    events: list[PayloadEvent] = []
+    initial = full
+    if p.pickup_s is not None:
+        initial = None
+        events.append(PayloadEvent(p.pickup_s, full))
+    if p.drop_s is not None:
+        if p.pickup_s is not None and p.drop_s <= p.pickup_s:
+            raise ConfigError("payload.drop_s", "must come after payload.pickup_s", sc.source or None)
+        events.append(PayloadEvent(p.drop_s, None))
+    for ch in p.changes:
+        events.append(
+            PayloadEvent(ch["t_s"], Payload.point_mass(ch["mass_kg"], p.com_m) if ch["mass_kg"] > 0 else None)
+        )
+    return initial, events
+
+
+def build_parameter_map(sc: Scenario) -> ParameterMap:
+    e = sc.estimator
+    return ParameterMap.for_kind(
+        e.parameters,
+        point_m=e.point_m,
+        inertia_about_origin_kgm2=sym6(e.nominal_inertia_kgm2, "estimator.nominal_inertia_kgm2", sc.source),
+    )
+
+
+def _theta0(sc: Scenario, pmap: ParameterMap) -> np.ndarray:
+    th = np.zeros(pmap.p) if not sc.estimator.theta0 else np.asarray(sc.estimator.theta0, float)
+    if th.shape != (pmap.p,):
+        raise ConfigError(
+            "estimator.theta0", f"expected {pmap.p} values for parameters = {pmap.kind!r}", sc.source or None
+        )
+    return th
+
+
+def _bounds(sc: Scenario, pmap: ParameterMap, key: str):
+    v = getattr(sc.estimator, key)
+    if not v:
+        return None
+    if len(v) != pmap.p:
+        raise ConfigError(f"estimator.{key}", f"expected {pmap.p} values", sc.source or None)
+    return np.asarray(v, float)
+
+
+def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measurement: MeasurementModel):
+    """The controller named by ``controller.type``, given the bare robot and the true plant."""
+    c, e = sc.controller, sc.estimator
+    kind = c.type
+    if kind in ("computed_torque", "computed_torque_oracle", "pd_gravity"):
+        if kind == "computed_torque_oracle":
+            model = plant
+        elif c.model_payload_mass_kg > 0:
+            model = robot.with_payload(Payload.point_mass(c.model_payload_mass_kg, sc.payload.com_m))
+        else:
+            model = robot
+        if kind == "pd_gravity":
+            from .controllers.pd_gravity import PDGravity
+
+            return PDGravity(
+                model,
+                kp_Nm_per_rad=c.kp_Nm_per_rad,
+                kd_Nms_per_rad=c.kd_Nms_per_rad,
+                velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
+            )
+        from .controllers.computed_torque import ComputedTorque
+
+        return ComputedTorque(
+            model,
+            kp_per_s2=c.kp_per_s2,
+            kd_per_s=c.kd_per_s,
+            name=kind,
+            velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
+        )
+    if kind == "egeland":
+        from .controllers.egeland import EgelandAdaptiveCT
+
+        pmap = build_parameter_map(sc)
+        est = RPEMEstimator(
+            _theta0(sc, pmap),
+            e.P0,
+            e.V,
+            e.W,
+            trace_limit=e.trace_limit,
+            theta_min=_bounds(sc, pmap, "theta_min"),
+            theta_max=_bounds(sc, pmap, "theta_max"),
+            dead_zone=e.dead_zone,
+        )
+        if c.mode == "position_velocity" and not measurement.has_velocity:
+            raise ConfigError(
+                "controller.mode",
+                "position_velocity needs measurement.mode = 'position_velocity'",
+                sc.source or None,
+            )
+        return EgelandAdaptiveCT(
+            robot,
+            pmap,
+            est,
+            mode=c.mode,
+            kp_per_s2=c.kp_per_s2,
+            kd_per_s=c.kd_per_s,
+            K1=c.K1,
+            K2_times_T=c.K2_times_T,
+            prediction=c.prediction,
+        )
+    if kind == "kim_shin":
+        from .controllers.kim_shin import KimShinAMFC
+
+        if c.q_design_deg:
+            q_design = _joint_vector(robot, "controller.q_design_deg", c.q_design_deg, "", None, sc.source)
+        else:
+            q0, *_ = reference.sample_many(np.array([-1e-9, 1e9]))
+            q_design = 0.5 * (q0[0] + q0[1])
+        return KimShinAMFC(
+            robot,
+            natural_frequency_rad_s=c.natural_frequency_rad_s,
+            damping_ratio=c.damping_ratio,
+            Q_position=c.Q_position,
+            Q_velocity=c.Q_velocity,
+            F=c.F,
+            F_prime=c.F_prime,
+            M=c.M,
+            M_prime=c.M_prime,
+            G_position=c.G_position,
+            G_velocity=c.G_velocity,
+            N=c.N,
+            q_design_rad=q_design,
+            decoupled=c.decoupled,
+            velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
+        )
+    if kind in ("slotine_li", "craig_hsu_sastry"):
+        from .controllers.baselines import CraigHsuSastry, SlotineLi
+
+        pmap = build_parameter_map(sc)
+        cls = SlotineLi if kind == "slotine_li" else CraigHsuSastry
+        extra = (
+            {"acceleration_filter_cutoff_hz": c.acceleration_filter_cutoff_hz}
+            if kind == "craig_hsu_sastry"
+            else {"kd_Nms_per_rad": c.kd_Nms_per_rad}
+        )
+        return cls(
+            robot,
+            pmap,
+            theta0=_theta0(sc, pmap),
+            gamma=e.gamma,
+            lambda_per_s=c.lambda_per_s,
+            kp_per_s2=c.kp_per_s2,
+            kd_per_s=c.kd_per_s,
+            project=e.project,
+            velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
+            **extra,
+        )
+    raise AssertionError(kind)
+
+
+def build(sc: Scenario) -> Setup:
+    """Build every object a scenario describes; raises :class:`ConfigError` on bad input."""
+    robot = build_robot(sc)
+    payload, events = build_payload(sc)
+    plant = robot.with_payload(payload) if payload is not None else robot
+    reference = build_reference(sc, robot)
+    m = sc.measurement
+    meas = MeasurementModel(
+        m.mode, m.position_noise_std_rad, m.velocity_noise_std_rad_s, m.position_resolution_rad
+    )
+    controller = build_controller(sc, robot, plant, reference, meas)
+    return Setup(
+        sc, plant, robot, controller, reference, meas, events, np.random.default_rng(sc.simulation.seed)
+    )
+
+
+def run(sc: Scenario) -> SimResult:
+    """Build and simulate a scenario."""
+    return build(sc).run()

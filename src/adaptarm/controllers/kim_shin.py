@@ -1,0 +1,251 @@
+"""Kim & Shin (1983): adaptive model following control (AMFC), Section II.
+
+Reference model per joint, eqs. (3)-(4): ``x'' + 2 zeta w x' + w^2 x = w^2 r``, state
+``x = [x_p; x_v]``. The plant state is ``y = [q; qd]`` and the generalised error is
+``e = x - y`` (5). With ``P`` solving the Lyapunov equation (13)
+``A_m^T P + P A_m = -Q`` and ``H = B_m^T P`` (12), the adaptation signal is ``v = H e`` (7).
+
+Control, eq. (6)::
+
+    u = [-K_y + dK_y] y + [K_r + dK_r] r
+
+with the linear model-following gains ``K_y = -B_p^+ (A_m - A_p)``, ``K_r = B_p^+ B_m``
+computed from the inertia ``D`` at one typical configuration. Since ``B_p = [0; D^-1]``,
+``B_p^+ = [0, D]`` and so ``K_y = [D w^2, 2 zeta w D]``, ``K_r = D w^2``. No other model is
+used at run time.
+
+Adaptation, eqs. (10)-(11), discretised with the sample period ``T``::
+
+    dK_y = sum_k T F v (G y)^T + F' v (G y)^T + dK_y(0)
+    dK_r = sum_k T M v (N r)^T + M' v (N r)^T + dK_r(0)
+
+Decoupled (default): joint ``i`` uses only its own ``v_i``, ``q_i``, ``qd_i`` and ``r_i``, so
+each joint has the paper's three adaptation loops ``dK_p``, ``dK_v``, ``dK_r`` and ``K_y``,
+``K_r`` are taken diagonal. ``decoupled=False`` uses full ``n x n`` ``F``, ``F'``, ``M``,
+``M'``, ``N`` and ``2n x 2n`` ``G`` and the full ``D``.
+
+Implementation note: the integrator state is stored with the linear gain already folded in
+(``I_p = dK_p,integral - K_p``), and ``T F g`` is premultiplied. One decoupled step then costs
+14 multiplications and 11 additions per joint (the paper's Table IV: ``14n`` and ``13n``);
+``adaptarm bench`` counts them by running :meth:`step` on counting scalars.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import solve_continuous_lyapunov
+
+from ..errors import ConfigError
+from ..robots import Robot
+from .base import Measurement, ReferenceSample, VelocityFromPosition, velocity_source
+
+
+def lyapunov_P(a_m: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """P solving ``A_m^T P + P A_m = -Q`` (eq. 13); raises if A_m is not Hurwitz or P not SPD."""
+    if np.any(np.linalg.eigvals(a_m).real >= 0):
+        raise ConfigError("controller.damping_ratio", "the reference model is not asymptotically stable")
+    p = solve_continuous_lyapunov(a_m.T, -q)
+    p = 0.5 * (p + p.T)
+    if np.linalg.eigvalsh(p)[0] <= 0:
+        raise ConfigError("controller.Q", "the Lyapunov solution is not positive definite")
+    return p
+
+
+def _nonneg(field: str, value, n: int, *, strict: bool) -> np.ndarray:
+    arr = np.array(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ConfigError(field, f"expected a number or {n} numbers, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(field, "contains a non-finite value")
+    if strict and np.any(arr <= 0):
+        raise ConfigError(field, f"must be > 0 (positive definite), got {arr.tolist()}")
+    if not strict and np.any(arr < 0):
+        raise ConfigError(field, f"must be >= 0 (positive semidefinite), got {arr.tolist()}")
+    return arr
+
+
+class KimShinAMFC:
+    """Adaptive model following control (Kim & Shin 1983).
+
+    Parameters
+    ----------
+    model_robot : Robot
+        Used once, to compute ``K_y`` and ``K_r`` from ``D(q_design)`` with no payload.
+    natural_frequency_rad_s, damping_ratio : float or (n,)
+        The reference model (3); must match the reference trajectory's model.
+    Q_position, Q_velocity : float or (n,)
+        Diagonal of ``Q`` (paper: 10 and 1).
+    F, F_prime, M, M_prime : float or (n,)
+        Adaptation gains (decoupled): integral (F, M > 0) and proportional (F', M' >= 0).
+    G_position, G_velocity, N : float or (n,)
+        Weights on ``q``, ``qd`` and ``r`` in (10)-(11), > 0.
+    q_design_rad : (n,), optional
+        Configuration for ``K_y``, ``K_r`` (default: ``model_robot.poses["design"]`` if present,
+        else the zero pose).
+    decoupled : bool
+        Per-joint design (default) or full matrices.
+
+    Attributes
+    ----------
+    signals : dict
+        ``dK_p``, ``dK_v``, ``dK_r`` (n,) (total adaptive gains) and ``v`` (n,).
+    """
+
+    def __init__(
+        self,
+        model_robot: Robot,
+        *,
+        natural_frequency_rad_s=3.0,
+        damping_ratio=1.0,
+        Q_position=10.0,
+        Q_velocity=1.0,
+        F=1.0,
+        F_prime=0.0,
+        M=1.0,
+        M_prime=0.0,
+        G_position=1.0,
+        G_velocity=1.0,
+        N=1.0,
+        q_design_rad=None,
+        decoupled: bool = True,
+        velocity_filter_cutoff_hz: float = 50.0,
+        name: str = "kim_shin_amfc",
+    ) -> None:
+        n = model_robot.n
+        self.robot = model_robot
+        self.name = name
+        self.n = n
+        self.omega = _nonneg("controller.natural_frequency_rad_s", natural_frequency_rad_s, n, strict=True)
+        self.zeta = _nonneg("controller.damping_ratio", damping_ratio, n, strict=True)
+        qp = _nonneg("controller.Q_position", Q_position, n, strict=True)
+        qv = _nonneg("controller.Q_velocity", Q_velocity, n, strict=True)
+        self.F = _nonneg("controller.F", F, n, strict=True)
+        self.F_prime = _nonneg("controller.F_prime", F_prime, n, strict=False)
+        self.M = _nonneg("controller.M", M, n, strict=True)
+        self.M_prime = _nonneg("controller.M_prime", M_prime, n, strict=False)
+        self.G_position = _nonneg("controller.G_position", G_position, n, strict=True)
+        self.G_velocity = _nonneg("controller.G_velocity", G_velocity, n, strict=True)
+        self.N = _nonneg("controller.N", N, n, strict=True)
+        self.decoupled = bool(decoupled)
+        if q_design_rad is None:
+            q_design_rad = model_robot.poses.get("design", np.zeros(n))
+        self.q_design_rad = model_robot.check_configuration("controller.q_design_deg", q_design_rad)
+
+        # Reference model and Lyapunov design, eqs. (4), (12), (13).
+        z, w = np.zeros((n, n)), self.omega
+        self.A_m = np.block([[z, np.eye(n)], [-np.diag(w**2), -np.diag(2 * self.zeta * w)]])
+        self.B_m = np.vstack([z, np.diag(w**2)])
+        self.Q = np.diag(np.concatenate([qp, qv]))
+        self.P = lyapunov_P(self.A_m, self.Q)
+        self.H = self.B_m.T @ self.P  # (n, 2n)
+
+        # Linear model-following gains from D(q_design), eq. below (13).
+        D = self._inertia(self.q_design_rad)
+        if self.decoupled:
+            D = np.diag(np.diag(D))
+        a_p = np.block([[z, np.eye(n)], [z, z]])
+        b_p_pinv = np.hstack([z, D])  # (B_p^T B_p)^-1 B_p^T with B_p = [0; D^-1]
+        self.K_y = -b_p_pinv @ (self.A_m - a_p)  # (n, 2n) = [K_p, K_v]
+        self.K_r = b_p_pinv @ self.B_m  # (n, n)
+        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
+        self.signals: dict[str, np.ndarray] = {}
+
+    def _inertia(self, q: np.ndarray) -> np.ndarray:
+        bare = self.robot.with_payload(None)
+        return bare.mass_matrix(q)
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, t_s: float, measurement: Measurement, sample_period_s: float, *, dtype=float) -> None:
+        """Zero the adaptive gains (the pre-roll then builds ``dK(0)``)."""
+        T = float(sample_period_s)
+        self.T = T
+        n = self.n
+        self._vel.reset(measurement.q, T)
+        if self.decoupled:
+            hp, hv = np.diag(self.H[:, :n]), np.diag(self.H[:, n:])
+            self._h = (hp.astype(dtype), hv.astype(dtype))
+            # Premultiplied integral and proportional coefficients.
+            self._ai = tuple(
+                (T * g).astype(dtype)
+                for g in (self.F * self.G_position, self.F * self.G_velocity, self.M * self.N)
+            )
+            self._ap = tuple(
+                g.astype(dtype)
+                for g in (
+                    self.F_prime * self.G_position,
+                    self.F_prime * self.G_velocity,
+                    self.M_prime * self.N,
+                )
+            )
+            # Integrator states with the linear gains folded in.
+            self.Ip = (-np.diag(self.K_y[:, :n])).astype(dtype)
+            self.Iv = (-np.diag(self.K_y[:, n:])).astype(dtype)
+            self.Ir = np.diag(self.K_r).astype(dtype)
+        else:
+            self.Iy = -self.K_y.copy()
+            self.Ir_full = self.K_r.copy()
+            self._Fm = np.diag(self.F)
+            self._Fpm = np.diag(self.F_prime)
+            self._Mm = np.diag(self.M)
+            self._Mpm = np.diag(self.M_prime)
+            self._Gm = np.diag(np.concatenate([self.G_position, self.G_velocity]))
+            self._Nm = np.diag(self.N)
+        self._dKp = np.zeros(n)
+        self._dKv = np.zeros(n)
+        self._dKr = np.zeros(n)
+        self._v = np.zeros(n)
+        self.signals = {"dK_p": self._dKp, "dK_v": self._dKv, "dK_r": self._dKr, "v": self._v}
+
+    # ------------------------------------------------------------------ one sample
+    def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
+        q = measurement.q
+        qd = velocity_source(measurement, self._vel)
+        if not self.decoupled:
+            return self._step_full(q, qd, reference)
+        u, v = self.adapt(q, qd, reference.q, reference.qd, reference.r)
+        # Log the adaptive parts (total gain minus the linear one), outside the counted core.
+        n = self.n
+        self._v[:] = v
+        self._dKp[:] = self._gp + np.diag(self.K_y[:, :n])
+        self._dKv[:] = self._gv + np.diag(self.K_y[:, n:])
+        self._dKr[:] = self._gr - np.diag(self.K_r)
+        return u
+
+    def adapt(self, q, qd, x_p, x_v, r):
+        """The decoupled AMFC core on arrays of any numeric dtype; returns ``(u, v)``.
+
+        Counted by ``adaptarm bench``: 14 multiplications and 11 additions per joint.
+        """
+        hp, hv = self._h
+        aip, aiv, air = self._ai
+        app, apv, apr = self._ap
+        v = hp * (x_p - q) + hv * (x_v - qd)  # (7): 2 mul, 3 add
+        vq, vqd, vr = v * q, v * qd, v * r  # 3 mul
+        self.Ip += aip * vq  # (10) integral part: 1 mul, 1 add (each of three)
+        self.Iv += aiv * vqd
+        self.Ir += air * vr  # (11)
+        gp = self.Ip + app * vq  # total gain -K_p + dK_p: 1 mul, 1 add (each of three)
+        gv = self.Iv + apv * vqd
+        gr = self.Ir + apr * vr
+        u = gp * q + gv * qd + gr * r  # (6): 3 mul, 2 add
+        self._gp, self._gv, self._gr = gp, gv, gr
+        return u, v
+
+    def _step_full(self, q, qd, reference: ReferenceSample) -> np.ndarray:
+        n = self.n
+        y = np.concatenate([q, qd])
+        x = np.concatenate([reference.q, reference.qd])
+        r = reference.r
+        v = self.H @ (x - y)
+        gy, nr = self._Gm @ y, self._Nm @ r
+        self.Iy += self.T * np.outer(self._Fm @ v, gy)
+        self.Ir_full += self.T * np.outer(self._Mm @ v, nr)
+        ky = self.Iy + np.outer(self._Fpm @ v, gy)
+        kr = self.Ir_full + np.outer(self._Mpm @ v, nr)
+        self._v[:] = v
+        self._dKp[:] = np.diag(ky[:, :n] + self.K_y[:, :n])
+        self._dKv[:] = np.diag(ky[:, n:] + self.K_y[:, n:])
+        self._dKr[:] = np.diag(kr - self.K_r)
+        return ky @ y + kr @ r

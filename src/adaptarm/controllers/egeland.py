@@ -35,11 +35,11 @@ discretisation to ``xbar1`` and ``Z1`` (an option beyond the paper).
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from ..errors import ConfigError
 from ..estimators.rpem import RPEMEstimator
 from ..payload import ParameterMap
+from ..regressor import PayloadRegressor
 from ..robots import Robot
 from .base import Measurement, ReferenceSample, positive_gains
 
@@ -121,20 +121,7 @@ class EgelandAdaptiveCT:
                 "measurement.mode", "controller mode position_velocity needs velocity measurements"
             )
         self.T = T = float(sample_period_s)
-        self.model = pin.Model(r.bare_model)  # private workspace: its tool inertia tracks theta_hat
-        self.data = self.model.createData()
-        j = r.tool_joint_id
-        self._j = j
-        self._cols = slice(10 * (j - 1), 10 * j)
-        tmat = r.payload_transform
-        self._TS = tmat @ self.parameter_map.S  # (10, p)
-        self._pi_fixed = (
-            np.asarray(self.model.inertias[j].toDynamicParameters()) + tmat @ self.parameter_map.pi0
-        )
-        self._pi_all = np.concatenate(
-            [np.asarray(self.model.inertias[i].toDynamicParameters()) for i in range(1, self.model.njoints)]
-        )
-        self._armature = np.array(self.model.armature)
+        self.reg = PayloadRegressor(r, self.parameter_map)  # private model tracks theta_hat
         self.K2 = self.K2T / T
         self._a1 = 1.0 - self.K1 - self.K2T  # (I - K1 - T K2) in (19a)
         self.estimator.reset(n)
@@ -149,7 +136,7 @@ class EgelandAdaptiveCT:
         self._eps = np.zeros(n)
         self._x_hat = np.zeros(2 * n)
         self._P_diag = np.zeros(p)
-        self._set_inertia(self.estimator.theta)
+        self.reg.set_theta(self.estimator.theta)
         self.signals = {
             "theta_hat": self.estimator.theta,
             "P_diag": self._P_diag,
@@ -158,11 +145,6 @@ class EgelandAdaptiveCT:
         }
         if self.estimator.track_information:
             self.signals["information"] = self.estimator.information
-
-    def _set_inertia(self, theta: np.ndarray) -> None:
-        pi_tool = self._pi_fixed + self._TS @ theta
-        self._pi_all[self._cols] = pi_tool
-        self.model.inertias[self._j] = pin.Inertia.FromDynamicParameters(pi_tool)
 
     # ------------------------------------------------------------------ one sample
     def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
@@ -189,20 +171,10 @@ class EgelandAdaptiveCT:
         u += self.kd * (reference.qd - x2)
         u += reference.qdd
 
-        # One regressor call gives both tau_hat = Y pi_hat and Y_theta.
-        self._set_inertia(theta)
-        model, data = self.model, self.data
-        Y = pin.computeJointTorqueRegressor(model, data, x1, x2, u)
-        tau = Y @ self._pi_all
-        tau += self._armature * u  # rotor inertia is not in the regressor
-        y_theta = Y[:, self._cols] @ self._TS  # (n, p)
-
-        # M_hat^-1 Y_theta with one sparse Cholesky of M_hat.
-        pin.crba(model, data, x1)
-        pin.cholesky.decompose(model, data)
-        A = self._A
-        for c in range(A.shape[1]):
-            A[:, c] = pin.cholesky.solve(model, data, y_theta[:, c])
+        # One regressor call gives both tau_hat = Y pi_hat and Y_theta; one Cholesky of M_hat.
+        reg = self.reg
+        tau, y_theta = reg.torque_and_regressor(x1, x2, u, theta)
+        A = reg.solve_mass(x1, y_theta, self._A)  # M_hat^-1 Y_theta
 
         if self.mode == "position":
             z1_old = self.Z1.copy()

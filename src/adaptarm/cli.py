@@ -1,0 +1,162 @@
+"""The ``adaptarm`` command line.
+
+Every user error is one line on stderr, ``adaptarm: error: <file>: <key>: <problem>``, with
+exit code 2 and no traceback. A diverged simulation exits with code 1 after writing its
+partial results.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import AdaptarmError, ConfigError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2
+        self.exit(2, f"adaptarm: error: {message}\n")
+
+
+def _progress_enabled() -> bool:
+    return sys.stderr.isatty()
+
+
+def cmd_robots(args) -> int:
+    from . import robots
+
+    import numpy as np
+
+    for name in robots.names():
+        r = robots.get(name)
+        poses = ", ".join(
+            f"{k} = ({', '.join(f'{x:g}' for x in np.round(np.degrees(v), 2))}) deg"
+            for k, v in r.poses.items()
+        )
+        print(f"{name:10s} n = {r.n}  rated payload {r.rated_payload_kg:g} kg  {r.description}")
+        print(f"{'':10s} poses: {poses}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from . import build, scenarios
+    from .io import atomic_write_json
+
+    overrides = dict(scenarios.parse_override(s) for s in args.set or [])
+    sc = scenarios.load(args.file, overrides)
+    setup = build.build(sc)
+    res = setup.run()
+    out = Path(args.out) if args.out else Path("runs") / sc.name
+    m = res.metrics()
+    res.to_csv(out / "timeseries.csv")
+    atomic_write_json(out / "metrics.json", m)
+    atomic_write_json(out / "scenario.json", sc.to_dict() | {"source": sc.source})
+    res.plot(out / "response.png", title=f"{sc.name}: {res.controller_name} on {res.robot.name}")
+    err = m["max_abs_tracking_error_deg"] or []
+    print(
+        f"{sc.name}: {m['status']} | robot {m['robot']} | controller {m['controller']} | "
+        f"{m['samples']} samples at T = {m['sample_period_s'] * 1e3:g} ms"
+    )
+    if err:
+        print(f"  max |error| per joint [deg]: {', '.join(f'{x:.4f}' for x in err)}")
+        print(f"  peak |torque| per joint [N m]: {', '.join(f'{x:.1f}' for x in m['peak_abs_torque_Nm'])}")
+    if m["theta_hat_final"] is not None:
+        names = ", ".join(m["parameter_names"])
+        print(
+            f"  theta ({names}): true {m['theta_true']}, final estimate {[round(x, 5) for x in m['theta_hat_final']]}, "
+            f"within 2 % from {_s(m['estimate_within_2pct_after_s'])}"
+        )
+    print(f"  wrote {out}/timeseries.csv, metrics.json, response.png (wall {m['wall_time_s']:.2f} s)")
+    if res.status != "ok":
+        print(f"adaptarm: {res.message}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .report import reproduce
+
+    names = args.only or None
+    show = _progress_enabled()
+
+    def progress(name):
+        if show:
+            print(f"running {name} ...", file=sys.stderr)
+
+    path = reproduce(Path(args.out), names, progress)
+    print(f"wrote {path} and {path.with_suffix('.html')}")
+    return 0
+
+
+def cmd_scenario_doc(args) -> int:
+    from .io import atomic_write_text
+    from .scenarios import reference_markdown
+
+    text = reference_markdown()
+    if args.out:
+        atomic_write_text(Path(args.out), text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="adaptarm", description="Payload-adaptive control of robot manipulators.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    s = sub.add_parser("robots", help="list the built-in robots and their named poses")
+    s.set_defaults(func=cmd_robots)
+    s = sub.add_parser("run", help="simulate one scenario file")
+    s.add_argument("file", help="scenario TOML file")
+    s.add_argument("--out", help="output folder (default runs/<scenario name>)")
+    s.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. payload.mass_kg=2.5",
+    )
+    s.set_defaults(func=cmd_run)
+    s = sub.add_parser("reproduce", help="run the paper reproductions and write report.md / report.html")
+    s.add_argument("--out", default="results", help="output folder (default results)")
+    s.add_argument(
+        "--only", action="append", choices=["egeland1987", "kim_shin1983"], help="run only this experiment"
+    )
+    s.set_defaults(func=cmd_reproduce)
+    s = sub.add_parser(
+        "scenario-doc", help="print (or write) the scenario reference generated from the schema"
+    )
+    s.add_argument("--out", help="file to write (default stdout)")
+    s.set_defaults(func=cmd_scenario_doc)
+    for extra in _EXTRA_COMMANDS:
+        extra(sub)
+    return p
+
+
+_EXTRA_COMMANDS: list = []
+
+
+def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    warnings.filterwarnings("ignore", message=r".*published value kept.*")
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"adaptarm: error: {exc}", file=sys.stderr)
+        return 2
+    except AdaptarmError as exc:
+        print(f"adaptarm: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("adaptarm: interrupted; completed outputs were kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+def _s(t: float | None) -> str:
+    return "never" if t is None else f"{t:.3f} s"

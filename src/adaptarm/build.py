@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,10 @@ class Setup:
 
     def run(self) -> SimResult:
         sim = self.scenario.simulation
+        with _named_source(self.scenario.source):
+            return self._simulate(sim)
+
+    def _simulate(self, sim) -> SimResult:
         return simulate(
             self.plant,
             self.controller,
@@ -312,8 +317,24 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
     raise AssertionError(kind)
 
 
+@contextlib.contextmanager
+def _named_source(source: str):
+    """Attach the scenario file to errors raised deeper down without one."""
+    try:
+        yield
+    except ConfigError as exc:
+        if exc.source is None and source:
+            raise ConfigError(exc.field, exc.problem, source) from None
+        raise
+
+
 def build(sc: Scenario) -> Setup:
     """Build every object a scenario describes; raises :class:`ConfigError` on bad input."""
+    with _named_source(sc.source):
+        return _build(sc)
+
+
+def _build(sc: Scenario) -> Setup:
     robot = build_robot(sc)
     payload, events = build_payload(sc)
     plant = robot.with_payload(payload) if payload is not None else robot

@@ -24,9 +24,9 @@ def _progress_enabled() -> bool:
 
 
 def cmd_robots(args) -> int:
-    from . import robots
-
     import numpy as np
+
+    from . import robots
 
     for name in robots.names():
         r = robots.get(name)

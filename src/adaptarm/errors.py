@@ -70,7 +70,7 @@ def check_array(field: str, value, shape: tuple[int | None, ...], *, finite: boo
         raise ConfigError(field, f"expected numbers, got {value!r}") from None
     if arr.ndim == 0 and len(shape) == 1 and shape[0] is not None:
         arr = np.full(shape[0], float(arr))
-    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):
         want = "x".join("N" if s is None else str(s) for s in shape)
         raise ConfigError(field, f"expected shape {want}, got {arr.shape}")
     if finite and not np.all(np.isfinite(arr)):

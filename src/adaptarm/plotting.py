@@ -30,8 +30,7 @@ def figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height_per_row
             nrows, ncols, figsize=(width, height_per_row * nrows + 0.6), squeeze=False, **kw
         )
     for ax in axes.flat:
-        for k, v in (("grid", True),):
-            ax.grid(v, alpha=0.3)
+        ax.grid(True, alpha=0.3)
         ax.spines["top"].set_visible(False)
         ax.spines["right"].set_visible(False)
     return fig, axes

@@ -205,7 +205,7 @@ class EstimatorSection:
 class ReferenceSection:
     """The joint reference."""
 
-    type: str = _f("step", "str", "", "Reference kind.", choices=REFERENCES)
+    type: str = _f("hold", "str", "", "Reference kind.", choices=REFERENCES)
     start_pose: str = _f("", "str", "", "Named robot pose to start from (see `adaptarm robots`).")
     start_deg: list = _f([], "floats", "deg", "Start configuration (overrides start_pose).")
     target_pose: str = _f("", "str", "", "Named robot pose to go to.")

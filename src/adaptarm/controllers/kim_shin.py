@@ -78,7 +78,8 @@ class KimShinAMFC:
     Q_position, Q_velocity : float or (n,)
         Diagonal of ``Q`` (paper: 10 and 1).
     F, F_prime, M, M_prime : float or (n,)
-        Adaptation gains (decoupled): integral (F, M > 0) and proportional (F', M' >= 0).
+        Adaptation gains (decoupled): integral (F, M) and proportional (F', M'), all >= 0
+        (the paper asks F, M > 0; zero switches that adaptation off).
     G_position, G_velocity, N : float or (n,)
         Weights on ``q``, ``qd`` and ``r`` in (10)-(11), > 0.
     q_design_rad : (n,), optional
@@ -121,9 +122,9 @@ class KimShinAMFC:
         self.zeta = _nonneg("controller.damping_ratio", damping_ratio, n, strict=True)
         qp = _nonneg("controller.Q_position", Q_position, n, strict=True)
         qv = _nonneg("controller.Q_velocity", Q_velocity, n, strict=True)
-        self.F = _nonneg("controller.F", F, n, strict=True)
+        self.F = _nonneg("controller.F", F, n, strict=False)
         self.F_prime = _nonneg("controller.F_prime", F_prime, n, strict=False)
-        self.M = _nonneg("controller.M", M, n, strict=True)
+        self.M = _nonneg("controller.M", M, n, strict=False)
         self.M_prime = _nonneg("controller.M_prime", M_prime, n, strict=False)
         self.G_position = _nonneg("controller.G_position", G_position, n, strict=True)
         self.G_velocity = _nonneg("controller.G_velocity", G_velocity, n, strict=True)

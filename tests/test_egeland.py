@@ -1,0 +1,177 @@
+"""Egeland (1987): RPEM estimator and the adaptive computed-torque controller."""
+
+import numpy as np
+import pytest
+
+from adaptarm import build, robots, scenarios
+from adaptarm.controllers.egeland import EgelandAdaptiveCT
+from adaptarm.errors import ConfigError
+from adaptarm.estimators.rpem import RPEMEstimator
+from adaptarm.experiments.egeland1987 import mass_error_after, tip_metrics
+from adaptarm.paths import scenario_path
+from adaptarm.payload import ParameterMap, Payload
+from adaptarm.simulation import MeasurementModel, simulate
+from adaptarm.trajectories import Quintic, SumOfSines
+
+
+def paper(mode: str, **overrides):
+    stem = "egeland-position" if mode == "position" else "egeland-velocity"
+    return build.run(scenarios.load(scenario_path(stem), overrides))
+
+
+@pytest.mark.parametrize("mode", ["position", "velocity"])
+def test_paper_scenario_acceptance(mode):
+    res = paper(mode)
+    m = res.metrics()
+    assert m["estimate_within_2pct_after_s"] is not None and m["estimate_within_2pct_after_s"] <= 0.5
+    assert abs(m["theta_hat_final"][0] - 2.0) <= 0.02
+    z = tip_metrics(res)["z"]
+    assert np.abs(z[res.t >= 0.3] - 1.0).max() <= 0.01
+
+
+def test_velocity_measurement_is_better_than_position_only():
+    assert mass_error_after(paper("velocity")) < mass_error_after(paper("position"))
+
+
+@pytest.mark.parametrize(
+    "mode, noise",
+    [
+        ("position", {"measurement.position_noise_std_rad": 1e-4}),
+        (
+            "velocity",
+            {"measurement.position_noise_std_rad": 1e-4, "measurement.velocity_noise_std_rad_s": 1e-3},
+        ),
+    ],
+)
+def test_acceptance_holds_under_seeded_noise(mode, noise):
+    res = paper(mode, **noise, **{"simulation.seed": 7})
+    m = res.metrics()
+    assert m["estimate_within_2pct_after_s"] <= 0.5
+    assert abs(m["theta_hat_final"][0] - 2.0) <= 0.02
+    assert np.abs(tip_metrics(res)["z"][res.t >= 0.3] - 1.0).max() <= 0.01
+
+
+@pytest.mark.parametrize("mode", ["position", "velocity"])
+@pytest.mark.parametrize("theta0", [0.0, 5.0])
+def test_estimate_converges_from_below_and_above(mode, theta0):
+    res = paper(mode, **{"estimator.theta0": [theta0]})
+    th = res.signals["theta_hat"][:, 0]
+    assert abs(th[-1] - 2.0) < 0.02
+    assert abs(th[res.t >= 1.0] - 2.0).max() < 0.04
+
+
+def test_printed_sign_of_eq_23b_makes_the_estimate_run_away():
+    """Evidence for the sign correction: with Z2 = +T M^-1 Y (as printed) the estimate diverges."""
+    robot = robots.get("egeland3")
+    plant = robot.with_payload(Payload.point_mass(2.0))
+    ref = SumOfSines(robot.poses["start"], np.full(3, 0.2), (0.5,))
+
+    class Printed(EgelandAdaptiveCT):
+        def step(self, t_s, measurement, reference):
+            tau = super().step(t_s, measurement, reference)
+            self.Z2 *= -1.0  # the printed (23b) without its minus sign
+            return tau
+
+    def run(cls):
+        est = RPEMEstimator([0.0], 1.0, 0.01, 0.01, trace_limit=1e6)
+        c = cls(robot, ParameterMap.for_kind("mass"), est, mode="position_velocity")
+        return simulate(plant, c, ref, duration_s=2.0, sample_period_s=5e-3, plant_step_s=1e-3)
+
+    good, bad = run(EgelandAdaptiveCT), run(Printed)
+    assert abs(good.signals["theta_hat"][-1, 0] - 2.0) < 0.02
+    assert bad.status == "diverged" or abs(bad.signals["theta_hat"][-1, 0] - 2.0) > 1.0
+
+
+@pytest.mark.parametrize("kind, p", [("mass", 1), ("mass_first_moment", 4), ("full", 10)])
+def test_any_robot_any_parameterization_finds_the_mass(kind, p):
+    """puma560, n = 6: a payload inside each map's range is found while the arm moves."""
+    robot = robots.get("puma560")
+    box = Payload(1.5, np.array([0.02, -0.01, 0.06]), np.diag([2e-3, 2e-3, 1e-3]))
+    if kind == "mass":
+        payload, pmap = Payload.point_mass(1.5), ParameterMap.for_kind("mass")
+    elif kind == "mass_first_moment":
+        i_origin = box.dynamic_parameters()[4:]
+        sym = np.array(
+            [
+                [i_origin[0], i_origin[1], i_origin[3]],
+                [i_origin[1], i_origin[2], i_origin[4]],
+                [i_origin[3], i_origin[4], i_origin[5]],
+            ]
+        )
+        payload, pmap = box, ParameterMap.for_kind(kind, inertia_about_origin_kgm2=sym)
+    else:
+        payload, pmap = box, ParameterMap.for_kind("full")
+    plant = robot.with_payload(payload)
+    est = RPEMEstimator(np.zeros(p), 1.0, 1e-8, 1e-4)
+    c = EgelandAdaptiveCT(robot, pmap, est, mode="position_velocity", kp_per_s2=400, kd_per_s=40)
+    ref = SumOfSines(robot.poses["qn"], np.full(6, 0.4), (0.3, 0.7))
+    res = simulate(plant, c, ref, duration_s=3.0, sample_period_s=2e-3)
+    assert res.status == "ok"
+    assert abs(res.signals["theta_hat"][-1, 0] - payload.mass_kg) < 0.05 * payload.mass_kg
+
+
+def test_rpem_update_matches_scalar_kalman_formula():
+    est = RPEMEstimator([0.0], 2.0, 0.1, 0.5)
+    est.reset(1)
+    psi, eps = np.array([[3.0]]), np.array([1.2])
+    est.update(eps, psi)
+    k = 2.0 * 3.0 / (3.0 * 2.0 * 3.0 + 0.5)
+    assert est.K[0, 0] == pytest.approx(k)
+    assert est.theta[0] == pytest.approx(k * 1.2)
+    assert est.P[0, 0] == pytest.approx((1 - k * 3.0) * 2.0 + 0.1)
+
+
+def test_covariance_stays_bounded_without_excitation():
+    est = RPEMEstimator([0.0], 1.0, 0.01, 1e-6)
+    est.reset(3)
+    for _ in range(100000):
+        est.update(np.zeros(3), np.zeros((1, 3)))
+    assert np.trace(est.P) <= est.trace_limit + 1e-9
+
+
+def test_projection_and_dead_zone():
+    est = RPEMEstimator([0.0], 1.0, 0.0, 1.0, theta_min=[0.0], theta_max=[3.0])
+    est.reset(1)
+    est.update(np.array([-10.0]), np.array([[1.0]]))
+    assert est.theta[0] == 0.0
+    est.update(np.array([100.0]), np.array([[1.0]]))
+    assert est.theta[0] == 3.0
+    dz = RPEMEstimator([1.0], 1.0, 0.0, 1.0, dead_zone=0.5)
+    dz.reset(1)
+    dz.update(np.array([0.1]), np.array([[1.0]]))
+    assert dz.theta[0] == 1.0
+
+
+@pytest.mark.parametrize(
+    "field, kwargs, message",
+    [
+        ("estimator.P0", {"P0": -1.0}, "positive definite"),
+        ("estimator.V", {"V": [[0.0, 1.0], [1.0, 0.0]]}, "estimator.V"),
+        ("estimator.W", {"W": 0.0}, "estimator.W: must be > 0"),
+    ],
+)
+def test_estimator_validation(field, kwargs, message):
+    args = {"theta0": [0.0], "P0": 1.0, "V": 0.01, "W": 1e-6} | kwargs
+    if field == "estimator.V":
+        args["theta0"] = [0.0, 0.0]
+    with pytest.raises(ConfigError, match=message):
+        RPEMEstimator(**args)
+
+
+def test_controller_rejects_unstable_estimator_gains_and_missing_velocity():
+    robot = robots.get("egeland3")
+    est = RPEMEstimator([0.0], 1.0, 0.01, 1e-6)
+    with pytest.raises(ConfigError, match="controller.kp_per_s2"):
+        EgelandAdaptiveCT(robot, ParameterMap.for_kind("mass"), est, kp_per_s2=-1000.0)
+    with pytest.raises(ConfigError, match="position estimator is unstable"):
+        EgelandAdaptiveCT(robot, ParameterMap.for_kind("mass"), est, K1=1.5, K2_times_T=1.0)
+    c = EgelandAdaptiveCT(robot, ParameterMap.for_kind("mass"), est, mode="position_velocity")
+    with pytest.raises(ConfigError, match="needs velocity"):
+        simulate(
+            robot,
+            c,
+            Quintic(robot.poses["start"], robot.poses["start"], 0, 1),
+            duration_s=0.1,
+            sample_period_s=5e-3,
+            measurement=MeasurementModel("position"),
+        )

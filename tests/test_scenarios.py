@@ -1,0 +1,88 @@
+"""Scenario files: validation, overrides, shipped files, and the generated reference."""
+
+from pathlib import Path
+
+import pytest
+
+from adaptarm import build, scenarios
+from adaptarm.errors import ConfigError
+from adaptarm.paths import scenario_dir
+
+SHIPPED = sorted(scenario_dir().glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_shipped_scenarios_load_and_build(path):
+    sc = scenarios.load(path)
+    setup = build.build(sc)
+    assert setup.plant.n == setup.reference.n
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[payload]\nmass_kg = -2\n", "payload.mass_kg: must be >= 0, got -2"),
+        ("[payload]\nmas_kg = 2\n", "payload.mas_kg: unknown key (did you mean payload.mass_kg?)"),
+        ("[payload]\nmass_kg = 'two'\n", "payload.mass_kg: expected a number, got str"),
+        ("[robots]\nname = 'puma600'\n", "robots: unknown section or key (did you mean robot?)"),
+        ("[robot]\nname = 'puma6000'\n", "robot.name: 'puma6000' is not one of"),
+        ("[simulation]\nsaturate_torque = 1\n", "simulation.saturate_torque: expected true or false"),
+        ("[controller]\ntype = 'egland'\n", "did you mean 'egeland'"),
+        ("[simulation\n", "invalid TOML"),
+        ("[payload]\ncom_m = [0, 0]\n", "payload.com_m: expected [x, y, z]"),
+        ("[reference]\ntype = 'step'\ntarget_deg = [0, 0]\n", "reference.target_deg: expected 3 angles"),
+        ("[reference]\ntype = 'step'\ntarget_deg = [500, 0, 0]\n", "outside its limits"),
+        ("[reference]\ntype = 'step'\n", "reference.target_deg: is required"),
+        ("[simulation]\nsample_period_s = 0.001\nplant_step_s = 0.0003\n", "does not divide"),
+        ("[payload]\nmass_kg = 1\ninertia_kgm2 = [1, 1, 3, 0, 0, 0]\n", "triangle inequality"),
+        (
+            "[controller]\ntype = 'egeland'\n[estimator]\ntheta0 = [1, 2]\n",
+            "estimator.theta0: expected 1 values",
+        ),
+        ("[controller]\ntype = 'egeland'\n[estimator]\nP0 = -1\n", "estimator.P0: must be positive definite"),
+        ("[controller]\nkp_per_s2 = -5\n[reference]\ntype='hold'\n", "controller.kp_per_s2: must be > 0"),
+    ],
+)
+def test_bad_scenarios_get_one_line_errors_naming_the_key(tmp_path, text, message):
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        build.run(scenarios.load(path, {"simulation.duration_s": 0.01}))
+    assert message in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_missing_file():
+    with pytest.raises(ConfigError, match="file not found"):
+        scenarios.load("does/not/exist.toml")
+
+
+def test_overrides_are_validated_like_files():
+    sc = scenarios.load(scenario_dir() / "egeland-position.toml", {"payload.mass_kg": 3.5})
+    assert sc.payload.mass_kg == 3.5
+    with pytest.raises(ConfigError, match="override keys look like section.key"):
+        scenarios.load(scenario_dir() / "egeland-position.toml", {"mass_kg": 3.5})
+    assert scenarios.parse_override("controller.type=egeland") == ("controller.type", "egeland")
+    assert scenarios.parse_override("estimator.theta0=[1.5]") == ("estimator.theta0", [1.5])
+
+
+def test_scenario_reference_doc_is_generated_and_up_to_date():
+    doc = Path(__file__).resolve().parents[1] / "docs" / "scenarios.md"
+    assert doc.read_text() == scenarios.reference_markdown(), (
+        "run `adaptarm scenario-doc --out docs/scenarios.md`"
+    )
+
+
+def test_every_schema_key_is_documented():
+    import dataclasses
+
+    text = scenarios.reference_markdown()
+    for name, cls in scenarios.SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            assert f.metadata.get("doc"), f"{name}.{f.name} has no documentation"
+            assert f"| `{f.name}` |" in text

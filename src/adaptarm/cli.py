@@ -132,7 +132,36 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
-_EXTRA_COMMANDS: list = []
+def cmd_compare(args) -> int:
+    from .compare import run_compare, verdicts
+
+    out = Path(args.out)
+    rows = run_compare(out, quick=args.quick, workers=args.workers, progress=_progress_enabled())
+    print(f"{len(rows)} runs; wrote {out}/leaderboard.csv, leaderboard.md, leaderboard.png")
+    for line in verdicts(rows):
+        print(line)
+    return 0
+
+
+def _add_compare(sub) -> None:
+    s = sub.add_parser("compare", help="run every controller on the comparison matrix; write a leaderboard")
+    s.add_argument("--quick", action="store_true", help="a subset that finishes in well under 2 minutes")
+    s.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
+    s.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default 2)")
+    s.set_defaults(func=cmd_compare)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+_EXTRA_COMMANDS: list = [_add_compare]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,243 @@
+"""Modern adaptive baselines on the same payload parameters: Slotine & Li (1987), Craig, Hsu & Sastry (1986).
+
+Slotine & Li
+------------
+With ``e = q - q_d``, ``qd_r = qd_d - Lambda e``, ``qdd_r = qdd_d - Lambda e'`` and
+``s = qd - qd_r``::
+
+    tau         = M_hat qdd_r + C_hat(q, qd) qd_r + g_hat - K_D s = Y(q, qd, qd_r, qdd_r) pi_hat - K_D s
+    theta_hat'  = -Gamma Y_theta^T s            (discretised: theta += -T Gamma Y_theta^T s)
+
+``V = 1/2 s^T M s + 1/2 theta_err^T Gamma^-1 theta_err`` then has ``V' = -s^T K_D s`` because
+``M' - 2C`` is skew. The regressor uses the Christoffel ``C`` (for which ``M' - 2C`` is
+skew) and is built from three Pinocchio regressor calls: ``C(q, a) b`` is the symmetric
+bilinear form of the velocity terms ``h(v) = RNEA(q, v, 0) - g(q)``, so by polarisation
+``C(q, qd) qd_r = [h(qd + qd_r) - h(qd - qd_r)] / 4`` and
+
+    Y = Y_rnea(q, 0, qdd_r) + [Y_rnea(q, qd + qd_r, 0) - Y_rnea(q, qd - qd_r, 0)] / 4.
+
+Craig, Hsu & Sastry
+-------------------
+Computed torque on the estimate, ``tau = RNEA(q, qd, qdd_d + Kv e' + Kp e; theta_hat)`` with
+``e = q_d - q``, gives the error equation ``e'' + Kv e' + Kp e = M_hat^-1 Y_theta(q, qd, qdd)
+theta_err``. The update is ``theta_hat' = Gamma Y_theta^T M_hat^-1 (e' + psi e)`` with the
+filtered error ``e' + psi e`` (``psi = lambda_per_s``). It needs the joint acceleration: here
+the backward difference of the (measured or filtered) velocity over the last sample, passed
+through a first-order low-pass (``acceleration_filter_cutoff_hz``; ``None`` for none). The
+update at sample k uses the state, input and M_hat of sample k-1 so that the acceleration
+estimate and the regressor refer to the same interval.
+
+Both optionally project theta onto the physical set: mass >= 0 (for the "full" map also
+the rotational diagonal >= 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import ConfigError
+from ..estimators.rpem import spd
+from ..payload import ParameterMap
+from ..regressor import PayloadRegressor
+from ..robots import Robot
+from .base import Measurement, ReferenceSample, VelocityFromPosition, positive_gains, velocity_source
+
+
+def _projection_mask(pmap: ParameterMap) -> np.ndarray:
+    """Indices of theta that must stay >= 0 (mass; diagonal inertias for 'full')."""
+    if pmap.kind == "full":
+        return np.array([0, 4, 6, 9])
+    return np.array([0])
+
+
+class SlotineLi:
+    """Slotine & Li (1987) adaptive control of the payload parameters.
+
+    Parameters
+    ----------
+    model_robot : Robot
+        Known part of the model (the bare robot).
+    parameter_map : ParameterMap
+    theta0 : (p,)
+    gamma : scalar, (p,) or (p, p)
+        Adaptation gain Gamma, positive definite.
+    lambda_per_s : float or (n,)
+        Sliding-surface bandwidth Lambda.
+    kd_Nms_per_rad : float or (n,)
+        K_D.
+    project : bool
+        Keep mass >= 0.
+    """
+
+    def __init__(
+        self,
+        model_robot: Robot,
+        parameter_map: ParameterMap,
+        *,
+        theta0=None,
+        gamma=1.0,
+        lambda_per_s=10.0,
+        kd_Nms_per_rad=40.0,
+        kp_per_s2=None,
+        kd_per_s=None,
+        project: bool = True,
+        velocity_filter_cutoff_hz: float = 50.0,
+        name: str = "slotine_li",
+    ) -> None:
+        n, p = model_robot.n, parameter_map.p
+        self.robot, self.parameter_map, self.name = model_robot, parameter_map, name
+        self.theta0 = np.zeros(p) if theta0 is None else np.asarray(theta0, float)
+        if self.theta0.shape != (p,):
+            raise ConfigError("estimator.theta0", f"expected {p} values")
+        self.gamma = spd("estimator.gamma", gamma, p)
+        self.lam = positive_gains("controller.lambda_per_s", lambda_per_s, n)
+        self.kd = positive_gains("controller.kd_Nms_per_rad", kd_Nms_per_rad, n)
+        self.project = bool(project)
+        self._mask = _projection_mask(parameter_map)
+        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
+        self.signals: dict[str, np.ndarray] = {}
+
+    def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
+        n = self.robot.n
+        self.T = float(sample_period_s)
+        self.reg = PayloadRegressor(self.robot, self.parameter_map)
+        self.theta = self.theta0.copy()
+        self.reg.set_theta(self.theta)
+        self._vel.reset(measurement.q, self.T)
+        self.s = np.zeros(n)
+        self._qd_r = np.zeros(n)
+        self._qdd_r = np.zeros(n)
+        self._zero = np.zeros(n)
+        self._va = np.zeros(n)
+        self._vb = np.zeros(n)
+        self.signals = {"theta_hat": self.theta, "s": self.s}
+
+    def regressor(self, q, qd, qd_r, qdd_r) -> np.ndarray:
+        """Full regressor ``Y`` (n x 10n) with ``Y pi = M qdd_r + C(q, qd) qd_r + g``."""
+        model, data = self.reg.model, self.reg.data
+        y = pin.computeJointTorqueRegressor(model, data, q, self._zero, qdd_r).copy()
+        np.add(qd, qd_r, out=self._va)
+        np.subtract(qd, qd_r, out=self._vb)
+        y += 0.25 * pin.computeJointTorqueRegressor(model, data, q, self._va, self._zero)
+        y -= 0.25 * pin.computeJointTorqueRegressor(model, data, q, self._vb, self._zero)
+        return y
+
+    def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
+        q = measurement.q
+        qd = velocity_source(measurement, self._vel)
+        lam = self.lam
+        qd_r, qdd_r = self._qd_r, self._qdd_r
+        np.subtract(reference.q, q, out=qd_r)  # -e
+        qd_r *= lam
+        qd_r += reference.qd  # qd_d - Lambda e
+        np.subtract(reference.qd, qd, out=qdd_r)
+        qdd_r *= lam
+        qdd_r += reference.qdd  # qdd_d - Lambda e'
+        np.subtract(qd, qd_r, out=self.s)
+        y = self.regressor(q, qd, qd_r, qdd_r)
+        reg = self.reg
+        tau = y @ reg.pi_all
+        tau += reg.armature * qdd_r
+        tau -= self.kd * self.s
+        # Adaptation, after the torque: theta' = -Gamma Y_theta^T s
+        y_theta = y[:, reg.columns] @ reg.TS
+        self.theta -= self.T * (self.gamma @ (y_theta.T @ self.s))
+        if self.project:
+            m = self._mask
+            self.theta[m] = np.maximum(self.theta[m], 0.0)
+        reg.set_theta(self.theta)
+        return tau
+
+
+class CraigHsuSastry:
+    """Craig, Hsu & Sastry (1986) adaptive computed torque.
+
+    Parameters
+    ----------
+    model_robot, parameter_map, theta0, gamma, project
+        As for :class:`SlotineLi`.
+    kp_per_s2, kd_per_s : float or (n,)
+        Computed-torque gains Kp, Kv.
+    lambda_per_s : float or (n,)
+        psi of the filtered error ``e' + psi e``.
+    acceleration_filter_cutoff_hz : float or None
+        Low-pass on the differentiated velocity; ``None`` uses the raw backward difference.
+    """
+
+    def __init__(
+        self,
+        model_robot: Robot,
+        parameter_map: ParameterMap,
+        *,
+        theta0=None,
+        gamma=1.0,
+        lambda_per_s=10.0,
+        kp_per_s2=400.0,
+        kd_per_s=40.0,
+        project: bool = True,
+        acceleration_filter_cutoff_hz: float | None = 30.0,
+        velocity_filter_cutoff_hz: float = 50.0,
+        name: str = "craig_hsu_sastry",
+    ) -> None:
+        n, p = model_robot.n, parameter_map.p
+        self.robot, self.parameter_map, self.name = model_robot, parameter_map, name
+        self.theta0 = np.zeros(p) if theta0 is None else np.asarray(theta0, float)
+        if self.theta0.shape != (p,):
+            raise ConfigError("estimator.theta0", f"expected {p} values")
+        self.gamma = spd("estimator.gamma", gamma, p)
+        self.psi = positive_gains("controller.lambda_per_s", lambda_per_s, n)
+        self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)
+        self.kv = positive_gains("controller.kd_per_s", kd_per_s, n)
+        if acceleration_filter_cutoff_hz is not None and not acceleration_filter_cutoff_hz > 0:
+            raise ConfigError("controller.acceleration_filter_cutoff_hz", "must be > 0")
+        self.acc_cutoff = acceleration_filter_cutoff_hz
+        self.project = bool(project)
+        self._mask = _projection_mask(parameter_map)
+        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
+        self.signals: dict[str, np.ndarray] = {}
+
+    def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
+        n = self.robot.n
+        self.T = T = float(sample_period_s)
+        self.reg = PayloadRegressor(self.robot, self.parameter_map)
+        self.theta = self.theta0.copy()
+        self.reg.set_theta(self.theta)
+        self._vel.reset(measurement.q, T)
+        self._alpha = 0.0 if self.acc_cutoff is None else float(np.exp(-2 * np.pi * self.acc_cutoff * T))
+        self.qdd_est = np.zeros(n)
+        self._prev = None  # (q, qd, filtered error, M_hat^-1 E1 inputs) of the last sample
+        self._u = np.zeros(n)
+        self._e1 = np.zeros(n)
+        self._tmp = np.zeros((n, 1))
+        self.signals = {"theta_hat": self.theta, "qdd_est": self.qdd_est}
+
+    def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
+        q = measurement.q
+        qd = velocity_source(measurement, self._vel)
+        reg = self.reg
+        if self._prev is not None:
+            q0, qd0, e1 = self._prev
+            raw = (qd - qd0) / self.T
+            a = self._alpha
+            self.qdd_est *= a
+            self.qdd_est += (1.0 - a) * raw
+            # theta' = Gamma Y_theta^T M_hat^-1 E1, all at the previous sample.
+            y_theta = reg.Y_theta(q0, qd0, self.qdd_est)
+            self._tmp[:, 0] = e1
+            w = reg.solve_mass(q0, self._tmp, self._tmp.copy())[:, 0]
+            self.theta += self.T * (self.gamma @ (y_theta.T @ w))
+            if self.project:
+                m = self._mask
+                self.theta[m] = np.maximum(self.theta[m], 0.0)
+        e = reference.q - q
+        ed = reference.qd - qd
+        u = self._u
+        np.multiply(self.kp, e, out=u)
+        u += self.kv * ed
+        u += reference.qdd
+        tau, _ = reg.torque_and_regressor(q, qd, u, self.theta)
+        np.multiply(self.psi, e, out=self._e1)
+        self._e1 += ed
+        self._prev = (q.copy(), qd.copy(), self._e1.copy())
+        return tau

@@ -1,0 +1,159 @@
+"""``adaptarm bench``: per-step cost of every controller and of the simulator, in us and in rnea calls.
+
+Every figure is also expressed in units of one ``pin.rnea`` call on the same robot, measured
+in the same process: ratios hold across machines, microseconds do not.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+import timeit
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from . import robots
+from .controllers.baselines import CraigHsuSastry, SlotineLi
+from .controllers.computed_torque import ComputedTorque
+from .controllers.egeland import EgelandAdaptiveCT
+from .controllers.kim_shin import KimShinAMFC
+from .controllers.pd_gravity import PDGravity
+from .estimators.rpem import RPEMEstimator
+from .io import atomic_write_json
+from .opcount import count_amfc_step
+from .payload import ParameterMap, Payload
+from .simulation import simulate
+from .trajectories import SumOfSines
+
+ROBOTS = ("egeland3", "puma600", "puma560")
+
+# Kim & Shin Table IV: (multiplications, additions) as functions of n.
+TABLE4 = {
+    "Recursive Lagrangian": (lambda n: 412 * n - 277, lambda n: 320 * n - 201),
+    "Newton-Euler": (lambda n: 150 * n - 48, lambda n: 131 * n - 48),
+    "Horowitz and Tomizuka (without N_m, N_a)": (lambda n: n**3 + 2 * n**2 + 10 * n, lambda n: n**3 + n**2 + 8 * n),
+    "Dubowsky and DesForges": (lambda n: 33 * n, lambda n: 26 * n),
+    "Kim and Shin": (lambda n: 14 * n, lambda n: 13 * n),
+}
+
+
+def _start(robot) -> np.ndarray:
+    for k in ("flat", "start", "qn"):
+        if k in robot.poses:
+            return np.array(robot.poses[k])
+    return np.zeros(robot.n)
+
+
+def raw_calls_us(robot, number: int) -> dict[str, float]:
+    """Median-of-5 time of one pin.rnea and one pin.aba call [us]."""
+    m, d = robot.model, robot.model.createData()
+    rng = np.random.default_rng(0)
+    q, v, a = _start(robot), rng.normal(size=robot.n), rng.normal(size=robot.n)
+    out = {}
+    for name, fn in (("rnea", lambda: pin.rnea(m, d, q, v, a)), ("aba", lambda: pin.aba(m, d, q, v, a))):
+        runs = timeit.repeat(fn, number=number, repeat=5)
+        out[name] = float(np.median(runs) / number * 1e6)
+    return out
+
+
+def controllers_for(robot, p_kind: str):
+    pmap = ParameterMap.for_kind(p_kind)
+    p = pmap.p
+    q0 = _start(robot)
+    yield "computed_torque", None, ComputedTorque(robot, kp_per_s2=400, kd_per_s=40)
+    yield "pd_gravity", None, PDGravity(robot, kp_Nm_per_rad=2000, kd_Nms_per_rad=100)
+    yield "kim_shin_amfc", None, KimShinAMFC(robot, q_design_rad=q0)
+    yield "egeland_pv", p, EgelandAdaptiveCT(robot, pmap, RPEMEstimator(np.zeros(p), 1.0, 1e-4, 0.01),
+                                              mode="position_velocity", kp_per_s2=400, kd_per_s=40)
+    yield "egeland_p", p, EgelandAdaptiveCT(robot, pmap, RPEMEstimator(np.zeros(p), 1.0, 1e-4, 1e-6),
+                                             mode="position", kp_per_s2=400, kd_per_s=40)
+    yield "slotine_li", p, SlotineLi(robot, pmap, gamma=1.0)
+    yield "craig_hsu_sastry", p, CraigHsuSastry(robot, pmap, gamma=1.0)
+
+
+def run_bench(*, quick: bool = False) -> dict[str, Any]:
+    duration = 1.0 if quick else 5.0
+    number = 2000 if quick else 20000
+    result: dict[str, Any] = {
+        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+                    "pinocchio": pin.__version__, "numpy": np.__version__},
+        "settings": {"duration_s": duration, "sample_period_s": 1e-3, "plant_steps_per_sample": 1},
+        "baseline": {}, "controllers": [], "simulations": [],
+    }
+    for name in ROBOTS:
+        robot = robots.get(name)
+        raw = raw_calls_us(robot, number)
+        result["baseline"][name] = raw
+        plant = robot.with_payload(Payload.point_mass(1.0))
+        q0 = _start(robot)
+        ref = SumOfSines(q0, np.full(robot.n, 0.2), (0.3, 0.7))
+        seen = set()
+        for p_kind in ("mass", "full"):
+            for cname, p, ctrl in controllers_for(robot, p_kind):
+                if p is None and cname in seen:
+                    continue
+                seen.add(cname)
+                t0 = time.perf_counter()
+                res = simulate(plant, ctrl, ref, duration_s=duration, sample_period_s=1e-3)
+                wall = time.perf_counter() - t0
+                step_us = float(np.median(res.step_time_ns) / 1e3)
+                result["controllers"].append({"robot": name, "n": robot.n, "controller": cname, "p": p,
+                                              "step_median_us": step_us, "step_in_rnea": step_us / raw["rnea"],
+                                              "status": res.status})
+                if p_kind == "mass" or p is not None:
+                    per_step = wall / len(res.t) * 1e6
+                    result["simulations"].append({"robot": name, "controller": cname, "p": p, "wall_s": wall,
+                                                  "per_control_step_us": per_step,
+                                                  "per_control_step_in_rnea": per_step / raw["rnea"],
+                                                  "wall_s_for_5s_at_1kHz": per_step * 5001 / 1e6})
+    result["table4"] = table4()
+    return result
+
+
+def table4() -> dict[str, Any]:
+    counted = {n: count_amfc_step(r) for n, r in ((3, "puma600"), (6, "puma560"))}
+    rows = []
+    for method, (fm, fa) in TABLE4.items():
+        rows.append({"method": method, "mul_n3": fm(3), "add_n3": fa(3), "mul_n6": fm(6), "add_n6": fa(6)})
+    rows.append({"method": "adaptarm AMFC step (counted)", "mul_n3": counted[3]["multiplications"],
+                 "add_n3": counted[3]["additions"], "mul_n6": counted[6]["multiplications"],
+                 "add_n6": counted[6]["additions"]})
+    return {"rows": rows}
+
+
+def table4_markdown(t4: dict[str, Any], timings: list[dict] | None = None) -> str:
+    lines = ["| method | mult. n = 3 | add. n = 3 | mult. n = 6 | add. n = 6 |", "|---|---|---|---|---|"]
+    for r in t4["rows"]:
+        lines.append(f"| {r['method']} | {r['mul_n3']} | {r['add_n3']} | {r['mul_n6']} | {r['add_n6']} |")
+    if timings:
+        lines += ["", "Measured step time on this machine (median, in us and in units of one `pin.rnea` call):", "",
+                  "| robot | controller | p | step [us] | step [rnea calls] |", "|---|---|---|---|---|"]
+        for r in timings:
+            lines.append(f"| {r['robot']} | {r['controller']} | {r['p'] if r['p'] else '-'} | "
+                         f"{r['step_median_us']:.2f} | {r['step_in_rnea']:.1f} |")
+    return "\n".join(lines)
+
+
+def write_json(path: Path, result: dict[str, Any]) -> None:
+    atomic_write_json(Path(path), result)
+
+
+def summary(result: dict[str, Any]) -> str:
+    out = []
+    for name, raw in result["baseline"].items():
+        out.append(f"{name}: rnea {raw['rnea']:.2f} us, aba {raw['aba']:.2f} us")
+    for r in result["controllers"]:
+        p = f"p={r['p']}" if r["p"] else "   "
+        out.append(f"  {r['robot']:9s} {r['controller']:18s} {p:5s} step {r['step_median_us']:7.2f} us = "
+                   f"{r['step_in_rnea']:5.1f} rnea")
+    for r in result["simulations"]:
+        p = f"p={r['p']}" if r["p"] else "   "
+        out.append(f"  sim {r['robot']:9s} {r['controller']:18s} {p:5s} {r['per_control_step_us']:7.2f} us/step = "
+                   f"{r['per_control_step_in_rnea']:5.1f} rnea; 5 s at 1 kHz: {r['wall_s_for_5s_at_1kHz']:.3f} s")
+    out.append(table4_markdown(result["table4"]))
+    return "\n".join(out)
+
+

@@ -1,0 +1,81 @@
+"""Operation counting for Table IV of Kim & Shin (1983).
+
+:class:`Counted` is a scalar that counts every multiplication and addition (subtractions
+count as additions, as in the paper) done on it. Running the controller's real step function
+on numpy object arrays of ``Counted`` gives the per-step counts without writing them by hand.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Tally:
+    mul: int = 0
+    add: int = 0
+
+
+class Counted:
+    """A float that counts the arithmetic done on it into a shared :class:`Tally`."""
+
+    __slots__ = ("v", "t")
+
+    def __init__(self, v: float, tally: Tally) -> None:
+        self.v = float(v)
+        self.t = tally
+
+    @staticmethod
+    def _val(x):
+        return x.v if isinstance(x, Counted) else float(x)
+
+    def __mul__(self, o):
+        self.t.mul += 1
+        return Counted(self.v * self._val(o), self.t)
+
+    __rmul__ = __mul__
+
+    def __add__(self, o):
+        self.t.add += 1
+        return Counted(self.v + self._val(o), self.t)
+
+    __radd__ = __add__
+
+    def __sub__(self, o):
+        self.t.add += 1
+        return Counted(self.v - self._val(o), self.t)
+
+    def __rsub__(self, o):
+        self.t.add += 1
+        return Counted(self._val(o) - self.v, self.t)
+
+    def __neg__(self):
+        return Counted(-self.v, self.t)
+
+    def __float__(self):
+        return self.v
+
+
+def count_amfc_step(robot_name: str = "puma600") -> dict[str, int]:
+    """Multiplications and additions of one decoupled AMFC step (``KimShinAMFC.adapt``)."""
+    from . import robots
+    from .controllers.base import Measurement
+    from .controllers.kim_shin import KimShinAMFC
+
+    robot = robots.get(robot_name)
+    n = robot.n
+    c = KimShinAMFC(robot, F=2000.0, F_prime=10.0, M=2000.0, M_prime=10.0, q_design_rad=np.array(robot.poses.get(
+        "flat", robot.poses.get("qn", np.zeros(n)))))
+    c.reset(0.0, Measurement(np.zeros(n), np.zeros(n)), 1e-3, dtype=object)
+    tally = Tally()
+    rng = np.random.default_rng(0)
+
+    def arr():
+        return np.array([Counted(x, tally) for x in rng.normal(size=n)], dtype=object)
+
+    q, qd, xp, xv, r = arr(), arr(), arr(), arr(), arr()
+    tally.mul = tally.add = 0
+    c.adapt(q, qd, xp, xv, r)
+    return {"n": n, "multiplications": tally.mul, "additions": tally.add}

@@ -34,7 +34,10 @@ ROBOTS = ("egeland3", "puma600", "puma560")
 TABLE4 = {
     "Recursive Lagrangian": (lambda n: 412 * n - 277, lambda n: 320 * n - 201),
     "Newton-Euler": (lambda n: 150 * n - 48, lambda n: 131 * n - 48),
-    "Horowitz and Tomizuka (without N_m, N_a)": (lambda n: n**3 + 2 * n**2 + 10 * n, lambda n: n**3 + n**2 + 8 * n),
+    "Horowitz and Tomizuka (without N_m, N_a)": (
+        lambda n: n**3 + 2 * n**2 + 10 * n,
+        lambda n: n**3 + n**2 + 8 * n,
+    ),
     "Dubowsky and DesForges": (lambda n: 33 * n, lambda n: 26 * n),
     "Kim and Shin": (lambda n: 14 * n, lambda n: 13 * n),
 }
@@ -66,10 +69,30 @@ def controllers_for(robot, p_kind: str):
     yield "computed_torque", None, ComputedTorque(robot, kp_per_s2=400, kd_per_s=40)
     yield "pd_gravity", None, PDGravity(robot, kp_Nm_per_rad=2000, kd_Nms_per_rad=100)
     yield "kim_shin_amfc", None, KimShinAMFC(robot, q_design_rad=q0)
-    yield "egeland_pv", p, EgelandAdaptiveCT(robot, pmap, RPEMEstimator(np.zeros(p), 1.0, 1e-4, 0.01),
-                                              mode="position_velocity", kp_per_s2=400, kd_per_s=40)
-    yield "egeland_p", p, EgelandAdaptiveCT(robot, pmap, RPEMEstimator(np.zeros(p), 1.0, 1e-4, 1e-6),
-                                             mode="position", kp_per_s2=400, kd_per_s=40)
+    yield (
+        "egeland_pv",
+        p,
+        EgelandAdaptiveCT(
+            robot,
+            pmap,
+            RPEMEstimator(np.zeros(p), 1.0, 1e-4, 0.01),
+            mode="position_velocity",
+            kp_per_s2=400,
+            kd_per_s=40,
+        ),
+    )
+    yield (
+        "egeland_p",
+        p,
+        EgelandAdaptiveCT(
+            robot,
+            pmap,
+            RPEMEstimator(np.zeros(p), 1.0, 1e-4, 1e-6),
+            mode="position",
+            kp_per_s2=400,
+            kd_per_s=40,
+        ),
+    )
     yield "slotine_li", p, SlotineLi(robot, pmap, gamma=1.0)
     yield "craig_hsu_sastry", p, CraigHsuSastry(robot, pmap, gamma=1.0)
 
@@ -78,10 +101,16 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
     duration = 1.0 if quick else 5.0
     number = 2000 if quick else 20000
     result: dict[str, Any] = {
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                    "pinocchio": pin.__version__, "numpy": np.__version__},
+        "machine": {
+            "python": platform.python_version(),
+            "processor": platform.processor() or platform.machine(),
+            "pinocchio": pin.__version__,
+            "numpy": np.__version__,
+        },
         "settings": {"duration_s": duration, "sample_period_s": 1e-3, "plant_steps_per_sample": 1},
-        "baseline": {}, "controllers": [], "simulations": [],
+        "baseline": {},
+        "controllers": [],
+        "simulations": [],
     }
     for name in ROBOTS:
         robot = robots.get(name)
@@ -100,15 +129,30 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
                 res = simulate(plant, ctrl, ref, duration_s=duration, sample_period_s=1e-3)
                 wall = time.perf_counter() - t0
                 step_us = float(np.median(res.step_time_ns) / 1e3)
-                result["controllers"].append({"robot": name, "n": robot.n, "controller": cname, "p": p,
-                                              "step_median_us": step_us, "step_in_rnea": step_us / raw["rnea"],
-                                              "status": res.status})
+                result["controllers"].append(
+                    {
+                        "robot": name,
+                        "n": robot.n,
+                        "controller": cname,
+                        "p": p,
+                        "step_median_us": step_us,
+                        "step_in_rnea": step_us / raw["rnea"],
+                        "status": res.status,
+                    }
+                )
                 if p_kind == "mass" or p is not None:
                     per_step = wall / len(res.t) * 1e6
-                    result["simulations"].append({"robot": name, "controller": cname, "p": p, "wall_s": wall,
-                                                  "per_control_step_us": per_step,
-                                                  "per_control_step_in_rnea": per_step / raw["rnea"],
-                                                  "wall_s_for_5s_at_1kHz": per_step * 5001 / 1e6})
+                    result["simulations"].append(
+                        {
+                            "robot": name,
+                            "controller": cname,
+                            "p": p,
+                            "wall_s": wall,
+                            "per_control_step_us": per_step,
+                            "per_control_step_in_rnea": per_step / raw["rnea"],
+                            "wall_s_for_5s_at_1kHz": per_step * 5001 / 1e6,
+                        }
+                    )
     result["table4"] = table4()
     return result
 
@@ -118,9 +162,15 @@ def table4() -> dict[str, Any]:
     rows = []
     for method, (fm, fa) in TABLE4.items():
         rows.append({"method": method, "mul_n3": fm(3), "add_n3": fa(3), "mul_n6": fm(6), "add_n6": fa(6)})
-    rows.append({"method": "adaptarm AMFC step (counted)", "mul_n3": counted[3]["multiplications"],
-                 "add_n3": counted[3]["additions"], "mul_n6": counted[6]["multiplications"],
-                 "add_n6": counted[6]["additions"]})
+    rows.append(
+        {
+            "method": "adaptarm AMFC step (counted)",
+            "mul_n3": counted[3]["multiplications"],
+            "add_n3": counted[3]["additions"],
+            "mul_n6": counted[6]["multiplications"],
+            "add_n6": counted[6]["additions"],
+        }
+    )
     return {"rows": rows}
 
 
@@ -129,11 +179,18 @@ def table4_markdown(t4: dict[str, Any], timings: list[dict] | None = None) -> st
     for r in t4["rows"]:
         lines.append(f"| {r['method']} | {r['mul_n3']} | {r['add_n3']} | {r['mul_n6']} | {r['add_n6']} |")
     if timings:
-        lines += ["", "Measured step time on this machine (median, in us and in units of one `pin.rnea` call):", "",
-                  "| robot | controller | p | step [us] | step [rnea calls] |", "|---|---|---|---|---|"]
+        lines += [
+            "",
+            "Measured step time on this machine (median, in us and in units of one `pin.rnea` call):",
+            "",
+            "| robot | controller | p | step [us] | step [rnea calls] |",
+            "|---|---|---|---|---|",
+        ]
         for r in timings:
-            lines.append(f"| {r['robot']} | {r['controller']} | {r['p'] if r['p'] else '-'} | "
-                         f"{r['step_median_us']:.2f} | {r['step_in_rnea']:.1f} |")
+            lines.append(
+                f"| {r['robot']} | {r['controller']} | {r['p'] if r['p'] else '-'} | "
+                f"{r['step_median_us']:.2f} | {r['step_in_rnea']:.1f} |"
+            )
     return "\n".join(lines)
 
 
@@ -147,13 +204,15 @@ def summary(result: dict[str, Any]) -> str:
         out.append(f"{name}: rnea {raw['rnea']:.2f} us, aba {raw['aba']:.2f} us")
     for r in result["controllers"]:
         p = f"p={r['p']}" if r["p"] else "   "
-        out.append(f"  {r['robot']:9s} {r['controller']:18s} {p:5s} step {r['step_median_us']:7.2f} us = "
-                   f"{r['step_in_rnea']:5.1f} rnea")
+        out.append(
+            f"  {r['robot']:9s} {r['controller']:18s} {p:5s} step {r['step_median_us']:7.2f} us = "
+            f"{r['step_in_rnea']:5.1f} rnea"
+        )
     for r in result["simulations"]:
         p = f"p={r['p']}" if r["p"] else "   "
-        out.append(f"  sim {r['robot']:9s} {r['controller']:18s} {p:5s} {r['per_control_step_us']:7.2f} us/step = "
-                   f"{r['per_control_step_in_rnea']:5.1f} rnea; 5 s at 1 kHz: {r['wall_s_for_5s_at_1kHz']:.3f} s")
+        out.append(
+            f"  sim {r['robot']:9s} {r['controller']:18s} {p:5s} {r['per_control_step_us']:7.2f} us/step = "
+            f"{r['per_control_step_in_rnea']:5.1f} rnea; 5 s at 1 kHz: {r['wall_s_for_5s_at_1kHz']:.3f} s"
+        )
     out.append(table4_markdown(result["table4"]))
     return "\n".join(out)
-
-

@@ -161,7 +161,70 @@ def _positive_int(text: str) -> int:
     return v
 
 
-_EXTRA_COMMANDS: list = [_add_compare]
+def cmd_sweep(args) -> int:
+    from .sweep import run_sweep
+
+    out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
+    try:
+        info = run_sweep(
+            args.file, out, workers=args.workers, scheduler=args.scheduler, progress=_progress_enabled()
+        )
+    except KeyboardInterrupt:
+        print(
+            f"adaptarm: interrupted; completed runs are kept in {out}/results.sqlite (run again to resume)",
+            file=sys.stderr,
+        )
+        return 130
+    print(
+        f"{info['total']} runs: {info['new']} new, {info['skipped']} already done; results in {out}/results.sqlite"
+    )
+    print("status: " + ", ".join(f"{k} {v}" for k, v in sorted(info["summary"]["status"].items())))
+    for k, p in info["summary"]["percentiles"].items():
+        if p["n"]:
+            print(
+                f"  {k} (max over entries): p5 {p['p5']:.4g}, median {p['p50']:.4g}, p95 {p['p95']:.4g} (n = {p['n']})"
+            )
+    return 0
+
+
+def cmd_sweep_report(args) -> int:
+    from .sweep import sweep_report
+
+    paths = sweep_report(args.dir, metric=args.metric, x_key=args.x)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import run_bench, summary, write_json
+
+    result = run_bench(quick=args.quick)
+    print(summary(result))
+    if args.json:
+        write_json(Path(args.json), result)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _add_sweep(sub) -> None:
+    s = sub.add_parser("sweep", help="run (or resume) a sweep locally or on a Dask cluster")
+    s.add_argument("file", help="sweep TOML file")
+    s.add_argument("--workers", type=_positive_int, default=None, help="local worker processes (default 2)")
+    s.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")
+    s.add_argument("--out", help="output folder (default runs/<sweep file stem>)")
+    s.set_defaults(func=cmd_sweep)
+    s = sub.add_parser("sweep-report", help="CSV export and plots of a sweep's results")
+    s.add_argument("dir", help="the sweep's output folder")
+    s.add_argument("--metric", default="max_abs_tracking_error_deg", help="metric on the y axis")
+    s.add_argument("--x", default="payload.mass_kg", help="swept key on the x axis")
+    s.set_defaults(func=cmd_sweep_report)
+    s = sub.add_parser("bench", help="per-step cost of every controller and of the simulator")
+    s.add_argument("--quick", action="store_true", help="shorter runs (under a minute)")
+    s.add_argument("--json", help="write all figures as JSON to this file")
+    s.set_defaults(func=cmd_bench)
+
+
+_EXTRA_COMMANDS: list = [_add_compare, _add_sweep]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -66,8 +66,14 @@ def count_amfc_step(robot_name: str = "puma600") -> dict[str, int]:
 
     robot = robots.get(robot_name)
     n = robot.n
-    c = KimShinAMFC(robot, F=2000.0, F_prime=10.0, M=2000.0, M_prime=10.0, q_design_rad=np.array(robot.poses.get(
-        "flat", robot.poses.get("qn", np.zeros(n)))))
+    c = KimShinAMFC(
+        robot,
+        F=2000.0,
+        F_prime=10.0,
+        M=2000.0,
+        M_prime=10.0,
+        q_design_rad=np.array(robot.poses.get("flat", robot.poses.get("qn", np.zeros(n)))),
+    )
     c.reset(0.0, Measurement(np.zeros(n), np.zeros(n)), 1e-3, dtype=object)
     tally = Tally()
     rng = np.random.default_rng(0)

@@ -1,0 +1,146 @@
+"""Sweeps: local and Dask engines agree bit for bit, resume, failures recorded, worker loss tolerated."""
+
+import json
+import os
+import signal
+import sqlite3
+import threading
+from pathlib import Path
+
+import pytest
+
+from adaptarm.sweep import TIMING_METRICS, load_sweep, read_rows, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = ROOT / "sweeps" / "small.toml"
+
+
+def _strip(metrics: dict) -> dict:
+    return {k: v for k, v in metrics.items() if k not in TIMING_METRICS}
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=40,
+    ) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def local_rows(tmp_path_factory):
+    out = tmp_path_factory.mktemp("local")
+    info = run_sweep(SMALL, out, workers=2)
+    assert info["new"] == 20
+    return {r["run_id"]: r for r in read_rows(out / "results.sqlite")}
+
+
+def test_small_sweep_has_20_runs_and_resumes_with_zero_new(tmp_path, local_rows):
+    assert len(load_sweep(SMALL).runs) == 20
+    assert len(local_rows) == 20 and all(r["status"] == "ok" for r in local_rows.values())
+    out = tmp_path / "again"
+    run_sweep(SMALL, out, workers=1)
+    again = run_sweep(SMALL, out, workers=1)
+    assert again["new"] == 0 and again["skipped"] == 20
+
+
+def test_dask_cluster_equals_local_engine_bit_for_bit(tmp_path, cluster, local_rows):
+    info = run_sweep(SMALL, tmp_path, scheduler=cluster.scheduler_address)
+    assert info["new"] == 20
+    dask_rows = {r["run_id"]: r for r in read_rows(tmp_path / "results.sqlite")}
+    assert dask_rows.keys() == local_rows.keys()
+    for rid, row in dask_rows.items():
+        assert json.dumps(_strip(row["metrics"]), sort_keys=True) == json.dumps(
+            _strip(local_rows[rid]["metrics"]), sort_keys=True
+        )
+
+
+def test_losing_a_worker_still_completes_every_run_exactly_once(tmp_path, cluster):
+    from dask.distributed import Client
+
+    client = Client(cluster.scheduler_address)
+    killed = threading.Event()
+
+    def kill_one(_written):
+        if not killed.is_set():
+            pids = client.run(os.getpid)
+            os.kill(next(iter(pids.values())), signal.SIGKILL)
+            killed.set()
+
+    try:
+        sw = tmp_path / "one_per_task.toml"
+        sw.write_text(
+            SMALL.read_text()
+            .replace("batch_size = 2", "batch_size = 1")
+            .replace('"../scenarios/', f'"{ROOT}/scenarios/')
+        )
+        info = run_sweep(sw, tmp_path / "out", scheduler=cluster.scheduler_address, on_batch=kill_one)
+    finally:
+        client.close()
+    assert killed.is_set()
+    con = sqlite3.connect(tmp_path / "out" / "results.sqlite")
+    ids = [r[0] for r in con.execute("SELECT run_id FROM runs")]
+    con.close()
+    assert info["new"] == 20 and len(ids) == 20 and len(set(ids)) == 20
+
+
+def test_a_failing_run_is_recorded_and_the_others_succeed(tmp_path):
+    sw = tmp_path / "bad.toml"
+    sw.write_text(
+        f'base = "{ROOT}/scenarios/egeland-velocity.toml"\n[grid]\n"payload.mass_kg" = [1.0, -1.0, 2.0]\n'
+    )
+    run_sweep(sw, tmp_path / "out", workers=2)
+    rows = read_rows(tmp_path / "out" / "results.sqlite")
+    by_mass = {r["params"]["payload.mass_kg"]: r for r in rows}
+    assert by_mass[-1.0]["status"] == "failed"
+    assert "payload.mass_kg: must be >= 0" in by_mass[-1.0]["error"]
+    assert by_mass[1.0]["status"] == by_mass[2.0]["status"] == "ok"
+
+
+def test_an_exception_inside_a_run_is_recorded(tmp_path, monkeypatch):
+    def boom(sc):
+        if sc.payload.mass_kg == 2.0:
+            raise RuntimeError("injected failure")
+        from adaptarm.build import build
+
+        return build(sc).run()
+
+    import adaptarm.build
+
+    monkeypatch.setattr(adaptarm.build, "run", boom)
+    sw = tmp_path / "s.toml"
+    sw.write_text(
+        f'base = "{ROOT}/scenarios/egeland-velocity.toml"\n[grid]\n"payload.mass_kg" = [1.0, 2.0]\n'
+    )
+    run_sweep(sw, tmp_path / "out", workers=1)
+    rows = {r["params"]["payload.mass_kg"]: r for r in read_rows(tmp_path / "out" / "results.sqlite")}
+    assert rows[2.0]["status"] == "failed" and rows[2.0]["error"] == "RuntimeError: injected failure"
+    assert rows[1.0]["status"] == "ok"
+
+
+def test_rows_record_the_code_version(local_rows):
+    versions = {r["code_version"] for r in local_rows.values()}
+    assert len(versions) == 1 and next(iter(versions)).startswith("0.1.0")
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('base = "nope.toml"\n', "scenario file not found"),
+        ('base = "x.toml"\nfoo = 1\n', "foo: unknown key"),
+        ("base = 3\n", "base: must be a scenario file path"),
+    ],
+)
+def test_bad_sweep_files_get_clear_errors(tmp_path, text, message):
+    from adaptarm.errors import ConfigError
+
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load_sweep(p)

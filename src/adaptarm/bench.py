@@ -194,6 +194,83 @@ def table4_markdown(t4: dict[str, Any], timings: list[dict] | None = None) -> st
     return "\n".join(lines)
 
 
+TARGETS = [  # (label, controller, p, limit in rnea calls), puma560
+    ("computed-torque step", "computed_torque", None, 3.0),
+    ("AMFC step", "kim_shin_amfc", None, 4.0),
+    ("Egeland RPEM step, p = 1", "egeland_pv", 1, 8.0),
+    ("Egeland RPEM step, p = 10", "egeland_pv", 10, 25.0),
+    ("Slotine-Li step, p = 10", "slotine_li", 10, 25.0),
+]
+
+
+def targets_markdown(result: dict[str, Any]) -> str:
+    """The issue's targets on puma560 against this run."""
+    lines = [
+        "| item (puma560, n = 6) | target [rnea calls] | measured [rnea calls] | measured [us] | met |",
+        "|---|---|---|---|---|",
+    ]
+    for label, ctrl, p, limit in TARGETS:
+        r = next(
+            x
+            for x in result["controllers"]
+            if x["robot"] == "puma560" and x["controller"] == ctrl and x["p"] == p
+        )
+        ok = "yes" if r["step_in_rnea"] <= limit else f"no ({r['step_in_rnea'] / limit:.1f}x over)"
+        lines.append(f"| {label} | {limit:g} | {r['step_in_rnea']:.1f} | {r['step_median_us']:.2f} | {ok} |")
+    sim = next(
+        x for x in result["simulations"] if x["robot"] == "puma560" and x["controller"] == "computed_torque"
+    )
+    ok = (
+        "yes"
+        if sim["per_control_step_in_rnea"] <= 15
+        else f"no ({sim['per_control_step_in_rnea'] / 15:.1f}x over)"
+    )
+    lines.append(
+        f"| simulator per control step (RK4 + computed torque) | 15 | {sim['per_control_step_in_rnea']:.1f} | "
+        f"{sim['per_control_step_us']:.2f} | {ok} |"
+    )
+    c6 = next(r for r in result["table4"]["rows"] if r["method"].startswith("adaptarm"))
+    lines.append(
+        f"| AMFC multiplications / additions per step, n = 6 | 84 / 78 (14n / 13n) | "
+        f"{c6['mul_n6']} / {c6['add_n6']} (counted) | - | "
+        f"{'yes' if c6['mul_n6'] <= 84 and c6['add_n6'] <= 78 else 'no'} |"
+    )
+    return "\n".join(lines)
+
+
+def full_markdown(result: dict[str, Any]) -> str:
+    """Everything for docs/performance.md: baseline calls, targets, controllers, simulations, Table IV."""
+    lines = ["| robot | pin.rnea [us] | pin.aba [us] |", "|---|---|---|"]
+    for name, raw in result["baseline"].items():
+        lines.append(f"| {name} | {raw['rnea']:.2f} | {raw['aba']:.2f} |")
+    lines += [
+        "",
+        targets_markdown(result),
+        "",
+        "| robot | controller | p | step [us] | step [rnea calls] |",
+        "|---|---|---|---|---|",
+    ]
+    for r in result["controllers"]:
+        lines.append(
+            f"| {r['robot']} | {r['controller']} | {r['p'] or '-'} | {r['step_median_us']:.2f} | "
+            f"{r['step_in_rnea']:.1f} |"
+        )
+    lines += [
+        "",
+        f"Simulated runs ({result['settings']['duration_s']:g} s at 1 kHz, RK4, one plant step per sample):",
+        "",
+        "| robot | controller | p | per control step [us] | [rnea calls] | 5 s at 1 kHz [s] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in result["simulations"]:
+        lines.append(
+            f"| {r['robot']} | {r['controller']} | {r['p'] or '-'} | {r['per_control_step_us']:.1f} | "
+            f"{r['per_control_step_in_rnea']:.1f} | {r['wall_s_for_5s_at_1kHz']:.3f} |"
+        )
+    lines += ["", table4_markdown(result["table4"])]
+    return "\n".join(lines)
+
+
 def write_json(path: Path, result: dict[str, Any]) -> None:
     atomic_write_json(Path(path), result)
 
@@ -216,3 +293,36 @@ def summary(result: dict[str, Any]) -> str:
         )
     out.append(table4_markdown(result["table4"]))
     return "\n".join(out)
+
+
+def table4_section():
+    """The report's Table IV section: paper formulas, counted operations, measured step times."""
+    from .experiments import Section
+
+    result = run_bench(quick=True)
+    c = next(r for r in result["table4"]["rows"] if r["method"].startswith("adaptarm"))
+    md = [
+        "Kim & Shin's Table IV formulas at n = 3 and n = 6, beside the operations counted by running",
+        "adaptarm's real AMFC step (`KimShinAMFC.adapt`) on counting scalars (`adaptarm.opcount`).",
+        "Subtractions count as additions, as in the paper.",
+        "",
+        table4_markdown(result["table4"]),
+        "",
+        f"The counted step needs {c['mul_n3'] // 3} multiplications and {c['add_n3'] // 3} additions per joint, within the",
+        "paper's 14n and 13n: the linear gains are folded into the integrator states and T F G is",
+        "premultiplied.",
+        "",
+        "Step times on this machine (median over a 1 s run at 1 kHz), in us and in units of one",
+        "`pin.rnea` call on the same robot (rnea: "
+        + ", ".join(f"{k} {v['rnea']:.2f} us" for k, v in result["baseline"].items())
+        + "):",
+        "",
+        "| robot | controller | p | step [us] | step [rnea calls] |",
+        "|---|---|---|---|---|",
+    ]
+    for r in result["controllers"]:
+        md.append(
+            f"| {r['robot']} | {r['controller']} | {r['p'] or '-'} | {r['step_median_us']:.2f} | "
+            f"{r['step_in_rnea']:.1f} |"
+        )
+    return Section("Kim & Shin (1983) Table IV: computation per step", "\n".join(md), numbers=result)

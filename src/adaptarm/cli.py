@@ -200,6 +200,12 @@ def cmd_bench(args) -> int:
 
     result = run_bench(quick=args.quick)
     print(summary(result))
+    if args.markdown:
+        from .bench import full_markdown
+        from .io import atomic_write_text
+
+        atomic_write_text(Path(args.markdown), full_markdown(result) + "\n")
+        print(f"wrote {args.markdown}")
     if args.json:
         write_json(Path(args.json), result)
         print(f"wrote {args.json}")
@@ -221,6 +227,7 @@ def _add_sweep(sub) -> None:
     s = sub.add_parser("bench", help="per-step cost of every controller and of the simulator")
     s.add_argument("--quick", action="store_true", help="shorter runs (under a minute)")
     s.add_argument("--json", help="write all figures as JSON to this file")
+    s.add_argument("--markdown", help="write the tables of docs/performance.md to this file")
     s.set_defaults(func=cmd_bench)
 
 
@@ -231,10 +238,14 @@ def main(argv: list[str] | None = None) -> int:
     import warnings
 
     warnings.filterwarnings("ignore", message=r".*published value kept.*")
+    from threadpoolctl import threadpool_limits
+
     parser = make_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        # adaptarm's matrices are tiny: BLAS threads only spin and steal cores from workers.
+        with threadpool_limits(limits=1):
+            return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"adaptarm: error: {exc}", file=sys.stderr)
         return 2

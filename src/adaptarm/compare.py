@@ -143,7 +143,14 @@ def run_one(args: tuple[Cell, str]) -> dict[str, Any]:
     """One controller in one cell -> one leaderboard row (never raises)."""
     import warnings
 
+    from threadpoolctl import threadpool_limits
+
     warnings.filterwarnings("ignore", message=r".*published value kept.*")
+    with threadpool_limits(limits=1):
+        return _run_one(args)
+
+
+def _run_one(args: tuple[Cell, str]) -> dict[str, Any]:
     cell, controller = args
     row: dict[str, Any] = {
         "robot": cell.robot,

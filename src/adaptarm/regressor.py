@@ -52,6 +52,9 @@ class PayloadRegressor:
         self.armature = np.array(self.model.armature)
         self.theta = np.zeros(parameter_map.p)
         self.set_theta(self.theta)
+        # Some Pinocchio versions fill only the upper triangle of computeMinverse's result.
+        probe = pin.computeMinverse(self.model, self.data, pin.neutral(self.model))
+        self._minv_upper_only = self.model.nv > 1 and not np.allclose(probe, probe.T)
 
     def set_theta(self, theta: np.ndarray) -> None:
         """Make the private model carry the payload ``theta``."""
@@ -77,9 +80,19 @@ class PayloadRegressor:
         return tau, Y[:, self.columns] @ self.TS
 
     def solve_mass(self, q: np.ndarray, B: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """``out = M(q; theta)^-1 B`` for B of shape (n, p): one CRBA, one sparse Cholesky."""
-        pin.crba(self.model, self.data, q)
-        pin.cholesky.decompose(self.model, self.data)
-        for c in range(B.shape[1]):
-            out[:, c] = pin.cholesky.solve(self.model, self.data, B[:, c])
+        """``out = M(q; theta)^-1 B`` for B of shape (n, p).
+
+        Up to three columns: one CRBA and one sparse Cholesky (``pin.cholesky``), reused for
+        every column. More columns: ``pin.computeMinverse`` once and one product.
+        """
+        if B.shape[1] <= 3:
+            pin.crba(self.model, self.data, q)
+            pin.cholesky.decompose(self.model, self.data)
+            for c in range(B.shape[1]):
+                out[:, c] = pin.cholesky.solve(self.model, self.data, B[:, c])
+            return out
+        minv = pin.computeMinverse(self.model, self.data, q)
+        if self._minv_upper_only:
+            minv = np.triu(minv) + np.triu(minv, 1).T
+        np.matmul(minv, B, out=out)
         return out

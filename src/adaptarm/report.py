@@ -56,10 +56,8 @@ def run_experiments(
 
 def extra_sections(out_dir: Path) -> list[Section]:
     """Sections that are not paper experiments but belong in the report (Table IV)."""
-    try:
-        from .benchmarks_table4 import table4_section
-    except ImportError:
-        return []
+    from .bench import table4_section
+
     return [table4_section()]
 
 

@@ -8,6 +8,7 @@ Payload events change the plant at sample instants; the controller is not told.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -69,63 +70,70 @@ class PayloadEvent:
 
 
 class Plant:
-    """RK4 integrator for one robot; owns its ``pinocchio.Data`` and scratch buffers."""
+    """RK4 integrator for one robot; owns one ``pinocchio.Data`` per RK4 stage and scratch buffers.
+
+    With a Data per stage the four ABA results stay valid without copies.
+    """
 
     def __init__(self, robot: Robot) -> None:
         self.robot = robot
         self.model = robot.model
-        self.data = robot.model.createData()
+        self._datas = [robot.model.createData() for _ in range(4)]
+        self.data = self._datas[0]
         n = robot.n
         self._friction = robot.friction
         self._visc = np.array(robot.viscous_friction_Nms)
         self._coul = np.array(robot.coulomb_friction_Nm)
         self._tau = np.zeros(n)
         self._q = np.zeros(n)
-        self._v = np.zeros(n)
+        self._v = [np.zeros(n) for _ in range(3)]
 
-    def acceleration(self, q, v, tau) -> np.ndarray:
-        """qdd = ABA(q, v, tau + friction(v)), a fresh array."""
+    def acceleration(self, q, v, tau, stage: int = 0) -> np.ndarray:
+        """qdd = ABA(q, v, tau + friction(v)); a view into the stage's Data."""
+        data = self._datas[stage]
         if self._friction:
             t = self._tau
             np.multiply(self._visc, v, out=t)
             t += self._coul * np.tanh(v / 1e-3)
             np.subtract(tau, t, out=t)
-            return pin.aba(self.model, self.data, q, v, t).copy()
-        return pin.aba(self.model, self.data, q, v, tau).copy()
+            return pin.aba(self.model, data, q, v, t)
+        return pin.aba(self.model, data, q, v, tau)
 
     def rk4(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float) -> None:
-        """Advance ``(q, v)`` in place by one RK4 step of length ``h`` with ``tau`` held."""
+        """Advance ``(q, v)`` in place by one classical RK4 step of length ``h`` with ``tau`` held."""
         acc = self.acceleration
-        qt, vt = self._q, self._v
-        a1 = acc(q, v, tau)
-        np.multiply(a1, 0.5 * h, out=vt)
-        vt += v
-        v1 = vt.copy()
-        np.multiply(v, 0.5 * h, out=qt)
+        qt = self._q
+        v2, v3, v4 = self._v
+        hh = 0.5 * h
+        a1 = acc(q, v, tau, 0)
+        np.multiply(v, hh, out=qt)
         qt += q
-        a2 = acc(qt, v1, tau)
-        np.multiply(v1, 0.5 * h, out=qt)
+        np.multiply(a1, hh, out=v2)
+        v2 += v
+        a2 = acc(qt, v2, tau, 1)
+        np.multiply(v2, hh, out=qt)
         qt += q
-        np.multiply(a2, 0.5 * h, out=vt)
-        vt += v
-        v2 = vt.copy()
-        a3 = acc(qt, v2, tau)
-        np.multiply(v2, h, out=qt)
+        np.multiply(a2, hh, out=v3)
+        v3 += v
+        a3 = acc(qt, v3, tau, 2)
+        np.multiply(v3, h, out=qt)
         qt += q
-        np.multiply(a3, h, out=vt)
-        vt += v
-        a4 = acc(qt, vt, tau)
-        # q += h/6 (v + 2 v1 + 2 v2 + v3); v += h/6 (a1 + 2 a2 + 2 a3 + a4)
-        v1 += v2
-        v1 *= 2.0
-        v1 += v
-        v1 += vt
-        a2 += a3
+        np.multiply(a3, h, out=v4)
+        v4 += v
+        a4 = acc(qt, v4, tau, 3)
+        # q += h/6 (v + 2 v2 + 2 v3 + v4);  v += h/6 (a1 + 2 a2 + 2 a3 + a4)
+        v2 += v3
+        v2 *= 2.0
+        v2 += v4
+        v2 += v
+        v2 *= h / 6.0
+        q += v2
+        a2 += a3  # a2, a3 are views into Data; they are recomputed at the next step
         a2 *= 2.0
         a2 += a1
         a2 += a4
-        q += (h / 6.0) * v1
-        v += (h / 6.0) * a2
+        a2 *= h / 6.0
+        v += a2
 
 
 def _steps_per_sample(sample_period_s: float, plant_step_s: float) -> int:
@@ -337,14 +345,16 @@ def simulate(
 
 
 def _first_bad(t, controller, tau, q, v, max_speed) -> DivergenceError | None:
+    """The first non-finite or absurd signal, or None. Cheap: one reduction per signal."""
     name = controller.name
-    if not np.all(np.isfinite(tau)):
+    if not math.isfinite(tau.dot(tau)):
         return DivergenceError(t, "tau", name)
-    if not np.all(np.isfinite(q)):
+    if not math.isfinite(q.dot(q)):
         return DivergenceError(t, "q", name)
-    if not np.all(np.isfinite(v)) or np.any(np.abs(v) > max_speed):
+    vv = v.dot(v)
+    if not math.isfinite(vv) or vv > max_speed * max_speed:
         return DivergenceError(t, "qd", name, f"|qd| > {max_speed:g} rad/s")
     for sname, val in controller.signals.items():
-        if not np.all(np.isfinite(val)):
+        if not math.isfinite(float(np.sum(val))):
             return DivergenceError(t, sname, name)
     return None

@@ -185,9 +185,18 @@ def run_batch(batch: list[RunSpec]) -> list[dict[str, Any]]:
     """Run a batch in this process; never raises for a single run's failure."""
     import warnings
 
-    from . import build, scenarios
+    from threadpoolctl import threadpool_limits
 
     warnings.filterwarnings("ignore", message=r".*published value kept.*")
+    # Parallelism is across runs: one BLAS thread per worker avoids two workers' BLAS
+    # thread pools fighting over the same cores.
+    with threadpool_limits(limits=1):
+        return _run_batch(batch)
+
+
+def _run_batch(batch: list[RunSpec]) -> list[dict[str, Any]]:
+    from . import build, scenarios
+
     out = []
     for spec in batch:
         t0 = time.perf_counter()

@@ -184,6 +184,9 @@ class KimShinAMFC:
             self.Ip = (-np.diag(self.K_y[:, :n])).astype(dtype)
             self.Iv = (-np.diag(self.K_y[:, n:])).astype(dtype)
             self.Ir = np.diag(self.K_r).astype(dtype)
+            self._kp_lin = np.diag(self.K_y[:, :n]).copy()
+            self._kv_lin = np.diag(self.K_y[:, n:]).copy()
+            self._kr_lin = np.diag(self.K_r).copy()
         else:
             self.Iy = -self.K_y.copy()
             self.Ir_full = self.K_r.copy()
@@ -207,11 +210,10 @@ class KimShinAMFC:
             return self._step_full(q, qd, reference)
         u, v = self.adapt(q, qd, reference.q, reference.qd, reference.r)
         # Log the adaptive parts (total gain minus the linear one), outside the counted core.
-        n = self.n
         self._v[:] = v
-        self._dKp[:] = self._gp + np.diag(self.K_y[:, :n])
-        self._dKv[:] = self._gv + np.diag(self.K_y[:, n:])
-        self._dKr[:] = self._gr - np.diag(self.K_r)
+        np.add(self._gp, self._kp_lin, out=self._dKp)
+        np.add(self._gv, self._kv_lin, out=self._dKv)
+        np.subtract(self._gr, self._kr_lin, out=self._dKr)
         return u
 
     def adapt(self, q, qd, x_p, x_v, r):

@@ -18,6 +18,7 @@ normalised size is below ``dead_zone`` leave the estimate unchanged.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
 
 from ..errors import ConfigError, check_array
 
@@ -141,6 +142,13 @@ class RPEMEstimator:
             Prediction error ``y - ybar``.
         psi : ndarray (p, m)
             ``-d eps / d theta``.
+
+        Notes
+        -----
+        For ``p = 1`` the gain is computed in information form,
+        ``P+ = (P^-1 + Psi W^-1 Psi^T)^-1``, ``K = P+ Psi W^-1``, which equals (9)-(10) by the
+        matrix inversion lemma and needs no m x m solve. Otherwise (9) is solved with one
+        Cholesky (LAPACK ``dposv``) of ``S = Psi^T P Psi + W``.
         """
         self.innovation[:] = eps
         P = self.P
@@ -151,21 +159,33 @@ class RPEMEstimator:
             P += self.V
             self._bound()
             return self.theta
-        ppsi = P @ psi  # (p, m)
-        s = psi.T @ ppsi + self.W  # (m, m)
-        # K = P Psi S^-1, eq. (9); S is symmetric so solve S K^T = (P Psi)^T.
-        self.K[:] = np.linalg.solve(s, ppsi.T).T
-        self.theta += self.K @ eps  # (8)
-        P -= self.K @ ppsi.T  # (10): (I - K Psi^T) P
-        P += self.V
+        if self.p == 1:
+            a = psi[0] @ self.Winv  # (m,)
+            p_post = 1.0 / (1.0 / P[0, 0] + float(a @ psi[0]))
+            k = self.K[0]
+            np.multiply(a, p_post, out=k)  # (9) in information form
+            self.theta[0] += float(k @ eps)  # (8)
+            P[0, 0] = p_post + self.V[0, 0]  # (10)
+        else:
+            ppsi = P @ psi  # (p, m)
+            s = psi.T @ ppsi
+            s += self.W  # Psi^T P Psi + W
+            _, kt, info = _dposv(s, ppsi.T)  # S K^T = (P Psi)^T, eq. (9)
+            if info != 0:  # S not numerically SPD: fall back to a general solve
+                kt = np.linalg.solve(s, ppsi.T)
+            self.K[:] = kt.T
+            self.theta += self.K @ eps  # (8)
+            P -= self.K @ ppsi.T  # (10): (I - K Psi^T) P
+            P += self.V
         self._bound()
         return self.theta
 
     def _bound(self) -> None:
         P = self.P
-        P += P.T
-        P *= 0.5
-        tr = np.trace(P)
+        if self.p > 1:
+            P += P.T
+            P *= 0.5
+        tr = P.trace()
         if tr > self.trace_limit:
             P *= self.trace_limit / tr
         if self.theta_min is not None:

@@ -19,7 +19,7 @@ from typing import Any
 from .errors import ConfigError
 
 # ---------------------------------------------------------------------------- declarations
-KINDS = ("float", "int", "bool", "str", "floats", "matrix", "changes")
+KINDS = ("float", "int", "bool", "str", "floats", "vector", "matrix", "changes")
 
 
 def _f(
@@ -71,7 +71,7 @@ class RobotSection:
         "", "str", "", "URDF frame where payloads attach (default: the last joint's child link)."
     )
     torque_limits_Nm: list = _f(
-        [], "floats", "N m", "Actuator torque limits for a URDF without effort limits."
+        [], "vector", "N m", "Actuator torque limits for a URDF without effort limits."
     )
     friction: bool = _f(False, "bool", "", "Apply the robot's viscous and Coulomb friction in the plant.")
 
@@ -81,10 +81,10 @@ class PayloadSection:
     """The true payload carried by the plant (the controllers are not told)."""
 
     mass_kg: float = _f(0.0, "float", "kg", "Payload mass.", min_value=0.0)
-    com_m: list = _f([0.0, 0.0, 0.0], "floats", "m", "Centre of mass in the tool frame.")
+    com_m: list = _f([0.0, 0.0, 0.0], "vector", "m", "Centre of mass in the tool frame.")
     inertia_kgm2: list = _f(
         [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        "floats",
+        "vector",
         "kg m^2",
         "Inertia about the centre of mass: Ixx, Iyy, Izz, Ixy, Ixz, Iyz (tool axes).",
     )
@@ -154,7 +154,7 @@ class ControllerSection:
     N: float = _f(1.0, "floats", "", "Kim-Shin weight N on r (eq. 11).")
     q_design_deg: list = _f(
         [],
-        "floats",
+        "vector",
         "deg",
         "Kim-Shin: configuration whose inertia gives K_y, K_r (default: midway start-target).",
     )
@@ -175,23 +175,23 @@ class EstimatorSection:
         "mass", "str", "", "Unknown parameters theta.", choices=("mass", "mass_first_moment", "full")
     )
     point_m: list = _f(
-        [0.0, 0.0, 0.0], "floats", "m", "For parameters = 'mass': where the point load sits (tool frame)."
+        [0.0, 0.0, 0.0], "vector", "m", "For parameters = 'mass': where the point load sits (tool frame)."
     )
     nominal_inertia_kgm2: list = _f(
         [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        "floats",
+        "vector",
         "kg m^2",
         "For 'mass_first_moment': the known inertia about the tool origin (Ixx, Iyy, Izz, Ixy, Ixz, Iyz).",
     )
-    theta0: list = _f([], "floats", "SI", "Initial estimate (default: zeros).")
+    theta0: list = _f([], "vector", "SI", "Initial estimate (default: zeros).")
     P0: float = _f(1.0, "matrix", "", "RPEM initial covariance P(0): number, diagonal or matrix.")
     V: float = _f(0.01, "matrix", "", "RPEM parameter random-walk covariance per sample (eq. 11).")
     W: float = _f(1e-6, "matrix", "", "RPEM measurement noise covariance (eq. 9).")
     trace_limit: float = _f(
         None, "float", "", "Cap on trace(P) (default 1000 trace(P0)).", optional=True, min_value=0.0
     )
-    theta_min: list = _f([], "floats", "SI", "Lower bound the estimate is projected onto (empty: none).")
-    theta_max: list = _f([], "floats", "SI", "Upper bound the estimate is projected onto (empty: none).")
+    theta_min: list = _f([], "vector", "SI", "Lower bound the estimate is projected onto (empty: none).")
+    theta_max: list = _f([], "vector", "SI", "Upper bound the estimate is projected onto (empty: none).")
     dead_zone: float = _f(
         0.0, "float", "", "Skip updates with normalised innovation below this.", min_value=0.0
     )
@@ -207,11 +207,11 @@ class ReferenceSection:
 
     type: str = _f("hold", "str", "", "Reference kind.", choices=REFERENCES)
     start_pose: str = _f("", "str", "", "Named robot pose to start from (see `adaptarm robots`).")
-    start_deg: list = _f([], "floats", "deg", "Start configuration (overrides start_pose).")
+    start_deg: list = _f([], "vector", "deg", "Start configuration (overrides start_pose).")
     target_pose: str = _f("", "str", "", "Named robot pose to go to.")
-    target_deg: list = _f([], "floats", "deg", "Target configuration (overrides target_pose).")
+    target_deg: list = _f([], "vector", "deg", "Target configuration (overrides target_pose).")
     tool_target_m: list = _f(
-        [], "floats", "m", "cartesian_step: tool target in the world frame, solved by IK."
+        [], "vector", "m", "cartesian_step: tool target in the world frame, solved by IK."
     )
     t_step_s: float = _f(0.0, "float", "s", "step: time of the step.")
     command: str = _f("step", "str", "", "reference_model: the command r.", choices=("step", "ramp"))
@@ -222,8 +222,8 @@ class ReferenceSection:
     damping_ratio: float = _f(1.0, "floats", "", "reference_model: zeta.")
     t_start_s: float = _f(0.0, "float", "s", "quintic: start of the move.")
     move_time_s: float = _f(1.0, "float", "s", "quintic: duration of the move.", min_value=0.0)
-    amplitude_deg: list = _f([20.0], "floats", "deg", "sines: amplitude per joint.")
-    frequencies_hz: list = _f([0.3, 0.7, 1.1], "floats", "Hz", "sines: base frequencies.")
+    amplitude_deg: list = _f([20.0], "vector", "deg", "sines: amplitude per joint.")
+    frequencies_hz: list = _f([0.3, 0.7, 1.1], "vector", "Hz", "sines: base frequencies.")
 
 
 @dataclass(frozen=True)
@@ -348,6 +348,10 @@ def _coerce(key: str, meta: dict, v: Any, source: str) -> Any:
         if isinstance(v, (list, tuple)):
             return [_number(f"{key}[{i}]", x, source) for i, x in enumerate(v)]
         return _number(key, v, source)
+    if kind == "vector":
+        if not isinstance(v, (list, tuple)):
+            raise _err(key, f"expected a list of numbers, got {type(v).__name__} {v!r}", source)
+        return [_number(f"{key}[{i}]", x, source) for i, x in enumerate(v)]
     if kind == "matrix":
         if isinstance(v, (list, tuple)):
             if all(isinstance(r, (list, tuple)) for r in v):
@@ -481,7 +485,7 @@ def reference_markdown() -> str:
         lines.append("")
     lines += [
         "Kinds: `float` a number; `int` an integer; `bool` true/false; `str` a string;",
-        "`floats` a number or a list of numbers (one per joint, or as stated); `matrix` a number",
+        "`floats` a number or a list of numbers (one per joint); `vector` a list of numbers; `matrix` a number",
         "(times identity), a list (diagonal) or a list of lists; `changes` a list of tables.",
         "",
     ]

@@ -24,6 +24,7 @@ from .robots import Robot
 from .trajectories import Reference
 
 MEASUREMENT_MODES = ("position", "position_velocity")
+ABSURD_SIGNAL_SQ = 1e24  # a controller signal (estimate, gain, covariance) beyond 1e12 is divergence
 
 
 @dataclass(frozen=True)
@@ -226,6 +227,15 @@ def simulate(
     times = k_all * T
     ref_q, ref_qd, ref_qdd, ref_r = reference.sample_many(times)
 
+    lo, hi = plant.position_limits_rad[:, 0], plant.position_limits_rad[:, 1]
+    outside = (ref_q < lo - 1e-9) | (ref_q > hi + 1e-9)
+    if outside.any():
+        k, j = np.argwhere(outside)[0]
+        raise ConfigError(
+            "reference",
+            f"leaves the joint limits: joint {j + 1} at {np.degrees(ref_q[k, j]):.2f} deg "
+            f"at t = {times[k]:.3f} s (limits {np.degrees(lo[j]):.1f}, {np.degrees(hi[j]):.1f} deg)",
+        )
     if q0_rad is None:  # at rest where the reference is just before the first instant
         q0_rad = reference.sample_many(np.array([times[0] - 1e-9]))[0][0]
     q = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
@@ -346,6 +356,11 @@ def simulate(
 
 def _first_bad(t, controller, tau, q, v, max_speed) -> DivergenceError | None:
     """The first non-finite or absurd signal, or None. Cheap: one reduction per signal."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _first_bad_unchecked(t, controller, tau, q, v, max_speed)
+
+
+def _first_bad_unchecked(t, controller, tau, q, v, max_speed) -> DivergenceError | None:
     name = controller.name
     if not math.isfinite(tau.dot(tau)):
         return DivergenceError(t, "tau", name)
@@ -355,6 +370,7 @@ def _first_bad(t, controller, tau, q, v, max_speed) -> DivergenceError | None:
     if not math.isfinite(vv) or vv > max_speed * max_speed:
         return DivergenceError(t, "qd", name, f"|qd| > {max_speed:g} rad/s")
     for sname, val in controller.signals.items():
-        if not math.isfinite(float(np.sum(val))):
-            return DivergenceError(t, sname, name)
+        x = float(np.vdot(val, val))
+        if not math.isfinite(x) or x > ABSURD_SIGNAL_SQ:
+            return DivergenceError(t, sname, name, "non-finite or larger than 1e12")
     return None

@@ -86,3 +86,10 @@ def test_every_schema_key_is_documented():
         for f in dataclasses.fields(cls):
             assert f.metadata.get("doc"), f"{name}.{f.name} has no documentation"
             assert f"| `{f.name}` |" in text
+
+
+def test_api_reference_is_generated_and_up_to_date():
+    from adaptarm.apidoc import api_markdown
+
+    doc = Path(__file__).resolve().parents[1] / "docs" / "api.md"
+    assert doc.read_text() == api_markdown(), "run `adaptarm api-doc --out docs/api.md`"

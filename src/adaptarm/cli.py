@@ -78,13 +78,24 @@ def cmd_reproduce(args) -> int:
     from .report import reproduce
 
     names = args.only or None
-    show = _progress_enabled()
+    bar = None
+    if _progress_enabled():
+        from tqdm import tqdm
+
+        from .report import EXPERIMENTS
+
+        bar = tqdm(total=len(names or EXPERIMENTS), desc="reproduce", unit="paper")
 
     def progress(name):
-        if show:
-            print(f"running {name} ...", file=sys.stderr)
+        if bar is not None:
+            bar.set_postfix_str(f"{name} done")
+            bar.update(1)
 
-    path = reproduce(Path(args.out), names, progress)
+    try:
+        path = reproduce(Path(args.out), names, progress)
+    finally:
+        if bar is not None:
+            bar.close()
     print(f"wrote {path} and {path.with_suffix('.html')}")
     return 0
 
@@ -231,7 +242,41 @@ def _add_sweep(sub) -> None:
     s.set_defaults(func=cmd_bench)
 
 
-_EXTRA_COMMANDS: list = [_add_compare, _add_sweep]
+def cmd_animate(args) -> int:
+    from .animate import animate
+
+    path = animate(args.run_dir, args.out, max_frames=args.frames)
+    print(f"wrote {path}")
+    return 0
+
+
+def _add_animate(sub) -> None:
+    s = sub.add_parser("animate", help="stick-figure animation of a run written by `adaptarm run`")
+    s.add_argument("run_dir", help="folder written by `adaptarm run`")
+    s.add_argument("--out", help="output .gif (default RUN_DIR/animation.gif) or .mp4 (needs ffmpeg)")
+    s.add_argument("--frames", type=_positive_int, default=100, help="number of frames (default 100)")
+    s.set_defaults(func=cmd_animate)
+
+
+def cmd_api_doc(args) -> int:
+    from .apidoc import api_markdown
+    from .io import atomic_write_text
+
+    text = api_markdown()
+    if args.out:
+        atomic_write_text(Path(args.out), text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def _add_api_doc(sub) -> None:
+    s = sub.add_parser("api-doc", help="print (or write) the API reference generated from the docstrings")
+    s.add_argument("--out", help="file to write (default stdout)")
+    s.set_defaults(func=cmd_api_doc)
+
+
+_EXTRA_COMMANDS: list = [_add_compare, _add_sweep, _add_animate, _add_api_doc]
 
 
 def main(argv: list[str] | None = None) -> int:

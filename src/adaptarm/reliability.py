@@ -119,3 +119,16 @@ def counts_markdown(counts: dict[str, Counter]) -> str:
         f"| **all** | {sum(total.values())} | " + " | ".join(str(total.get(k, 0)) for k in cols) + " |"
     )
     return "\n".join(lines)
+
+
+BEGIN, END = "<!-- campaign table: begin -->", "<!-- campaign table: end -->"
+
+
+def update_doc(path: str | Path, n_per_category: int = 100) -> str:
+    """Rewrite the campaign table between the markers of ``docs/reliability.md``; returns it."""
+    path = Path(path)
+    text = path.read_text()
+    table = counts_markdown(run_campaign(n_per_category))
+    a, b = text.index(BEGIN) + len(BEGIN), text.index(END)
+    path.write_text(text[:a] + "\n" + table + "\n" + text[b:])
+    return table

@@ -48,9 +48,9 @@ def run_experiments(
 
     sections = []
     for name in names or list(EXPERIMENTS):
-        if progress:
-            progress(name)
         sections.append(importlib.import_module(EXPERIMENTS[name]).run(out_dir))
+        if progress:
+            progress(name)  # called when the experiment is done
     return sections
 
 
@@ -160,6 +160,12 @@ def markdown_to_html(md: str, base: Path) -> str:
             para.append(line)
         i += 1
     flush()
+    # Records how many figures decoded, for the headless-browser test and for readers.
+    out.append(
+        "<script>window.addEventListener('load',function(){var a=Array.prototype.slice.call(document.images);"
+        "document.body.setAttribute('data-images-loaded',a.filter(function(i){return i.complete&&"
+        "i.naturalWidth>0;}).length+'/'+a.length);});</script>"
+    )
     out.append("</body></html>")
     return "\n".join(out)
 

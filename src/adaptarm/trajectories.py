@@ -213,10 +213,10 @@ class ReferenceModel(_Base):
         self.n = command.n
         self.omega = check_array("reference.natural_frequency_rad_s", natural_frequency_rad_s, (self.n,))
         self.zeta = check_array("reference.damping_ratio", damping_ratio, (self.n,))
-        if np.any(self.omega <= 0):
-            raise ConfigError("reference.natural_frequency_rad_s", "must be > 0")
-        if np.any(self.zeta <= 0):
-            raise ConfigError("reference.damping_ratio", "must be > 0")
+        if np.any(self.omega <= 0) or np.any(self.omega > 1e4):
+            raise ConfigError("reference.natural_frequency_rad_s", "must be > 0 and <= 1e4")
+        if np.any(self.zeta <= 0) or np.any(self.zeta > 1e3):
+            raise ConfigError("reference.damping_ratio", "must be > 0 and <= 1e3")
         if isinstance(command, Step):
             self._breaks = (command.t_step_s,)
         elif isinstance(command, SaturatedRamp):

@@ -51,7 +51,7 @@ def lyapunov_P(a_m: np.ndarray, q: np.ndarray) -> np.ndarray:
     return p
 
 
-def _nonneg(field: str, value, n: int, *, strict: bool) -> np.ndarray:
+def _nonneg(field: str, value, n: int, *, strict: bool, max_value: float = 1e12) -> np.ndarray:
     arr = np.array(value, dtype=float)
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
@@ -63,6 +63,8 @@ def _nonneg(field: str, value, n: int, *, strict: bool) -> np.ndarray:
         raise ConfigError(field, f"must be > 0 (positive definite), got {arr.tolist()}")
     if not strict and np.any(arr < 0):
         raise ConfigError(field, f"must be >= 0 (positive semidefinite), got {arr.tolist()}")
+    if np.any(arr > max_value):
+        raise ConfigError(field, f"must be <= {max_value:g}, got {arr.tolist()}")
     return arr
 
 
@@ -118,8 +120,10 @@ class KimShinAMFC:
         self.robot = model_robot
         self.name = name
         self.n = n
-        self.omega = _nonneg("controller.natural_frequency_rad_s", natural_frequency_rad_s, n, strict=True)
-        self.zeta = _nonneg("controller.damping_ratio", damping_ratio, n, strict=True)
+        self.omega = _nonneg(
+            "controller.natural_frequency_rad_s", natural_frequency_rad_s, n, strict=True, max_value=1e4
+        )
+        self.zeta = _nonneg("controller.damping_ratio", damping_ratio, n, strict=True, max_value=1e3)
         qp = _nonneg("controller.Q_position", Q_position, n, strict=True)
         qv = _nonneg("controller.Q_velocity", Q_velocity, n, strict=True)
         self.F = _nonneg("controller.F", F, n, strict=False)

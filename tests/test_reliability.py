@@ -313,6 +313,12 @@ def _recovery_times(res) -> list[float]:
     return out
 
 
+def _assert_finite(res) -> None:
+    assert res.status == "ok"
+    for arr in (res.q, res.qd, res.tau, *res.signals.values()):
+        assert np.all(np.isfinite(arr))
+
+
 def test_long_run_egeland_rpem():
     robot = robots.get("egeland3")
     est = RPEMEstimator([0.0], 1.0, 0.01, 0.01)
@@ -329,9 +335,7 @@ def test_long_run_egeland_rpem():
 def test_long_run_slotine_li():
     robot = robots.get("egeland3")
     res = _long_run(SlotineLi(robot, ParameterMap.for_kind("mass"), gamma=20.0, lambda_per_s=20.0), 1e-3)
-    assert res.status == "ok"
-    for arr in (res.q, res.qd, res.tau, *res.signals.values()):
-        assert np.all(np.isfinite(arr))
+    _assert_finite(res)
     assert max(_recovery_times(res)) < 1.0
 
 

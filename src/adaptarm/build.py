@@ -297,19 +297,20 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
 
         pmap = build_parameter_map(sc)
         cls = SlotineLi if kind == "slotine_li" else CraigHsuSastry
-        extra = (
-            {"acceleration_filter_cutoff_hz": c.acceleration_filter_cutoff_hz}
-            if kind == "craig_hsu_sastry"
-            else {"kd_Nms_per_rad": c.kd_Nms_per_rad}
-        )
+        if kind == "craig_hsu_sastry":
+            extra = {
+                "acceleration_filter_cutoff_hz": c.acceleration_filter_cutoff_hz,
+                "kp_per_s2": c.kp_per_s2,
+                "kd_per_s": c.kd_per_s,
+            }
+        else:
+            extra = {"kd_Nms_per_rad": c.kd_Nms_per_rad}
         return cls(
             robot,
             pmap,
             theta0=_theta0(sc, pmap),
             gamma=e.gamma,
             lambda_per_s=c.lambda_per_s,
-            kp_per_s2=c.kp_per_s2,
-            kd_per_s=c.kd_per_s,
             project=e.project,
             velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
             **extra,

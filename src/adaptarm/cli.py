@@ -100,16 +100,20 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
-def cmd_scenario_doc(args) -> int:
+def _write_or_print(text: str, out: str | None) -> int:
     from .io import atomic_write_text
-    from .scenarios import reference_markdown
 
-    text = reference_markdown()
-    if args.out:
-        atomic_write_text(Path(args.out), text)
+    if out:
+        atomic_write_text(Path(out), text)
     else:
         sys.stdout.write(text)
     return 0
+
+
+def cmd_scenario_doc(args) -> int:
+    from .scenarios import reference_markdown
+
+    return _write_or_print(reference_markdown(), args.out)
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -260,14 +264,8 @@ def _add_animate(sub) -> None:
 
 def cmd_api_doc(args) -> int:
     from .apidoc import api_markdown
-    from .io import atomic_write_text
 
-    text = api_markdown()
-    if args.out:
-        atomic_write_text(Path(args.out), text)
-    else:
-        sys.stdout.write(text)
-    return 0
+    return _write_or_print(api_markdown(), args.out)
 
 
 def _add_api_doc(sub) -> None:

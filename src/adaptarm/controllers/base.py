@@ -100,8 +100,10 @@ def velocity_source(measurement: Measurement, estimator: VelocityFromPosition) -
     return estimator.update(measurement.q)
 
 
-def positive_gains(field: str, value, n: int) -> np.ndarray:
-    """Gains as a length-n array of positive numbers, or a clear error."""
+def gain_vector(
+    field: str, value, n: int, *, strict: bool = True, max_value: float = float("inf")
+) -> np.ndarray:
+    """Gains as a length-n array: > 0 (``strict``) or >= 0, finite, at most ``max_value``; else a clear error."""
     arr = np.array(value, dtype=float)
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
@@ -109,8 +111,17 @@ def positive_gains(field: str, value, n: int) -> np.ndarray:
         raise ConfigError(field, f"expected a number or {n} numbers, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ConfigError(field, "contains a non-finite value")
-    if np.any(arr <= 0):
+    if strict and np.any(arr <= 0):
         raise ConfigError(
             field, f"must be > 0 (a non-positive gain makes the loop unstable), got {arr.tolist()}"
         )
+    if not strict and np.any(arr < 0):
+        raise ConfigError(field, f"must be >= 0, got {arr.tolist()}")
+    if np.any(arr > max_value):
+        raise ConfigError(field, f"must be <= {max_value:g}, got {arr.tolist()}")
     return arr
+
+
+def positive_gains(field: str, value, n: int) -> np.ndarray:
+    """Gains as a length-n array of positive numbers, or a clear error."""
+    return gain_vector(field, value, n)

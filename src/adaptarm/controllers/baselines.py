@@ -51,7 +51,44 @@ def _projection_mask(pmap: ParameterMap) -> np.ndarray:
     return np.array([0])
 
 
-class SlotineLi:
+class _PayloadAdaptive:
+    """Common state of the two baselines: the map, the estimate, its gain and projection."""
+
+    def _setup(
+        self,
+        model_robot: Robot,
+        parameter_map: ParameterMap,
+        theta0,
+        gamma,
+        project: bool,
+        velocity_filter_cutoff_hz: float,
+        name: str,
+    ) -> None:
+        p = parameter_map.p
+        self.robot, self.parameter_map, self.name = model_robot, parameter_map, name
+        self.theta0 = np.zeros(p) if theta0 is None else np.asarray(theta0, float)
+        if self.theta0.shape != (p,):
+            raise ConfigError("estimator.theta0", f"expected {p} values")
+        self.gamma = spd("estimator.gamma", gamma, p)
+        self.project = bool(project)
+        self._mask = _projection_mask(parameter_map)
+        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
+        self.signals: dict[str, np.ndarray] = {}
+
+    def _start(self, measurement: Measurement, sample_period_s: float) -> None:
+        self.T = float(sample_period_s)
+        self.reg = PayloadRegressor(self.robot, self.parameter_map)
+        self.theta = self.theta0.copy()
+        self.reg.set_theta(self.theta)
+        self._vel.reset(measurement.q, self.T)
+
+    def _project(self) -> None:
+        if self.project:
+            m = self._mask
+            self.theta[m] = np.maximum(self.theta[m], 0.0)
+
+
+class SlotineLi(_PayloadAdaptive):
     """Slotine & Li (1987) adaptive control of the payload parameters.
 
     Parameters
@@ -79,32 +116,18 @@ class SlotineLi:
         gamma=1.0,
         lambda_per_s=10.0,
         kd_Nms_per_rad=40.0,
-        kp_per_s2=None,
-        kd_per_s=None,
         project: bool = True,
         velocity_filter_cutoff_hz: float = 50.0,
         name: str = "slotine_li",
     ) -> None:
-        n, p = model_robot.n, parameter_map.p
-        self.robot, self.parameter_map, self.name = model_robot, parameter_map, name
-        self.theta0 = np.zeros(p) if theta0 is None else np.asarray(theta0, float)
-        if self.theta0.shape != (p,):
-            raise ConfigError("estimator.theta0", f"expected {p} values")
-        self.gamma = spd("estimator.gamma", gamma, p)
+        n = model_robot.n
+        self._setup(model_robot, parameter_map, theta0, gamma, project, velocity_filter_cutoff_hz, name)
         self.lam = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kd = positive_gains("controller.kd_Nms_per_rad", kd_Nms_per_rad, n)
-        self.project = bool(project)
-        self._mask = _projection_mask(parameter_map)
-        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
-        self.signals: dict[str, np.ndarray] = {}
 
     def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
         n = self.robot.n
-        self.T = float(sample_period_s)
-        self.reg = PayloadRegressor(self.robot, self.parameter_map)
-        self.theta = self.theta0.copy()
-        self.reg.set_theta(self.theta)
-        self._vel.reset(measurement.q, self.T)
+        self._start(measurement, sample_period_s)
         self.s = np.zeros(n)
         self._qd_r = np.zeros(n)
         self._qdd_r = np.zeros(n)
@@ -143,14 +166,12 @@ class SlotineLi:
         # Adaptation, after the torque: theta' = -Gamma Y_theta^T s
         y_theta = y[:, reg.columns] @ reg.TS
         self.theta -= self.T * (self.gamma @ (y_theta.T @ self.s))
-        if self.project:
-            m = self._mask
-            self.theta[m] = np.maximum(self.theta[m], 0.0)
+        self._project()
         reg.set_theta(self.theta)
         return tau
 
 
-class CraigHsuSastry:
+class CraigHsuSastry(_PayloadAdaptive):
     """Craig, Hsu & Sastry (1986) adaptive computed torque.
 
     Parameters
@@ -180,30 +201,19 @@ class CraigHsuSastry:
         velocity_filter_cutoff_hz: float = 50.0,
         name: str = "craig_hsu_sastry",
     ) -> None:
-        n, p = model_robot.n, parameter_map.p
-        self.robot, self.parameter_map, self.name = model_robot, parameter_map, name
-        self.theta0 = np.zeros(p) if theta0 is None else np.asarray(theta0, float)
-        if self.theta0.shape != (p,):
-            raise ConfigError("estimator.theta0", f"expected {p} values")
-        self.gamma = spd("estimator.gamma", gamma, p)
+        n = model_robot.n
+        self._setup(model_robot, parameter_map, theta0, gamma, project, velocity_filter_cutoff_hz, name)
         self.psi = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)
         self.kv = positive_gains("controller.kd_per_s", kd_per_s, n)
         if acceleration_filter_cutoff_hz is not None and not acceleration_filter_cutoff_hz > 0:
             raise ConfigError("controller.acceleration_filter_cutoff_hz", "must be > 0")
         self.acc_cutoff = acceleration_filter_cutoff_hz
-        self.project = bool(project)
-        self._mask = _projection_mask(parameter_map)
-        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
-        self.signals: dict[str, np.ndarray] = {}
 
     def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
         n = self.robot.n
-        self.T = T = float(sample_period_s)
-        self.reg = PayloadRegressor(self.robot, self.parameter_map)
-        self.theta = self.theta0.copy()
-        self.reg.set_theta(self.theta)
-        self._vel.reset(measurement.q, T)
+        self._start(measurement, sample_period_s)
+        T = self.T
         self._alpha = 0.0 if self.acc_cutoff is None else float(np.exp(-2 * np.pi * self.acc_cutoff * T))
         self.qdd_est = np.zeros(n)
         self._prev = None  # (q, qd, filtered error, M_hat^-1 E1 inputs) of the last sample
@@ -227,9 +237,7 @@ class CraigHsuSastry:
             self._tmp[:, 0] = e1
             w = reg.solve_mass(q0, self._tmp, self._tmp.copy())[:, 0]
             self.theta += self.T * (self.gamma @ (y_theta.T @ w))
-            if self.project:
-                m = self._mask
-                self.theta[m] = np.maximum(self.theta[m], 0.0)
+            self._project()
         e = reference.q - q
         ed = reference.qd - qd
         u = self._u

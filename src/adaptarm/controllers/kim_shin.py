@@ -37,7 +37,7 @@ from scipy.linalg import solve_continuous_lyapunov
 
 from ..errors import ConfigError
 from ..robots import Robot
-from .base import Measurement, ReferenceSample, VelocityFromPosition, velocity_source
+from .base import Measurement, ReferenceSample, VelocityFromPosition, gain_vector, velocity_source
 
 
 def lyapunov_P(a_m: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -52,20 +52,7 @@ def lyapunov_P(a_m: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def _nonneg(field: str, value, n: int, *, strict: bool, max_value: float = 1e12) -> np.ndarray:
-    arr = np.array(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise ConfigError(field, f"expected a number or {n} numbers, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(field, "contains a non-finite value")
-    if strict and np.any(arr <= 0):
-        raise ConfigError(field, f"must be > 0 (positive definite), got {arr.tolist()}")
-    if not strict and np.any(arr < 0):
-        raise ConfigError(field, f"must be >= 0 (positive semidefinite), got {arr.tolist()}")
-    if np.any(arr > max_value):
-        raise ConfigError(field, f"must be <= {max_value:g}, got {arr.tolist()}")
-    return arr
+    return gain_vector(field, value, n, strict=strict, max_value=max_value)
 
 
 class KimShinAMFC:

@@ -223,6 +223,9 @@ def run(out_dir: Path) -> Section:
                 f"T = {sc.simulation.sample_period_s * 1e3:g} ms on a continuous RK4 plant; K_y, K_r from D(q) midway between",
                 f"start and target, no load; a {sc.simulation.pre_roll_s:g} s pre-roll at the start pose builds Delta K(0) (not counted).",
                 "",
+                "The paper's figures survive only as captions in the text available to us; ours follow their",
+                "layout (joint 2 against command and reference model, errors, torques, Delta K_r of joint 3).",
+                "",
             ]
         ),
     )

@@ -131,15 +131,18 @@ def other_arms() -> list[dict]:
 def stability_map(
     scales=(0.1, 0.3, 1.0, 3.0, 10.0, 30.0), periods_ms=(0.5, 1.0, 2.0, 5.0, 10.0), unstable_deg: float = 10.0
 ) -> tuple[np.ndarray, tuple, tuple]:
-    """Max error (5 kg, step) over a common scale on F, M and over the sample period."""
+    """Max error (5 kg, step) over a common scale on F, F', M, M' and over the sample period."""
     base = scenarios.load(scenario_path("kim-shin-step"), {"payload.mass_kg": 5.0})
     grid = np.full((len(scales), len(periods_ms)), np.nan)
     for i, s in enumerate(scales):
         for j, tms in enumerate(periods_ms):
+            c = base.controller
             sc = base.with_overrides(
                 {
-                    "controller.F": base.controller.F * s,
-                    "controller.M": base.controller.M * s,
+                    "controller.F": c.F * s,
+                    "controller.M": c.M * s,
+                    "controller.F_prime": c.F_prime * s,
+                    "controller.M_prime": c.M_prime * s,
                     "simulation.sample_period_s": tms / 1e3,
                 }
             )
@@ -166,7 +169,7 @@ def _stability_figure(grid, scales, periods, path: Path) -> None:
     a.set_xticks(range(len(periods)), [f"{p:g}" for p in periods])
     a.set_yticks(range(len(scales)), [f"{s:g}" for s in scales])
     a.set_xlabel("sample period T [ms]")
-    a.set_ylabel("scale on F and M (1 = shipped gains)")
+    a.set_ylabel("scale on F, F', M, M' (1 = shipped gains)")
     a.grid(False)
     plt.colorbar(im, ax=a, label="log10 max error [deg]")
     fig.suptitle("Kim & Shin AMFC stability map: step command, 5 kg load (unstable: diverged or > 10 deg)")
@@ -258,7 +261,7 @@ def run(out_dir: Path) -> Section:
     md += [
         "### Beyond the paper: stability margin of the chosen gains",
         "",
-        "Maximum error over the three joints (step command, 5 kg), with F and M scaled together and the",
+        "Maximum error over the three joints (step command, 5 kg), with F, F', M and M' scaled together and the",
         "sample period varied. Cells marked unstable diverged or exceeded 10 deg.",
         "",
         f"At T = 1 ms the loop stays stable up to a scale of {max_scale:g} on the shipped gains;"

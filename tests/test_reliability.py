@@ -345,3 +345,25 @@ def test_pinocchio_data_is_not_shared_between_plant_stages():
     p = Plant(robots.get("puma600"))
     assert len({id(d) for d in p._datas}) == 4
     assert isinstance(p._datas[0], pin.Data)
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_ctrl_c_stops_a_sweep_cleanly_and_keeps_results(tmp_path, workers):
+    out = tmp_path / "sweep"
+    proc = subprocess.Popen([sys.executable, "-m", "adaptarm.cli", "sweep", str(ROOT / "sweeps/small.toml"),
+                             "--out", str(out), "--workers", workers], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    db = out / "results.sqlite"
+    deadline = time.time() + 60
+    while time.time() < deadline and not (db.exists() and db.stat().st_size > 0):
+        time.sleep(0.05)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before the interrupt arrived")
+    assert proc.returncode == 130
+    assert "interrupted; completed runs are kept" in err and "Traceback" not in err
+    con = sqlite3.connect(db)
+    assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    con.close()

@@ -350,9 +350,22 @@ def test_pinocchio_data_is_not_shared_between_plant_stages():
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_ctrl_c_stops_a_sweep_cleanly_and_keeps_results(tmp_path, workers):
     out = tmp_path / "sweep"
-    proc = subprocess.Popen([sys.executable, "-m", "adaptarm.cli", "sweep", str(ROOT / "sweeps/small.toml"),
-                             "--out", str(out), "--workers", workers], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "adaptarm.cli",
+            "sweep",
+            str(ROOT / "sweeps/small.toml"),
+            "--out",
+            str(out),
+            "--workers",
+            workers,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     db = out / "results.sqlite"
     deadline = time.time() + 60
     while time.time() < deadline and not (db.exists() and db.stat().st_size > 0):

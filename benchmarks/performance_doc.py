@@ -27,6 +27,7 @@ def run(*args: str) -> str:
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         md, js, sp = Path(tmp) / "bench.md", Path(tmp) / "bench.json", Path(tmp) / "speedup.json"
+        # Measured fresh every time; nothing is read from earlier runs.
         run("-m", "adaptarm.cli", "bench", "--json", str(js), "--markdown", str(md))
         prof = run(str(ROOT / "benchmarks" / "profile_egeland.py"))
         run(str(ROOT / "benchmarks" / "sweep_speedup.py"), "--json", str(sp))
@@ -51,6 +52,8 @@ def main() -> None:
         best1=speed["best_1_worker_s"],
         best2=speed["best_2_workers_s"],
         speedup=speed["speedup"],
+        best_ratio=speed["speedup_of_best"],
+        paired=", ".join(f"{x:.2f}" for x in speed["paired_speedups"]),
         all1=", ".join(f"{x:.1f}" for x in speed["wall_s_1_worker"]),
         all2=", ".join(f"{x:.1f}" for x in speed["wall_s_2_workers"]),
     )
@@ -108,10 +111,11 @@ not taken on.
 ## Sweeps: 2 local workers against 1
 
 `benchmarks/sweep_speedup.py`: a {runs}-run sweep (Kim & Shin step scenario over payload mass,
-3 runs per task), run three times with 1 and with 2 worker processes. Best times {best1:.1f} s
-and {best2:.1f} s: a speed-up of **{speedup:.2f}x** (target 1.7x). All repetitions: 1 worker
-{all1} s; 2 workers {all2} s. Before BLAS was limited to one thread per worker the same
-benchmark gave 1.50x to 1.65x.
+3 runs per task), run five times back to back with 1 and with 2 worker processes. Median of
+the five paired speed-ups: **{speedup:.2f}x** (target 1.7x); all five: {paired}. Best times
+{best1:.1f} s and {best2:.1f} s (ratio {best_ratio:.2f}x). Wall times: 1 worker {all1} s;
+2 workers {all2} s. Before BLAS was limited to one thread per worker the same benchmark gave
+1.50x to 1.65x.
 """
 
 

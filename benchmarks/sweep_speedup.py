@@ -3,8 +3,9 @@
     .venv/bin/python benchmarks/sweep_speedup.py [--json FILE]
 
 Runs the same 48-run sweep (Kim & Shin step scenario over payload mass) with 1 and with 2
-worker processes into fresh folders, three times, and prints the wall times and the ratio of
-the best times.
+worker processes into fresh folders, five times back to back, and prints the wall times,
+the ratio of the best times and the median of the five paired ratios (the headline figure,
+the most robust to the drifting load of a shared machine).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 from adaptarm.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
-REPEATS = 3
+REPEATS = 5
 
 
 def main() -> None:
@@ -33,13 +34,14 @@ def main() -> None:
             f'[grid]\n"payload.mass_kg" = {masses}\n'
         )
         times: dict[int, list[float]] = {1: [], 2: []}
-        for rep in range(REPEATS):  # this machine's timing is noisy: keep the best of each
+        for rep in range(REPEATS):  # this machine's timing is noisy: pair and repeat
             for workers in (1, 2):
                 t0 = time.perf_counter()
                 info = run_sweep(sw, Path(tmp) / f"w{workers}-{rep}", workers=workers)
                 times[workers].append(time.perf_counter() - t0)
                 assert info["new"] == len(masses)
     best1, best2 = min(times[1]), min(times[2])
+    paired = sorted(a / b for a, b in zip(times[1], times[2], strict=True))  # back-to-back pairs
     result = {
         "runs": len(masses),
         "repeats": REPEATS,
@@ -47,7 +49,9 @@ def main() -> None:
         "wall_s_2_workers": times[2],
         "best_1_worker_s": best1,
         "best_2_workers_s": best2,
-        "speedup": best1 / best2,
+        "speedup_of_best": best1 / best2,
+        "paired_speedups": paired,
+        "speedup": paired[len(paired) // 2],
     }
     print(json.dumps(result, indent=2))
     if args.json:

@@ -51,14 +51,18 @@ def _start(robot) -> np.ndarray:
 
 
 def raw_calls_us(robot, number: int) -> dict[str, float]:
-    """Median-of-5 time of one pin.rnea and one pin.aba call [us]."""
+    """Time of one pin.rnea and one pin.aba call [us]: the best of 7 repeats.
+
+    The best repeat is the least disturbed by other load on a shared machine; it makes the
+    ratios of the controller steps to it conservative.
+    """
     m, d = robot.model, robot.model.createData()
     rng = np.random.default_rng(0)
     q, v, a = _start(robot), rng.normal(size=robot.n), rng.normal(size=robot.n)
     out = {}
     for name, fn in (("rnea", lambda: pin.rnea(m, d, q, v, a)), ("aba", lambda: pin.aba(m, d, q, v, a))):
-        runs = timeit.repeat(fn, number=number, repeat=5)
-        out[name] = float(np.median(runs) / number * 1e6)
+        runs = timeit.repeat(fn, number=number, repeat=7)
+        out[name] = float(min(runs) / number * 1e6)
     return out
 
 

@@ -104,3 +104,9 @@ def test_reproduce_only_egeland_writes_report(tmp_path):
     assert "Egeland (1987)" in md and "figures/egeland_figs3-6.png" in md
     assert (tmp_path / "report.html").read_text().count("data:image/png;base64,") >= 3
     assert (tmp_path / "tables" / "egeland_table.csv").is_file()
+
+
+def test_module_entry_point_runs_a_good_scenario(tmp_path):
+    proc = run_cli("run", str(ROOT / "scenarios/egeland-velocity.toml"), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 0, proc.stderr
+    assert "within 2 % from 0.415 s" in proc.stdout

@@ -57,7 +57,8 @@ def test_estimate_converges_from_below_and_above(mode, theta0):
     res = paper(mode, **{"estimator.theta0": [theta0]})
     th = res.signals["theta_hat"][:, 0]
     assert abs(th[-1] - 2.0) < 0.02
-    assert abs(th[res.t >= 1.0] - 2.0).max() < 0.04
+    assert res.metrics()["estimate_within_2pct_after_s"] <= 0.5
+    assert np.abs(tip_metrics(res)["z"][res.t >= 0.3] - 1.0).max() <= 0.01
 
 
 def test_printed_sign_of_eq_23b_makes_the_estimate_run_away():

@@ -117,3 +117,32 @@ def test_reference_model_matches_closed_form_critically_damped_step():
     closed = target * (1 - (1 + 3 * t[:, None]) * np.exp(-3 * t[:, None]))
     assert x == pytest.approx(closed, abs=1e-12)
     assert xd[0] == pytest.approx(np.zeros(2), abs=1e-12)
+
+
+def test_full_matrix_law_matches_a_hand_computed_coupled_update(rng):
+    """decoupled=False: dK_y += T F v (G y)^T, dK_r += T M v (N r)^T, u = (-K_y + dK_y) y + (K_r + dK_r) r."""
+    r = robots.get("puma600")
+    a = rng.normal(size=(3, 3))
+    F = a @ a.T + np.eye(3)
+    Fp = 0.1 * (a.T @ a)
+    M = 2.0 * np.eye(3) + 0.3
+    Mp = 0.05 * np.eye(3)
+    b = rng.normal(size=(6, 6))
+    G = b @ b.T + np.eye(6)
+    N = np.diag([1.0, 2.0, 0.5])
+    c = KimShinAMFC(
+        r, decoupled=False, F=F, F_prime=Fp, M=M, M_prime=Mp, G=G, N=N, q_design_rad=r.poses["flat"]
+    )
+    T = 1e-3
+    c.reset(0.0, Measurement(r.poses["flat"], np.zeros(3)), T)
+    Iy, Ir = np.zeros((3, 6)), np.zeros((3, 3))
+    for _ in range(4):
+        q, qd, x, xd, cmd = (rng.normal(size=3) for _ in range(5))
+        u = c.step(0.0, Measurement(q, qd), ReferenceSample(x, xd, np.zeros(3), cmd))
+        y, e = np.concatenate([q, qd]), np.concatenate([x - q, xd - qd])
+        v = c.B_m.T @ c.P @ e
+        Iy += T * np.outer(F @ v, G @ y)
+        Ir += T * np.outer(M @ v, N @ cmd)
+        ky = -c.K_y + Iy + np.outer(Fp @ v, G @ y)
+        kr = c.K_r + Ir + np.outer(Mp @ v, N @ cmd)
+        assert u == pytest.approx(ky @ y + kr @ cmd, abs=1e-10)

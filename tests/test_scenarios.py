@@ -47,6 +47,22 @@ def _write(tmp_path, text):
         ),
         ("[controller]\ntype = 'egeland'\n[estimator]\nP0 = -1\n", "estimator.P0: must be positive definite"),
         ("[controller]\nkp_per_s2 = -5\n[reference]\ntype='hold'\n", "controller.kp_per_s2: must be > 0"),
+        (
+            "[controller]\ntype = 'egeland'\n[estimator]\nW = []\n",
+            "estimator.W: expected a number, a diagonal",
+        ),
+        (
+            "[controller]\ntype = 'egeland'\n[estimator]\nP0 = [[1, 2], [3]]\n",
+            "estimator.P0: a matrix must be a square list of equal-length rows",
+        ),
+        (
+            "[controller]\ntype = 'egeland'\n[estimator]\ntheta_min = [5.0]\ntheta_max = [1.0]\n",
+            "estimator.theta_min: must be <= estimator.theta_max",
+        ),
+        (
+            "[robot]\nname = 'puma560'\nfriction = true\n[simulation]\nsample_period_s = 0.001\n",
+            "simulation.plant_step_s: 0.001 s is too long for the plant's friction",
+        ),
     ],
 )
 def test_bad_scenarios_get_one_line_errors_naming_the_key(tmp_path, text, message):
@@ -93,3 +109,19 @@ def test_api_reference_is_generated_and_up_to_date():
 
     doc = Path(__file__).resolve().parents[1] / "docs" / "api.md"
     assert doc.read_text() == api_markdown(), "run `adaptarm api-doc --out docs/api.md`"
+
+
+def test_kim_shin_design_must_match_the_reference_model():
+    with pytest.raises(ConfigError, match="controller.natural_frequency_rad_s: 8.0 differs from reference"):
+        build.build(
+            scenarios.load(scenario_dir() / "kim-shin-step.toml", {"controller.natural_frequency_rad_s": 8.0})
+        )
+
+
+def test_full_matrix_adaptation_gains_need_decoupled_false():
+    sc = scenario_dir() / "kim-shin-step.toml"
+    full = [[2000.0, 100.0, 0.0], [100.0, 2000.0, 0.0], [0.0, 0.0, 2000.0]]
+    with pytest.raises(ConfigError, match="controller.F: a full matrix needs controller.decoupled = false"):
+        build.build(scenarios.load(sc, {"controller.F": full}))
+    setup = build.build(scenarios.load(sc, {"controller.F": full, "controller.decoupled": False}))
+    assert setup.controller.gain_matrices["F"][0, 1] == 100.0

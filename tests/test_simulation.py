@@ -117,16 +117,46 @@ def test_plant_step_must_divide_the_sample_period():
         )
 
 
-def test_torque_is_held_between_samples():
-    """With a constant torque the sampled run equals one with a 10x finer controller."""
+def test_controller_runs_once_per_sample_and_its_torque_is_held():
+    """A state-dependent controller at T = 10 ms over 1 ms plant steps equals a hand-held loop."""
     robot = robots.get("egeland3")
     q0 = robot.poses["start"]
-    tau = np.array([0.0, -10.0, -12.0])
-    a = simulate(
-        robot, ConstantTorque(tau), Hold(q0), duration_s=0.5, sample_period_s=1e-2, plant_step_s=1e-3
+
+    class CountingPD(ZeroTorque):
+        name = "counting_pd"
+
+        def reset(self, t_s, measurement, sample_period_s):
+            self.calls = 0
+
+        def step(self, t_s, measurement, reference):
+            self.calls += 1
+            return robot.gravity(measurement.q) * 0.5 - 20.0 * measurement.qd
+
+    c = CountingPD()
+    res = simulate(robot, c, Hold(q0), duration_s=0.5, sample_period_s=1e-2, plant_step_s=1e-3)
+    assert c.calls == len(res.t) == 51
+    # The same loop by hand: torque from the sampled state, held over ten RK4 steps.
+    plant = Plant(robot)
+    q, v = q0.copy(), np.zeros(3)
+    for _ in range(50):
+        tau = robot.gravity(q) * 0.5 - 20.0 * v
+        for _ in range(10):
+            plant.rk4(q, v, tau, 1e-3)
+    assert res.q[-1] == pytest.approx(q, abs=1e-13)
+    assert res.tau[10] == pytest.approx(robot.gravity(res.q[10]) * 0.5 - 20.0 * res.qd[10], abs=1e-12)
+
+
+def test_friction_plant_runs_at_an_allowed_step():
+    robot = robots.get("puma560", friction=True)
+    res = simulate(
+        robot,
+        ComputedTorque(robot),
+        Hold(robot.poses["qn"]),
+        duration_s=0.2,
+        sample_period_s=1e-3,
+        plant_step_s=2.5e-4,
     )
-    b = simulate(robot, ConstantTorque(tau), Hold(q0), duration_s=0.5, sample_period_s=1e-3)
-    assert a.q[-1] == pytest.approx(b.q[-1], abs=1e-12)
+    assert res.status == "ok" and np.abs(res.qd).max() < 1e-9  # no spurious chatter at rest
 
 
 def test_noise_is_deterministic_for_a_seed_and_changes_with_it():

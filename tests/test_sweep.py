@@ -141,6 +141,25 @@ def test_bad_sweep_files_get_clear_errors(tmp_path, text, message):
     from adaptarm.errors import ConfigError
 
     p = tmp_path / "s.toml"
-    p.write_text(text)
+    p.write_text(text.replace("BASE", str(ROOT / "scenarios" / "egeland-velocity.toml")))
     with pytest.raises(ConfigError, match=message):
         load_sweep(p)
+
+
+def test_run_ids_follow_the_base_file_path_and_contents(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d, mass in ((a, 1.0), (b, 2.0)):
+        d.mkdir()
+        (d / "s.toml").write_text(
+            (ROOT / "scenarios" / "egeland-velocity.toml")
+            .read_text()
+            .replace("mass_kg = 2.0", f"mass_kg = {mass}")
+            .replace('name = "egeland-velocity"', 'name = "x"')
+        )
+    sw = tmp_path / "sw.toml"
+    sw.write_text('base = ["a/s.toml", "b/s.toml"]\n[grid]\n"simulation.duration_s" = [0.05]\n')
+    info = run_sweep(sw, tmp_path / "out", workers=1)
+    assert info["new"] == 2  # same file name, different folders: two runs
+    (a / "s.toml").write_text((a / "s.toml").read_text().replace("mass_kg = 1.0", "mass_kg = 4.0"))
+    again = run_sweep(sw, tmp_path / "out", workers=1)
+    assert again["new"] == 1 and again["skipped"] == 1  # the edited base is a new run

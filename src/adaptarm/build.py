@@ -275,7 +275,7 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
         else:
             q0, *_ = reference.sample_many(np.array([-1e-9, 1e9]))
             q_design = 0.5 * (q0[0] + q0[1])
-        return KimShinAMFC(
+        amfc = KimShinAMFC(
             robot,
             natural_frequency_rad_s=c.natural_frequency_rad_s,
             damping_ratio=c.damping_ratio,
@@ -292,6 +292,20 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
             decoupled=c.decoupled,
             velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
         )
+        if isinstance(reference, ReferenceModel):
+            for key, ours, theirs in (
+                ("natural_frequency_rad_s", amfc.omega, reference.omega),
+                ("damping_ratio", amfc.zeta, reference.zeta),
+            ):
+                if not np.allclose(ours, theirs):
+                    raise ConfigError(
+                        f"controller.{key}",
+                        f"{getattr(c, key)} differs from reference.{key} "
+                        f"{getattr(sc.reference, key)}: the AMFC design needs the reference model "
+                        "it follows",
+                        sc.source or None,
+                    )
+        return amfc
     if kind in ("slotine_li", "craig_hsu_sastry"):
         from .controllers.baselines import CraigHsuSastry, SlotineLi
 

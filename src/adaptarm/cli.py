@@ -300,9 +300,9 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-if __name__ == "__main__":
-    sys.exit(main())
-
-
 def _s(t: float | None) -> str:
     return "never" if t is None else f"{t:.3f} s"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -145,13 +145,13 @@ class ControllerSection:
     damping_ratio: float = _f(1.0, "floats", "", "Kim-Shin reference-model zeta (eq. 3).")
     Q_position: float = _f(10.0, "floats", "", "Kim-Shin diag(Q), position entries (eq. 13).")
     Q_velocity: float = _f(1.0, "floats", "", "Kim-Shin diag(Q), velocity entries (eq. 13).")
-    F: float = _f(2000.0, "floats", "", "Kim-Shin integral feedback adaptation gain (eq. 10).")
-    F_prime: float = _f(0.0, "floats", "", "Kim-Shin proportional feedback adaptation gain (eq. 10).")
-    M: float = _f(2000.0, "floats", "", "Kim-Shin integral feedforward adaptation gain (eq. 11).")
-    M_prime: float = _f(0.0, "floats", "", "Kim-Shin proportional feedforward adaptation gain (eq. 11).")
+    F: float = _f(2000.0, "matrix", "", "Kim-Shin integral feedback adaptation gain (eq. 10).")
+    F_prime: float = _f(0.0, "matrix", "", "Kim-Shin proportional feedback adaptation gain (eq. 10).")
+    M: float = _f(2000.0, "matrix", "", "Kim-Shin integral feedforward adaptation gain (eq. 11).")
+    M_prime: float = _f(0.0, "matrix", "", "Kim-Shin proportional feedforward adaptation gain (eq. 11).")
     G_position: float = _f(1.0, "floats", "", "Kim-Shin weight G on q (eq. 10).")
     G_velocity: float = _f(1.0, "floats", "", "Kim-Shin weight G on qd (eq. 10).")
-    N: float = _f(1.0, "floats", "", "Kim-Shin weight N on r (eq. 11).")
+    N: float = _f(1.0, "matrix", "", "Kim-Shin weight N on r (eq. 11).")
     q_design_deg: list = _f(
         [],
         "vector",
@@ -354,7 +354,11 @@ def _coerce(key: str, meta: dict, v: Any, source: str) -> Any:
         return [_number(f"{key}[{i}]", x, source) for i, x in enumerate(v)]
     if kind == "matrix":
         if isinstance(v, (list, tuple)):
-            if all(isinstance(r, (list, tuple)) for r in v):
+            if not v:
+                raise _err(key, "expected a number, a diagonal or a square matrix, got an empty list", source)
+            if any(isinstance(r, (list, tuple)) for r in v):
+                if not all(isinstance(r, (list, tuple)) and len(r) == len(v) for r in v):
+                    raise _err(key, "a matrix must be a square list of equal-length rows", source)
                 return [
                     [_number(f"{key}[{i}][{j}]", x, source) for j, x in enumerate(r)] for i, r in enumerate(v)
                 ]

@@ -137,6 +137,27 @@ class Plant:
         v += a2
 
 
+COULOMB_SMOOTHING_RAD_S = 1e-3  # Coulomb friction is Fc tanh(qd / this)
+
+
+def _check_friction_step(plant: Robot, h: float) -> None:
+    """Refuse an RK4 step that the smoothed Coulomb friction makes unstable.
+
+    Near rest the friction acts like a damper ``Fc / 1e-3`` N m s/rad; with inertia ``M_ii`` the
+    joint's rate ``Fc / (1e-3 M_ii)`` must stay inside RK4's real-axis stability limit 2.78 / h.
+    """
+    m = np.diag(plant.mass_matrix(np.mean(plant.position_limits_rad, axis=1)))
+    rate = float(
+        np.max(plant.coulomb_friction_Nm / (COULOMB_SMOOTHING_RAD_S * m) + plant.viscous_friction_Nms / m)
+    )
+    h_max = 2.78 / rate
+    if h > h_max:
+        raise ConfigError(
+            "simulation.plant_step_s",
+            f"{h:g} s is too long for the plant's friction (stiff near rest): use at most {h_max:.3g} s",
+        )
+
+
 def _steps_per_sample(sample_period_s: float, plant_step_s: float) -> int:
     if not (np.isfinite(sample_period_s) and sample_period_s > 0):
         raise ConfigError("simulation.sample_period_s", f"must be > 0, got {sample_period_s}")
@@ -221,6 +242,8 @@ def simulate(
     if reference.n != n:
         raise ConfigError("reference", f"has {reference.n} joints, the robot {n}")
 
+    if plant.friction:
+        _check_friction_step(plant, h)
     n_pre = int(round(pre_roll_s / T))
     n_log = int(round(duration_s / T)) + 1
     k_all = np.arange(-n_pre, n_log)

@@ -18,8 +18,9 @@ A sweep file (TOML) holds::
     "measurement.position_noise_std_rad" = { loguniform = [1e-6, 1e-4] }
     "simulation.seed" = { integers = [0, 1000000] }
 
-Runs are identified by a hash of their base file and overrides, so running the same command
-again skips every run already in ``DIR/results.sqlite``. Rows are written in a transaction as
+Runs are identified by a hash of their base file (its resolved path and its contents) and their
+overrides, so running the same command again skips every run already in ``DIR/results.sqlite``,
+and editing a base file makes its runs new. Rows are written in a transaction as
 each batch completes; a run that raises or diverges records its status and message and the
 sweep goes on. With ``--scheduler tcp://HOST:PORT`` the batches go to an existing Dask
 cluster; otherwise to local worker processes.
@@ -136,10 +137,47 @@ def load_sweep(path: str | Path) -> Sweep:
     batch = raw.get("batch_size")
     if batch is not None and (not isinstance(batch, int) or batch < 1):
         raise _err("batch_size", "must be a positive integer", path)
+    for key, values in grid.items():
+        for v in values:
+            if not _plain(v):
+                raise _err(
+                    f"grid.{key}",
+                    f"values must be numbers, strings, booleans or lists of them, got {v!r}",
+                    path,
+                )
     sw = Sweep(raw.get("name", path.stem), path, resolved, grid, axes, samples or 1, seed, metrics, batch)
     sw.runs = expand(sw)
-    # Validate every run's scenario up front: a bad axis value fails here, not on a worker.
     return sw
+
+
+def _plain(v) -> bool:
+    if isinstance(v, (bool, int, float, str)):
+        return True
+    return isinstance(v, list) and all(_plain(x) for x in v)
+
+
+def _check_axis(field: str, kind: str, arg, path: Path) -> None:
+    if kind == "choice":
+        if not isinstance(arg, list) or not arg or not all(_plain(x) for x in arg):
+            raise _err(field, "expected a non-empty list of plain values", path)
+        return
+    if not isinstance(arg, list) or len(arg) != 2:
+        raise _err(field, "expected [low, high]", path)
+    try:
+        lo, hi = np.asarray(arg[0], dtype=float), np.asarray(arg[1], dtype=float)
+    except (TypeError, ValueError):
+        raise _err(
+            field, f"bounds must be numbers or equal-length lists of numbers, got {arg!r}", path
+        ) from None
+    if lo.shape != hi.shape or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise _err(field, "bounds must be finite and of the same shape", path)
+    if kind == "integers":
+        if lo.ndim or any(isinstance(x, bool) or not isinstance(x, int) for x in arg) or arg[0] > arg[1]:
+            raise _err(field, f"expected integers [low, high] with low <= high, got {arg!r}", path)
+    elif np.any(lo > hi):
+        raise _err(field, f"low must be <= high, got {arg!r}", path)
+    if kind == "loguniform" and not np.all(lo > 0):
+        raise _err(field, "bounds must be > 0", path)
 
 
 def _jsonable(v):
@@ -172,10 +210,11 @@ def expand(sw: Sweep) -> list[RunSpec]:
     keys = list(sw.grid)
     runs = []
     for base in sw.bases:
+        digest = hashlib.sha256(Path(base).read_bytes()).hexdigest()
         for combo in itertools.product(*(sw.grid[k] for k in keys)) if keys else [()]:
             for sample in random_sets:
                 ov = dict(zip(keys, combo, strict=True)) | sample
-                ident = json.dumps({"base": Path(base).name, "overrides": ov}, sort_keys=True)
+                ident = json.dumps({"base": base, "content": digest, "overrides": ov}, sort_keys=True)
                 runs.append(RunSpec(hashlib.sha256(ident.encode()).hexdigest()[:16], base, ov))
     return runs
 

@@ -66,11 +66,15 @@ class KimShinAMFC:
         The reference model (3); must match the reference trajectory's model.
     Q_position, Q_velocity : float or (n,)
         Diagonal of ``Q`` (paper: 10 and 1).
-    F, F_prime, M, M_prime : float or (n,)
-        Adaptation gains (decoupled): integral (F, M) and proportional (F', M'), all >= 0
+    F, F_prime, M, M_prime : float, (n,) or (n, n)
+        Adaptation gains: integral (F, M) and proportional (F', M'), positive semidefinite
+        (n x n matrices only with ``decoupled=False``)
         (the paper asks F, M > 0; zero switches that adaptation off).
     G_position, G_velocity, N : float or (n,)
-        Weights on ``q``, ``qd`` and ``r`` in (10)-(11), > 0.
+        Weights on ``q``, ``qd`` and ``r`` in (10)-(11), > 0 (``N`` may be an n x n matrix
+        with ``decoupled=False``).
+    G : (2n, 2n), optional
+        A full, positive definite ``G`` (needs ``decoupled=False``); replaces the diagonal one.
     q_design_rad : (n,), optional
         Configuration for ``K_y``, ``K_r`` (default: ``model_robot.poses["design"]`` if present,
         else the zero pose).
@@ -98,6 +102,7 @@ class KimShinAMFC:
         G_position=1.0,
         G_velocity=1.0,
         N=1.0,
+        G=None,
         q_design_rad=None,
         decoupled: bool = True,
         velocity_filter_cutoff_hz: float = 50.0,
@@ -113,14 +118,25 @@ class KimShinAMFC:
         self.zeta = _nonneg("controller.damping_ratio", damping_ratio, n, strict=True, max_value=1e3)
         qp = _nonneg("controller.Q_position", Q_position, n, strict=True)
         qv = _nonneg("controller.Q_velocity", Q_velocity, n, strict=True)
-        self.F = _nonneg("controller.F", F, n, strict=False)
-        self.F_prime = _nonneg("controller.F_prime", F_prime, n, strict=False)
-        self.M = _nonneg("controller.M", M, n, strict=False)
-        self.M_prime = _nonneg("controller.M_prime", M_prime, n, strict=False)
+        self.decoupled = bool(decoupled)
+        # Adaptation gains: numbers or vectors (diagonal), or full matrices when not decoupled.
+        self.gain_matrices: dict[str, np.ndarray] = {}
+        for key, value, definite in (
+            ("F", F, False),
+            ("F_prime", F_prime, False),
+            ("M", M, False),
+            ("M_prime", M_prime, False),
+            ("N", N, True),
+        ):
+            mat = self._gain(f"controller.{key}", value, n, definite)
+            self.gain_matrices[key] = mat
+            setattr(self, key, np.diag(mat).copy())
         self.G_position = _nonneg("controller.G_position", G_position, n, strict=True)
         self.G_velocity = _nonneg("controller.G_velocity", G_velocity, n, strict=True)
-        self.N = _nonneg("controller.N", N, n, strict=True)
-        self.decoupled = bool(decoupled)
+        if G is None:
+            self.gain_matrices["G"] = np.diag(np.concatenate([self.G_position, self.G_velocity]))
+        else:
+            self.gain_matrices["G"] = self._gain("controller.G", G, 2 * n, True, matrix_only=True)
         if q_design_rad is None:
             q_design_rad = model_robot.poses.get("design", np.zeros(n))
         self.q_design_rad = model_robot.check_configuration("controller.q_design_deg", q_design_rad)
@@ -143,6 +159,27 @@ class KimShinAMFC:
         self.K_r = b_p_pinv @ self.B_m  # (n, n)
         self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
+
+    def _gain(self, field: str, value, size: int, definite: bool, *, matrix_only: bool = False) -> np.ndarray:
+        """A gain as a size x size matrix: from a number or vector (diagonal), or a full matrix."""
+        arr = np.array(value, dtype=float)
+        if arr.ndim < 2:
+            if matrix_only:
+                raise ConfigError(field, f"expected a {size}x{size} matrix")
+            return np.diag(_nonneg(field, value, size, strict=definite))
+        if self.decoupled:
+            raise ConfigError(field, "a full matrix needs controller.decoupled = false")
+        if arr.shape != (size, size) or not np.all(np.isfinite(arr)):
+            raise ConfigError(field, f"expected a finite {size}x{size} matrix, got shape {arr.shape}")
+        if not np.allclose(arr, arr.T, atol=1e-12 * max(1.0, np.abs(arr).max())):
+            raise ConfigError(field, "must be symmetric")
+        eig = np.linalg.eigvalsh(arr)
+        if (definite and eig[0] <= 0) or eig[0] < -1e-12 * max(1.0, eig[-1]):
+            raise ConfigError(
+                field,
+                f"must be positive {'definite' if definite else 'semidefinite'} (eigenvalue {eig[0]:.3g})",
+            )
+        return arr
 
     def _inertia(self, q: np.ndarray) -> np.ndarray:
         bare = self.robot.with_payload(None)
@@ -181,12 +218,9 @@ class KimShinAMFC:
         else:
             self.Iy = -self.K_y.copy()
             self.Ir_full = self.K_r.copy()
-            self._Fm = np.diag(self.F)
-            self._Fpm = np.diag(self.F_prime)
-            self._Mm = np.diag(self.M)
-            self._Mpm = np.diag(self.M_prime)
-            self._Gm = np.diag(np.concatenate([self.G_position, self.G_velocity]))
-            self._Nm = np.diag(self.N)
+            g = self.gain_matrices
+            self._Fm, self._Fpm, self._Mm, self._Mpm = g["F"], g["F_prime"], g["M"], g["M_prime"]
+            self._Gm, self._Nm = g["G"], g["N"]
         self._dKp = np.zeros(n)
         self._dKv = np.zeros(n)
         self._dKr = np.zeros(n)

@@ -111,6 +111,12 @@ class RPEMEstimator:
         self.theta_max = (
             None if theta_max is None else check_array("estimator.theta_max", theta_max, (p,), finite=False)
         )
+        if (
+            self.theta_min is not None
+            and self.theta_max is not None
+            and np.any(self.theta_min > self.theta_max)
+        ):
+            raise ConfigError("estimator.theta_min", "must be <= estimator.theta_max in every entry")
         if not (np.isfinite(dead_zone) and dead_zone >= 0):
             raise ConfigError("estimator.dead_zone", f"must be >= 0, got {dead_zone}")
         self.dead_zone = float(dead_zone)

@@ -158,7 +158,9 @@ class Robot:
         if not self.friction:
             return np.zeros(self.n)
         qd = np.asarray(qd, dtype=float)
-        return -(self.viscous_friction_Nms * qd + self.coulomb_friction_Nm * np.tanh(qd / 1e-3))
+        return -(
+            self.viscous_friction_Nms * qd + self.coulomb_friction_Nm * np.tanh(qd / 1e-3)
+        )  # see simulation
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
         """Acceleration under torque ``tau`` (ABA), friction included if enabled."""

@@ -308,37 +308,39 @@ def simulate(
     active = 0
     k_end = n_log
     perf = time.perf_counter_ns
-    for idx in range(len(k_all)):
-        k = int(k_all[idx])
-        t = float(times[idx])
-        while active < len(switch_k) and k >= switch_k[active]:
-            active += 1
-        p = plants[active]
-        measure()
-        refs.q, refs.qd, refs.qdd, refs.r = ref_q[idx], ref_qd[idx], ref_qdd[idx], ref_r[idx]
-        c0 = perf()
-        tau = controller.step(t, meas, refs)
-        c1 = perf()
-        tau_hold[:] = tau
-        if saturate_torque:
-            np.clip(tau_hold, -tau_lim, tau_lim, out=tau_hold)
-        bad = _first_bad(t, controller, tau_hold, q, v, max_speed_rad_s)
-        if k >= 0:
-            log_q[k], log_qd[k], log_tau[k] = q, v, tau_hold
-            log_step_ns[k] = c1 - c0
-            log_plant[k] = active
-            for name, val in controller.signals.items():
-                buf = log_sig.get(name)
-                if buf is None:
-                    buf = log_sig[name] = np.full((n_log, *np.shape(val)), np.nan)
-                buf[k] = val
-        if bad is not None:
-            status, message = "diverged", str(bad)
-            k_end = max(k + 1, 0)
-            break
-        if k < n_log - 1:
-            for _ in range(sub):
-                p.rk4(q, v, tau_hold, h)
+    # Overflow to inf/NaN is detected by _first_bad; silence NumPy's warnings once, not per step.
+    with np.errstate(over="ignore", invalid="ignore"):
+        for idx in range(len(k_all)):
+            k = int(k_all[idx])
+            t = float(times[idx])
+            while active < len(switch_k) and k >= switch_k[active]:
+                active += 1
+            p = plants[active]
+            measure()
+            refs.q, refs.qd, refs.qdd, refs.r = ref_q[idx], ref_qd[idx], ref_qdd[idx], ref_r[idx]
+            c0 = perf()
+            tau = controller.step(t, meas, refs)
+            c1 = perf()
+            tau_hold[:] = tau
+            if saturate_torque:
+                np.clip(tau_hold, -tau_lim, tau_lim, out=tau_hold)
+            bad = _first_bad(t, controller, tau_hold, q, v, max_speed_rad_s)
+            if k >= 0:
+                log_q[k], log_qd[k], log_tau[k] = q, v, tau_hold
+                log_step_ns[k] = c1 - c0
+                log_plant[k] = active
+                for name, val in controller.signals.items():
+                    buf = log_sig.get(name)
+                    if buf is None:
+                        buf = log_sig[name] = np.full((n_log, *np.shape(val)), np.nan)
+                    buf[k] = val
+            if bad is not None:
+                status, message = "diverged", str(bad)
+                k_end = max(k + 1, 0)
+                break
+            if k < n_log - 1:
+                for _ in range(sub):
+                    p.rk4(q, v, tau_hold, h)
     wall = time.perf_counter() - wall0
 
     sl = slice(0, k_end)
@@ -379,11 +381,6 @@ def simulate(
 
 def _first_bad(t, controller, tau, q, v, max_speed) -> DivergenceError | None:
     """The first non-finite or absurd signal, or None. Cheap: one reduction per signal."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        return _first_bad_unchecked(t, controller, tau, q, v, max_speed)
-
-
-def _first_bad_unchecked(t, controller, tau, q, v, max_speed) -> DivergenceError | None:
     name = controller.name
     if not math.isfinite(tau.dot(tau)):
         return DivergenceError(t, "tau", name)

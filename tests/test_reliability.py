@@ -226,23 +226,26 @@ def test_killing_adaptarm_run_leaves_only_complete_files(tmp_path, delay_s):
             assert _complete(f), f
 
 
+def _start_sweep(out: Path, workers: str, **popen) -> subprocess.Popen:
+    """The installed console script, as a user runs it (``python -m`` may exit by the signal itself)."""
+    exe = Path(sys.executable).parent / "adaptarm"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "adaptarm.cli"]
+    return subprocess.Popen(
+        [*cmd, "sweep", str(ROOT / "sweeps/small.toml"), "--out", str(out), "--workers", workers], **popen
+    )
+
+
+def _integrity_ok(db: Path) -> bool:
+    con = sqlite3.connect(db)
+    try:
+        return con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    finally:
+        con.close()
+
+
 def test_interrupted_sweep_keeps_a_consistent_database_and_resumes(tmp_path):
     out = tmp_path / "sweep"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "adaptarm.cli",
-            "sweep",
-            str(ROOT / "sweeps/small.toml"),
-            "--out",
-            str(out),
-            "--workers",
-            "1",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    proc = _start_sweep(out, "1", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     db = out / "results.sqlite"
     deadline = time.time() + 60
     while time.time() < deadline:
@@ -258,8 +261,8 @@ def test_interrupted_sweep_keeps_a_consistent_database_and_resumes(tmp_path):
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    assert _integrity_ok(db)
     con = sqlite3.connect(db)
-    assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     done = con.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
     con.close()
     assert 3 <= done <= 20
@@ -350,22 +353,7 @@ def test_pinocchio_data_is_not_shared_between_plant_stages():
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_ctrl_c_stops_a_sweep_cleanly_and_keeps_results(tmp_path, workers):
     out = tmp_path / "sweep"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "adaptarm.cli",
-            "sweep",
-            str(ROOT / "sweeps/small.toml"),
-            "--out",
-            str(out),
-            "--workers",
-            workers,
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = _start_sweep(out, workers, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     db = out / "results.sqlite"
     deadline = time.time() + 60
     while time.time() < deadline and not (db.exists() and db.stat().st_size > 0):
@@ -377,6 +365,4 @@ def test_ctrl_c_stops_a_sweep_cleanly_and_keeps_results(tmp_path, workers):
         pytest.skip("the sweep finished before the interrupt arrived")
     assert proc.returncode == 130
     assert "interrupted; completed runs are kept" in err and "Traceback" not in err
-    con = sqlite3.connect(db)
-    assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
-    con.close()
+    assert _integrity_ok(db)

@@ -416,17 +416,23 @@ def from_dict(raw: dict[str, Any], *, source: str = "") -> Scenario:
     return Scenario(**kwargs)
 
 
+def read_toml(path: str | Path, what: str = "scenario") -> dict[str, Any]:
+    """Parse a TOML file; a missing file, bad TOML or bad encoding is a one-line ConfigError."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(what, f"file not found: {path}")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(what, f"invalid TOML: {exc}", str(path)) from None
+    except UnicodeDecodeError:
+        raise ConfigError(what, "not a UTF-8 text file", str(path)) from None
+
+
 def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
     """Read a scenario TOML file and apply ``overrides`` (dotted keys)."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("scenario", f"file not found: {path}")
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("scenario", f"invalid TOML: {exc}", str(path)) from None
-    except UnicodeDecodeError:
-        raise ConfigError("scenario", "not a UTF-8 text file", str(path)) from None
+    raw = read_toml(path)
     for key, value in (overrides or {}).items():
         _set_dotted(raw, key, value, str(path))
     return from_dict(raw, source=str(path))

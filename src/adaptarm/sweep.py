@@ -36,7 +36,6 @@ import os
 import sqlite3
 import subprocess
 import time
-import tomllib
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -80,13 +79,10 @@ def _err(key: str, problem: str, source: Path) -> ConfigError:
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file; expands it into its runs."""
+    from .scenarios import read_toml
+
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("sweep", f"file not found: {path}")
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("sweep", f"invalid TOML: {exc}", str(path)) from None
+    raw = read_toml(path, "sweep")
     allowed = {"name", "description", "base", "metrics", "batch_size", "grid", "random"}
     for k in raw:
         if k not in allowed:

@@ -267,28 +267,24 @@ CREATE TABLE IF NOT EXISTS runs (
 """
 
 
+def _git(*args: str) -> str | None:
+    """Output of a git command in the source tree, or None if git is unavailable or fails."""
+    try:
+        out = subprocess.run(
+            ["git", *args], capture_output=True, text=True, timeout=5, cwd=Path(__file__).resolve().parent
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
 def code_version() -> str:
     """Package version plus the git commit of the source tree, if known."""
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "--short=12", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).resolve().parent,
-        )
-        if rev.returncode == 0 and rev.stdout.strip():
-            dirty = subprocess.run(
-                ["git", "status", "--porcelain", "--untracked-files=no"],
-                capture_output=True,
-                text=True,
-                timeout=5,
-                cwd=Path(__file__).resolve().parent,
-            ).stdout.strip()
-            return f"{__version__}+g{rev.stdout.strip()}{'.dirty' if dirty else ''}"
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return __version__
+    rev = _git("rev-parse", "--short=12", "HEAD")
+    if not rev:
+        return __version__
+    dirty = _git("status", "--porcelain", "--untracked-files=no")
+    return f"{__version__}+g{rev}{'.dirty' if dirty else ''}"
 
 
 def open_db(path: Path) -> sqlite3.Connection:

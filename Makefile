@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install run test lint bench clean
+.PHONY: install run test lint bench fuzz clean
 
 # Idempotent: re-installs only when pyproject.toml changes.
 $(STAMP): pyproject.toml
@@ -27,6 +27,9 @@ test: lint
 
 bench: install
 	$(BIN)/adaptarm bench --quick --json results/bench.json
+
+fuzz: install
+	$(BIN)/python benchmarks/fuzz.py docs/reliability.md
 
 clean:
 	rm -rf results .pytest_cache build src/*.egg-info

@@ -90,17 +90,16 @@ def test_losing_a_worker_still_completes_every_run_exactly_once(tmp_path, cluste
     assert info["new"] == 20 and len(ids) == 20 and len(set(ids)) == 20
 
 
-def test_a_failing_run_is_recorded_and_the_others_succeed(tmp_path):
+def test_a_refused_value_stops_the_sweep_before_any_run(tmp_path):
+    from adaptarm.errors import ConfigError
+
     sw = tmp_path / "bad.toml"
     sw.write_text(
         f'base = "{ROOT}/scenarios/egeland-velocity.toml"\n[grid]\n"payload.mass_kg" = [1.0, -1.0, 2.0]\n'
     )
-    run_sweep(sw, tmp_path / "out", workers=2)
-    rows = read_rows(tmp_path / "out" / "results.sqlite")
-    by_mass = {r["params"]["payload.mass_kg"]: r for r in rows}
-    assert by_mass[-1.0]["status"] == "failed"
-    assert "payload.mass_kg: must be >= 0" in by_mass[-1.0]["error"]
-    assert by_mass[1.0]["status"] == by_mass[2.0]["status"] == "ok"
+    with pytest.raises(ConfigError, match=r"payload.mass_kg: must be >= 0.*in the run payload.mass_kg=-1.0"):
+        run_sweep(sw, tmp_path / "out", workers=2)
+    assert not (tmp_path / "out").exists()
 
 
 def test_an_exception_inside_a_run_is_recorded(tmp_path, monkeypatch):

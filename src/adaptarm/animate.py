@@ -8,37 +8,64 @@ the reference tool point, the payload while it is carried, and the time.
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from .errors import ConfigError
+from .outputs import check_output_file, os_error
+
+
+def _read_timeseries(path: Path, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``t``, ``q`` and ``q_ref`` from a run's CSV; a bad file is a one-line error naming the row."""
+    need = ["t_s", *(f"q_rad_{i + 1}" for i in range(n)), *(f"q_ref_rad_{i + 1}" for i in range(n))]
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if not header:
+                raise ConfigError(str(path), "is empty; give a folder written by `adaptarm run`")
+            col = {name: i for i, name in enumerate(header)}
+            missing = [c for c in need if c not in col]
+            if missing:
+                raise ConfigError(str(path), f"has no column {missing[0]!r} (a run of another robot?)")
+            idx = [col[c] for c in need]
+            rows = []
+            for line_no, row in enumerate(reader, start=2):
+                if len(row) != len(header):
+                    raise ConfigError(
+                        str(path), f"row {line_no} has {len(row)} fields, the header {len(header)}"
+                    )
+                try:
+                    rows.append([float(row[i]) for i in idx])
+                except ValueError:
+                    raise ConfigError(
+                        str(path), f"row {line_no} holds a value that is not a number"
+                    ) from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigError(str(path), f"cannot read: {exc}") from None
+    data = np.array(rows, dtype=float).reshape(-1, len(need))
+    finite = np.all(np.isfinite(data), axis=1)  # a diverged run's last rows may be non-finite
+    data = data[finite]
+    if len(data) < 2:
+        raise ConfigError(str(path), f"has {len(data)} finite rows; an animation needs at least two")
+    if np.any(np.diff(data[:, 0]) <= 0):
+        raise ConfigError(str(path), "t_s is not increasing")
+    return data[:, 0], data[:, 1 : n + 1], data[:, n + 1 :]
 
 
 def _load_run(run_dir: Path):
-    from . import scenarios
     from .build import build_payload, build_robot
+    from .record import load_record
 
-    sc_path, ts_path = run_dir / "scenario.json", run_dir / "timeseries.csv"
-    for p in (sc_path, ts_path):
-        if not p.is_file():
-            raise ConfigError("animate", f"{p} not found; give a folder written by `adaptarm run`")
-    raw = json.loads(sc_path.read_text())
-    source = raw.pop("source", "")
-    sc = scenarios.from_dict(raw, source=source)
+    ts_path = run_dir / "timeseries.csv"
+    sc = load_record(run_dir)
+    if not ts_path.is_file():
+        raise ConfigError("animate", f"{ts_path} not found; give a folder written by `adaptarm run`")
     robot = build_robot(sc)
     initial, events = build_payload(sc)
-    with ts_path.open() as f:
-        reader = csv.reader(f)
-        header = next(reader)
-        data = np.array([[float(x) for x in row] for row in reader])
-    col = {name: i for i, name in enumerate(header)}
-    n = robot.n
-    t = data[:, col["t_s"]]
-    q = data[:, [col[f"q_rad_{i + 1}"] for i in range(n)]]
-    q_ref = data[:, [col[f"q_ref_rad_{i + 1}"] for i in range(n)]]
+    t, q, q_ref = _read_timeseries(ts_path, robot.n)
     carried = np.full(len(t), initial is not None and initial.mass_kg > 0)
     for ev in sorted(events, key=lambda e: e.t_s):
         carried[t >= ev.t_s] = ev.payload is not None and ev.payload.mass_kg > 0
@@ -68,8 +95,7 @@ def animate(
     if out.suffix not in (".gif", ".mp4"):
         raise ConfigError("--out", f"expected a .gif or .mp4 file, got {out.name}")
     sc, robot, t, q, q_ref, carried = _load_run(run_dir)
-    if len(t) < 2:
-        raise ConfigError("animate", "the run has fewer than two samples")
+    check_output_file(out)
     frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
     pts = np.array([_points(robot, q[k]) for k in frames])
     ref_tool = np.array([_points(robot, q_ref[k])[-1] for k in frames])
@@ -118,8 +144,12 @@ def animate(
             raise ConfigError("--out", "writing .mp4 needs ffmpeg on the PATH; use a .gif instead")
         writer = animation.FFMpegWriter(fps=fps)
         kwargs = {"dpi": dpi}
-    anim.save(tmp, writer=writer, **kwargs)
-    tmp.replace(out)
+    try:
+        anim.save(tmp, writer=writer, **kwargs)
+        tmp.replace(out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise os_error("--out", out, exc) from None
     import matplotlib.pyplot as plt
 
     plt.close(fig)

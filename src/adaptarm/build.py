@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from . import robots
+from . import robots, timing
 from .errors import ConfigError
 from .estimators.rpem import RPEMEstimator
 from .payload import ParameterMap, Payload
@@ -57,13 +57,27 @@ class Setup:
         )
 
 
+def resolve_input(sc: Scenario, name: str) -> Path:
+    """A file named in a scenario: absolute, or relative to the scenario file's folder."""
+    path = Path(name)
+    if not path.is_absolute() and sc.source:
+        path = Path(sc.source).parent / path
+    return path.resolve()
+
+
+def input_files(sc: Scenario) -> dict[str, Path]:
+    """Every file a run of ``sc`` reads besides the scenario itself, by the key that names it."""
+    files = {}
+    if sc.robot.urdf:
+        files["robot.urdf"] = resolve_input(sc, sc.robot.urdf)
+    return files
+
+
 def build_robot(sc: Scenario) -> Robot:
     """The bare robot of the scenario (no payload)."""
     rs = sc.robot
     if rs.urdf:
-        path = Path(rs.urdf)
-        if not path.is_absolute() and sc.source:
-            path = Path(sc.source).parent / path
+        path = resolve_input(sc, rs.urdf)
         return robots.from_urdf(
             path, tool_frame=rs.tool_frame or None, torque_limits_Nm=rs.torque_limits_Nm or None
         )
@@ -163,7 +177,8 @@ def build_payload(sc: Scenario) -> tuple[Payload | None, list[PayloadEvent]]:
     try:
         full = Payload(p.mass_kg, np.asarray(p.com_m, float), inertia) if p.mass_kg > 0 else None
     except ConfigError as exc:
-        raise ConfigError(exc.field, exc.problem, sc.source or None) from None
+        field = {"payload.inertia_about_com_kgm2": "payload.inertia_kgm2"}.get(exc.field, exc.field)
+        raise ConfigError(field, exc.problem, sc.source or None) from None
     events: list[PayloadEvent] = []
     initial = full
     if p.pickup_s is not None:
@@ -349,8 +364,28 @@ def build(sc: Scenario) -> Setup:
         return _build(sc)
 
 
+def check_timing(sc: Scenario, n_joints: int) -> timing.TimingPlan:
+    """Validate every timing key of a scenario (sizes bounded before anything is allocated)."""
+    sim, p, r = sc.simulation, sc.payload, sc.reference
+    events = [("payload.pickup_s", p.pickup_s), ("payload.drop_s", p.drop_s)]
+    events += [(f"payload.changes[{i}].t_s", ch["t_s"]) for i, ch in enumerate(p.changes)]
+    for key in ("t_step_s", "t_start_s"):
+        timing.check_time_key(f"reference.{key}", getattr(r, key))
+    for key in ("move_time_s", "ramp_time_s"):
+        timing.check_time_key(f"reference.{key}", getattr(r, key), positive=True)
+    return timing.plan(
+        duration_s=sim.duration_s,
+        sample_period_s=sim.sample_period_s,
+        plant_step_s=sim.plant_step_s,
+        pre_roll_s=sim.pre_roll_s,
+        n_joints=n_joints,
+        event_times_s=[(k, t) for k, t in events if t is not None],
+    )
+
+
 def _build(sc: Scenario) -> Setup:
     robot = build_robot(sc)
+    check_timing(sc, robot.n)
     payload, events = build_payload(sc)
     plant = robot.with_payload(payload) if payload is not None else robot
     reference = build_reference(sc, robot)

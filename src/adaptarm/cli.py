@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import AdaptarmError, ConfigError
+from .errors import AdaptarmError, ConfigError, Terminated
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,17 +42,28 @@ def cmd_robots(args) -> int:
 def cmd_run(args) -> int:
     from . import build, scenarios
     from .io import atomic_write_json
+    from .outputs import StagedDir
+    from .record import load_record, scenario_record
 
+    if (args.file is None) == (args.from_dir is None):
+        raise ConfigError("run", "give a scenario file or --from RUN_DIR (exactly one)")
     overrides = dict(scenarios.parse_override(s) for s in args.set or [])
-    sc = scenarios.load(args.file, overrides)
+    if args.from_dir is not None:
+        sc = load_record(args.from_dir)
+        sc = sc.with_overrides(overrides) if overrides else sc
+    else:
+        sc = scenarios.load(args.file, overrides)
     setup = build.build(sc)
-    res = setup.run()
+    record = scenario_record(sc)
     out = Path(args.out) if args.out else Path("runs") / sc.name
+    staged = StagedDir(out)  # refuses an unusable --out before the simulation runs
+    res = setup.run()
     m = res.metrics()
-    res.to_csv(out / "timeseries.csv")
-    atomic_write_json(out / "metrics.json", m)
-    atomic_write_json(out / "scenario.json", sc.to_dict() | {"source": sc.source})
-    res.plot(out / "response.png", title=f"{sc.name}: {res.controller_name} on {res.robot.name}")
+    with staged:
+        res.to_csv(staged.path / "timeseries.csv")
+        atomic_write_json(staged.path / "metrics.json", m)
+        atomic_write_json(staged.path / "scenario.json", record)
+        res.plot(staged.path / "response.png", title=f"{sc.name}: {res.controller_name} on {res.robot.name}")
     err = m["max_abs_tracking_error_deg"] or []
     print(
         f"{sc.name}: {m['status']} | robot {m['robot']} | controller {m['controller']} | "
@@ -75,8 +86,10 @@ def cmd_run(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
+    from .outputs import check_output_dir
     from .report import reproduce
 
+    check_output_dir(args.out)
     names = args.only or None
     bar = None
     if _progress_enabled():
@@ -102,8 +115,10 @@ def cmd_reproduce(args) -> int:
 
 def _write_or_print(text: str, out: str | None) -> int:
     from .io import atomic_write_text
+    from .outputs import check_output_file
 
     if out:
+        check_output_file(out)
         atomic_write_text(Path(out), text)
     else:
         sys.stdout.write(text)
@@ -122,8 +137,11 @@ def make_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("robots", help="list the built-in robots and their named poses")
     s.set_defaults(func=cmd_robots)
     s = sub.add_parser("run", help="simulate one scenario file")
-    s.add_argument("file", help="scenario TOML file")
-    s.add_argument("--out", help="output folder (default runs/<scenario name>)")
+    s.add_argument("file", nargs="?", help="scenario TOML file")
+    s.add_argument(
+        "--from", dest="from_dir", metavar="RUN_DIR", help="run again the scenario.json of an earlier run"
+    )
+    s.add_argument("--out", help="output folder (default runs/<scenario name>), replaced as a whole")
     s.add_argument(
         "--set",
         action="append",
@@ -149,12 +167,20 @@ def make_parser() -> argparse.ArgumentParser:
 
 def cmd_compare(args) -> int:
     from .compare import run_compare, verdicts
+    from .outputs import check_output_dir
 
-    out = Path(args.out)
+    out = check_output_dir(args.out)
     rows = run_compare(out, quick=args.quick, workers=args.workers, progress=_progress_enabled())
     print(f"{len(rows)} runs; wrote {out}/leaderboard.csv, leaderboard.md, leaderboard.png")
     for line in verdicts(rows):
         print(line)
+    failed = [r for r in rows if r["status"] == "failed"]
+    if failed:
+        print(
+            f"adaptarm: error: {len(failed)} of {len(rows)} runs failed; first: {failed[0]['note']}",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -182,37 +208,56 @@ def cmd_sweep(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
     try:
         info = run_sweep(
-            args.file, out, workers=args.workers, scheduler=args.scheduler, progress=_progress_enabled()
+            args.file,
+            out,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            retry_failed=not args.no_retry_failed,
+            progress=_progress_enabled(),
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print(
             f"adaptarm: interrupted; completed runs are kept in {out}/results.sqlite (run again to resume)",
             file=sys.stderr,
         )
-        return 130
+        return 143 if isinstance(exc, Terminated) else 130
+    summary = info["summary"]
     print(
         f"{info['total']} runs: {info['new']} new, {info['skipped']} already done; results in {out}/results.sqlite"
     )
-    print("status: " + ", ".join(f"{k} {v}" for k, v in sorted(info["summary"]["status"].items())))
-    for k, p in info["summary"]["percentiles"].items():
+    print("status: " + ", ".join(f"{k} {v}" for k, v in sorted(summary["status"].items())))
+    if summary["other_rows"]:
+        print(f"  ({summary['other_rows']} rows of earlier versions of this spec are kept but not counted)")
+    for k, p in summary["percentiles"].items():
         if p["n"]:
             print(
                 f"  {k} (max over entries): p5 {p['p5']:.4g}, median {p['p50']:.4g}, p95 {p['p95']:.4g} (n = {p['n']})"
             )
+    failed = summary["status"].get("failed", 0)
+    if failed:
+        print(
+            f"adaptarm: error: {failed} of {info['total']} runs failed; first: {summary['first_failure']}",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
 def cmd_sweep_report(args) -> int:
     from .sweep import sweep_report
 
-    paths = sweep_report(args.dir, metric=args.metric, x_key=args.x)
+    paths = sweep_report(args.dir, metric=args.metric, x_key=args.x, sweep_file=args.sweep)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
 
 def cmd_bench(args) -> int:
     from .bench import run_bench, summary, write_json
+    from .outputs import check_output_file
 
+    for out in (args.json, args.markdown):
+        if out:
+            check_output_file(out, "--json" if out == args.json else "--markdown")
     result = run_bench(quick=args.quick)
     print(summary(result))
     if args.markdown:
@@ -233,11 +278,15 @@ def _add_sweep(sub) -> None:
     s.add_argument("--workers", type=_positive_int, default=None, help="local worker processes (default 2)")
     s.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")
     s.add_argument("--out", help="output folder (default runs/<sweep file stem>)")
+    s.add_argument(
+        "--no-retry-failed", action="store_true", help="do not run again the runs recorded as failed"
+    )
     s.set_defaults(func=cmd_sweep)
     s = sub.add_parser("sweep-report", help="CSV export and plots of a sweep's results")
     s.add_argument("dir", help="the sweep's output folder")
     s.add_argument("--metric", default="max_abs_tracking_error_deg", help="metric on the y axis")
     s.add_argument("--x", default="payload.mass_kg", help="swept key on the x axis")
+    s.add_argument("--sweep", help="report only the rows of this sweep file's current runs")
     s.set_defaults(func=cmd_sweep_report)
     s = sub.add_parser("bench", help="per-step cost of every controller and of the simulator")
     s.add_argument("--quick", action="store_true", help="shorter runs (under a minute)")
@@ -277,7 +326,13 @@ def _add_api_doc(sub) -> None:
 _EXTRA_COMMANDS: list = [_add_compare, _add_sweep, _add_animate, _add_api_doc]
 
 
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
     import warnings
 
     warnings.filterwarnings("ignore", message=r".*published value kept.*")
@@ -285,6 +340,10 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = make_parser()
     args = parser.parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    else:
+        previous = None
     try:
         # adaptarm's matrices are tiny: BLAS threads only spin and steal cores from workers.
         with threadpool_limits(limits=1):
@@ -295,9 +354,16 @@ def main(argv: list[str] | None = None) -> int:
     except AdaptarmError as exc:
         print(f"adaptarm: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except OSError as exc:  # a file-system failure not caught closer to its cause
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"adaptarm: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
         print("adaptarm: interrupted; completed outputs were kept", file=sys.stderr)
-        return 130
+        return 143 if isinstance(exc, Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _s(t: float | None) -> str:

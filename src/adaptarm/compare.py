@@ -98,7 +98,7 @@ def cell_scenario(cell: Cell, controller: str) -> scenarios.Scenario:
     rated = robots.get(cell.robot).rated_payload_kg
     start, target = ROBOT_MOVES[cell.robot]
     raw: dict[str, Any] = {
-        "name": f"compare/{cell.label}/{controller}",
+        "name": f"compare-{cell.label.replace('/', '-')}-{controller}",
         "robot": {"name": cell.robot},
         "payload": {
             "mass_kg": {"none": 0.0, "nominal": rated, "twice_nominal": 2 * rated, "pickup": rated}[
@@ -161,8 +161,8 @@ def _run_one(args: tuple[Cell, str]) -> dict[str, Any]:
     }
     try:
         res = build.run(cell_scenario(cell, controller))
-    except ConfigError as exc:
-        return row | {"status": "not applicable", "note": str(exc)}
+    except ConfigError as exc:  # a bad cell is a failure to see, never a silent "not applicable"
+        return row | {"status": "failed", "note": str(exc)}
     m = res.metrics()
     row |= {"status": res.status, "note": res.message}
     if m["max_abs_tracking_error_deg"]:

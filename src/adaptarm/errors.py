@@ -33,6 +33,10 @@ class ConfigError(AdaptarmError, ValueError):
         super().__init__(f"{where}{field}: {problem}")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C: workers are stopped and finished outputs kept."""
+
+
 class DivergenceError(AdaptarmError):
     """A simulation produced a non-finite or absurd signal.
 

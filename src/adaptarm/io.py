@@ -11,18 +11,31 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from .outputs import check_output_file, file_mode, os_error
+
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically."""
+    """Write ``data`` to ``path`` atomically, with mode ``0666`` less the umask.
+
+    A failure of the file system (read-only, full, not a folder) is a one-line
+    :class:`~adaptarm.errors.ConfigError` naming the path; the old file, if any, is untouched.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    check_output_file(path, str(path))
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise os_error(str(path), path, exc) from None
     try:
         with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), file_mode())
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise os_error(str(path), path, exc) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

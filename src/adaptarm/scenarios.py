@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import loaders
 from .errors import ConfigError
+from .outputs import check_name
 
 # ---------------------------------------------------------------------------- declarations
 KINDS = ("float", "int", "bool", "str", "floats", "vector", "matrix", "changes")
@@ -31,6 +32,7 @@ def _f(
     choices: tuple[str, ...] | None = None,
     optional: bool = False,
     min_value: float | None = None,
+    max_value: float | None = None,
 ):
     """Declare a scenario key: its default, kind, unit and one-line meaning."""
     meta = {
@@ -40,6 +42,7 @@ def _f(
         "choices": choices,
         "optional": optional,
         "min": min_value,
+        "max": max_value,
     }
     if isinstance(default, list):
         return field(default_factory=lambda d=tuple(default): list(d), metadata=meta)
@@ -259,7 +262,7 @@ class SimulationSection:
         min_value=0.0,
     )
     saturate_torque: bool = _f(False, "bool", "", "Clip torques at the robot's limits.")
-    seed: int = _f(0, "int", "", "Seed of the measurement-noise generator.")
+    seed: int = _f(0, "int", "", "Seed of the measurement-noise generator.", min_value=0)
 
 
 SECTIONS: dict[str, type] = {
@@ -338,11 +341,17 @@ def _coerce(key: str, meta: dict, v: Any, source: str) -> Any:
     if kind == "int":
         if isinstance(v, bool) or not isinstance(v, int):
             raise _err(key, f"expected an integer, got {v!r}", source)
+        if meta["min"] is not None and v < meta["min"]:
+            raise _err(key, f"must be >= {meta['min']:g}, got {v}", source)
+        if meta["max"] is not None and v > meta["max"]:
+            raise _err(key, f"must be <= {meta['max']:g}, got {v}", source)
         return v
     if kind == "float":
         f = _number(key, v, source)
         if meta["min"] is not None and f < meta["min"]:
             raise _err(key, f"must be >= {meta['min']:g}, got {f:g}", source)
+        if meta["max"] is not None and f > meta["max"]:
+            raise _err(key, f"must be <= {meta['max']:g}, got {f:g}", source)
         return f
     if kind == "floats":
         if isinstance(v, (list, tuple)):
@@ -406,7 +415,7 @@ def from_dict(raw: dict[str, Any], *, source: str = "") -> Scenario:
         if key in ("name", "description"):
             if not isinstance(value, str):
                 raise _err(key, "expected a string", source)
-            kwargs[key] = value
+            kwargs[key] = check_name(key, value, source) if key == "name" else value
         elif key in SECTIONS:
             kwargs[key] = _section(key, SECTIONS[key], value, source)
         else:
@@ -417,16 +426,8 @@ def from_dict(raw: dict[str, Any], *, source: str = "") -> Scenario:
 
 
 def read_toml(path: str | Path, what: str = "scenario") -> dict[str, Any]:
-    """Parse a TOML file; a missing file, bad TOML or bad encoding is a one-line ConfigError."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(what, f"file not found: {path}")
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(what, f"invalid TOML: {exc}", str(path)) from None
-    except UnicodeDecodeError:
-        raise ConfigError(what, "not a UTF-8 text file", str(path)) from None
+    """Parse a TOML file through the bounded loader (:mod:`adaptarm.loaders`)."""
+    return loaders.read_toml(path, what)
 
 
 def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
@@ -459,10 +460,7 @@ def parse_override(text: str) -> tuple[str, Any]:
     key, value = key.strip(), value.strip()
     if not key:
         raise ConfigError("--set", f"empty key in {text!r}")
-    try:
-        return key, tomllib.loads(f"v = {value}")["v"]
-    except tomllib.TOMLDecodeError:
-        return key, value
+    return key, loaders.parse_toml_value(value, key)
 
 
 def reference_markdown() -> str:

@@ -21,6 +21,7 @@ from .errors import ConfigError, DivergenceError
 from .payload import Payload
 from .results import SimResult
 from .robots import Robot
+from .timing import plan as plan_timing
 from .trajectories import Reference
 
 MEASUREMENT_MODES = ("position", "position_velocity")
@@ -158,21 +159,6 @@ def _check_friction_step(plant: Robot, h: float) -> None:
         )
 
 
-def _steps_per_sample(sample_period_s: float, plant_step_s: float) -> int:
-    if not (np.isfinite(sample_period_s) and sample_period_s > 0):
-        raise ConfigError("simulation.sample_period_s", f"must be > 0, got {sample_period_s}")
-    if not (np.isfinite(plant_step_s) and plant_step_s > 0):
-        raise ConfigError("simulation.plant_step_s", f"must be > 0, got {plant_step_s}")
-    ratio = sample_period_s / plant_step_s
-    k = round(ratio)
-    if k < 1 or abs(ratio - k) > 1e-9 * max(1.0, ratio):
-        raise ConfigError(
-            "simulation.plant_step_s",
-            f"{plant_step_s} s does not divide the sample period {sample_period_s} s exactly",
-        )
-    return k
-
-
 def simulate(
     plant: Robot,
     controller: Controller,
@@ -229,36 +215,30 @@ def simulate(
     SimResult
         ``status`` is ``"ok"`` or ``"diverged"`` (the logs then stop at the offending sample).
     """
-    if not (np.isfinite(duration_s) and duration_s > 0):
-        raise ConfigError("simulation.duration_s", f"must be > 0, got {duration_s}")
-    if not (np.isfinite(pre_roll_s) and pre_roll_s >= 0):
-        raise ConfigError("simulation.pre_roll_s", f"must be >= 0, got {pre_roll_s}")
-    T = float(sample_period_s)
-    sub = _steps_per_sample(T, T if plant_step_s is None else float(plant_step_s))
-    h = T / sub
+    evs = sorted(events, key=lambda e: e.t_s)
+    n = plant.n
+    timing = plan_timing(
+        duration_s=duration_s,
+        sample_period_s=sample_period_s,
+        plant_step_s=plant_step_s,
+        pre_roll_s=pre_roll_s,
+        n_joints=n,
+        event_times_s=[("payload event", e.t_s) for e in evs],
+    )
+    T, sub, h = timing.sample_period_s, timing.steps_per_sample, timing.plant_step_s
     meas_model = measurement or MeasurementModel()
     rng = rng if rng is not None else np.random.default_rng(0)
-    n = plant.n
     if reference.n != n:
         raise ConfigError("reference", f"has {reference.n} joints, the robot {n}")
 
     if plant.friction:
         _check_friction_step(plant, h)
-    n_pre = int(round(pre_roll_s / T))
-    n_log = int(round(duration_s / T)) + 1
+    n_pre, n_log = timing.n_pre, timing.n_log
     k_all = np.arange(-n_pre, n_log)
     times = k_all * T
-    ref_q, ref_qd, ref_qdd, ref_r = reference.sample_many(times)
-
-    lo, hi = plant.position_limits_rad[:, 0], plant.position_limits_rad[:, 1]
-    outside = (ref_q < lo - 1e-9) | (ref_q > hi + 1e-9)
-    if outside.any():
-        k, j = np.argwhere(outside)[0]
-        raise ConfigError(
-            "reference",
-            f"leaves the joint limits: joint {j + 1} at {np.degrees(ref_q[k, j]):.2f} deg "
-            f"at t = {times[k]:.3f} s (limits {np.degrees(lo[j]):.1f}, {np.degrees(hi[j]):.1f} deg)",
-        )
+    with np.errstate(all="ignore"):  # a bad reference is refused just below, with its keys named
+        ref_q, ref_qd, ref_qdd, ref_r = reference.sample_many(times)
+    _check_reference(times, ref_q, ref_qd, ref_qdd, max_speed_rad_s, plant.position_limits_rad)
     if q0_rad is None:  # at rest where the reference is just before the first instant
         q0_rad = reference.sample_many(np.array([times[0] - 1e-9]))[0][0]
     q = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
@@ -267,7 +247,6 @@ def simulate(
         raise ConfigError("simulation.qd0_deg_s", f"expected {n} values")
 
     # Plants for each payload state, switched at sample instants.
-    evs = sorted(events, key=lambda e: e.t_s)
     plants = [Plant(plant)] + [Plant(plant.with_payload(e.payload)) for e in evs]
     switch_k = [int(np.ceil(e.t_s / T - 1e-9)) for e in evs]
     pmap = getattr(controller, "parameter_map", None)
@@ -377,6 +356,40 @@ def simulate(
         message=message,
         wall_time_s=wall,
     )
+
+
+MAX_REFERENCE_ACCELERATION_RAD_S2 = 1e6
+
+
+def _check_reference(times, ref_q, ref_qd, ref_qdd, max_speed_rad_s: float, limits_rad) -> None:
+    """Refuse a reference that is non-finite, asks for absurd motion or leaves the joint limits.
+
+    Checked once, on every sample, before the loop runs. Such a reference is a mistake in its
+    keys (a move time of 1e-300 s, an amplitude of 1e200 deg); running it would end in a
+    divergence wrongly blamed on the controller.
+    """
+    for name, arr, bound, unit in (
+        ("a position", ref_q, math.inf, "rad"),
+        ("a velocity", ref_qd, max_speed_rad_s, "rad/s"),
+        ("an acceleration", ref_qdd, MAX_REFERENCE_ACCELERATION_RAD_S2, "rad/s^2"),
+    ):
+        bad = ~np.isfinite(arr) | (np.abs(arr) > bound)
+        if bad.any():
+            k, j = np.argwhere(bad)[0]
+            raise ConfigError(
+                "reference",
+                f"asks for {name} of {arr[k, j]:.3g} {unit} on joint {j + 1} at t = {times[k]:.4g} s "
+                f"(at most {bound:g} {unit}): check its timing and amplitude keys",
+            )
+    lo, hi = limits_rad[:, 0], limits_rad[:, 1]
+    outside = (ref_q < lo - 1e-9) | (ref_q > hi + 1e-9)
+    if outside.any():
+        k, j = np.argwhere(outside)[0]
+        raise ConfigError(
+            "reference",
+            f"leaves the joint limits: joint {j + 1} at {np.degrees(ref_q[k, j]):.2f} deg "
+            f"at t = {times[k]:.3f} s (limits {np.degrees(lo[j]):.1f}, {np.degrees(hi[j]):.1f} deg)",
+        )
 
 
 def _first_bad(t, controller, tau, q, v, max_speed) -> DivergenceError | None:

@@ -1,0 +1,281 @@
+"""A sweep file: parsing, validation of every axis and of every expanded run, and run IDs.
+
+Nothing runs until the whole spec is valid: a bad axis, a misspelled grid key or a grid
+value that a scenario key refuses is a one-line :class:`~adaptarm.errors.ConfigError`
+naming the key (and, for a run, the overrides that produced it).
+
+A run's ID hashes its base file (path and contents), its overrides, and the contents of
+every other file the run reads (a URDF), so editing any of them makes exactly the affected
+runs new.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..loaders import read_toml
+from ..outputs import check_name
+
+KEYS = ("name", "description", "base", "metrics", "batch_size", "grid", "random")
+RANDOM_KEYS = ("samples", "seed", "axes")
+DISTRIBUTIONS = ("uniform", "loguniform", "integers", "choice")
+MAX_RUNS = 100_000  # runs in one sweep
+MAX_AXIS_VALUES = 10_000  # values on one grid axis or in one choice
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run: a base scenario file and the overrides applied to it."""
+
+    run_id: str
+    base: str
+    overrides: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep: its axes and its expanded runs."""
+
+    name: str
+    path: Path
+    bases: tuple[str, ...]
+    grid: dict[str, list]
+    random_axes: dict[str, dict]
+    samples: int
+    seed: int
+    metrics: tuple[str, ...]
+    batch_size: int | None = None
+    runs: tuple[RunSpec, ...] = field(default=())
+
+
+def _err(key: str, problem: str, source: Path) -> ConfigError:
+    return ConfigError(key, problem, str(source))
+
+
+def _plain(v) -> bool:
+    if isinstance(v, (bool, int, float, str)):
+        return True
+    return isinstance(v, list) and all(_plain(x) for x in v)
+
+
+def _number_or_numbers(v) -> bool:
+    def num(x) -> bool:
+        return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+    return num(v) or (isinstance(v, list) and bool(v) and all(num(x) for x in v))
+
+
+def _positive_int(raw: dict, key: str, where: str, path: Path, default: int | None) -> int | None:
+    v = raw.get(key, default)
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        raise _err(where, f"must be a positive integer, got {v!r}", path)
+    return v
+
+
+def check_axis(field_name: str, kind: str, arg: Any, path: Path) -> None:
+    """Validate one random axis ``{kind = arg}``."""
+    if kind == "choice":
+        if not isinstance(arg, list) or not arg:
+            raise _err(field_name, f"expected a non-empty list of values, got {arg!r}", path)
+        if len(arg) > MAX_AXIS_VALUES:
+            raise _err(field_name, f"at most {MAX_AXIS_VALUES} values", path)
+        if not all(_plain(x) for x in arg):
+            raise _err(field_name, "values must be numbers, strings, booleans or lists of them", path)
+        return
+    if not isinstance(arg, list) or len(arg) != 2:
+        raise _err(field_name, f"expected [low, high], got {arg!r}", path)
+    if kind == "integers":
+        if any(isinstance(x, bool) or not isinstance(x, int) for x in arg) or arg[0] > arg[1]:
+            raise _err(field_name, f"expected integers [low, high] with low <= high, got {arg!r}", path)
+        return
+    if not all(_number_or_numbers(b) for b in arg):
+        raise _err(field_name, f"bounds must be numbers or equal-length lists of numbers, got {arg!r}", path)
+    lo, hi = np.asarray(arg[0], dtype=float), np.asarray(arg[1], dtype=float)
+    if lo.shape != hi.shape or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise _err(field_name, "bounds must be finite numbers or equal-length lists of them", path)
+    if np.any(lo > hi):
+        raise _err(field_name, f"low must be <= high, got {arg!r}", path)
+    if kind == "loguniform" and not np.all(lo > 0):
+        raise _err(field_name, "bounds must be > 0", path)
+
+
+def _bases(raw: dict, path: Path) -> tuple[str, ...]:
+    base = raw.get("base")
+    bases = [base] if isinstance(base, str) else base
+    if not bases or not isinstance(bases, list) or not all(isinstance(b, str) and b for b in bases):
+        raise _err("base", "must be a scenario file path or a non-empty list of them", path)
+    resolved = []
+    for b in bases:
+        p = (path.parent / b).resolve()
+        if not p.is_file():
+            raise _err("base", f"scenario file not found: {b}", path)
+        resolved.append(str(p))
+    if len(set(resolved)) != len(resolved):
+        raise _err("base", "lists the same scenario file twice", path)
+    return tuple(resolved)
+
+
+def _grid(raw: dict, path: Path) -> dict[str, list]:
+    grid = raw.get("grid", {})
+    if not isinstance(grid, dict):
+        raise _err("grid", "must be a table of key = [values]", path)
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise _err(f"grid.{key}", f"must be a non-empty list of values, got {values!r}", path)
+        if len(values) > MAX_AXIS_VALUES:
+            raise _err(f"grid.{key}", f"at most {MAX_AXIS_VALUES} values", path)
+        for v in values:
+            if not _plain(v):
+                raise _err(
+                    f"grid.{key}",
+                    f"values must be numbers, strings, booleans or lists of them, got {v!r}",
+                    path,
+                )
+    return grid
+
+
+def _random(raw: dict, path: Path) -> tuple[dict[str, dict], int, int]:
+    rnd = raw.get("random", {})
+    if not isinstance(rnd, dict):
+        raise _err("random", "must be a table", path)
+    for k in rnd:
+        if k not in RANDOM_KEYS:
+            raise _err(f"random.{k}", f"unknown key; [random] has {', '.join(RANDOM_KEYS)}", path)
+    axes = rnd.get("axes", {})
+    if not isinstance(axes, dict):
+        raise _err("random.axes", "must be a table of key = {distribution = ...}", path)
+    samples = _positive_int(rnd, "samples", "random.samples", path, 1)
+    if axes and "samples" not in rnd:
+        raise _err("random.samples", "is required when random.axes is given", path)
+    seed = rnd.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise _err("random.seed", f"must be an integer >= 0, got {seed!r}", path)
+    for key, spec in axes.items():
+        if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in DISTRIBUTIONS:
+            raise _err(
+                f"random.axes.{key}",
+                "must be one of {uniform = [lo, hi]}, {loguniform = [lo, hi]}, "
+                "{integers = [lo, hi]}, {choice = [...]}",
+                path,
+            )
+        ((kind, arg),) = spec.items()
+        check_axis(f"random.axes.{key}.{kind}", kind, arg, path)
+    return axes, samples or 1, seed
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file and expand it into its runs.
+
+    Every expanded run's scenario is loaded and its timing checked, so a misspelled grid
+    key or a refused value stops the sweep before the first run.
+    """
+    path = Path(path)
+    raw = read_toml(path, "sweep")
+    for k in raw:
+        if k not in KEYS:
+            raise _err(k, f"unknown key; a sweep has {', '.join(KEYS)}", path)
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str):
+        raise _err("name", "expected a string", path)
+    check_name("name", name, str(path))
+    bases = _bases(raw, path)
+    grid = _grid(raw, path)
+    axes, samples, seed = _random(raw, path)
+    metrics = raw.get("metrics", ["max_abs_tracking_error_deg", "rms_tracking_error_deg"])
+    if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
+        raise _err("metrics", "must be a non-empty list of metric names", path)
+    batch = _positive_int(raw, "batch_size", "batch_size", path, None)
+    total = len(bases) * math.prod(len(v) for v in grid.values()) * (samples if axes else 1)
+    if total > MAX_RUNS:
+        raise _err("grid" if grid else "random.samples", f"{total} runs; at most {MAX_RUNS} per sweep", path)
+    sw = Sweep(name, path, bases, grid, axes, samples, seed, tuple(metrics), batch)
+    runs = expand(sw)
+    return Sweep(name, path, bases, grid, axes, samples, seed, tuple(metrics), batch, tuple(runs))
+
+
+def _jsonable(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
+def _samples(sw: Sweep) -> list[dict[str, Any]]:
+    rng = np.random.default_rng(sw.seed)
+    out: list[dict[str, Any]] = []
+    for _ in range(sw.samples if sw.random_axes else 1):
+        sample = {}
+        for key, spec in sw.random_axes.items():
+            ((kind, arg),) = spec.items()
+            if kind == "uniform":
+                sample[key] = _jsonable(rng.uniform(np.asarray(arg[0], float), np.asarray(arg[1], float)))
+            elif kind == "loguniform":
+                lo, hi = np.log(np.asarray(arg[0], float)), np.log(np.asarray(arg[1], float))
+                sample[key] = _jsonable(np.exp(rng.uniform(lo, hi)))
+            elif kind == "integers":
+                sample[key] = int(rng.integers(int(arg[0]), int(arg[1]) + 1))
+            else:
+                sample[key] = _jsonable(arg[int(rng.integers(len(arg)))])
+        out.append(sample)
+    return out
+
+
+def _file_digest(path: str | Path) -> str:
+    from ..record import sha256_file
+
+    try:
+        return sha256_file(Path(path))
+    except OSError as exc:
+        raise ConfigError(str(path), f"cannot read: {exc.strerror or exc}") from None
+
+
+def _describe(ov: dict[str, Any]) -> str:
+    text = ", ".join(f"{k}={json.dumps(v)}" for k, v in ov.items())
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def expand(sw: Sweep) -> list[RunSpec]:
+    """All runs of a sweep, in a deterministic order, each validated and hashed."""
+    from .. import scenarios
+    from ..build import check_timing, input_files
+
+    random_sets = _samples(sw)
+    keys = list(sw.grid)
+    runs = []
+    digests: dict[str, str] = {}
+    for base in sw.bases:
+        digests.setdefault(base, _file_digest(base))
+        for combo in itertools.product(*(sw.grid[k] for k in keys)) if keys else [()]:
+            for sample in random_sets:
+                ov = dict(zip(keys, combo, strict=True)) | sample
+                try:
+                    sc = scenarios.load(base, ov)
+                    check_timing(sc, 6)
+                    files = {}
+                    for key, p in input_files(sc).items():
+                        if not p.is_file():
+                            raise ConfigError(key, f"file not found: {p}")
+                        files[key] = digests.setdefault(str(p), _file_digest(p))
+                except ConfigError as exc:
+                    raise ConfigError(
+                        exc.field,
+                        f"{exc.problem} (in the run {_describe(ov) or 'with no overrides'})",
+                        str(sw.path),
+                    ) from None
+                ident = json.dumps(
+                    {"base": base, "content": digests[base], "overrides": ov, "inputs": files}, sort_keys=True
+                )
+                runs.append(RunSpec(hashlib.sha256(ident.encode()).hexdigest()[:16], base, ov))
+    return runs

@@ -104,6 +104,17 @@ def test_staged_folder_is_replaced_as_one_unit_and_kept_on_failure(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no staging folder left behind
 
 
+def test_a_staging_folder_abandoned_by_a_killed_run_is_removed_by_the_next(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    abandoned = tmp_path / f".run.staging-{dead.pid}-x1"
+    abandoned.mkdir()
+    (abandoned / "timeseries.csv").write_text("half")
+    with StagedDir(tmp_path / "run") as s:
+        (s.path / "a.txt").write_text("one")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
 def test_outputs_get_the_umask_permissions(tmp_path):
     from adaptarm.cli import main
 

@@ -89,6 +89,16 @@ def check_output_dir(path: str | Path, field: str = "--out") -> Path:
     return path
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 class StagedDir:
     """Write a folder's files elsewhere, then swap the folder into place in one rename.
 
@@ -116,9 +126,18 @@ class StagedDir:
         _make_dir(t.parent if str(t.parent) else Path("."), field)
         self.path: Path = Path()
 
+    def _remove_abandoned(self) -> None:
+        """Remove staging folders of this target left by processes that no longer exist (SIGKILL)."""
+        for p in self.target.parent.glob(f".{self.target.name}.staging-*"):
+            pid = p.name[len(self.target.name) + 10 :].split("-", 1)[0]
+            if pid.isdigit() and not _pid_alive(int(pid)):
+                shutil.rmtree(p, ignore_errors=True)
+
     def __enter__(self) -> StagedDir:
+        self._remove_abandoned()
+        prefix = f".{self.target.name}.staging-{os.getpid()}-"
         try:
-            self.path = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", dir=self.target.parent))
+            self.path = Path(tempfile.mkdtemp(prefix=prefix, dir=self.target.parent))
         except OSError as exc:
             raise os_error(self.field, self.target.parent, exc) from None
         try:
@@ -139,7 +158,8 @@ class StagedDir:
         old = None
         try:
             if self.target.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.old.", dir=self.target.parent))
+                prefix = f".{self.target.name}.staging-{os.getpid()}-old-"
+                old = Path(tempfile.mkdtemp(prefix=prefix, dir=self.target.parent))
                 os.replace(self.target, old / "x")
             os.replace(self.path, self.target)
         except OSError as e:

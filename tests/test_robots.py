@@ -116,7 +116,7 @@ def test_unknown_robot_is_a_clear_error():
 
 def test_configuration_outside_limits_is_rejected():
     r = robots.get("puma600")
-    with pytest.raises(ConfigError, match="joint 1 at 200.00 deg is outside"):
+    with pytest.raises(ConfigError, match=r"joint 1 \(joint1\) at 200.00 deg is outside"):
         r.check_configuration("q", np.array([200.0, -90.0, 90.0]) * DEG)
 
 

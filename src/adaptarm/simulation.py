@@ -82,9 +82,8 @@ class Plant:
         self._datas = [robot.model.createData() for _ in range(4)]
         self.data = self._datas[0]
         n = robot.n
-        self._friction = robot.friction
-        self._visc = np.array(robot.viscous_friction_Nms)
-        self._coul = np.array(robot.coulomb_friction_Nm)
+        self._friction = robot.friction and robot.friction_model.active
+        self._friction_torque = robot.friction_model.torque
         self._tau = np.zeros(n)
         self._q = np.zeros(n)
         self._v = [np.zeros(n) for _ in range(3)]
@@ -93,9 +92,7 @@ class Plant:
         """qdd = ABA(q, v, tau + friction(v)); a view into the stage's Data."""
         data = self._datas[stage]
         if self._friction:
-            t = self._tau
-            np.multiply(self._visc, v, out=t)
-            t += self._coul * np.tanh(v / 1e-3)
+            t = self._friction_torque(v, out=self._tau)
             np.subtract(tau, t, out=t)
             return pin.aba(self.model, data, q, v, t)
         return pin.aba(self.model, data, q, v, tau)
@@ -137,19 +134,21 @@ class Plant:
         v += a2
 
 
-COULOMB_SMOOTHING_RAD_S = 1e-3  # Coulomb friction is Fc tanh(qd / this)
+COULOMB_SMOOTHING_RAD_S = 1e-3  # default: Coulomb friction is Fc tanh(qd / this)
 
 
 def _check_friction_step(plant: Robot, h: float) -> None:
-    """Refuse an RK4 step that the smoothed Coulomb friction makes unstable.
+    """Refuse an RK4 step that the friction model makes unstable.
 
-    Near rest the friction acts like a damper ``Fc / 1e-3`` N m s/rad; with inertia ``M_ii`` the
-    joint's rate ``Fc / (1e-3 M_ii)`` must stay inside RK4's real-axis stability limit 2.78 / h.
+    Near rest the friction acts like a damper of slope ``d tau_f / d qd`` (``Fc / s + B`` for
+    smoothed Coulomb, ``a b / 4`` for the sigmoid); with inertia ``M_ii`` the joint's rate
+    ``slope / M_ii`` must stay inside RK4's real-axis stability limit 2.78 / h.
     """
-    m = np.diag(plant.mass_matrix(np.mean(plant.position_limits_rad, axis=1)))
-    rate = float(
-        np.max(plant.coulomb_friction_Nm / (COULOMB_SMOOTHING_RAD_S * m) + plant.viscous_friction_Nms / m)
-    )
+    lim = np.clip(plant.position_limits_rad, -np.pi, np.pi)  # continuous joints have no limits
+    m = np.diag(plant.mass_matrix(np.mean(lim, axis=1)))
+    rate = float(np.max(plant.friction_model.max_slope_Nms_per_rad() / m))
+    if rate <= 0:
+        return
     h_max = 2.78 / rate
     if h > h_max:
         raise ConfigError(

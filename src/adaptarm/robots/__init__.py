@@ -5,8 +5,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..errors import ConfigError
+from .arms import panda, ur5
 from .builtin import egeland3, puma560, puma560_3, puma600
-from .dh import DHLink, build_dh_model, dh_forward_kinematics
+from .dh import DHLink, MDHLink, build_dh_model, build_mdh_model, dh_forward_kinematics, mdh_forward_kinematics
+from .friction import FrictionModel
 from .robot import Robot
 from .urdf import from_urdf
 
@@ -15,6 +17,8 @@ _BUILTIN: dict[str, Callable[..., Robot]] = {
     "puma560": puma560,
     "puma560-3": puma560_3,
     "egeland3": egeland3,
+    "ur5": ur5,
+    "panda": panda,
 }
 
 
@@ -23,8 +27,11 @@ def names() -> tuple[str, ...]:
     return tuple(_BUILTIN)
 
 
-def get(name: str, **options) -> Robot:
-    """Return the built-in robot ``name`` (``options`` such as ``friction=True`` pass through)."""
+def get(name: str, *, gravity_m_s2: float | None = None, **options) -> Robot:
+    """Return the built-in robot ``name`` (``options`` such as ``friction=True`` pass through).
+
+    ``friction=True`` means the robot's published friction; a robot without one refuses it.
+    """
     try:
         factory = _BUILTIN[name]
     except KeyError:
@@ -32,21 +39,34 @@ def get(name: str, **options) -> Robot:
             "robot.name", f"unknown robot {name!r}; choose one of {', '.join(_BUILTIN)}"
         ) from None
     try:
-        return factory(**options)
-    except TypeError as exc:
-        raise ConfigError("robot", f"{name} does not accept options {sorted(options)}: {exc}") from None
+        robot = factory(**options)
+    except TypeError:
+        if options.get("friction"):
+            raise ConfigError(
+                "robot.friction", f"{name} has no published friction model; give a [robot.friction] table"
+            ) from None
+        raise ConfigError("robot", f"{name} does not accept options {sorted(options)}") from None
+    if gravity_m_s2 is not None and gravity_m_s2 != robot.gravity_m_s2:
+        robot = robot.with_gravity(gravity_m_s2)
+    return robot
 
 
 __all__ = [
     "DHLink",
+    "FrictionModel",
+    "MDHLink",
     "Robot",
     "build_dh_model",
+    "build_mdh_model",
     "dh_forward_kinematics",
     "egeland3",
     "from_urdf",
     "get",
+    "mdh_forward_kinematics",
     "names",
+    "panda",
     "puma560",
     "puma560_3",
     "puma600",
+    "ur5",
 ]

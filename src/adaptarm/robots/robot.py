@@ -19,6 +19,7 @@ import pinocchio as pin
 
 from ..errors import ConfigError
 from ..payload import Payload, inertia_problem, transform_matrix
+from .friction import DEFAULT_COULOMB_SMOOTHING_RAD_S, FrictionModel
 
 
 def _frozen(a, dtype=float) -> np.ndarray:
@@ -52,13 +53,18 @@ class Robot:
     coulomb_friction_Nm : ndarray, shape (n,)
         Joint-side Coulomb friction [N m]; used by the plant only if ``friction``.
     friction : bool
-        Whether the plant applies the friction terms.
+        Whether the plant applies the friction model.
+    friction_model : FrictionModel, optional
+        The friction law (default: viscous plus Coulomb from the two arrays above, smoothed
+        as ``Fc tanh(qd / 1e-3)``). Given, it replaces the two arrays.
     rated_payload_kg : float
         The manufacturer's rated load, used by comparisons.
     payload : Payload or None
         The payload currently carried.
     description : str
         One line for ``adaptarm robots``.
+    source : str
+        Where the model comes from (file or publication), for ``adaptarm robots``/``inspect``.
     """
 
     name: str
@@ -74,29 +80,48 @@ class Robot:
     rated_payload_kg: float = 0.0
     payload: Payload | None = None
     description: str = ""
+    friction_model: FrictionModel | None = None
+    source: str = ""
     _bare_model: pin.Model | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         n = self.model.nv
-        if self.model.nq != n:
-            raise ConfigError("robot.model", "only joints with nq == nv (revolute, prismatic) are supported")
+        for j in range(1, self.model.njoints):
+            jm = self.model.joints[j]
+            if jm.nq != jm.nv or jm.nv > 1:
+                raise ConfigError(
+                    "robot.model",
+                    f"joint {self.model.names[j]!r} ({jm.shortname()}) has {jm.nq} position and {jm.nv} "
+                    "velocity coordinates; only revolute, continuous and prismatic joints are supported",
+                )
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         lim = _frozen(self.position_limits_rad)
-        if lim.shape != (n, 2) or np.any(lim[:, 0] > lim[:, 1]):
+        if lim.shape != (n, 2) or np.any(lim[:, 0] > lim[:, 1]) or np.any(np.isnan(lim)):
             raise ConfigError("robot.position_limits_rad", f"expected {n}x2 with lower <= upper")
         set_("position_limits_rad", lim)
         tl = _frozen(self.torque_limits_Nm)
         if tl.shape != (n,) or np.any(tl <= 0):
             raise ConfigError("robot.torque_limits_Nm", f"expected {n} positive values")
         set_("torque_limits_Nm", tl)
-        set_(
-            "viscous_friction_Nms",
-            _frozen(np.zeros(n) if self.viscous_friction_Nms is None else self.viscous_friction_Nms),
-        )
-        set_(
-            "coulomb_friction_Nm",
-            _frozen(np.zeros(n) if self.coulomb_friction_Nm is None else self.coulomb_friction_Nm),
-        )
+        fm = self.friction_model
+        if fm is None:
+            visc = np.zeros(n) if self.viscous_friction_Nms is None else self.viscous_friction_Nms
+            coul = np.zeros(n) if self.coulomb_friction_Nm is None else self.coulomb_friction_Nm
+            if np.any(np.asarray(visc) != 0) or np.any(np.asarray(coul) != 0):
+                fm = FrictionModel.create(
+                    "viscous_coulomb",
+                    n,
+                    viscous_Nms_per_rad=visc,
+                    coulomb_Nm=coul,
+                    coulomb_smoothing_rad_s=DEFAULT_COULOMB_SMOOTHING_RAD_S,
+                )
+            else:
+                fm = FrictionModel.none(n)
+        if fm.n != n:
+            raise ConfigError("robot.friction", f"the friction model has {fm.n} joints, the robot {n}")
+        set_("friction_model", fm)
+        set_("viscous_friction_Nms", _frozen(fm.viscous_Nms_per_rad))
+        set_("coulomb_friction_Nm", _frozen(fm.coulomb_Nm))
         set_("poses", MappingProxyType({k: _frozen(v) for k, v in self.poses.items()}))
         if self._bare_model is None:
             set_("_bare_model", self.model)
@@ -109,8 +134,37 @@ class Robot:
 
     @property
     def joint_names(self) -> tuple[str, ...]:
-        """Names of the actuated joints, base to tip."""
-        return tuple(self.model.names[1:])
+        """Names of the independent joints (one per velocity coordinate), base to tip."""
+        m = self.model
+        return tuple(m.names[j] for j in range(1, m.njoints) if m.joints[j].nv > 0)
+
+    @property
+    def joint_kinds(self) -> tuple[str, ...]:
+        """``"revolute"`` or ``"prismatic"`` per independent joint."""
+        m = self.model
+        return tuple(
+            "prismatic" if "JointModelP" in m.joints[j].shortname() else "revolute"
+            for j in range(1, m.njoints)
+            if m.joints[j].nv > 0
+        )
+
+    @property
+    def prismatic(self) -> np.ndarray:
+        """Boolean mask of the prismatic joints, shape (n,)."""
+        return np.array([k == "prismatic" for k in self.joint_kinds], dtype=bool)
+
+    @property
+    def gravity_m_s2(self) -> float:
+        """Magnitude of the model's gravity vector [m/s^2]."""
+        return float(np.linalg.norm(self.model.gravity.linear))
+
+    @property
+    def home_pose(self) -> np.ndarray:
+        """The first named pose (``home``, ``start`` or ``zero`` when present)."""
+        for key in ("home", "start", "zero"):
+            if key in self.poses:
+                return np.array(self.poses[key])
+        return np.array(next(iter(self.poses.values()))) if self.poses else np.zeros(self.n)
 
     @property
     def bare_model(self) -> pin.Model:
@@ -131,6 +185,15 @@ class Robot:
             model.inertias[j] = model.inertias[j] + self.tool_placement.act(payload.inertia)
         return dataclasses.replace(self, model=model, payload=payload)
 
+    def with_gravity(self, gravity_m_s2: float) -> Robot:
+        """A new robot under gravity ``gravity_m_s2`` along ``-z`` of the world (payload kept)."""
+        g = float(gravity_m_s2)
+        if not (np.isfinite(g) and g >= 0):
+            raise ConfigError("robot.gravity_m_s2", f"must be a finite number >= 0, got {gravity_m_s2}")
+        bare = pin.Model(self._bare_model)
+        bare.gravity = pin.Motion(np.array([0.0, 0.0, -g]), np.zeros(3))
+        return dataclasses.replace(self, model=bare, _bare_model=bare).with_payload(self.payload)
+
     # ------------------------------------------------------------------ dynamics
     def _data(self) -> pin.Data:
         return self.model.createData()
@@ -144,23 +207,27 @@ class Robot:
         """Torque that holds the arm still at ``q`` against gravity, shape (n,) [N m]."""
         return pin.computeGeneralizedGravity(self.model, self._data(), np.asarray(q, dtype=float)).copy()
 
-    def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
-        """Torque giving acceleration ``qdd`` at ``(q, qd)``, friction excluded (RNEA)."""
+    def inverse_dynamics(self, q, qd, qdd, *, friction: bool = False) -> np.ndarray:
+        """Torque giving acceleration ``qdd`` at ``(q, qd)`` (RNEA).
+
+        With ``friction=True`` the friction model's ``tau_f(qd)`` is added (whatever
+        ``self.friction`` says): the motor torque of a real arm.
+        """
         f = lambda a: np.asarray(a, dtype=float)  # noqa: E731
-        return pin.rnea(self.model, self._data(), f(q), f(qd), f(qdd)).copy()
+        tau = pin.rnea(self.model, self._data(), f(q), f(qd), f(qdd)).copy()
+        if friction:
+            tau += self.friction_model.torque(f(qd))
+        return tau
 
     def friction_torque(self, qd: np.ndarray) -> np.ndarray:
         """Friction torque acting on the joints at velocity ``qd`` (zero unless ``friction``).
 
-        Coulomb friction is smoothed as ``Fc * tanh(qd / 1e-3)`` so that fixed-step
-        integration stays well-posed.
+        This is ``-tau_f(qd)`` of :class:`~adaptarm.robots.friction.FrictionModel`: it opposes
+        the motion.
         """
         if not self.friction:
             return np.zeros(self.n)
-        qd = np.asarray(qd, dtype=float)
-        return -(
-            self.viscous_friction_Nms * qd + self.coulomb_friction_Nm * np.tanh(qd / 1e-3)
-        )  # see simulation
+        return -self.friction_model.torque(np.asarray(qd, dtype=float))
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
         """Acceleration under torque ``tau`` (ABA), friction included if enabled."""
@@ -207,11 +274,15 @@ class Robot:
         bad = np.flatnonzero((q < lo - 1e-9) | (q > hi + 1e-9))
         if bad.size:
             i = int(bad[0])
-            raise ConfigError(
-                field_name,
-                f"joint {i + 1} at {np.degrees(q[i]):.2f} deg is outside its limits "
-                f"[{np.degrees(lo[i]):.1f}, {np.degrees(hi[i]):.1f}] deg",
-            )
+            name = self.joint_names[i]
+            if self.joint_kinds[i] == "prismatic":
+                where = f"{q[i]:.4g} m is outside its limits [{lo[i]:.4g}, {hi[i]:.4g}] m"
+            else:
+                where = (
+                    f"{np.degrees(q[i]):.2f} deg is outside its limits "
+                    f"[{np.degrees(lo[i]):.1f}, {np.degrees(hi[i]):.1f}] deg"
+                )
+            raise ConfigError(field_name, f"joint {i + 1} ({name}) at {where}")
         return q
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -60,17 +61,40 @@ class Setup:
 def build_robot(sc: Scenario) -> Robot:
     """The bare robot of the scenario (no payload)."""
     rs = sc.robot
+    src = sc.source or None
+    table = rs.friction if isinstance(rs.friction, dict) else None
+    gravity = rs.gravity_m_s2
     if rs.urdf:
         path = Path(rs.urdf)
         if not path.is_absolute() and sc.source:
             path = Path(sc.source).parent / path
-        return robots.from_urdf(
-            path, tool_frame=rs.tool_frame or None, torque_limits_Nm=rs.torque_limits_Nm or None
+        robot = robots.from_urdf(
+            path,
+            tool_frame=rs.tool_frame or None,
+            torque_limits_Nm=rs.torque_limits_Nm or None,
+            locked_joints=rs.locked_joints or None,
+            gravity_m_s2=gravity,
+            friction=bool(rs.friction),
         )
-    options = {"friction": True} if rs.friction else {}
-    if rs.friction and rs.name not in ("puma560", "puma560-3"):
-        raise ConfigError("robot.friction", f"{rs.name} has no friction model", sc.source or None)
-    return robots.get(rs.name, **options)
+        if rs.friction is True and not robot.friction_model.active:
+            raise ConfigError(
+                "robot.friction",
+                f"{path.name} has no <dynamics damping friction>; give a [robot.friction] table",
+                src,
+            )
+    else:
+        if rs.locked_joints:
+            raise ConfigError("robot.locked_joints", "applies to URDF robots (robot.urdf) only", src)
+        if rs.tool_frame:
+            raise ConfigError("robot.tool_frame", "applies to URDF robots (robot.urdf) only", src)
+        options = {"friction": True} if rs.friction is True else {}
+        robot = robots.get(rs.name, gravity_m_s2=gravity, **options)
+    if table is not None:
+        from .robots.friction import FrictionModel
+
+        fm = FrictionModel.from_table(table, robot.n)
+        robot = dataclasses.replace(robot, friction=fm.active, friction_model=fm)
+    return robot
 
 
 def _joint_vector(
@@ -207,10 +231,24 @@ def _bounds(sc: Scenario, pmap: ParameterMap, key: str):
     return np.asarray(v, float)
 
 
+def _design_pose(sc: Scenario, robot: Robot, reference) -> np.ndarray:
+    """``controller.q_design_deg``, else midway between the reference's start and end."""
+    c = sc.controller
+    if c.q_design_deg:
+        return _joint_vector(robot, "controller.q_design_deg", c.q_design_deg, "", None, sc.source)
+    q0, *_ = reference.sample_many(np.array([-1e-9, 1e9]))
+    return 0.5 * (q0[0] + q0[1])
+
+
 def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measurement: MeasurementModel):
     """The controller named by ``controller.type``, given the bare robot and the true plant."""
     c, e = sc.controller, sc.estimator
     kind = c.type
+    bw = {
+        "bandwidth_rad_s": c.bandwidth_rad_s,
+        "damping_ratio": c.damping_ratio,
+        "q_design_rad": _design_pose(sc, robot, reference),
+    }
     if kind in ("computed_torque", "computed_torque_oracle", "pd_gravity"):
         if kind == "computed_torque_oracle":
             model = plant
@@ -226,6 +264,7 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
                 kp_Nm_per_rad=c.kp_Nm_per_rad,
                 kd_Nms_per_rad=c.kd_Nms_per_rad,
                 velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
+                **bw,
             )
         from .controllers.computed_torque import ComputedTorque
 
@@ -235,6 +274,7 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
             kd_per_s=c.kd_per_s,
             name=kind,
             velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
+            **bw,
         )
     if kind == "egeland":
         from .controllers.egeland import EgelandAdaptiveCT
@@ -266,15 +306,12 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
             K1=c.K1,
             K2_times_T=c.K2_times_T,
             prediction=c.prediction,
+            **bw,
         )
     if kind == "kim_shin":
         from .controllers.kim_shin import KimShinAMFC
 
-        if c.q_design_deg:
-            q_design = _joint_vector(robot, "controller.q_design_deg", c.q_design_deg, "", None, sc.source)
-        else:
-            q0, *_ = reference.sample_many(np.array([-1e-9, 1e9]))
-            q_design = 0.5 * (q0[0] + q0[1])
+        q_design = bw["q_design_rad"]
         amfc = KimShinAMFC(
             robot,
             natural_frequency_rad_s=c.natural_frequency_rad_s,
@@ -328,6 +365,7 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
             project=e.project,
             velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
             **extra,
+            **bw,
         )
     raise AssertionError(kind)
 

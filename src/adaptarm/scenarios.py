@@ -19,7 +19,7 @@ from typing import Any
 from .errors import ConfigError
 
 # ---------------------------------------------------------------------------- declarations
-KINDS = ("float", "int", "bool", "str", "floats", "vector", "matrix", "changes")
+KINDS = ("float", "int", "bool", "str", "floats", "vector", "matrix", "changes", "joint_values", "friction")
 
 
 def _f(
@@ -43,10 +43,12 @@ def _f(
     }
     if isinstance(default, list):
         return field(default_factory=lambda d=tuple(default): list(d), metadata=meta)
+    if isinstance(default, dict):
+        return field(default_factory=lambda d=tuple(default.items()): dict(d), metadata=meta)
     return field(default=default, metadata=meta)
 
 
-ROBOT_NAMES = ("puma600", "puma560", "puma560-3", "egeland3")
+ROBOT_NAMES = ("puma600", "puma560", "puma560-3", "egeland3", "ur5", "panda")
 CONTROLLERS = (
     "computed_torque",
     "computed_torque_oracle",
@@ -68,12 +70,30 @@ class RobotSection:
         "", "str", "path", "URDF file to load instead of a built-in robot (relative to the scenario file)."
     )
     tool_frame: str = _f(
-        "", "str", "", "URDF frame where payloads attach (default: the last joint's child link)."
+        "",
+        "str",
+        "",
+        "URDF frame where payloads attach (default: the only leaf link; refused, with the candidates, when ambiguous).",
     )
     torque_limits_Nm: list = _f(
         [], "vector", "N m", "Actuator torque limits for a URDF without effort limits."
     )
-    friction: bool = _f(False, "bool", "", "Apply the robot's viscous and Coulomb friction in the plant.")
+    locked_joints: dict = _f(
+        {},
+        "joint_values",
+        "rad or m",
+        "URDF joints frozen at a value, e.g. {panda_finger_joint1 = 0.02} (Pinocchio buildReducedModel).",
+    )
+    gravity_m_s2: float = _f(9.81, "float", "m/s^2", "Gravity along -z of the world.", min_value=0.0)
+    friction: bool = _f(
+        False,
+        "friction",
+        "",
+        "true: the built-in robot's published friction (URDF: its <dynamics damping friction>); "
+        "or a [robot.friction] table: model = none / viscous_coulomb / sigmoid and per-joint lists "
+        "viscous_Nms_per_rad, coulomb_Nm, coulomb_smoothing_rad_s, sigmoid_a_Nm, sigmoid_b_s_per_rad, "
+        "sigmoid_c_rad_s.",
+    )
 
 
 @dataclass(frozen=True)
@@ -119,16 +139,44 @@ class ControllerSection:
         "Point load assumed by a fixed-model controller (computed_torque, pd_gravity).",
         min_value=0.0,
     )
+    bandwidth_rad_s: float = _f(
+        20.0,
+        "floats",
+        "rad/s",
+        "Loop bandwidth w: every gain key left unset follows from it, damping_ratio and the inertia "
+        "M_ii(q_design) (docs/robots.md, 'Gains that fit the arm'). Not used by kim_shin.",
+    )
     kp_per_s2: float = _f(
-        1000.0,
+        None,
         "floats",
         "1/s^2",
-        "Position gain of the linearised loop (computed torque, Egeland: G1 = -kp, Craig).",
+        "Position gain of the linearised loop (computed torque, Egeland: G1 = -kp, Craig); unset: w^2.",
+        optional=True,
     )
-    kd_per_s: float = _f(45.0, "floats", "1/s", "Velocity gain of the linearised loop (Egeland: G2 = -kd).")
-    kp_Nm_per_rad: float = _f(400.0, "floats", "N m/rad", "PD+gravity stiffness.")
-    kd_Nms_per_rad: float = _f(40.0, "floats", "N m s/rad", "PD+gravity damping (also Slotine-Li K_D).")
-    lambda_per_s: float = _f(10.0, "floats", "1/s", "Slotine-Li and Craig sliding-surface bandwidth Lambda.")
+    kd_per_s: float = _f(
+        None,
+        "floats",
+        "1/s",
+        "Velocity gain of the linearised loop (Egeland: G2 = -kd); unset: 2 zeta w.",
+        optional=True,
+    )
+    kp_Nm_per_rad: float = _f(
+        None, "floats", "N m/rad", "PD+gravity stiffness; unset: w^2 M_ii(q_design).", optional=True
+    )
+    kd_Nms_per_rad: float = _f(
+        None,
+        "floats",
+        "N m s/rad",
+        "PD+gravity damping (also Slotine-Li K_D); unset: 2 zeta w M_ii (Slotine-Li: w (zeta + sqrt(zeta^2 - 1)) M_ii).",
+        optional=True,
+    )
+    lambda_per_s: float = _f(
+        None,
+        "floats",
+        "1/s",
+        "Slotine-Li and Craig sliding-surface bandwidth Lambda; unset: Craig w, Slotine-Li w (zeta - sqrt(zeta^2 - 1)).",
+        optional=True,
+    )
     mode: str = _f(
         "position", "str", "", "Egeland: what the estimator uses.", choices=("position", "position_velocity")
     )
@@ -142,7 +190,9 @@ class ControllerSection:
         choices=("euler", "exact"),
     )
     natural_frequency_rad_s: float = _f(3.0, "floats", "rad/s", "Kim-Shin reference-model omega (eq. 3).")
-    damping_ratio: float = _f(1.0, "floats", "", "Kim-Shin reference-model zeta (eq. 3).")
+    damping_ratio: float = _f(
+        1.0, "floats", "", "Damping ratio zeta of the loop-bandwidth form; Kim-Shin: reference-model zeta (eq. 3)."
+    )
     Q_position: float = _f(10.0, "floats", "", "Kim-Shin diag(Q), position entries (eq. 13).")
     Q_velocity: float = _f(1.0, "floats", "", "Kim-Shin diag(Q), velocity entries (eq. 13).")
     F: float = _f(2000.0, "matrix", "", "Kim-Shin integral feedback adaptation gain (eq. 10).")
@@ -156,7 +206,7 @@ class ControllerSection:
         [],
         "vector",
         "deg",
-        "Kim-Shin: configuration whose inertia gives K_y, K_r (default: midway start-target).",
+        "Configuration whose inertia M(q_design) scales the gains (Kim-Shin: K_y, K_r; default: midway start-target).",
     )
     decoupled: bool = _f(True, "bool", "", "Kim-Shin: per-joint adaptation loops (else full matrices).")
     velocity_filter_cutoff_hz: float = _f(
@@ -364,6 +414,26 @@ def _coerce(key: str, meta: dict, v: Any, source: str) -> Any:
                 ]
             return [_number(f"{key}[{i}]", x, source) for i, x in enumerate(v)]
         return _number(key, v, source)
+    if kind == "joint_values":
+        if not isinstance(v, dict):
+            raise _err(key, "expected a table {joint_name = value, ...}", source)
+        return {str(k): _number(f"{key}.{k}", x, source) for k, x in v.items()}
+    if kind == "friction":
+        if isinstance(v, bool):
+            return v
+        if not isinstance(v, dict):
+            raise _err(key, "expected true, false or a [robot.friction] table", source)
+        out: dict[str, Any] = {}
+        for k, x in v.items():
+            if k == "model":
+                if not isinstance(x, str):
+                    raise _err(f"{key}.model", "expected a string", source)
+                out[k] = x
+            elif isinstance(x, (list, tuple)):
+                out[k] = [_number(f"{key}.{k}[{i}]", y, source) for i, y in enumerate(x)]
+            else:
+                out[k] = _number(f"{key}.{k}", x, source)
+        return out
     if kind == "changes":
         if not isinstance(v, list):
             raise _err(key, "expected a list of tables {t_s = ..., mass_kg = ...}", source)
@@ -496,7 +566,9 @@ def reference_markdown() -> str:
     lines += [
         "Kinds: `float` a number; `int` an integer; `bool` true/false; `str` a string;",
         "`floats` a number or a list of numbers (one per joint); `vector` a list of numbers; `matrix` a number",
-        "(times identity), a list (diagonal) or a list of lists; `changes` a list of tables.",
+        "(times identity), a list (diagonal) or a list of lists; `changes` a list of tables;",
+        "`joint_values` a table of joint name = value (rad for revolute, m for prismatic joints);",
+        "`friction` true/false or a table (see `robot.friction`).",
         "",
     ]
     return "\n".join(lines)

@@ -125,3 +125,69 @@ def gain_vector(
 def positive_gains(field: str, value, n: int) -> np.ndarray:
     """Gains as a length-n array of positive numbers, or a clear error."""
     return gain_vector(field, value, n)
+
+
+# ---------------------------------------------------------------------------- loop-bandwidth gains
+DEFAULT_BANDWIDTH_RAD_S = 20.0
+DEFAULT_DAMPING_RATIO = 1.0
+
+
+def design_inertia(robot, q_design_rad=None) -> np.ndarray:
+    """``diag M(q_design)`` of the bare robot (rotor inertia included), shape (n,) [kg m^2 or kg].
+
+    Default design pose: ``robot.poses["design"]`` if present, else the robot's home pose.
+    """
+    if q_design_rad is None:
+        q_design_rad = robot.poses.get("design", robot.home_pose)
+    q = robot.check_configuration("controller.q_design_deg", q_design_rad)
+    return np.diag(robot.with_payload(None).mass_matrix(q)).copy()
+
+
+def bandwidth_gains(
+    robot, bandwidth_rad_s=None, damping_ratio=None, q_design_rad=None
+) -> dict[str, np.ndarray]:
+    """Physical gains of every controller from a loop bandwidth ``w`` and damping ratio ``zeta``.
+
+    Per joint ``i``, with ``m_i = M_ii(q_design)``:
+
+    * normalised loops (computed torque, Egeland, Craig-Hsu-Sastry, whose ``u`` is an
+      acceleration): ``kp = w^2`` [1/s^2], ``kd = 2 zeta w`` [1/s];
+    * PD + gravity (a torque): ``Kp_i = w^2 m_i`` [N m/rad], ``Kd_i = 2 zeta w m_i`` [N m s/rad];
+    * Slotine-Li, whose ideal error dynamics ``(m_i s + K_D,i)(s + Lambda_i) e = 0`` have two real
+      poles: ``Lambda_i = w (zeta - sqrt(zeta^2 - 1))``, ``K_D,i = w (zeta + sqrt(zeta^2 - 1)) m_i``,
+      so that the product of the poles is ``w^2`` and their sum ``2 zeta w`` (needs ``zeta >= 1``;
+      ``zeta = 1`` gives ``Lambda = w`` and ``K_D = w m_i``);
+    * Craig-Hsu-Sastry's filtered-error weight ``psi = w``.
+
+    Returns
+    -------
+    dict
+        ``kp_per_s2``, ``kd_per_s``, ``kp_Nm_per_rad``, ``kd_Nms_per_rad``, ``lambda_per_s``,
+        ``slotine_kd_Nms_per_rad``, ``slotine_lambda_per_s`` and ``inertia`` (all shape (n,)).
+    """
+    n = robot.n
+    w = gain_vector(
+        "controller.bandwidth_rad_s",
+        DEFAULT_BANDWIDTH_RAD_S if bandwidth_rad_s is None else bandwidth_rad_s,
+        n,
+        max_value=1e4,
+    )
+    z = gain_vector(
+        "controller.damping_ratio",
+        DEFAULT_DAMPING_RATIO if damping_ratio is None else damping_ratio,
+        n,
+        max_value=1e3,
+    )
+    m = design_inertia(robot, q_design_rad)
+    root = np.sqrt(np.maximum(z * z - 1.0, 0.0))
+    return {
+        "kp_per_s2": w * w,
+        "kd_per_s": 2.0 * z * w,
+        "kp_Nm_per_rad": w * w * m,
+        "kd_Nms_per_rad": 2.0 * z * w * m,
+        "lambda_per_s": w.copy(),
+        "slotine_lambda_per_s": w * (z - root),
+        "slotine_kd_Nms_per_rad": w * (z + root) * m,
+        "inertia": m,
+        "damping_ratio": z,
+    }

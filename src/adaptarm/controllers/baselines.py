@@ -41,7 +41,14 @@ from ..estimators.rpem import spd
 from ..payload import ParameterMap
 from ..regressor import PayloadRegressor
 from ..robots import Robot
-from .base import Measurement, ReferenceSample, VelocityFromPosition, positive_gains, velocity_source
+from .base import (
+    Measurement,
+    ReferenceSample,
+    VelocityFromPosition,
+    bandwidth_gains,
+    positive_gains,
+    velocity_source,
+)
 
 
 def _projection_mask(pmap: ParameterMap) -> np.ndarray:
@@ -105,6 +112,13 @@ class SlotineLi(_PayloadAdaptive):
         K_D.
     project : bool
         Keep mass >= 0.
+    bandwidth_rad_s, damping_ratio : float or (n,), optional
+        (``damping_ratio`` >= 1: the two error poles are real)
+        Loop-bandwidth form: every gain left as ``None`` follows from them
+        (:func:`~adaptarm.controllers.base.bandwidth_gains`; defaults 20 rad/s and 1).
+    q_design_rad : (n,), optional
+        (``damping_ratio`` >= 1: the two error poles are real)
+        Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
     """
 
     def __init__(
@@ -114,13 +128,25 @@ class SlotineLi(_PayloadAdaptive):
         *,
         theta0=None,
         gamma=1.0,
-        lambda_per_s=10.0,
-        kd_Nms_per_rad=40.0,
+        lambda_per_s=None,
+        kd_Nms_per_rad=None,
         project: bool = True,
         velocity_filter_cutoff_hz: float = 50.0,
         name: str = "slotine_li",
+        bandwidth_rad_s=None,
+        damping_ratio=None,
+        q_design_rad=None,
     ) -> None:
         n = model_robot.n
+        if lambda_per_s is None or kd_Nms_per_rad is None:
+            g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
+            if np.any(g["damping_ratio"] < 1.0):
+                raise ConfigError(
+                    "controller.damping_ratio",
+                    "Slotine-Li's error dynamics have two real poles: the bandwidth form needs damping_ratio >= 1",
+                )
+            lambda_per_s = g["slotine_lambda_per_s"] if lambda_per_s is None else lambda_per_s
+            kd_Nms_per_rad = g["slotine_kd_Nms_per_rad"] if kd_Nms_per_rad is None else kd_Nms_per_rad
         self._setup(model_robot, parameter_map, theta0, gamma, project, velocity_filter_cutoff_hz, name)
         self.lam = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kd = positive_gains("controller.kd_Nms_per_rad", kd_Nms_per_rad, n)
@@ -184,6 +210,11 @@ class CraigHsuSastry(_PayloadAdaptive):
         psi of the filtered error ``e' + psi e``.
     acceleration_filter_cutoff_hz : float or None
         Low-pass on the differentiated velocity; ``None`` uses the raw backward difference.
+    bandwidth_rad_s, damping_ratio : float or (n,), optional
+        Loop-bandwidth form: every gain left as ``None`` follows from them
+        (:func:`~adaptarm.controllers.base.bandwidth_gains`; defaults 20 rad/s and 1).
+    q_design_rad : (n,), optional
+        Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
     """
 
     def __init__(
@@ -193,15 +224,23 @@ class CraigHsuSastry(_PayloadAdaptive):
         *,
         theta0=None,
         gamma=1.0,
-        lambda_per_s=10.0,
-        kp_per_s2=400.0,
-        kd_per_s=40.0,
+        lambda_per_s=None,
+        kp_per_s2=None,
+        kd_per_s=None,
         project: bool = True,
         acceleration_filter_cutoff_hz: float | None = 30.0,
         velocity_filter_cutoff_hz: float = 50.0,
         name: str = "craig_hsu_sastry",
+        bandwidth_rad_s=None,
+        damping_ratio=None,
+        q_design_rad=None,
     ) -> None:
         n = model_robot.n
+        if lambda_per_s is None or kp_per_s2 is None or kd_per_s is None:
+            g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
+            lambda_per_s = g["lambda_per_s"] if lambda_per_s is None else lambda_per_s
+            kp_per_s2 = g["kp_per_s2"] if kp_per_s2 is None else kp_per_s2
+            kd_per_s = g["kd_per_s"] if kd_per_s is None else kd_per_s
         self._setup(model_robot, parameter_map, theta0, gamma, project, velocity_filter_cutoff_hz, name)
         self.psi = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)

@@ -16,6 +16,7 @@ from .base import (
     Measurement,
     ReferenceSample,
     VelocityFromPosition,
+    bandwidth_gains,
     positive_gains,
     velocity_source,
 )
@@ -32,20 +33,32 @@ class ComputedTorque:
         Position and velocity gains of the linearised loop, both > 0.
     name : str
         Label in results and leaderboards.
+    bandwidth_rad_s, damping_ratio : float or (n,), optional
+        Loop-bandwidth form: every gain left as ``None`` follows from them
+        (:func:`~adaptarm.controllers.base.bandwidth_gains`; defaults 20 rad/s and 1).
+    q_design_rad : (n,), optional
+        Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
     """
 
     def __init__(
         self,
         model_robot: Robot,
         *,
-        kp_per_s2=1000.0,
-        kd_per_s=45.0,
+        kp_per_s2=None,
+        kd_per_s=None,
         name: str = "computed_torque",
         velocity_filter_cutoff_hz: float = 50.0,
+        bandwidth_rad_s=None,
+        damping_ratio=None,
+        q_design_rad=None,
     ) -> None:
         self.robot = model_robot
         self.name = name
         n = model_robot.n
+        if kp_per_s2 is None or kd_per_s is None:
+            g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
+            kp_per_s2 = g["kp_per_s2"] if kp_per_s2 is None else kp_per_s2
+            kd_per_s = g["kd_per_s"] if kd_per_s is None else kd_per_s
         self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)
         self.kd = positive_gains("controller.kd_per_s", kd_per_s, n)
         self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)

@@ -41,7 +41,7 @@ from ..estimators.rpem import RPEMEstimator
 from ..payload import ParameterMap
 from ..regressor import PayloadRegressor
 from ..robots import Robot
-from .base import Measurement, ReferenceSample, positive_gains
+from .base import Measurement, ReferenceSample, bandwidth_gains, positive_gains
 
 MODES = ("position", "position_velocity")
 
@@ -68,6 +68,11 @@ class EgelandAdaptiveCT:
         ``K2 T`` (position mode; paper: 0.2, i.e. ``K2 = 0.2 / T``).
     prediction : {"euler", "exact"}
         Discretisation of the predictor (paper: Euler).
+    bandwidth_rad_s, damping_ratio : float or (n,), optional
+        Loop-bandwidth form: every gain left as ``None`` follows from them
+        (:func:`~adaptarm.controllers.base.bandwidth_gains`; defaults 20 rad/s and 1).
+    q_design_rad : (n,), optional
+        Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
 
     Attributes
     ----------
@@ -82,13 +87,20 @@ class EgelandAdaptiveCT:
         estimator: RPEMEstimator,
         *,
         mode: str = "position",
-        kp_per_s2=1000.0,
-        kd_per_s=45.0,
+        kp_per_s2=None,
+        kd_per_s=None,
         K1=1.0,
         K2_times_T=0.2,
         prediction: str = "euler",
         name: str | None = None,
+        bandwidth_rad_s=None,
+        damping_ratio=None,
+        q_design_rad=None,
     ) -> None:
+        if kp_per_s2 is None or kd_per_s is None:
+            g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
+            kp_per_s2 = g["kp_per_s2"] if kp_per_s2 is None else kp_per_s2
+            kd_per_s = g["kd_per_s"] if kd_per_s is None else kd_per_s
         if mode not in MODES:
             raise ConfigError("controller.mode", f"must be one of {MODES}, got {mode!r}")
         if prediction not in ("euler", "exact"):

@@ -77,7 +77,9 @@ class KimShinAMFC:
         A full, positive definite ``G`` (needs ``decoupled=False``); replaces the diagonal one.
     q_design_rad : (n,), optional
         Configuration for ``K_y``, ``K_r`` (default: ``model_robot.poses["design"]`` if present,
-        else the zero pose).
+        else the robot's home pose). ``natural_frequency_rad_s`` and ``damping_ratio`` with
+        ``D(q_design)`` are this controller's loop-bandwidth form: ``K_p = w^2 D``,
+        ``K_v = 2 zeta w D``.
     decoupled : bool
         Per-joint design (default) or full matrices.
 
@@ -138,7 +140,7 @@ class KimShinAMFC:
         else:
             self.gain_matrices["G"] = self._gain("controller.G", G, 2 * n, True, matrix_only=True)
         if q_design_rad is None:
-            q_design_rad = model_robot.poses.get("design", np.zeros(n))
+            q_design_rad = model_robot.poses.get("design", model_robot.home_pose)
         self.q_design_rad = model_robot.check_configuration("controller.q_design_deg", q_design_rad)
 
         # Reference model and Lyapunov design, eqs. (4), (12), (13).

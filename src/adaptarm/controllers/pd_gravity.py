@@ -13,6 +13,7 @@ from .base import (
     Measurement,
     ReferenceSample,
     VelocityFromPosition,
+    bandwidth_gains,
     positive_gains,
     velocity_source,
 )
@@ -27,20 +28,32 @@ class PDGravity:
         Supplies the gravity model (normally the bare robot).
     kp_Nm_per_rad, kd_Nms_per_rad : float or array_like (n,)
         Joint-space stiffness and damping, > 0.
+    bandwidth_rad_s, damping_ratio : float or (n,), optional
+        Loop-bandwidth form: every gain left as ``None`` follows from them
+        (:func:`~adaptarm.controllers.base.bandwidth_gains`; defaults 20 rad/s and 1).
+    q_design_rad : (n,), optional
+        Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
     """
 
     def __init__(
         self,
         model_robot: Robot,
         *,
-        kp_Nm_per_rad=400.0,
-        kd_Nms_per_rad=40.0,
+        kp_Nm_per_rad=None,
+        kd_Nms_per_rad=None,
         name: str = "pd_gravity",
         velocity_filter_cutoff_hz: float = 50.0,
+        bandwidth_rad_s=None,
+        damping_ratio=None,
+        q_design_rad=None,
     ) -> None:
         self.robot = model_robot
         self.name = name
         n = model_robot.n
+        if kp_Nm_per_rad is None or kd_Nms_per_rad is None:
+            g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
+            kp_Nm_per_rad = g["kp_Nm_per_rad"] if kp_Nm_per_rad is None else kp_Nm_per_rad
+            kd_Nms_per_rad = g["kd_Nms_per_rad"] if kd_Nms_per_rad is None else kd_Nms_per_rad
         self.kp = positive_gains("controller.kp_Nm_per_rad", kp_Nm_per_rad, n)
         self.kd = positive_gains("controller.kd_Nms_per_rad", kd_Nms_per_rad, n)
         self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)

@@ -101,6 +101,15 @@ def _joint_vector(
     robot: Robot, key: str, deg: list, pose: str, default: np.ndarray | None, source: str
 ) -> np.ndarray:
     if deg:
+        prismatic = [nm for nm, k in zip(robot.joint_names, robot.joint_kinds, strict=True) if k == "prismatic"]
+        if prismatic:
+            raise ConfigError(
+                key,
+                f"{robot.name} has prismatic joints ({', '.join(prismatic)}) whose values are metres, not "
+                f"degrees: use {key.replace('_deg', '_pose')} with a named pose, or lock them with "
+                "robot.locked_joints",
+                source or None,
+            )
         v = np.asarray(deg, dtype=float) * DEG
         if v.shape != (robot.n,):
             raise ConfigError(key, f"expected {robot.n} angles, got {len(deg)}", source or None)

@@ -102,7 +102,7 @@ def panda(*, friction: bool = False) -> Robot:
         poses={
             # Franka's "ready" pose (panda.srdf group_state "default"; libfranka's examples)
             "ready": np.array([0.0, -H / 2, 0.0, -3 * H / 2, 0.0, H, H / 2]),
-            "reach": np.array([H / 2, 0.0, 0.0, -H, 0.0, H, H / 2]),
+            "reach": np.array([H, -H / 3, 0.0, -H, 0.0, 2 * H / 3, H / 2]),
             "low": np.array([-H / 2, H / 2, 0.0, -H, 0.0, 2 * H / 3, 0.0]),
         },
         description="Franka Emika Panda arm, 7 joints, fingers locked; URDF of example-robot-data; tool at panda_hand_tcp",

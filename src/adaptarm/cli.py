@@ -28,14 +28,17 @@ def cmd_robots(args) -> int:
 
     from . import robots
 
+    fmt = lambda v: ", ".join(f"{x:g}" for x in np.round(np.degrees(v), 2))  # noqa: E731
     for name in robots.names():
         r = robots.get(name)
-        poses = ", ".join(
-            f"{k} = ({', '.join(f'{x:g}' for x in np.round(np.degrees(v), 2))}) deg"
-            for k, v in r.poses.items()
-        )
+        poses = ", ".join(f"{k} = ({fmt(v)}) deg" for k, v in r.poses.items())
+        lo, hi = r.position_limits_rad[:, 0], r.position_limits_rad[:, 1]
+        limits = ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(np.round(np.degrees(lo), 1), np.round(np.degrees(hi), 1), strict=True))
         print(f"{name:10s} n = {r.n}  rated payload {r.rated_payload_kg:g} kg  {r.description}")
+        print(f"{'':10s} source: {r.source or 'docs/robots.md'}")
         print(f"{'':10s} poses: {poses}")
+        print(f"{'':10s} limits [deg]: {limits}")
+        print(f"{'':10s} torque limits [N m]: ({', '.join(f'{t:g}' for t in r.torque_limits_Nm)})")
     return 0
 
 
@@ -274,7 +277,29 @@ def _add_api_doc(sub) -> None:
     s.set_defaults(func=cmd_api_doc)
 
 
-_EXTRA_COMMANDS: list = [_add_compare, _add_sweep, _add_animate, _add_api_doc]
+def cmd_inspect(args) -> int:
+    from .inspection import inspect, starter_scenario
+    from .io import atomic_write_text
+
+    ins = inspect(args.robot)
+    sys.stdout.write(ins.text())
+    if args.scenario_out:
+        out = Path(args.scenario_out)
+        atomic_write_text(out, starter_scenario(ins, out))
+        print(f"wrote {out} (run it with: adaptarm run {out})")
+    return 0
+
+
+def _add_inspect(sub) -> None:
+    s = sub.add_parser(
+        "inspect", help="joints, frames, mass, home pose, gravity load and warnings of a robot or URDF"
+    )
+    s.add_argument("robot", help="a built-in name, a URDF file or a TOML file with a [robot] table")
+    s.add_argument("--scenario-out", metavar="FILE.toml", help="also write a starter scenario for this robot")
+    s.set_defaults(func=cmd_inspect)
+
+
+_EXTRA_COMMANDS: list = [_add_compare, _add_sweep, _add_animate, _add_api_doc, _add_inspect]
 
 
 def main(argv: list[str] | None = None) -> int:

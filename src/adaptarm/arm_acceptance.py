@@ -93,3 +93,11 @@ def replace_in(text: str, table_md: str) -> str:
     """``text`` with the block between the markers replaced by ``table_md``."""
     i, j = text.index(BEGIN), text.index(END) + len(END)
     return text[:i] + table_md + text[j:]
+
+
+def write_docs(path: str = "docs/robots.md") -> None:
+    """Regenerate the table in docs/robots.md."""
+    from pathlib import Path
+
+    p = Path(path)
+    p.write_text(replace_in(p.read_text(encoding="utf-8"), markdown(rows())), encoding="utf-8")

@@ -323,7 +323,8 @@ def _limits(model: pin.Model, info: UrdfInfo, continuous: set[str], robot_name: 
 def home_pose(limits: np.ndarray) -> np.ndarray:
     """Zero where zero lies within the limits, else the middle of the range."""
     lo, hi = limits[:, 0], limits[:, 1]
-    mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+    finite = np.isfinite(lo) & np.isfinite(hi)
+    mid = np.where(finite, 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0)), 0.0)
     return np.where((lo <= 0.0) & (hi >= 0.0), 0.0, mid)
 
 

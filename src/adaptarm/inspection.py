@@ -368,7 +368,7 @@ def starter_scenario(ins: Inspection, out_path: str | Path) -> str:
         lines += [
             'type = "quintic"',
             f'start_pose = "{start}"',
-            f"target_deg = {_toml_list(target * DEG)}   # 20 % of each joint's range from home, inside the limits",
+            f"target_deg = {_toml_list(target * DEG)}   # home + min(20 % of the range, 45 deg), inside the limits",
             "move_time_s = 2.0",
         ]
     lines += ["", "[measurement]", 'mode = "position_velocity"', "", "[simulation]", "duration_s = 3.0", "sample_period_s = 0.001", ""]
@@ -389,7 +389,7 @@ def _target(ins: Inspection) -> np.ndarray:
         if math.isinf(j.lower) or math.isinf(j.upper):
             out.append(q + np.pi / 6)
             continue
-        step = 0.2 * (j.upper - j.lower)
+        step = min(0.2 * (j.upper - j.lower), np.pi / 4)
         t = q + step if q + step <= j.upper else q - step
         out.append(min(max(t, j.lower), j.upper))
     return np.array(out)

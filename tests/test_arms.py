@@ -44,7 +44,9 @@ def test_ur5_and_panda_come_from_example_robot_data():
     np.testing.assert_allclose(panda.torque_limits_Nm, [87, 87, 87, 87, 12, 12, 12])
     # The locked fingers' mass stays on the arm: 2 x 0.015 kg more than the arm links.
     full = pin.buildModelFromUrdf(str(erd_urdf(PANDA_URDF)))
-    assert sum(i.mass for i in panda.model.inertias) == pytest.approx(sum(i.mass for i in full.inertias), abs=1e-12)
+    assert sum(i.mass for i in panda.model.inertias) == pytest.approx(
+        sum(i.mass for i in full.inertias), abs=1e-12
+    )
     # The payload hangs at panda_hand_tcp, 0.1034 m beyond the flange along z7 (Franka's TCP).
     frame = panda.model.frames[panda.model.getFrameId("panda_hand_tcp")]
     assert frame.parentJoint == panda.tool_joint_id == 7
@@ -135,7 +137,9 @@ def _two_link(tmp_path, joint2: str = "", link2_inertial: str = "", extra: str =
 
 
 def test_unsupported_joint_lower_above_upper_and_prismatic_without_limits_are_refused(tmp_path):
-    floating = _two_link(tmp_path, joint2='<joint name="j2" type="floating"><parent link="l1"/><child link="l2"/></joint>')
+    floating = _two_link(
+        tmp_path, joint2='<joint name="j2" type="floating"><parent link="l1"/><child link="l2"/></joint>'
+    )
     with pytest.raises(ConfigError, match=r"joint 'j2' has type 'floating'.*make it 'fixed'"):
         robots.from_urdf(floating)
     swapped = _two_link(
@@ -150,7 +154,9 @@ def test_unsupported_joint_lower_above_upper_and_prismatic_without_limits_are_re
         joint2='<joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/><axis xyz="1 0 0"/>'
         '<limit effort="30" velocity="1"/></joint>',
     )
-    with pytest.raises(ConfigError, match=r"prismatic joint 'j2' needs <limit lower=... upper=...> in metres"):
+    with pytest.raises(
+        ConfigError, match=r"prismatic joint 'j2' needs <limit lower=... upper=...> in metres"
+    ):
         robots.from_urdf(slider)
 
 
@@ -167,7 +173,9 @@ def test_prismatic_joint_keeps_metres_and_refuses_degrees(tmp_path):
     assert "zero" not in r.poses
     with pytest.raises(ConfigError, match=r"joint 2 \(j2\) at 0.5 m is outside its limits \[0.1, 0.3\] m"):
         r.check_configuration("q", np.array([0.0, 0.5]))
-    sc = scenarios.from_dict({"robot": {"urdf": str(path)}, "reference": {"type": "hold", "start_deg": [0, 10]}})
+    sc = scenarios.from_dict(
+        {"robot": {"urdf": str(path)}, "reference": {"type": "hold", "start_deg": [0, 10]}}
+    )
     with pytest.raises(ConfigError, match=r"reference.start_deg: .*prismatic joints \(j2\).*metres"):
         build.build(sc)
 
@@ -176,8 +184,14 @@ def test_prismatic_joint_keeps_metres_and_refuses_degrees(tmp_path):
     ("inertial", "problem"),
     [
         ('<mass value="-1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/>', "has mass -1 kg"),
-        ('<mass value="1"/><inertia ixx="nan" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/>', "non-finite inertia"),
-        ('<mass value="1"/><inertia ixx="1" iyy="1" izz="-1" ixy="0" ixz="0" iyz="0"/>', "not positive definite"),
+        (
+            '<mass value="1"/><inertia ixx="nan" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/>',
+            "non-finite inertia",
+        ),
+        (
+            '<mass value="1"/><inertia ixx="1" iyy="1" izz="-1" ixy="0" ixz="0" iyz="0"/>',
+            "not positive definite",
+        ),
     ],
 )
 def test_bad_inertial_is_refused_naming_the_link(tmp_path, inertial, problem):
@@ -187,9 +201,14 @@ def test_bad_inertial_is_refused_naming_the_link(tmp_path, inertial, problem):
 
 
 def test_ambiguous_tool_frame_is_refused_with_the_candidates(tmp_path):
-    with pytest.raises(ConfigError, match=r"robot.tool_frame: .*2 leaf links \(ee_link, tool0\).*one of: wrist_3_link, ee_link, tool0"):
+    with pytest.raises(
+        ConfigError,
+        match=r"robot.tool_frame: .*2 leaf links \(ee_link, tool0\).*one of: wrist_3_link, ee_link, tool0",
+    ):
         robots.from_urdf(erd_urdf(UR5_URDF))
-    with pytest.raises(ConfigError, match=r"panda_leftfinger.*one of: panda_link7, panda_link8, panda_hand, panda_hand_tcp"):
+    with pytest.raises(
+        ConfigError, match=r"panda_leftfinger.*one of: panda_link7, panda_link8, panda_hand, panda_hand_tcp"
+    ):
         robots.from_urdf(erd_urdf(PANDA_URDF))
     # One leaf, not a finger: the default is unambiguous.
     assert robots.from_urdf(_two_link(tmp_path)).tool_joint_id == 2
@@ -237,7 +256,11 @@ def test_friction_table_in_a_scenario(tmp_path):
     raw = {
         "robot": {
             "name": "egeland3",
-            "friction": {"model": "viscous_coulomb", "viscous_Nms_per_rad": [1.0, 2.0, 3.0], "coulomb_Nm": 0.5},
+            "friction": {
+                "model": "viscous_coulomb",
+                "viscous_Nms_per_rad": [1.0, 2.0, 3.0],
+                "coulomb_Nm": 0.5,
+            },
         }
     }
     r = build.build_robot(scenarios.from_dict(raw))
@@ -293,7 +316,9 @@ def test_bandwidth_form_gives_per_joint_physical_gains_and_explicit_gains_still_
     np.testing.assert_allclose(c.kp, 225.0 * np.diag(r.mass_matrix(q)))
     np.testing.assert_allclose(c.kd, 2 * 0.8 * 15.0 * m)
     assert np.allclose(PDGravity(r, kp_Nm_per_rad=100.0, kd_Nms_per_rad=5.0).kd, 5.0)
-    sc = scenarios.from_dict({"robot": {"name": "ur5"}, "controller": {"type": "slotine_li", "damping_ratio": 0.7}})
+    sc = scenarios.from_dict(
+        {"robot": {"name": "ur5"}, "controller": {"type": "slotine_li", "damping_ratio": 0.7}}
+    )
     with pytest.raises(ConfigError, match="controller.damping_ratio: .*needs damping_ratio >= 1"):
         build.build(sc)
 

@@ -337,7 +337,10 @@ def test_long_run_egeland_rpem():
 
 def test_long_run_slotine_li():
     robot = robots.get("egeland3")
-    res = _long_run(SlotineLi(robot, ParameterMap.for_kind("mass"), gamma=20.0, lambda_per_s=20.0, kd_Nms_per_rad=40.0), 1e-3)
+    res = _long_run(
+        SlotineLi(robot, ParameterMap.for_kind("mass"), gamma=20.0, lambda_per_s=20.0, kd_Nms_per_rad=40.0),
+        1e-3,
+    )
     _assert_finite(res)
     assert max(_recovery_times(res)) < 1.0
 

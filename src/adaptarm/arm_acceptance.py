@@ -80,7 +80,11 @@ def markdown(table: list[Row]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for r in table:
-        est = "-" if r.estimate_kg is None else f"{r.estimate_kg:.4f} ({100 * (r.estimate_kg / MASS_KG - 1):+.2f} %)"
+        est = (
+            "-"
+            if r.estimate_kg is None
+            else f"{r.estimate_kg:.4f} ({100 * (r.estimate_kg / MASS_KG - 1):+.2f} %)"
+        )
         lines.append(
             f"| {r.arm} | {r.controller} | {r.status} | {r.max_error_deg:.3f} | {est} | "
             f"{r.worst_torque_ratio:.2f} | {r.samples_over_torque_limit} |"

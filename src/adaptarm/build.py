@@ -101,7 +101,9 @@ def _joint_vector(
     robot: Robot, key: str, deg: list, pose: str, default: np.ndarray | None, source: str
 ) -> np.ndarray:
     if deg:
-        prismatic = [nm for nm, k in zip(robot.joint_names, robot.joint_kinds, strict=True) if k == "prismatic"]
+        prismatic = [
+            nm for nm, k in zip(robot.joint_names, robot.joint_kinds, strict=True) if k == "prismatic"
+        ]
         if prismatic:
             raise ConfigError(
                 key,

@@ -33,7 +33,10 @@ def cmd_robots(args) -> int:
         r = robots.get(name)
         poses = ", ".join(f"{k} = ({fmt(v)}) deg" for k, v in r.poses.items())
         lo, hi = r.position_limits_rad[:, 0], r.position_limits_rad[:, 1]
-        limits = ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(np.round(np.degrees(lo), 1), np.round(np.degrees(hi), 1), strict=True))
+        limits = ", ".join(
+            f"[{a:g}, {b:g}]"
+            for a, b in zip(np.round(np.degrees(lo), 1), np.round(np.degrees(hi), 1), strict=True)
+        )
         print(f"{name:10s} n = {r.n}  rated payload {r.rated_payload_kg:g} kg  {r.description}")
         print(f"{'':10s} source: {r.source or 'docs/robots.md'}")
         print(f"{'':10s} poses: {poses}")

@@ -65,7 +65,9 @@ class Inspection:
 
     def text(self) -> str:
         out = [f"robot {self.name} ({self.source})", f"joints ({self.n} coordinates):"]
-        out.append(f"  {'name':28s} {'type':10s} {'lower':>10s} {'upper':>10s} {'effort':>9s} {'velocity':>9s}")
+        out.append(
+            f"  {'name':28s} {'type':10s} {'lower':>10s} {'upper':>10s} {'effort':>9s} {'velocity':>9s}"
+        )
         for j in self.joints:
             if j.kind == "prismatic":
                 lo, hi, unit = f"{j.lower:.4g} m", f"{j.upper:.4g} m", "m/s"
@@ -90,7 +92,9 @@ class Inspection:
         out.append(f"total mass: {self.total_mass_kg:.4g} kg; gravity {self.gravity_m_s2:g} m/s^2")
         out.append("home pose: " + _vector(self.home, self.joints))
         out.append("gravity torque at home vs effort limit:")
-        for j, g, lim in zip(self.joints_independent, self.gravity_home_Nm, self.effort_limits_Nm, strict=True):
+        for j, g, lim in zip(
+            self.joints_independent, self.gravity_home_Nm, self.effort_limits_Nm, strict=True
+        ):
             ratio = f"{abs(g) / lim:.0%}" if lim > 0 else "no limit"
             out.append(f"  {j.name:28s} {g:9.3f} N m  of {lim:8.4g}  ({ratio})")
         rated = "unknown" if self.rated_payload_kg is None else f"{self.rated_payload_kg:g} kg"
@@ -136,7 +140,11 @@ def _urdf_warnings(info: UrdfInfo) -> list[str]:
         if problem:
             w.append(f"link {link.name!r}: {problem}")
     for j in info.joints.values():
-        if j.type in ("revolute", "continuous", "prismatic") and not j.mimic and not (j.effort and j.effort > 0):
+        if (
+            j.type in ("revolute", "continuous", "prismatic")
+            and not j.mimic
+            and not (j.effort and j.effort > 0)
+        ):
             w.append(f"joint {j.name!r} has no effort limit: set robot.torque_limits_Nm")
         if j.mimic:
             w.append(f"joint {j.name!r} mimics {j.mimic!r} (it has no coordinate of its own)")
@@ -170,11 +178,20 @@ def _from_model(
         if jn in continuous:
             kind = "continuous"
         rows.append(
-            JointRow(jn, kind, float(limits[k, 0]), float(limits[k, 1]), float(effort[k]), float(model.velocityLimit[jm.idx_v]))
+            JointRow(
+                jn,
+                kind,
+                float(limits[k, 0]),
+                float(limits[k, 1]),
+                float(effort[k]),
+                float(model.velocityLimit[jm.idx_v]),
+            )
         )
         k += 1
     frames = [
-        (f.name, model.names[f.parentJoint]) for f in model.frames if f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)
+        (f.name, model.names[f.parentJoint])
+        for f in model.frames
+        if f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)
     ]
     data = model.createData()
     g = pin.computeGeneralizedGravity(model, data, home).copy()
@@ -207,7 +224,9 @@ def inspect_builtin(name: str) -> Inspection:
     candidates = [
         f.name
         for f in model.frames
-        if f.parentJoint == r.tool_joint_id and f.type == pin.FrameType.BODY and "finger" not in f.name.lower()
+        if f.parentJoint == r.tool_joint_id
+        and f.type == pin.FrameType.BODY
+        and "finger" not in f.name.lower()
     ]
     w = [f"{m}" for m in _model_warnings(model)] if not r.source.startswith("example-robot-data") else []
     if r.source.startswith("example-robot-data"):
@@ -309,7 +328,10 @@ def inspect(spec: str) -> Inspection:
         if rs.urdf:
             urdf = Path(rs.urdf) if Path(rs.urdf).is_absolute() else path.parent / rs.urdf
             ins = inspect_urdf(
-                urdf, locked_joints=rs.locked_joints or None, tool_frame=rs.tool_frame or None, gravity_m_s2=rs.gravity_m_s2
+                urdf,
+                locked_joints=rs.locked_joints or None,
+                tool_frame=rs.tool_frame or None,
+                gravity_m_s2=rs.gravity_m_s2,
             )
             if rs.torque_limits_Nm:
                 ins.effort_limits_Nm = np.asarray(rs.torque_limits_Nm, float)
@@ -328,7 +350,12 @@ def _toml_list(v) -> str:
 def starter_scenario(ins: Inspection, out_path: str | Path) -> str:
     """TOML text of a scenario that runs on the inspected robot (paths relative to ``out_path``)."""
     out_path = Path(out_path)
-    lines = [f'name = "{ins.name}-starter"', f'description = "Starter scenario written by adaptarm inspect for {ins.name}."', "", "[robot]"]
+    lines = [
+        f'name = "{ins.name}-starter"',
+        f'description = "Starter scenario written by adaptarm inspect for {ins.name}."',
+        "",
+        "[robot]",
+    ]
     if ins.builtin:
         lines.append(f'name = "{ins.builtin}"')
     else:
@@ -337,9 +364,13 @@ def starter_scenario(ins: Inspection, out_path: str | Path) -> str:
         tool = ins.tool_frame or (ins.candidates[-1] if ins.candidates else "")
         lines.append(f'tool_frame = "{tool}"   # candidates: {", ".join(ins.candidates)}')
         if ins.locked_joints:
-            lines.append("locked_joints = {" + ", ".join(f"{k} = {v:g}" for k, v in ins.locked_joints.items()) + "}")
+            lines.append(
+                "locked_joints = {" + ", ".join(f"{k} = {v:g}" for k, v in ins.locked_joints.items()) + "}"
+            )
         if np.any(ins.effort_limits_Nm <= 0):
-            lines.append(f"# torque_limits_Nm = [...]   # REQUIRED: the URDF gives no effort limit for some joints ({ins.n} values)")
+            lines.append(
+                f"# torque_limits_Nm = [...]   # REQUIRED: the URDF gives no effort limit for some joints ({ins.n} values)"
+            )
     if ins.gravity_m_s2 != 9.81:
         lines.append(f"gravity_m_s2 = {ins.gravity_m_s2:g}")
     mass = ins.rated_payload_kg if ins.rated_payload_kg else 1.0
@@ -371,7 +402,16 @@ def starter_scenario(ins: Inspection, out_path: str | Path) -> str:
             f"target_deg = {_toml_list(target * DEG)}   # home + min(20 % of the range, 45 deg), inside the limits",
             "move_time_s = 2.0",
         ]
-    lines += ["", "[measurement]", 'mode = "position_velocity"', "", "[simulation]", "duration_s = 3.0", "sample_period_s = 0.001", ""]
+    lines += [
+        "",
+        "[measurement]",
+        'mode = "position_velocity"',
+        "",
+        "[simulation]",
+        "duration_s = 3.0",
+        "sample_period_s = 0.001",
+        "",
+    ]
     return "\n".join(lines)
 
 

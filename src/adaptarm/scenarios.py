@@ -44,7 +44,8 @@ def _f(
     if isinstance(default, list):
         return field(default_factory=lambda d=tuple(default): list(d), metadata=meta)
     if isinstance(default, dict):
-        return field(default_factory=lambda d=tuple(default.items()): dict(d), metadata=meta)
+        items = tuple(default.items())
+        return field(default_factory=lambda d=items: dict(d), metadata=meta)
     return field(default=default, metadata=meta)
 
 
@@ -89,7 +90,7 @@ class RobotSection:
         False,
         "friction",
         "",
-        "true: the built-in robot's published friction (URDF: its <dynamics damping friction>); "
+        "true: the built-in robot's published friction (URDF: its `<dynamics damping friction>`); "
         "or a [robot.friction] table: model = none / viscous_coulomb / sigmoid and per-joint lists "
         "viscous_Nms_per_rad, coulomb_Nm, coulomb_smoothing_rad_s, sigmoid_a_Nm, sigmoid_b_s_per_rad, "
         "sigmoid_c_rad_s.",
@@ -191,7 +192,10 @@ class ControllerSection:
     )
     natural_frequency_rad_s: float = _f(3.0, "floats", "rad/s", "Kim-Shin reference-model omega (eq. 3).")
     damping_ratio: float = _f(
-        1.0, "floats", "", "Damping ratio zeta of the loop-bandwidth form; Kim-Shin: reference-model zeta (eq. 3)."
+        1.0,
+        "floats",
+        "",
+        "Damping ratio zeta of the loop-bandwidth form; Kim-Shin: reference-model zeta (eq. 3).",
     )
     Q_position: float = _f(10.0, "floats", "", "Kim-Shin diag(Q), position entries (eq. 13).")
     Q_velocity: float = _f(1.0, "floats", "", "Kim-Shin diag(Q), velocity entries (eq. 13).")

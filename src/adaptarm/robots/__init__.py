@@ -7,7 +7,14 @@ from collections.abc import Callable
 from ..errors import ConfigError
 from .arms import panda, ur5
 from .builtin import egeland3, puma560, puma560_3, puma600
-from .dh import DHLink, MDHLink, build_dh_model, build_mdh_model, dh_forward_kinematics, mdh_forward_kinematics
+from .dh import (
+    DHLink,
+    MDHLink,
+    build_dh_model,
+    build_mdh_model,
+    dh_forward_kinematics,
+    mdh_forward_kinematics,
+)
 from .friction import FrictionModel
 from .robot import Robot
 from .urdf import from_urdf

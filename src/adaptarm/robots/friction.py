@@ -90,7 +90,11 @@ class FrictionModel:
         for key in (k for keys in _KEYS.values() for k in keys):
             v = params.get(key)
             if v is None:
-                if key in allowed and key not in defaults and key not in ("viscous_Nms_per_rad", "coulomb_Nm"):
+                if (
+                    key in allowed
+                    and key not in defaults
+                    and key not in ("viscous_Nms_per_rad", "coulomb_Nm")
+                ):
                     raise ConfigError(f"{field}.{key}", f"is required for model = {model!r}")
                 v = defaults.get(key, 0.0)
             arr = np.array(v, dtype=float)
@@ -117,7 +121,9 @@ class FrictionModel:
         known = {k for keys in _KEYS.values() for k in keys}
         for k in table:
             if k not in known:
-                raise ConfigError(f"{field}.{k}", f"unknown key; friction keys are model, {', '.join(sorted(known))}")
+                raise ConfigError(
+                    f"{field}.{k}", f"unknown key; friction keys are model, {', '.join(sorted(known))}"
+                )
         return cls.create(model, n, field=field, source="scenario [robot.friction]", **table)
 
     @property

@@ -128,9 +128,16 @@ def parse_urdf(text: str, file: str = "URDF") -> tuple[UrdfInfo, ET.Element]:
             what = f"link {name!r} inertial"
             link.mass_kg = _float(inertial.find("mass"), "value", 0.0, what + " mass", file)
             ine = inertial.find("inertia")
-            v = {k: _float(ine, k, 0.0, what + " inertia", file) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
+            v = {
+                k: _float(ine, k, 0.0, what + " inertia", file)
+                for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
+            }
             link.inertia = np.array(
-                [[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]]
+                [
+                    [v["ixx"], v["ixy"], v["ixz"]],
+                    [v["ixy"], v["iyy"], v["iyz"]],
+                    [v["ixz"], v["iyz"], v["izz"]],
+                ]
             )
         info.links[name] = link
     for el in root.findall("joint"):
@@ -412,12 +419,18 @@ def from_urdf(
     if joint_id == 0:
         raise ConfigError("robot.tool_frame", f"{tool_frame!r} is fixed to the base")
     if model.joints[joint_id].nv == 0:
-        raise ConfigError("robot.tool_frame", f"{tool_frame!r} moves with mimic joint {model.names[joint_id]!r}")
+        raise ConfigError(
+            "robot.tool_frame", f"{tool_frame!r} moves with mimic joint {model.names[joint_id]!r}"
+        )
     limits = _limits(model, info, continuous, robot_name)
     n = model.nv
     if torque_limits_Nm is None:
         tau = np.array(
-            [model.effortLimit[model.joints[j].idx_v] for j in range(1, model.njoints) if model.joints[j].nv > 0]
+            [
+                model.effortLimit[model.joints[j].idx_v]
+                for j in range(1, model.njoints)
+                if model.joints[j].nv > 0
+            ]
         )
         names = [model.names[j] for j in range(1, model.njoints) if model.joints[j].nv > 0]
         missing = [nm for nm, t in zip(names, tau, strict=True) if not (math.isfinite(t) and t > 0)]

@@ -386,3 +386,13 @@ def test_inspect_urdf_with_mimic_and_missing_effort_and_writes_a_runnable_starte
     sc = scenarios.load(starter, {"simulation.duration_s": 0.5})
     res = build.run(sc)
     assert res.status == "ok" and res.q.shape[1] == 2
+
+
+def test_robots_command_lists_source_rated_payload_poses_and_limits(capsys):
+    assert main(["robots"]) == 0
+    out = capsys.readouterr().out
+    for name in robots.names():
+        assert re.search(rf"^{re.escape(name)} +n = \d+  rated payload", out, flags=re.M), name
+    assert "source: example-robot-data" in out
+    assert "panda" in out and "ready = (0, -45, 0, -135, 0, 90, 45) deg" in out
+    assert "limits [deg]: [-166, 166], [-101, 101]" in out

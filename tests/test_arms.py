@@ -75,6 +75,22 @@ def test_mimic_is_honoured_panda_with_fingers_has_8_coordinates():
     left = data.oMf[r.model.getFrameId("panda_leftfinger")]
     right = data.oMf[r.model.getFrameId("panda_rightfinger")]
     assert np.linalg.norm(left.translation - right.translation) == pytest.approx(0.06, abs=1e-9)
+    # Dynamics with the mimic joint: forward (CRBA solve; ABA refuses mimic) inverts RNEA.
+    qd, tau = np.linspace(-0.3, 0.3, 8), np.linspace(-2.0, 2.0, 8)
+    np.testing.assert_allclose(r.inverse_dynamics(q, qd, r.forward_dynamics(q, qd, tau)), tau, atol=1e-10)
+    # It simulates: computed torque on the exact model holds the arm without error.
+    raw = {
+        "robot": {"urdf": str(erd_urdf(PANDA_URDF)), "tool_frame": "panda_hand_tcp"},
+        "controller": {"type": "computed_torque"},
+        "simulation": {"duration_s": 0.2},
+    }
+    res = build.run(scenarios.from_dict(raw))
+    assert res.status == "ok" and res.q.shape[1] == 8 and np.abs(res.error).max() < 1e-12
+    raw["controller"] = {"type": "egeland"}
+    with pytest.raises(
+        ConfigError, match="mimic joints, which Pinocchio's joint-torque regressor does not support"
+    ):
+        build.run(scenarios.from_dict(raw))
 
 
 def test_locked_joints_give_the_same_dynamics_as_the_full_model_at_that_value():
@@ -339,15 +355,20 @@ def test_acceptance_table_all_controllers_on_the_real_arms_and_docs_in_sync():
 
 # ---------------------------------------------------------------------------- inspect
 @pytest.mark.parametrize("name", robots.names())
-def test_inspect_every_builtin(name, capsys):
-    assert main(["inspect", name]) == 0
+def test_inspect_every_builtin_and_its_starter_scenario_runs(name, capsys, tmp_path):
+    starter = tmp_path / "starter.toml"
+    assert main(["inspect", name, "--scenario-out", str(starter)]) == 0
     out = capsys.readouterr().out
     r = robots.get(name)
     for joint in r.joint_names:
         assert joint in out
     assert "total mass" in out and "gravity torque at home" in out and "rated payload" in out
+    mass = sum(i.mass for i in r.bare_model.inertias)
+    assert f"total mass: {mass:.4g} kg" in out
     if name == "puma560":
         assert "violate the triangle inequality" in out
+    res = build.run(scenarios.load(starter, {"simulation.duration_s": 0.3}))
+    assert res.status == "ok"
 
 
 def test_inspect_warns_on_a_urdf_with_a_violated_triangle_inequality(tmp_path, capsys):

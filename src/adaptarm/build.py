@@ -148,7 +148,7 @@ def solve_ik(
 def build_reference(sc: Scenario, robot: Robot):
     r = sc.reference
     src = sc.source
-    default_start = np.array(robot.poses.get("start", robot.poses.get("zero", np.zeros(robot.n))))
+    default_start = np.array(robot.poses["start"]) if "start" in robot.poses else robot.home_pose
     start = _joint_vector(robot, "reference.start_deg", r.start_deg, r.start_pose, default_start, src)
     if r.type == "hold":
         return Hold(start)

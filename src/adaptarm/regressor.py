@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .errors import ConfigError
 from .payload import ParameterMap
 from .robots import Robot
 
@@ -34,6 +35,12 @@ class PayloadRegressor:
     """
 
     def __init__(self, robot: Robot, parameter_map: ParameterMap) -> None:
+        if robot.has_mimic:
+            raise ConfigError(
+                "robot.locked_joints",
+                f"{robot.name} has mimic joints, which Pinocchio's joint-torque regressor does not support: "
+                "lock the mimicked joint (robot.locked_joints) to use an estimating controller",
+            )
         self.robot = robot
         self.parameter_map = parameter_map
         self.model = pin.Model(robot.bare_model)

@@ -21,6 +21,7 @@ from .errors import ConfigError, DivergenceError
 from .payload import Payload
 from .results import SimResult
 from .robots import Robot
+from .robots.robot import mimic_forward_dynamics
 from .trajectories import Reference
 
 MEASUREMENT_MODES = ("position", "position_velocity")
@@ -85,6 +86,7 @@ class Plant:
         self._friction = robot.friction and robot.friction_model.active
         self._friction_torque = robot.friction_model.torque
         self._tau = np.zeros(n)
+        self._mimic = robot.has_mimic
         self._q = np.zeros(n)
         self._v = [np.zeros(n) for _ in range(3)]
 
@@ -94,7 +96,9 @@ class Plant:
         if self._friction:
             t = self._friction_torque(v, out=self._tau)
             np.subtract(tau, t, out=t)
-            return pin.aba(self.model, data, q, v, t)
+            tau = t
+        if self._mimic:  # ABA does not support mimic joints
+            return mimic_forward_dynamics(self.model, data, q, v, tau)
         return pin.aba(self.model, data, q, v, tau)
 
     def rk4(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float) -> None:

@@ -154,6 +154,12 @@ class Robot:
         return np.array([k == "prismatic" for k in self.joint_kinds], dtype=bool)
 
     @property
+    def has_mimic(self) -> bool:
+        """Whether the model has mimic joints (Pinocchio's ABA and regressor do not support them)."""
+        m = self.model
+        return any(m.joints[j].nv == 0 for j in range(1, m.njoints))
+
+    @property
     def gravity_m_s2(self) -> float:
         """Magnitude of the model's gravity vector [m/s^2]."""
         return float(np.linalg.norm(self.model.gravity.linear))
@@ -233,6 +239,8 @@ class Robot:
         """Acceleration under torque ``tau`` (ABA), friction included if enabled."""
         f = lambda a: np.asarray(a, dtype=float)  # noqa: E731
         tau = f(tau) + self.friction_torque(qd)
+        if self.has_mimic:
+            return mimic_forward_dynamics(self.model, self._data(), f(q), f(qd), tau)
         return pin.aba(self.model, self._data(), f(q), f(qd), tau).copy()
 
     def energy(self, q, qd) -> float:
@@ -284,6 +292,17 @@ class Robot:
                 )
             raise ConfigError(field_name, f"joint {i + 1} ({name}) at {where}")
         return q
+
+
+def mimic_forward_dynamics(model: pin.Model, data: pin.Data, q, v, tau) -> np.ndarray:
+    """``M(q)^-1 (tau - h(q, v))`` from CRBA and RNEA, for models with mimic joints.
+
+    Pinocchio 4.1's ABA and Cholesky refuse mimic joints; CRBA and the nonlinear effects
+    support them (the mimic joint's motion is folded into its primary's coordinate).
+    """
+    m = pin.crba(model, data, q)
+    m = np.triu(m) + np.triu(m, 1).T
+    return np.linalg.solve(m, tau - pin.nonLinearEffects(model, data, q, v))
 
 
 def _skew(v):

@@ -11,7 +11,9 @@ What a URDF may contain, and what happens to it:
   every joint vector in adaptarm keeps ``nq == nv`` (the choice is documented in
   docs/robots.md).
 * ``<mimic>`` joints follow their primary joint (Pinocchio's ``mimic=True``): they have no
-  coordinate of their own. The Panda with its fingers has 8 coordinates, not 9.
+  coordinate of their own. The Panda with its fingers has 8 coordinates, not 9. (Pinocchio
+  4.1's ABA and regressor refuse mimic joints: the plant then uses CRBA, and estimating
+  controllers ask for the joint to be locked.)
 * ``floating`` and ``planar`` joints are refused, naming the joint: make them ``fixed``, or
   lock a one-axis joint with ``locked_joints``.
 * ``locked_joints = {name: value}`` freezes joints at ``value`` (rad or m) with Pinocchio's

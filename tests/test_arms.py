@@ -285,6 +285,10 @@ def test_friction_table_in_a_scenario(tmp_path):
     bad = {"robot": {"name": "egeland3", "friction": {"model": "sigmoid", "sigmoid_a_Nm": 1.0}}}
     with pytest.raises(ConfigError, match="robot.friction.sigmoid_b_s_per_rad: is required"):
         build.build_robot(scenarios.from_dict(bad))
+    over = scenarios.from_dict({"robot": {"name": "panda"}}).with_overrides(
+        {"robot.friction.model": "viscous_coulomb", "robot.friction.viscous_Nms_per_rad": 0.5}
+    )
+    assert build.build_robot(over).friction_model.describe().startswith("viscous_coulomb: viscous [0.5")
     with pytest.raises(ConfigError, match="robot.friction: ur5 has no published friction"):
         build.build_robot(scenarios.from_dict({"robot": {"name": "ur5", "friction": True}}))
 

@@ -58,6 +58,7 @@ class Inspection:
     urdf: str | None = None
     builtin: str | None = None
     locked_joints: dict = field(default_factory=dict)
+    tool_note: str = ""
 
     @property
     def n(self) -> int:
@@ -76,15 +77,18 @@ class Inspection:
             else:
                 lo, hi, unit = f"{j.lower * DEG:.1f} deg", f"{j.upper * DEG:.1f} deg", "rad/s"
             eff = f"{j.effort:.4g}" if j.effort > 0 else "MISSING"
+            vel = f"{j.velocity:>5.3g} {unit}" if 0 < j.velocity < 1e300 else "    -"
             out.append(
-                f"  {j.name:28s} {j.kind:10s} {lo:>10s} {hi:>10s} {eff:>9s} {j.velocity:>5.3g} {unit}"
+                f"  {j.name:28s} {j.kind:10s} {lo:>10s} {hi:>10s} {eff:>9s} {vel}"
                 + (f"  {j.note}" if j.note else "")
             )
         out.append("frames (* candidate tool frame, > default):")
         for name, parent in self.frames:
             mark = ">" if name == self.tool_frame else ("*" if name in self.candidates else " ")
             out.append(f"  {mark} {name}  (on {parent})")
-        if self.tool_frame is None:
+        if self.tool_note:
+            out.append(f"  tool (payload attach point): {self.tool_note}")
+        elif self.tool_frame is None:
             out.append(
                 "  no unambiguous default tool frame: set robot.tool_frame to one of "
                 + ", ".join(self.candidates)
@@ -251,6 +255,9 @@ def inspect_builtin(name: str) -> Inspection:
     )
     ins.builtin = name
     ins.tool_frame = tool
+    if tool is None:
+        p = np.asarray(r.tool_placement.translation)
+        ins.tool_note = f"frame of joint {model.names[r.tool_joint_id]!r} offset by ({', '.join(f'{x:.4g}' for x in p)}) m"
     return ins
 
 

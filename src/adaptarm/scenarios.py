@@ -522,12 +522,29 @@ def _set_dotted(raw: dict, key: str, value: Any, source: str) -> None:
     if len(parts) == 1 and parts[0] in ("name", "description"):
         raw[parts[0]] = value
         return
+    if len(parts) == 3 and parts[0] == "robot" and parts[1] in _TABLE_KEYS and parts[2]:
+        sec = raw.setdefault("robot", {})
+        if not isinstance(sec, dict):
+            raise _err("robot", "must be a table", source)
+        table = sec.get(parts[1])
+        if not isinstance(table, dict):  # e.g. friction = true/false: the table replaces it
+            table = sec[parts[1]] = {}
+        table[parts[2]] = value
+        return
     if len(parts) != 2 or parts[0] not in SECTIONS or not parts[1]:
-        raise _err(key, "override keys look like section.key, e.g. payload.mass_kg", source)
+        raise _err(
+            key,
+            "override keys look like section.key, e.g. payload.mass_kg "
+            "(or robot.friction.KEY, robot.locked_joints.JOINT)",
+            source,
+        )
     sec = raw.setdefault(parts[0], {})
     if not isinstance(sec, dict):
         raise _err(parts[0], "must be a table", source)
     sec[parts[1]] = value
+
+
+_TABLE_KEYS = ("friction", "locked_joints")
 
 
 def parse_override(text: str) -> tuple[str, Any]:

@@ -421,3 +421,20 @@ def test_robots_command_lists_source_rated_payload_poses_and_limits(capsys):
     assert "source: example-robot-data" in out
     assert "panda" in out and "ready = (0, -45, 0, -135, 0, 90, 45) deg" in out
     assert "limits [deg]: [-166, 166], [-101, 101]" in out
+
+
+@pytest.mark.parametrize("name", [n for n in robots.names() if n not in arm_acceptance.ARMS])
+def test_default_gains_are_stable_on_every_other_builtin(name):
+    """Every controller with default settings, 2 kg, a quintic between the first two named poses."""
+    r = robots.get(name)
+    start, target = list(r.poses)[:2]
+    for controller in scenarios.CONTROLLERS:
+        raw = {
+            "robot": {"name": name},
+            "payload": {"mass_kg": 2.0},
+            "controller": {"type": controller},
+            "reference": {"type": "quintic", "start_pose": start, "target_pose": target, "move_time_s": 1.0},
+            "simulation": {"duration_s": 1.5},
+        }
+        res = build.run(scenarios.from_dict(raw))
+        assert res.status == "ok", (name, controller, res.message)

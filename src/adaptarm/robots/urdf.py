@@ -279,8 +279,14 @@ def _default_tool_frame(model: pin.Model, info: UrdfInfo) -> str:
     )
 
 
-def lock_joints(model: pin.Model, locked: Mapping[str, float], file: str) -> pin.Model:
-    """``buildReducedModel`` with ``locked`` joints (name -> value, rad or m) frozen."""
+def lock_joints(
+    model: pin.Model, locked: Mapping[str, float], file: str, mimic_of: Mapping[str, str] | None = None
+) -> pin.Model:
+    """``buildReducedModel`` with ``locked`` joints (name -> value, rad or m) frozen.
+
+    ``mimic_of`` maps mimic joint names to their primary; a mimic joint whose primary is
+    locked is locked with it.
+    """
     q_ref = pin.neutral(model)
     ids = []
     for name, value in locked.items():
@@ -299,10 +305,11 @@ def lock_joints(model: pin.Model, locked: Mapping[str, float], file: str) -> pin
         q_ref[jm.idx_q] = v
         ids.append(jid)
     # A mimic joint whose primary is locked is locked with it.
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nv == 0 and j not in ids and "Mimic" in jm.shortname():
-            ids.append(j)
+    for mimic, primary in (mimic_of or {}).items():
+        if primary in locked and model.existJointName(mimic):
+            jid = model.getJointId(mimic)
+            if jid not in ids:
+                ids.append(jid)
     try:
         return pin.buildReducedModel(model, sorted(ids), q_ref)
     except (RuntimeError, ValueError) as exc:
@@ -357,7 +364,8 @@ def load_urdf_model(
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError("robot.urdf", f"cannot parse {path.name}: {first}") from None
     if locked_joints:
-        model = lock_joints(model, locked_joints, path.name)
+        mimic_of = {j.name: j.mimic for j in info.joints.values() if j.mimic}
+        model = lock_joints(model, locked_joints, path.name, mimic_of)
     if model.nv == 0:
         raise ConfigError("robot.urdf", f"{path.name} has no movable joints")
     if gravity_m_s2 is not None:

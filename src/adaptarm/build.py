@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -76,21 +77,55 @@ def input_files(sc: Scenario) -> dict[str, Path]:
 def build_robot(sc: Scenario) -> Robot:
     """The bare robot of the scenario (no payload)."""
     rs = sc.robot
+    src = sc.source or None
+    table = rs.friction if isinstance(rs.friction, dict) else None
+    gravity = rs.gravity_m_s2
     if rs.urdf:
         path = resolve_input(sc, rs.urdf)
-        return robots.from_urdf(
-            path, tool_frame=rs.tool_frame or None, torque_limits_Nm=rs.torque_limits_Nm or None
+        robot = robots.from_urdf(
+            path,
+            tool_frame=rs.tool_frame or None,
+            torque_limits_Nm=rs.torque_limits_Nm or None,
+            locked_joints=rs.locked_joints or None,
+            gravity_m_s2=gravity,
+            friction=bool(rs.friction),
         )
-    options = {"friction": True} if rs.friction else {}
-    if rs.friction and rs.name not in ("puma560", "puma560-3"):
-        raise ConfigError("robot.friction", f"{rs.name} has no friction model", sc.source or None)
-    return robots.get(rs.name, **options)
+        if rs.friction is True and not robot.friction_model.active:
+            raise ConfigError(
+                "robot.friction",
+                f"{path.name} has no <dynamics damping friction>; give a [robot.friction] table",
+                src,
+            )
+    else:
+        if rs.locked_joints:
+            raise ConfigError("robot.locked_joints", "applies to URDF robots (robot.urdf) only", src)
+        if rs.tool_frame:
+            raise ConfigError("robot.tool_frame", "applies to URDF robots (robot.urdf) only", src)
+        options = {"friction": True} if rs.friction is True else {}
+        robot = robots.get(rs.name, gravity_m_s2=gravity, **options)
+    if table is not None:
+        from .robots.friction import FrictionModel
+
+        fm = FrictionModel.from_table(table, robot.n)
+        robot = dataclasses.replace(robot, friction=fm.active, friction_model=fm)
+    return robot
 
 
 def _joint_vector(
     robot: Robot, key: str, deg: list, pose: str, default: np.ndarray | None, source: str
 ) -> np.ndarray:
     if deg:
+        prismatic = [
+            nm for nm, k in zip(robot.joint_names, robot.joint_kinds, strict=True) if k == "prismatic"
+        ]
+        if prismatic:
+            raise ConfigError(
+                key,
+                f"{robot.name} has prismatic joints ({', '.join(prismatic)}) whose values are metres, not "
+                f"degrees: use {key.replace('_deg', '_pose')} with a named pose, or lock them with "
+                "robot.locked_joints",
+                source or None,
+            )
         v = np.asarray(deg, dtype=float) * DEG
         if v.shape != (robot.n,):
             raise ConfigError(key, f"expected {robot.n} angles, got {len(deg)}", source or None)
@@ -127,7 +162,7 @@ def solve_ik(
 def build_reference(sc: Scenario, robot: Robot):
     r = sc.reference
     src = sc.source
-    default_start = np.array(robot.poses.get("start", robot.poses.get("zero", np.zeros(robot.n))))
+    default_start = np.array(robot.poses["start"]) if "start" in robot.poses else robot.home_pose
     start = _joint_vector(robot, "reference.start_deg", r.start_deg, r.start_pose, default_start, src)
     if r.type == "hold":
         return Hold(start)
@@ -222,10 +257,25 @@ def _bounds(sc: Scenario, pmap: ParameterMap, key: str):
     return np.asarray(v, float)
 
 
+def _design_pose(sc: Scenario, robot: Robot, reference) -> np.ndarray:
+    """``controller.q_design_deg``, else midway between the reference's start and end."""
+    c = sc.controller
+    if c.q_design_deg:
+        return _joint_vector(robot, "controller.q_design_deg", c.q_design_deg, "", None, sc.source)
+    with np.errstate(all="ignore"):  # only positions are used; a bad reference is refused later
+        q0, *_ = reference.sample_many(np.array([-1e-9, 1e9]))
+    return 0.5 * (q0[0] + q0[1])
+
+
 def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measurement: MeasurementModel):
     """The controller named by ``controller.type``, given the bare robot and the true plant."""
     c, e = sc.controller, sc.estimator
     kind = c.type
+    bw = {
+        "bandwidth_rad_s": c.bandwidth_rad_s,
+        "damping_ratio": c.damping_ratio,
+        "q_design_rad": _design_pose(sc, robot, reference),
+    }
     if kind in ("computed_torque", "computed_torque_oracle", "pd_gravity"):
         if kind == "computed_torque_oracle":
             model = plant
@@ -241,6 +291,7 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
                 kp_Nm_per_rad=c.kp_Nm_per_rad,
                 kd_Nms_per_rad=c.kd_Nms_per_rad,
                 velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
+                **bw,
             )
         from .controllers.computed_torque import ComputedTorque
 
@@ -250,6 +301,7 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
             kd_per_s=c.kd_per_s,
             name=kind,
             velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
+            **bw,
         )
     if kind == "egeland":
         from .controllers.egeland import EgelandAdaptiveCT
@@ -281,15 +333,12 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
             K1=c.K1,
             K2_times_T=c.K2_times_T,
             prediction=c.prediction,
+            **bw,
         )
     if kind == "kim_shin":
         from .controllers.kim_shin import KimShinAMFC
 
-        if c.q_design_deg:
-            q_design = _joint_vector(robot, "controller.q_design_deg", c.q_design_deg, "", None, sc.source)
-        else:
-            q0, *_ = reference.sample_many(np.array([-1e-9, 1e9]))
-            q_design = 0.5 * (q0[0] + q0[1])
+        q_design = bw["q_design_rad"]
         amfc = KimShinAMFC(
             robot,
             natural_frequency_rad_s=c.natural_frequency_rad_s,
@@ -343,6 +392,7 @@ def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measur
             project=e.project,
             velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
             **extra,
+            **bw,
         )
     raise AssertionError(kind)
 

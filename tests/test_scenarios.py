@@ -32,7 +32,14 @@ def _write(tmp_path, text):
         ("[payload]\nmass_kg = 'two'\n", "payload.mass_kg: expected a number, got str"),
         ("[robots]\nname = 'puma600'\n", "robots: unknown section or key (did you mean robot?)"),
         ("[robot]\nname = 'puma6000'\n", "robot.name: 'puma6000' is not one of"),
-        ("[simulation]\nsaturate_torque = 1\n", "simulation.saturate_torque: expected true or false"),
+        (
+            "[simulation]\nsaturate_torque = true\n",
+            'simulation.saturate_torque: replaced by simulation.torque_limits = "clip"',
+        ),
+        (
+            "[simulation]\ntorque_limits = 'clamp'\n",
+            "simulation.torque_limits: 'clamp' is not one of clip, flag, off",
+        ),
         ("[controller]\ntype = 'egland'\n", "did you mean 'egeland'"),
         ("[simulation\n", "invalid TOML"),
         ("[payload]\ncom_m = [0, 0]\n", "payload.com_m: expected [x, y, z]"),

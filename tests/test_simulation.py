@@ -219,7 +219,7 @@ def test_torque_saturation_clips_at_the_limits():
         Hold(robot.poses["flat"]),
         duration_s=0.01,
         sample_period_s=1e-3,
-        saturate_torque=True,
+        torque_limits="clip",
     )
     assert np.abs(res.tau).max(axis=0) == pytest.approx([97.6, 186.4, 0.0])
 

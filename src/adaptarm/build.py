@@ -49,7 +49,7 @@ class Setup:
             sample_period_s=sim.sample_period_s,
             plant_step_s=sim.plant_step_s,
             measurement=self.measurement,
-            saturate_torque=sim.saturate_torque,
+            torque_limits=sim.torque_limits,
             events=self.events,
             rng=self.rng,
             pre_roll_s=sim.pre_roll_s,

@@ -67,6 +67,14 @@ def cmd_run(args) -> int:
             f"  theta ({names}): true {m['theta_true']}, final estimate {[round(x, 5) for x in m['theta_hat_final']]}, "
             f"within 2 % from {_s(m['estimate_within_2pct_after_s'])}"
         )
+    if m.get("torque_limit_exceeded"):
+        verb = "clipped" if m["torque_limits"] == "clip" else "over the limit, applied unclipped"
+        counts = ", ".join(str(c) for c in m["saturated_samples"])
+        limits = ", ".join(f"{x:g}" for x in m["torque_limits_Nm"])
+        print(
+            f"adaptarm: warning: torque {verb} in {counts} samples per joint (limits {limits} N m)",
+            file=sys.stderr,
+        )
     print(f"  wrote {out}/timeseries.csv, metrics.json, response.png (wall {m['wall_time_s']:.2f} s)")
     if res.status != "ok":
         print(f"adaptarm: {res.message}", file=sys.stderr)

@@ -258,7 +258,13 @@ class SimulationSection:
         "Closed-loop run before t = 0 on the initial reference (not logged).",
         min_value=0.0,
     )
-    saturate_torque: bool = _f(False, "bool", "", "Clip torques at the robot's limits.")
+    torque_limits: str = _f(
+        "flag",
+        "str",
+        "",
+        "Torque beyond the robot's limits: clip it, apply it and count the samples (flag), or ignore the limits.",
+        choices=("clip", "flag", "off"),
+    )
     seed: int = _f(0, "int", "", "Seed of the measurement-noise generator.")
 
 
@@ -380,6 +386,12 @@ def _coerce(key: str, meta: dict, v: Any, source: str) -> Any:
     raise AssertionError(kind)
 
 
+# Keys that were replaced: the old spelling is refused with the new one named.
+REPLACED_KEYS = {
+    "simulation.saturate_torque": 'replaced by simulation.torque_limits = "clip" (was true) or "flag" (was false)',
+}
+
+
 def _section(name: str, cls: type, raw: Any, source: str):
     if raw is None:
         raw = {}
@@ -389,6 +401,8 @@ def _section(name: str, cls: type, raw: Any, source: str):
     kwargs = {}
     for key, value in raw.items():
         dotted = f"{name}.{key}"
+        if dotted in REPLACED_KEYS:
+            raise _err(dotted, REPLACED_KEYS[dotted], source)
         if key not in fields:
             hint = difflib.get_close_matches(key, list(fields), n=1)
             extra = f" (did you mean {name}.{hint[0]}?)" if hint else ""

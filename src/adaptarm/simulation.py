@@ -24,6 +24,7 @@ from .robots import Robot
 from .trajectories import Reference
 
 MEASUREMENT_MODES = ("position", "position_velocity")
+TORQUE_LIMIT_MODES = ("clip", "flag", "off")
 ABSURD_SIGNAL_SQ = 1e24  # a controller signal (estimate, gain, covariance) beyond 1e12 is divergence
 
 
@@ -184,7 +185,7 @@ def simulate(
     measurement: MeasurementModel | None = None,
     q0_rad: np.ndarray | None = None,
     qd0_rad_s: np.ndarray | None = None,
-    saturate_torque: bool = False,
+    torque_limits: str = "flag",
     events: Sequence[PayloadEvent] = (),
     rng: np.random.Generator | None = None,
     pre_roll_s: float = 0.0,
@@ -212,8 +213,11 @@ def simulate(
     q0_rad, qd0_rad_s : array_like (n,), optional
         Initial state (default: at rest where the reference is just before the first instant,
         so a step at ``t = 0`` is a real step).
-    saturate_torque : bool
-        Clip torques at ``plant.torque_limits_Nm``.
+    torque_limits : {"flag", "clip", "off"}
+        What to do with a commanded torque beyond ``plant.torque_limits_Nm``: ``"clip"``
+        saturates the applied torque at the limit; ``"flag"`` applies it unclipped and counts
+        the sample; ``"off"`` neither clips nor counts. Counts cover the logged samples
+        (``t >= 0``), per joint, in ``meta["saturated_samples"]``.
     events : sequence of PayloadEvent
         Payload changes, applied at the first sample at or after their time.
     rng : numpy.random.Generator, optional
@@ -233,6 +237,11 @@ def simulate(
         raise ConfigError("simulation.duration_s", f"must be > 0, got {duration_s}")
     if not (np.isfinite(pre_roll_s) and pre_roll_s >= 0):
         raise ConfigError("simulation.pre_roll_s", f"must be >= 0, got {pre_roll_s}")
+    if torque_limits not in TORQUE_LIMIT_MODES:
+        raise ConfigError(
+            "simulation.torque_limits",
+            f"must be one of {', '.join(TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
+        )
     T = float(sample_period_s)
     sub = _steps_per_sample(T, T if plant_step_s is None else float(plant_step_s))
     h = T / sub
@@ -277,6 +286,11 @@ def simulate(
     refs = ReferenceSample(q=np.zeros(n), qd=np.zeros(n), qdd=np.zeros(n), r=np.zeros(n))
     tau_hold = np.zeros(n)
     tau_lim = np.asarray(plant.torque_limits_Nm)
+    check_limits = torque_limits != "off"
+    clip_torque = torque_limits == "clip"
+    abs_tau = np.zeros(n)
+    over = np.zeros(n, dtype=bool)
+    saturated = np.zeros(n, dtype=np.int64)  # logged samples over a limit, per joint
 
     sig_q = meas_model.position_noise_std_rad
     sig_v = meas_model.velocity_noise_std_rad_s
@@ -322,8 +336,13 @@ def simulate(
             tau = controller.step(t, meas, refs)
             c1 = perf()
             tau_hold[:] = tau
-            if saturate_torque:
-                np.clip(tau_hold, -tau_lim, tau_lim, out=tau_hold)
+            if check_limits:
+                np.abs(tau_hold, out=abs_tau)
+                np.greater(abs_tau, tau_lim, out=over)
+                if k >= 0:
+                    saturated += over
+                if clip_torque:
+                    np.clip(tau_hold, -tau_lim, tau_lim, out=tau_hold)
             bad = _first_bad(t, controller, tau_hold, q, v, max_speed_rad_s)
             if k >= 0:
                 log_q[k], log_qd[k], log_tau[k] = q, v, tau_hold
@@ -371,6 +390,10 @@ def simulate(
             "duration_s": float(duration_s),
             "pre_roll_s": n_pre * T,
             "measurement": meas_model.mode,
+            "torque_limits": torque_limits,
+            "torque_limits_Nm": tau_lim.tolist(),
+            "saturated_samples": saturated.tolist() if check_limits else None,
+            "torque_limit_exceeded": bool(saturated.any()) if check_limits else None,
             "payload_events": [(e.t_s, None if e.payload is None else e.payload.mass_kg) for e in evs],
         },
         status=status,

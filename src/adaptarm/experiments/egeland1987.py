@@ -55,6 +55,8 @@ def _row(label: str, res: SimResult) -> dict:
         "z_settling_2pct_s": tip["z_settling_2pct_s"],
         "z_max_dev_after_0p3s_mm": tip["z_max_dev_after_0p3s_mm"],
         "max_tracking_error_deg": float(max(m["max_abs_tracking_error_deg"])),
+        "peak_torque_Nm": ", ".join(f"{x:.0f}" for x in m["peak_abs_torque_Nm"]),
+        "saturated_samples": ", ".join(str(c) for c in m["saturated_samples"] or []),
         "step_median_us": m["controller_step_median_us"],
     }
 
@@ -74,6 +76,20 @@ def _table(rows: list[dict], cols: list[tuple[str, str, int]]) -> str:
     return "\n".join([head, sep, *body])
 
 
+def _clipped_sentence(rows: list[dict]) -> str:
+    by = {r["case"]: r for r in rows}
+    out = []
+    for mode in ("position", "position+velocity"):
+        free, clip = by[f"{mode} (paper)"], by[f"{mode} (paper), torque clipped"]
+        out.append(
+            f"{mode}: unclipped, {free['saturated_samples']} samples over the limits (j1, j2, j3); clipped,"
+            f" m_hat in the 2 % band from {_fmt(clip['within_2pct_s'])} s (unclipped {_fmt(free['within_2pct_s'])} s),"
+            f" tip overshoot {_fmt(clip['z_overshoot_mm'], 2)} mm (unclipped {_fmt(free['z_overshoot_mm'], 2)} mm),"
+            f" tip 2 % settling {_fmt(clip['z_settling_2pct_s'])} s (unclipped {_fmt(free['z_settling_2pct_s'])} s)"
+        )
+    return "With the torque limited to egeland3's limits: " + "; ".join(out) + "."
+
+
 def run_paper_cases() -> dict[str, SimResult]:
     """The two paper scenarios, the robustness variants and the exact-predictor option."""
     pos = scenarios.load(scenario_path("egeland-position"))
@@ -81,6 +97,8 @@ def run_paper_cases() -> dict[str, SimResult]:
     cases = {
         "position (paper)": pos,
         "position+velocity (paper)": vel,
+        "position (paper), torque clipped": pos.with_overrides({"simulation.torque_limits": "clip"}),
+        "position+velocity (paper), torque clipped": vel.with_overrides({"simulation.torque_limits": "clip"}),
         "position, noise 1e-4 rad": pos.with_overrides(
             {"measurement.position_noise_std_rad": 1e-4, "simulation.seed": 1}
         ),
@@ -131,9 +149,13 @@ def run(out_dir: Path) -> Section:
         ("z_settling_2pct_s", "z0 2 % settling [s]", 3),
         ("z_max_dev_after_0p3s_mm", "max abs(z0 - 1 m), t >= 0.3 s [mm]", 2),
         ("max_tracking_error_deg", "max tracking error [deg]", 2),
+        ("peak_torque_Nm", "peak torque j1, j2, j3 [N m]", 0),
+        ("saturated_samples", "samples over the limit j1, j2, j3", 0),
         ("step_median_us", "median step [us]", 1),
     ]
-    csv_lines = [",".join(c[0] for c in cols)] + [",".join(str(r[c[0]]) for c in cols) for r in rows]
+    csv_lines = [",".join(c[0] for c in cols)] + [
+        ",".join(f'"{r[c[0]]}"' if ", " in str(r[c[0]]) else str(r[c[0]]) for c in cols) for r in rows
+    ]
     atomic_write_text(tab_dir / "egeland_table.csv", "\n".join(csv_lines) + "\n")
 
     # Figs. 3-6 equivalents: both modes on the same axes.
@@ -239,7 +261,13 @@ def run(out_dir: Path) -> Section:
         "below follow their layout (tip height and estimated mass against time) without the",
         "published curves beside them.",
         "",
+        "Torque limits: egeland3's (200, 400, 200) N m are ours (docs/robots.md); the paper gives none.",
+        "Every run applies the torque unclipped and counts the samples over a limit, except the two",
+        '"torque clipped" rows, which repeat the paper cases with the torque saturated at the limits.',
+        "",
         _table(rows, cols),
+        "",
+        _clipped_sentence(rows),
         "",
         "Paper versus measured: the paper's estimate converges within a few tenths of a second",
         f"(Figs. 4 and 6); ours enters the 2 % band at {_fmt(rows[0]['within_2pct_s'])} s (position only) and",

@@ -29,36 +29,149 @@ COMMANDS = {
 }
 
 
-def run_table(command: str, overrides: dict | None = None) -> dict[float, SimResult]:
-    """Run one command for the three loads."""
+# The three readings of the paper's setting (issue 12). All run at the scenarios' T = 1 ms
+# (the paper gives no sample period) with the shipped gains.
+VARIANTS: dict[str, tuple[str, str, dict]] = {
+    "paper_faithful": (
+        "(a) paper-faithful",
+        "no pre-roll (Delta K(0) = 0), torque clipped at the robot's limits, T = 1 ms",
+        {"simulation.pre_roll_s": 0.0, "simulation.torque_limits": "clip"},
+    ),
+    "pre_roll": (
+        "(b) pre-roll",
+        "3 s pre-roll at the start pose builds Delta K(0) (not logged), torque unlimited, T = 1 ms",
+        {"simulation.pre_roll_s": 3.0, "simulation.torque_limits": "flag"},
+    ),
+    "no_torque_limit": (
+        "(c) no torque limit",
+        "(a) without torque limits: no pre-roll, torque unlimited, T = 1 ms",
+        {"simulation.pre_roll_s": 0.0, "simulation.torque_limits": "flag"},
+    ),
+}
+UNSTABLE_DEG = 10.0  # a run that diverges or exceeds this error counts as unstable
+
+
+def run_table(
+    command: str, overrides: dict | None = None, variant: str | None = None
+) -> dict[float, SimResult]:
+    """Run one command for the three loads (``variant``: a key of :data:`VARIANTS`, or the file as is)."""
     stem = COMMANDS[command][0]
-    base = scenarios.load(scenario_path(stem), overrides)
+    ov = {**(VARIANTS[variant][2] if variant else {}), **(overrides or {})}
+    base = scenarios.load(scenario_path(stem), ov)
     return {m: build.run(base.with_overrides({"payload.mass_kg": m})) for m in LOADS_KG}
 
 
-def table_rows(results: dict[float, SimResult], paper: dict) -> list[dict]:
+def table_rows(results: dict[float, SimResult], paper: dict, variant: str = "") -> list[dict]:
     rows = []
     for m, res in results.items():
-        err = res.metrics()["max_abs_tracking_error_deg"]
+        met = res.metrics()
+        err = met["max_abs_tracking_error_deg"]
+        sat = met.get("saturated_samples")
         for j in range(3):
+            e = float(err[j]) if err else float("nan")
             rows.append(
                 {
+                    "variant": variant,
                     "load_kg": m,
                     "joint": j + 1,
                     "paper_max_error_deg": paper[m][j],
-                    "measured_max_error_deg": float(err[j]) if err else float("nan"),
+                    "measured_max_error_deg": e,
+                    "ratio": e / paper[m][j] if res.status == "ok" else float("inf"),
+                    "peak_abs_torque_Nm": float(met["peak_abs_torque_Nm"][j]) if err else float("nan"),
+                    "torque_limit_Nm": float(res.robot.torque_limits_Nm[j]),
+                    "saturated_samples": int(sat[j]) if sat else 0,
+                    "status": res.status,
                 }
             )
     return rows
 
 
+CSV_COLUMNS = (
+    "variant",
+    "load_kg",
+    "joint",
+    "paper_max_error_deg",
+    "measured_max_error_deg",
+    "ratio",
+    "peak_abs_torque_Nm",
+    "torque_limit_Nm",
+    "saturated_samples",
+    "status",
+)
+
+
 def _write_csv(path: Path, rows: list[dict]) -> None:
-    cols = ["load_kg", "joint", "paper_max_error_deg", "measured_max_error_deg"]
-    lines = [",".join(cols)] + [
-        f"{r['load_kg']},{r['joint']},{r['paper_max_error_deg']},{r['measured_max_error_deg']:.4f}"
-        for r in rows
-    ]
+    def fmt(v):
+        return f"{v:.4f}" if isinstance(v, float) and not float(v).is_integer() else str(v)
+
+    lines = [",".join(CSV_COLUMNS)] + [",".join(fmt(r[c]) for c in CSV_COLUMNS) for r in rows]
     atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def reference_torque_demand(command: str) -> dict[float, np.ndarray]:
+    """max |RNEA| along the reference model's own trajectory, per load: what exact tracking costs."""
+    import pinocchio as pin
+
+    out = {}
+    for m in LOADS_KG:
+        setup = build.build(scenarios.load(scenario_path(COMMANDS[command][0]), {"payload.mass_kg": m}))
+        sim = setup.scenario.simulation
+        t = np.arange(0.0, sim.duration_s + 0.5 * sim.sample_period_s, sim.sample_period_s)
+        q, qd, qdd, _ = setup.reference.sample_many(t)
+        model, data = setup.plant.model, setup.plant.model.createData()
+        peak = np.zeros(setup.plant.n)
+        for k in range(len(t)):
+            np.maximum(peak, np.abs(pin.rnea(model, data, q[k], qd[k], qdd[k])), out=peak)
+        out[m] = peak
+    return out
+
+
+def evaluate_gains(
+    overrides: dict | None = None, periods_ms=(1.0, 2.0, 5.0), *, with_unlimited: bool = False
+) -> dict:
+    """One gain set under variant (a): ratios at T = 1 ms, stability at each T, all loads, both commands.
+
+    Stable means: no divergence and every joint's max error at most :data:`UNSTABLE_DEG`.
+    With ``with_unlimited`` also variant (c)'s worst ratio and peak torque (what the gains ask for).
+    """
+    overrides = overrides or {}
+    rows, stable = [], {}
+    for tms in periods_ms:
+        ok = True
+        for command, (_stem, paper, _title) in COMMANDS.items():
+            res = run_table(command, {**overrides, "simulation.sample_period_s": tms / 1e3}, "paper_faithful")
+            for r in res.values():
+                err = r.metrics()["max_abs_tracking_error_deg"]
+                ok &= r.status == "ok" and bool(err) and max(err) <= UNSTABLE_DEG
+            if tms == 1.0:
+                rows += table_rows(res, paper, "paper_faithful")
+        stable[tms] = ok
+    out = {
+        "worst_ratio": max(r["ratio"] for r in rows) if rows else float("nan"),
+        "cells_lost": sum(r["ratio"] > 1.0 for r in rows),
+        "saturated_samples": sum(r["saturated_samples"] for r in rows),
+        "stable": stable,
+    }
+    if with_unlimited:
+        c_rows = []
+        for command, (_stem, paper, _title) in COMMANDS.items():
+            c_rows += table_rows(run_table(command, overrides, "no_torque_limit"), paper)
+        out["worst_ratio_unlimited"] = max(r["ratio"] for r in c_rows)
+        out["peak_torque_unlimited_Nm"] = [
+            max(r["peak_abs_torque_Nm"] for r in c_rows if r["joint"] == j) for j in (1, 2, 3)
+        ]
+    return out
+
+
+def scaled_gains(scale: float) -> dict:
+    """Overrides that scale F, F', M and M' of the shipped scenarios together."""
+    c = scenarios.load(scenario_path("kim-shin-step")).controller
+    return {
+        "controller.F": c.F * scale,
+        "controller.M": c.M * scale,
+        "controller.F_prime": c.F_prime * scale,
+        "controller.M_prime": c.M_prime * scale,
+    }
 
 
 def _side_by_side(rows: list[dict]) -> str:
@@ -128,120 +241,261 @@ def other_arms() -> list[dict]:
     return rows
 
 
+MAP_SCALES = (0.1, 0.3, 1.0, 3.0, 10.0)
+MAP_PERIODS_MS = (1.0, 2.0, 5.0, 10.0)
+
+
 def stability_map(
-    scales=(0.1, 0.3, 1.0, 3.0, 10.0, 30.0), periods_ms=(0.5, 1.0, 2.0, 5.0, 10.0), unstable_deg: float = 10.0
-) -> tuple[np.ndarray, tuple, tuple]:
-    """Max error (5 kg, step) over a common scale on F, F', M, M' and over the sample period."""
-    base = scenarios.load(scenario_path("kim-shin-step"), {"payload.mass_kg": 5.0})
-    grid = np.full((len(scales), len(periods_ms)), np.nan)
+    scales=MAP_SCALES, periods_ms=MAP_PERIODS_MS, loads=LOADS_KG, unstable_deg: float = UNSTABLE_DEG
+) -> tuple[np.ndarray, tuple, tuple, tuple]:
+    """Max error of the step under variant (a), per load, over a common scale on F, F', M, M' and T.
+
+    Returns ``grid`` of shape (loads, scales, periods), ``inf`` where the run diverged or
+    exceeded ``unstable_deg``, and the three axes.
+    """
+    grid = np.full((len(loads), len(scales), len(periods_ms)), np.nan)
     for i, s in enumerate(scales):
         for j, tms in enumerate(periods_ms):
-            c = base.controller
-            sc = base.with_overrides(
-                {
-                    "controller.F": c.F * s,
-                    "controller.M": c.M * s,
-                    "controller.F_prime": c.F_prime * s,
-                    "controller.M_prime": c.M_prime * s,
-                    "simulation.sample_period_s": tms / 1e3,
-                }
+            res = run_table(
+                "step", {**scaled_gains(s), "simulation.sample_period_s": tms / 1e3}, "paper_faithful"
             )
-            res = build.run(sc)
-            err = res.metrics()["max_abs_tracking_error_deg"]
-            grid[i, j] = np.inf if res.status != "ok" or not err else max(err)
+            for li, m in enumerate(loads):
+                r = res[m]
+                err = r.metrics()["max_abs_tracking_error_deg"]
+                grid[li, i, j] = np.inf if r.status != "ok" or not err else max(err)
     grid[grid > unstable_deg] = np.inf
-    return grid, scales, periods_ms
+    return grid, tuple(scales), tuple(periods_ms), tuple(loads)
 
 
-def _stability_figure(grid, scales, periods, path: Path) -> None:
+def _list(xs) -> str:
+    xs = [f"{x:g}" for x in xs]
+    return xs[0] if len(xs) == 1 else ", ".join(xs[:-1]) + " and " + xs[-1]
+
+
+def stability_sentence(grid: np.ndarray, scales, periods, loads) -> str:
+    """The docs' and the report's stability statement, generated from the map (every load)."""
+    stable = np.isfinite(grid)
+    one = list(scales).index(1.0)
+    parts = []
+    for j, tms in enumerate(periods):
+        ok = [m for li, m in enumerate(loads) if stable[li, one, j]]
+        if len(ok) == len(loads):
+            head = f"at T = {tms:g} ms the shipped gains (scale 1) are stable with every load"
+        elif ok:
+            bad = [m for m in loads if m not in ok]
+            head = f"at T = {tms:g} ms they are stable with {_list(ok)} kg but not with {_list(bad)} kg"
+        else:
+            head = f"at T = {tms:g} ms they are unstable with every load"
+        per_load = []
+        for li, m in enumerate(loads):
+            ok_scales = [sc for i, sc in enumerate(scales) if stable[li, i, j]]
+            per_load.append(f"{m:g} kg: {_list(ok_scales) if ok_scales else 'none'}")
+        parts.append(f"{head} (stable scales, {'; '.join(per_load)})")
+    text = "; ".join(parts)
+    return (
+        "Step command, variant (a) (no pre-roll, torque clipped), F, F', M and M' scaled together by "
+        f"{_list(scales)}; stable means no divergence and every error at most {UNSTABLE_DEG:g} deg. "
+        f"{text[0].upper()}{text[1:]}."
+    )
+
+
+def write_stability_csv(path: Path, grid: np.ndarray, scales, periods, loads) -> None:
+    lines = ["load_kg,scale,sample_period_ms,max_error_deg"]
+    for li, m in enumerate(loads):
+        for i, s in enumerate(scales):
+            for j, tms in enumerate(periods):
+                lines.append(f"{m:g},{s:g},{tms:g},{grid[li, i, j]:.6g}")
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def read_stability_csv(path: Path) -> tuple[np.ndarray, tuple, tuple, tuple]:
+    rows = [line.split(",") for line in path.read_text().splitlines()[1:]]
+    loads = tuple(sorted({float(r[0]) for r in rows}))
+    scales = tuple(sorted({float(r[1]) for r in rows}))
+    periods = tuple(sorted({float(r[2]) for r in rows}))
+    grid = np.full((len(loads), len(scales), len(periods)), np.nan)
+    for r in rows:
+        grid[loads.index(float(r[0])), scales.index(float(r[1])), periods.index(float(r[2]))] = float(r[3])
+    return grid, scales, periods, loads
+
+
+def _stability_figure(grid, scales, periods, loads, path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    fig, ax = figure(1, 1, width=6.0, height_per_row=3.6)
-    a = ax[0, 0]
-    shown = np.where(np.isfinite(grid), grid, np.nan)
-    im = a.imshow(np.log10(shown), origin="lower", cmap="viridis", aspect="auto")
-    for i in range(grid.shape[0]):
-        for j in range(grid.shape[1]):
-            txt = "unstable" if not np.isfinite(grid[i, j]) else f"{grid[i, j]:.3g}"
-            a.text(
-                j, i, txt, ha="center", va="center", fontsize=7, color="w" if np.isfinite(grid[i, j]) else "r"
-            )
-    a.set_xticks(range(len(periods)), [f"{p:g}" for p in periods])
-    a.set_yticks(range(len(scales)), [f"{s:g}" for s in scales])
-    a.set_xlabel("sample period T [ms]")
-    a.set_ylabel("scale on F, F', M, M' (1 = shipped gains)")
-    a.grid(False)
-    plt.colorbar(im, ax=a, label="log10 max error [deg]")
-    fig.suptitle("Kim & Shin AMFC stability map: step command, 5 kg load (unstable: diverged or > 10 deg)")
+    fig, ax = figure(1, len(loads), width=4.0 * len(loads), height_per_row=3.6)
+    with np.errstate(divide="ignore"):
+        shown = np.log10(np.where(np.isfinite(grid), grid, np.nan))
+    vmin, vmax = np.nanmin(shown), np.nanmax(shown)
+    for li, m in enumerate(loads):
+        a = ax[0, li]
+        im = a.imshow(shown[li], origin="lower", cmap="viridis", aspect="auto", vmin=vmin, vmax=vmax)
+        for i in range(grid.shape[1]):
+            for j in range(grid.shape[2]):
+                g = grid[li, i, j]
+                txt = "unstable" if not np.isfinite(g) else f"{g:.3g}"
+                a.text(j, i, txt, ha="center", va="center", fontsize=7, color="w" if np.isfinite(g) else "r")
+        a.set_xticks(range(len(periods)), [f"{p:g}" for p in periods])
+        a.set_yticks(range(len(scales)), [f"{s:g}" for s in scales])
+        a.set_xlabel("sample period T [ms]")
+        a.set_title(f"{m:g} kg")
+        a.grid(False)
+    ax[0, 0].set_ylabel("scale on F, F', M, M' (1 = shipped)")
+    plt.colorbar(im, ax=ax[0, -1], label="log10 max error [deg]")
+    fig.suptitle(
+        "Kim & Shin AMFC stability map: step, variant (a), every load (unstable: diverged or > 10 deg)"
+    )
     save(fig, path)
+
+
+def _cell(r: dict) -> str:
+    return f"{r['load_kg']:g} kg joint {r['joint']}: {r['measured_max_error_deg']:.3f} deg against {r['paper_max_error_deg']:.3f}"
+
+
+def _variant_table(rows_by_variant: dict[str, list[dict]]) -> list[str]:
+    out = [
+        "| variant | load [kg] | joint 1 paper / ours / ratio | joint 2 paper / ours / ratio | joint 3 paper / ours / ratio | samples over the limit (j1, j2, j3) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v, rows in rows_by_variant.items():
+        for m in LOADS_KG:
+            cells = [r for r in rows if r["load_kg"] == m]
+            out.append(
+                f"| {VARIANTS[v][0]} | {m:g} | "
+                + " | ".join(
+                    f"{r['paper_max_error_deg']:.3f} / **{r['measured_max_error_deg']:.3f}** / "
+                    + (f"{r['ratio']:.2f}" if r["ratio"] <= 1 else f"**{r['ratio']:.2f} (lost)**")
+                    for r in cells
+                )
+                + " | "
+                + ", ".join(str(r["saturated_samples"]) for r in cells)
+                + " |"
+            )
+    return out
+
+
+def variant_tables(out_dir: Path, overrides: dict | None = None) -> tuple[dict, dict]:
+    """Run Tables II and III in the three variants; write the CSVs. Returns (rows, results)."""
+    rows: dict[str, dict[str, list[dict]]] = {}
+    results: dict[str, dict[str, dict[float, SimResult]]] = {}
+    for command, (_stem, paper, _title) in COMMANDS.items():
+        rows[command], results[command] = {}, {}
+        for v in VARIANTS:
+            res = run_table(command, overrides, v)
+            results[command][v] = res
+            rows[command][v] = table_rows(res, paper, v)
+        tab = "kim_shin_table2.csv" if command == "step" else "kim_shin_table3.csv"
+        _write_csv(out_dir / "tables" / tab, [r for v in VARIANTS for r in rows[command][v]])
+    return rows, results
 
 
 def run(out_dir: Path) -> Section:
     """Run the Kim & Shin experiments; write tables and figures; return the report section."""
     md = []
     numbers: dict = {}
-    all_beat = True
-    for command, (_stem, paper, title) in COMMANDS.items():
-        results = run_table(command)
-        rows = table_rows(results, paper)
-        tab = "kim_shin_table2.csv" if command == "step" else "kim_shin_table3.csv"
-        _write_csv(out_dir / "tables" / tab, rows)
-        beat = all(r["measured_max_error_deg"] <= r["paper_max_error_deg"] for r in rows)
-        all_beat &= beat
-        worst = max(r["measured_max_error_deg"] / r["paper_max_error_deg"] for r in rows)
+    rows, results = variant_tables(out_dir)
+    lost_a: list[str] = []
+    worst_a = {}
+    for command, (_stem, _paper, title) in COMMANDS.items():
+        ra = rows[command]["paper_faithful"]
+        worst_a[command] = max(r["ratio"] for r in ra)
+        lost_a += [f"{title.split(' (')[0]} {_cell(r)}" for r in ra if r["ratio"] > 1.0]
+    all_beat_a = not lost_a
+    sc = scenarios.load(scenario_path("kim-shin-step"))
+    c = sc.controller
+    worst_txt = ", ".join(f"{worst_a[k]:.2f} ({COMMANDS[k][2].split(' (')[0]})" for k in COMMANDS)
+    headline = (
+        f"**Variant (a), paper-faithful (no pre-roll, torque clipped at the PUMA 600's borrowed limits, "
+        f"T = {sc.simulation.sample_period_s * 1e3:g} ms): worst ratio ours/paper {worst_txt}; every cell of "
+        f"Tables II and III at or below the paper's: {'yes' if all_beat_a else 'NO'}.**"
+    )
+    if lost_a:
+        headline += f" Variant (a) loses {len(lost_a)} of 18 cells: " + "; ".join(lost_a) + "."
+    md += [
+        headline,
+        "",
+        "Settings as in the paper: PUMA 600 joints 1-3 (Table I), Q = diag(10, 10, 10, 1, 1, 1), zeta = 1,",
+        "omega = 3 rad/s (step) and 5 rad/s (ramp, T = 2 s), loads 0, 2.5 and 5 kg at the wrist, from",
+        "(-60, -180, 90) deg to (-120, -135, 135) deg. Ours: one set of adaptation gains for all six",
+        f"cases, F = M = {c.F:g}, F' = {c.F_prime:g}, M' = {c.M_prime:g}, G = N = 1, tuned by us against the",
+        "paper's tables (the paper gives none); K_y, K_r from D(q) midway between start and target, no load;",
+        "continuous RK4 plant. The paper states no sample period; all three variants use 1 ms.",
+        "Choices that favour us, and the variants that remove them:",
+        "",
+        *[f"- **{VARIANTS[v][0]}** (`{v}`): {VARIANTS[v][1]}." for v in VARIANTS],
+        "",
+        "The torque limits (97.6, 186.4, 89.4) N m are the PUMA 560's (docs/robots.md); the paper gives",
+        "none for its PUMA 600 and does not say whether it saturated the torque.",
+        "",
+    ]
+    demand = {k: reference_torque_demand(k) for k in COMMANDS}
+    md += [
+        "Torque that exact tracking of the reference model needs (inverse dynamics along the reference",
+        "trajectory), against the limits: where it exceeds a limit no controller can follow the model",
+        "exactly under variant (a).",
+        "",
+        "| command | load [kg] | joint 1 [N m] | joint 2 [N m] | joint 3 [N m] |",
+        "|---|---|---|---|---|",
+    ]
+    lim = results["step"]["paper_faithful"][0.0].robot.torque_limits_Nm
+    for k in COMMANDS:
+        for m, pk in demand[k].items():
+            md.append(
+                f"| {k} | {m:g} | "
+                + " | ".join(
+                    f"**{x:.1f}** (over {lj:g})" if x > lj else f"{x:.1f}"
+                    for x, lj in zip(pk, lim, strict=True)
+                )
+                + " |"
+            )
+    md.append("")
+    for command, (_stem, _paper, title) in COMMANDS.items():
         fig_name = f"kim_shin_fig{2 if command == 'step' else 3}.png"
-        _figure(command, results, out_dir / "figures" / fig_name)
-        peaks = ["| load [kg] | joint 1 [N m] | joint 2 [N m] | joint 3 [N m] |", "|---|---|---|---|"]
-        for m, res in results.items():
-            pk = res.metrics()["peak_abs_torque_Nm"]
-            peaks.append(f"| {m:g} | " + " | ".join(f"{x:.1f}" for x in pk) + " |")
+        _figure(command, results[command]["paper_faithful"], out_dir / "figures" / fig_name)
+        worst = {v: max(r["ratio"] for r in rows[command][v]) for v in VARIANTS}
+        lost = {v: sum(r["ratio"] > 1.0 for r in rows[command][v]) for v in VARIANTS}
+        peaks = [
+            "| variant | load [kg] | peak torque joint 1 [N m] | joint 2 [N m] | joint 3 [N m] |",
+            "|---|---|---|---|---|",
+        ]
+        for v in VARIANTS:
+            for m, res in results[command][v].items():
+                pk = res.metrics()["peak_abs_torque_Nm"]
+                peaks.append(f"| {VARIANTS[v][0]} | {m:g} | " + " | ".join(f"{x:.1f}" for x in pk) + " |")
         md += [
             f"### {title}",
             "",
-            "Maximum position tracking error between the reference model and the manipulator [deg]; ours in bold.",
+            "Maximum position tracking error between the reference model and the manipulator [deg]: paper /",
+            "ours (bold) / ratio ours/paper; a ratio above 1 is a cell the paper wins. Last column: logged",
+            "samples whose commanded torque exceeded a limit (clipped under (a), applied under (b), (c)).",
             "",
-            _side_by_side(rows),
+            *_variant_table(rows[command]),
             "",
-            f"Every cell at or below the paper's: **{'yes' if beat else 'NO'}** (largest ratio ours/paper: {worst:.2f}).",
+            "Worst ratio and cells lost: "
+            + "; ".join(f"{VARIANTS[v][0]} {worst[v]:.2f}, {lost[v]} of 9 lost" for v in VARIANTS)
+            + ".",
             "",
             "Peak torques:",
             "",
             *peaks,
             "",
-            f"![{title}](figures/{fig_name})",
+            f"![{title}, variant (a)](figures/{fig_name})",
             "",
         ]
-        numbers[command] = rows
-
-    sc = scenarios.load(scenario_path("kim-shin-step"))
-    c = sc.controller
-    md.insert(
-        0,
-        "\n".join(
-            [
-                "Settings as in the paper: PUMA 600 joints 1-3 (Table I), Q = diag(10, 10, 10, 1, 1, 1), zeta = 1,",
-                "omega = 3 rad/s (step) and 5 rad/s (ramp, T = 2 s), loads 0, 2.5 and 5 kg at the wrist, from",
-                "(-60, -180, 90) deg to (-120, -135, 135) deg. Ours: one set of adaptation gains for all six",
-                f"cases, F = M = {c.F:g}, F' = {c.F_prime:g}, M' = {c.M_prime:g}, G = N = 1; the controller runs at",
-                f"T = {sc.simulation.sample_period_s * 1e3:g} ms on a continuous RK4 plant; K_y, K_r from D(q) midway between",
-                f"start and target, no load; a {sc.simulation.pre_roll_s:g} s pre-roll at the start pose builds Delta K(0) (not counted).",
-                "",
-                "The paper's figures survive only as captions in the text available to us; ours follow their",
-                "layout (joint 2 against command and reference model, errors, torques, Delta K_r of joint 3).",
-                "",
-            ]
-        ),
-    )
-    md.insert(
-        1,
-        f"**All cells of Tables II and III at or below the paper's values: {'yes' if all_beat else 'NO'}.**\n",
-    )
+        numbers[command] = rows[command]
+    md += [
+        "The paper's figures survive only as captions in the text available to us; ours (variant (a))",
+        "follow their layout (joint 2 against command and reference model, errors, torques, Delta K_r of",
+        "joint 3). The gain search and the gain-sensitivity table are in docs/kim_shin1983.md (from",
+        "`benchmarks/kim_shin_gains.py`, too slow for `make run`).",
+        "",
+    ]
 
     arms = other_arms()
     md += [
         "### Beyond the paper: the same controller on other arms",
         "",
-        "Unchanged design (same gains; K_y, K_r from each arm's own inertia at the midway pose).",
+        "Unchanged design (same gains; K_y, K_r from each arm's own inertia at the midway pose), scenario",
+        "settings (3 s pre-roll, torque unlimited).",
         "",
         "| robot | command | load [kg] | status | max error per joint [deg] | peak torque per joint [N m] |",
         "|---|---|---|---|---|---|",
@@ -252,25 +506,29 @@ def run(out_dir: Path) -> Section:
         md.append(f"| {r['robot']} | {r['command']} | {r['load_kg']:g} | {r['status']} | {err} | {pk} |")
     md.append("")
 
-    grid, scales, periods = stability_map()
-    _stability_figure(grid, scales, periods, out_dir / "figures" / "kim_shin_stability.png")
+    grid, scales, periods, loads = stability_map()
+    write_stability_csv(out_dir / "tables" / "kim_shin_stability.csv", grid, scales, periods, loads)
+    _stability_figure(grid, scales, periods, loads, out_dir / "figures" / "kim_shin_stability.png")
     stable = np.isfinite(grid)
-    j1 = list(periods).index(1.0)
-    col = stable[:, j1]
-    max_scale = max((s for s, ok in zip(scales, col, strict=True) if ok), default=None)
     md += [
-        "### Beyond the paper: stability margin of the chosen gains",
+        "### Stability margin of the chosen gains, every load",
         "",
-        "Maximum error over the three joints (step command, 5 kg), with F, F', M and M' scaled together and the",
-        "sample period varied. Cells marked unstable diverged or exceeded 10 deg.",
+        "Maximum error over the three joints (step command, variant (a)), with F, F', M and M' scaled",
+        "together and the sample period varied. Cells marked unstable diverged or exceeded 10 deg.",
         "",
-        f"At T = 1 ms the loop stays stable up to a scale of {max_scale:g} on the shipped gains;"
-        f" {int(stable.sum())} of {stable.size} cells are stable.",
+        stability_sentence(grid, scales, periods, loads)
+        + f" {int(stable.sum())} of {stable.size} cells are stable.",
         "",
         "![stability map](figures/kim_shin_stability.png)",
         "",
     ]
-    numbers.update(all_beat=all_beat, other_arms=arms, stability=grid.tolist())
+    numbers.update(
+        all_beat_paper_faithful=all_beat_a,
+        worst_ratio_paper_faithful=worst_a,
+        cells_lost_paper_faithful=lost_a,
+        other_arms=arms,
+        stability=grid.tolist(),
+    )
     return Section(
         "Kim & Shin (1983): adaptive model following control of the PUMA 600", "\n".join(md), numbers=numbers
     )

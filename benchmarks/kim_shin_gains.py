@@ -49,8 +49,12 @@ def sensitivity() -> str:
     for s in SCALES:
         r = ks.evaluate_gains(ks.scaled_gains(s), with_unlimited=True)
         pk = ", ".join(f"{x:.0f}" for x in r["peak_torque_unlimited_Nm"])
+        wc = f"{r['worst_ratio_unlimited']:.2f}"
+        if r["diverged_unlimited"]:
+            wc = f"diverged ({r['diverged_unlimited']} of 6 runs)"
+            pk += " (runs that did not diverge)"
         lines.append(
-            f"| {s:g} | {r['worst_ratio']:.2f} | {r['cells_lost']} of 18 | {r['worst_ratio_unlimited']:.2f} | {pk} | "
+            f"| {s:g} | {r['worst_ratio']:.2f} | {r['cells_lost']} of 18 | {wc} | {pk} | "
             + " | ".join(_fmt_stable(r["stable"]))
             + " |"
         )
@@ -107,10 +111,10 @@ def search() -> None:
     else:
         emit(f"Best feasible grid point: {_label(best)}, worst ratio {best_r['worst_ratio']:.3f}")
         step, n_eval = 2.0, 0
-        while step >= 2 ** 0.25 and n_eval < 40:
+        while step >= 2**0.25 and n_eval < 40:
             moved = False
             for k in KEYS:
-                for cand in ((best[k] * step, best[k] / step) if best[k] > 0 else (1.0,)):
+                for cand in (best[k] * step, best[k] / step) if best[k] > 0 else (1.0,):
                     g = {**best, k: cand}
                     new = tuple(round(g[x], 9) for x in KEYS) not in seen
                     r = evaluate(g, f"compass x{step:.3g}")
@@ -149,7 +153,9 @@ def docs() -> None:
     text = _replace_block(text, "stability", ks.stability_sentence(grid, scales, periods, loads))
     text = _replace_block(text, "sensitivity", (OUT / "kim_shin_sensitivity.md").read_text())
     log = (OUT / "kim_shin_gain_search.log").read_text().splitlines()
-    text = _replace_block(text, "search", "\n".join(f"    {line}" for line in log if not line.startswith("[")))
+    text = _replace_block(
+        text, "search", "\n".join(f"    {line}" for line in log if not line.startswith("["))
+    )
     DOC.write_text(text)
 
 

@@ -156,9 +156,14 @@ def evaluate_gains(
         c_rows = []
         for command, (_stem, paper, _title) in COMMANDS.items():
             c_rows += table_rows(run_table(command, overrides, "no_torque_limit"), paper)
+        out["diverged_unlimited"] = sum(r["status"] != "ok" for r in c_rows) // 3
         out["worst_ratio_unlimited"] = max(r["ratio"] for r in c_rows)
         out["peak_torque_unlimited_Nm"] = [
-            max(r["peak_abs_torque_Nm"] for r in c_rows if r["joint"] == j) for j in (1, 2, 3)
+            max(
+                (r["peak_abs_torque_Nm"] for r in c_rows if r["joint"] == j and r["status"] == "ok"),
+                default=float("nan"),
+            )
+            for j in (1, 2, 3)
         ]
     return out
 

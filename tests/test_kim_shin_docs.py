@@ -1,0 +1,70 @@
+"""Kim & Shin: the three variants in the tables, and docs generated from committed outputs."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adaptarm import build, scenarios
+from adaptarm.experiments import kim_shin1983 as ks
+from adaptarm.paths import scenario_path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "output"
+DOC = (ROOT / "docs" / "kim_shin1983.md").read_text()
+
+
+def _block(name: str) -> str:
+    m = re.search(rf"<!-- generated:{name} -->\n(.*?)<!-- end:{name} -->", DOC, re.S)
+    assert m, f"docs/kim_shin1983.md lacks the generated:{name} block"
+    return m.group(1)
+
+
+def test_tables_carry_all_three_variants(tmp_path):
+    rows, _ = ks.variant_tables(tmp_path, {"simulation.duration_s": 0.2})
+    for tab in ("kim_shin_table2.csv", "kim_shin_table3.csv"):
+        lines = (tmp_path / "tables" / tab).read_text().splitlines()
+        assert lines[0].split(",")[:3] == ["variant", "load_kg", "joint"]
+        variants = [line.split(",")[0] for line in lines[1:]]
+        assert {v: variants.count(v) for v in set(variants)} == {
+            "paper_faithful": 9,
+            "pre_roll": 9,
+            "no_torque_limit": 9,
+        }
+    # (a) clips: its torque never exceeds the limit; (c) is (a) without the clip.
+    for r in rows["step"]["paper_faithful"]:
+        assert r["peak_abs_torque_Nm"] <= r["torque_limit_Nm"]
+
+
+def test_docs_stability_sentence_is_generated_from_the_committed_map():
+    grid, scales, periods, loads = ks.read_stability_csv(OUT / "kim_shin_stability.csv")
+    assert loads == (0.0, 2.5, 5.0) and grid.shape == (3, len(scales), len(periods))
+    assert _block("stability").strip() == ks.stability_sentence(grid, scales, periods, loads)
+
+
+@pytest.mark.parametrize("load_kg, scale, period_ms", [(0.0, 1.0, 5.0), (5.0, 10.0, 5.0), (2.5, 1.0, 10.0)])
+def test_committed_stability_map_cells_reproduce(load_kg, scale, period_ms):
+    grid, scales, periods, loads = ks.read_stability_csv(OUT / "kim_shin_stability.csv")
+    committed = grid[loads.index(load_kg), scales.index(scale), periods.index(period_ms)]
+    ov = {
+        **ks.VARIANTS["paper_faithful"][2],
+        **ks.scaled_gains(scale),
+        "simulation.sample_period_s": period_ms / 1e3,
+        "payload.mass_kg": load_kg,
+    }
+    res = build.run(scenarios.load(scenario_path("kim-shin-step"), ov))
+    err = res.metrics()["max_abs_tracking_error_deg"]
+    fresh = np.inf if res.status != "ok" or max(err) > ks.UNSTABLE_DEG else max(err)
+    if np.isfinite(committed):
+        assert fresh == pytest.approx(committed, rel=1e-4)
+    else:
+        assert not np.isfinite(fresh)
+
+
+def test_docs_quote_the_committed_sensitivity_table_and_search_log():
+    assert _block("sensitivity").strip() == (OUT / "kim_shin_sensitivity.md").read_text().strip()
+    log = (OUT / "kim_shin_gain_search.log").read_text().splitlines()
+    summary = [f"    {line}" for line in log if not line.startswith("[")]
+    assert _block("search").rstrip("\n").splitlines() == summary
+    assert any("A gain set that wins every cell" in line for line in log)

@@ -14,12 +14,15 @@ Objective: the worst ratio ours/paper over the 18 cells of Tables II and III und
 T = 1 ms, *subject to* stability (no divergence, every error <= 10 deg) at T = 1, 2 and 5 ms
 with all three loads and both commands. Candidates that break the constraint are infeasible,
 whatever their ratio.
+Candidates are ranked lexicographically: first by the number of unstable (command, load, T)
+cases (0 = feasible; 18 cases), then by the worst ratio. So the search first looks for a
+stable set and then minimises the worst ratio among stable ones.
 Stopping rule: (1) every point of the grid F = M in {250, 500, 1000, 2000, 4000, 8000} x
-F' = M' in {0, 3, 10, 30}; (2) from the best feasible grid point, a compass search over the
-four gains separately (each multiplied and divided by a step, starting at 2; a zero gain
-tries 1 instead), moving to the first improving feasible neighbour and halving the step when
-none improves; stop when the step falls below 2^(1/4) or after 40 evaluations in stage 2.
-A gain set "wins every cell" if its worst ratio is <= 1.
+F' = M' in {0, 3, 10, 30}; (2) from the best grid point by that ranking, a compass search over
+the four gains separately (each multiplied and divided by a step, starting at 2; a zero gain
+tries 1 instead), moving to the first neighbour that ranks better and halving the step when
+none does; stop when the step falls below 2^(1/4) or after 40 evaluations in stage 2.
+A gain set "wins every cell" if it is feasible and its worst ratio is <= 1.
 """
 
 from __future__ import annotations
@@ -65,9 +68,9 @@ def sensitivity() -> str:
 
 
 def stability() -> None:
-    grid, scales, periods, loads = ks.stability_map()
-    ks.write_stability_csv(OUT / "kim_shin_stability.csv", grid, scales, periods, loads)
-    print(ks.stability_sentence(grid, scales, periods, loads))
+    maps = {command: ks.stability_map(command) for command in ks.COMMANDS}
+    ks.write_stability_csv(OUT / "kim_shin_stability.csv", maps)
+    print(ks.stability_sentences(maps))
 
 
 def _label(g: dict) -> str:
@@ -85,16 +88,23 @@ def search() -> None:
     t0 = time.perf_counter()
     seen: dict[tuple, dict] = {}
 
+    def key_of(g: dict) -> tuple:
+        return tuple(round(g[k], 9) for k in KEYS)
+
+    def rank(r: dict) -> tuple:
+        return (len(r["unstable_cases"]), r["worst_ratio"])
+
     def evaluate(g: dict, stage: str) -> dict:
-        key = tuple(round(g[k], 9) for k in KEYS)
+        key = key_of(g)
         if key not in seen:
             r = ks.evaluate_gains(g)
-            r["feasible"] = all(r["stable"].values())
+            r["feasible"] = not r["unstable_cases"]
             seen[key] = r
-            st = ", ".join(f"{t:g} ms {'ok' if ok else 'UNSTABLE'}" for t, ok in r["stable"].items())
+            bad = r["unstable_cases"]
             emit(
                 f"[{stage}] {_label(g):55s} worst ratio {r['worst_ratio']:7.3f}, lost {r['cells_lost']:2d}/18, "
-                f"clipped samples {r['saturated_samples']:5d}, {st} -> {'feasible' if r['feasible'] else 'infeasible'}"
+                f"clipped samples {r['saturated_samples']:5d}, unstable {len(bad):2d}/18"
+                + (f" ({', '.join(bad[:4])}{', ...' if len(bad) > 4 else ''})" if bad else " -> feasible")
             )
         return seen[key]
 
@@ -104,39 +114,46 @@ def search() -> None:
         for Fp in (0.0, 3.0, 10.0, 30.0):
             g = dict(zip(KEYS, (F, F, Fp, Fp), strict=True))
             r = evaluate(g, "grid")
-            if r["feasible"] and (best_r is None or r["worst_ratio"] < best_r["worst_ratio"]):
+            if best_r is None or rank(r) < rank(best_r):
                 best, best_r = g, r
-    if best is None:
-        emit("No grid point is stable at T = 1, 2 and 5 ms with every load: no feasible start.")
-    else:
-        emit(f"Best feasible grid point: {_label(best)}, worst ratio {best_r['worst_ratio']:.3f}")
-        step, n_eval = 2.0, 0
-        while step >= 2**0.25 and n_eval < 40:
-            moved = False
-            for k in KEYS:
-                for cand in (best[k] * step, best[k] / step) if best[k] > 0 else (1.0,):
-                    g = {**best, k: cand}
-                    new = tuple(round(g[x], 9) for x in KEYS) not in seen
-                    r = evaluate(g, f"compass x{step:.3g}")
-                    n_eval += new
-                    if r["feasible"] and r["worst_ratio"] < best_r["worst_ratio"] - 1e-9:
-                        best, best_r, moved = g, r, True
-                        break
-                if moved or n_eval >= 40:
+    emit(
+        f"Best grid point: {_label(best)}, {len(best_r['unstable_cases'])} unstable cases, "
+        f"worst ratio {best_r['worst_ratio']:.3f}"
+    )
+    step, n_eval = 2.0, 0
+    while step >= 2**0.25 and n_eval < 40:
+        moved = False
+        for k in KEYS:
+            for cand in (best[k] * step, best[k] / step) if best[k] > 0 else (1.0,):
+                g = {**best, k: cand}
+                n_eval += key_of(g) not in seen
+                r = evaluate(g, f"compass x{step:.3g}")
+                if rank(r) < rank(best_r):
+                    best, best_r, moved = g, r, True
                     break
-            if not moved:
-                step /= 2.0
-        emit(
-            f"Stopped (step {step:.3g}, {n_eval} stage-2 evaluations). Best feasible: {_label(best)}, "
-            f"worst ratio {best_r['worst_ratio']:.3f}, {best_r['cells_lost']} of 18 cells lost."
-        )
-        wins = [k for k, r in seen.items() if r["feasible"] and r["worst_ratio"] <= 1.0]
-        emit(
-            "A gain set that wins every cell under (a) and is stable at 1, 2 and 5 ms: "
-            + ("found" if wins else "none among the evaluated candidates")
-            + f" ({len(seen)} evaluated, {sum(r['feasible'] for r in seen.values())} feasible;"
-            f" wall {time.perf_counter() - t0:.0f} s)."
-        )
+            if moved or n_eval >= 40:
+                break
+        if not moved:
+            step /= 2.0
+    feasible = [r for r in seen.values() if r["feasible"]]
+    emit(
+        f"Stopped (step {step:.3g}, {n_eval} stage-2 evaluations, {len(seen)} in all, {len(feasible)} feasible;"
+        f" wall {time.perf_counter() - t0:.0f} s)."
+    )
+    emit(
+        f"Best: {_label(best)}: {len(best_r['unstable_cases'])} unstable cases, worst ratio"
+        f" {best_r['worst_ratio']:.3f}, {best_r['cells_lost']} of 18 cells lost."
+    )
+    wins = [r for r in feasible if r["worst_ratio"] <= 1.0]
+    emit(
+        "A gain set that wins every cell under (a) and is stable at 1, 2 and 5 ms with every load: "
+        + ("found." if wins else "none among the evaluated candidates.")
+    )
+    if feasible:
+        fb = min(feasible, key=rank)
+        emit(f"Best feasible: worst ratio {fb['worst_ratio']:.3f}, {fb['cells_lost']} of 18 cells lost.")
+    else:
+        emit("No evaluated gain set is stable at T = 1, 2 and 5 ms with every load and both commands.")
     log.close()
 
 
@@ -149,8 +166,8 @@ def _replace_block(text: str, name: str, body: str) -> str:
 
 def docs() -> None:
     text = DOC.read_text()
-    grid, scales, periods, loads = ks.read_stability_csv(OUT / "kim_shin_stability.csv")
-    text = _replace_block(text, "stability", ks.stability_sentence(grid, scales, periods, loads))
+    maps = ks.read_stability_csv(OUT / "kim_shin_stability.csv")
+    text = _replace_block(text, "stability", ks.stability_sentences(maps))
     text = _replace_block(text, "sensitivity", (OUT / "kim_shin_sensitivity.md").read_text())
     log = (OUT / "kim_shin_gain_search.log").read_text().splitlines()
     text = _replace_block(

@@ -38,14 +38,19 @@ def test_tables_carry_all_three_variants(tmp_path):
 
 
 def test_docs_stability_sentence_is_generated_from_the_committed_map():
-    grid, scales, periods, loads = ks.read_stability_csv(OUT / "kim_shin_stability.csv")
-    assert loads == (0.0, 2.5, 5.0) and grid.shape == (3, len(scales), len(periods))
-    assert _block("stability").strip() == ks.stability_sentence(grid, scales, periods, loads)
+    maps = ks.read_stability_csv(OUT / "kim_shin_stability.csv")
+    assert set(maps) == {"step", "ramp"}
+    for grid, scales, periods, loads in maps.values():
+        assert loads == (0.0, 2.5, 5.0) and grid.shape == (3, len(scales), len(periods))
+    assert _block("stability").strip() == ks.stability_sentences(maps)
 
 
-@pytest.mark.parametrize("load_kg, scale, period_ms", [(0.0, 1.0, 5.0), (5.0, 10.0, 5.0), (2.5, 1.0, 10.0)])
-def test_committed_stability_map_cells_reproduce(load_kg, scale, period_ms):
-    grid, scales, periods, loads = ks.read_stability_csv(OUT / "kim_shin_stability.csv")
+@pytest.mark.parametrize(
+    "command, load_kg, scale, period_ms",
+    [("step", 0.0, 1.0, 5.0), ("step", 5.0, 10.0, 5.0), ("ramp", 2.5, 1.0, 5.0), ("ramp", 0.0, 1.0, 10.0)],
+)
+def test_committed_stability_map_cells_reproduce(command, load_kg, scale, period_ms):
+    grid, scales, periods, loads = ks.read_stability_csv(OUT / "kim_shin_stability.csv")[command]
     committed = grid[loads.index(load_kg), scales.index(scale), periods.index(period_ms)]
     ov = {
         **ks.VARIANTS["paper_faithful"][2],
@@ -53,7 +58,7 @@ def test_committed_stability_map_cells_reproduce(load_kg, scale, period_ms):
         "simulation.sample_period_s": period_ms / 1e3,
         "payload.mass_kg": load_kg,
     }
-    res = build.run(scenarios.load(scenario_path("kim-shin-step"), ov))
+    res = build.run(scenarios.load(scenario_path(ks.COMMANDS[command][0]), ov))
     err = res.metrics()["max_abs_tracking_error_deg"]
     fresh = np.inf if res.status != "ok" or max(err) > ks.UNSTABLE_DEG else max(err)
     if np.isfinite(committed):

@@ -135,14 +135,17 @@ def evaluate_gains(
     With ``with_unlimited`` also variant (c)'s worst ratio and peak torque (what the gains ask for).
     """
     overrides = overrides or {}
-    rows, stable = [], {}
+    rows, stable, failed = [], {}, []
     for tms in periods_ms:
         ok = True
         for command, (_stem, paper, _title) in COMMANDS.items():
             res = run_table(command, {**overrides, "simulation.sample_period_s": tms / 1e3}, "paper_faithful")
-            for r in res.values():
+            for m, r in res.items():
                 err = r.metrics()["max_abs_tracking_error_deg"]
-                ok &= r.status == "ok" and bool(err) and max(err) <= UNSTABLE_DEG
+                good = r.status == "ok" and bool(err) and max(err) <= UNSTABLE_DEG
+                ok &= good
+                if not good:
+                    failed.append(f"{command} {m:g} kg {tms:g} ms")
             if tms == 1.0:
                 rows += table_rows(res, paper, "paper_faithful")
         stable[tms] = ok
@@ -151,6 +154,7 @@ def evaluate_gains(
         "cells_lost": sum(r["ratio"] > 1.0 for r in rows),
         "saturated_samples": sum(r["saturated_samples"] for r in rows),
         "stable": stable,
+        "unstable_cases": failed,
     }
     if with_unlimited:
         c_rows = []
@@ -251,9 +255,13 @@ MAP_PERIODS_MS = (1.0, 2.0, 5.0, 10.0)
 
 
 def stability_map(
-    scales=MAP_SCALES, periods_ms=MAP_PERIODS_MS, loads=LOADS_KG, unstable_deg: float = UNSTABLE_DEG
+    command: str = "step",
+    scales=MAP_SCALES,
+    periods_ms=MAP_PERIODS_MS,
+    loads=LOADS_KG,
+    unstable_deg: float = UNSTABLE_DEG,
 ) -> tuple[np.ndarray, tuple, tuple, tuple]:
-    """Max error of the step under variant (a), per load, over a common scale on F, F', M, M' and T.
+    """Max error of ``command`` under variant (a), per load, over a common scale on F, F', M, M' and T.
 
     Returns ``grid`` of shape (loads, scales, periods), ``inf`` where the run diverged or
     exceeded ``unstable_deg``, and the three axes.
@@ -262,7 +270,7 @@ def stability_map(
     for i, s in enumerate(scales):
         for j, tms in enumerate(periods_ms):
             res = run_table(
-                "step", {**scaled_gains(s), "simulation.sample_period_s": tms / 1e3}, "paper_faithful"
+                command, {**scaled_gains(s), "simulation.sample_period_s": tms / 1e3}, "paper_faithful"
             )
             for li, m in enumerate(loads):
                 r = res[m]
@@ -277,78 +285,99 @@ def _list(xs) -> str:
     return xs[0] if len(xs) == 1 else ", ".join(xs[:-1]) + " and " + xs[-1]
 
 
-def stability_sentence(grid: np.ndarray, scales, periods, loads) -> str:
+def stability_sentence(grid: np.ndarray, scales, periods, loads, command: str = "step") -> str:
     """The docs' and the report's stability statement, generated from the map (every load)."""
     stable = np.isfinite(grid)
     one = list(scales).index(1.0)
-    parts = []
+    groups: dict[str, list[float]] = {}  # which loads are stable at scale 1 -> the periods
     for j, tms in enumerate(periods):
         ok = [m for li, m in enumerate(loads) if stable[li, one, j]]
         if len(ok) == len(loads):
-            head = f"at T = {tms:g} ms the shipped gains (scale 1) are stable with every load"
+            key = "with every load"
         elif ok:
-            bad = [m for m in loads if m not in ok]
-            head = f"at T = {tms:g} ms they are stable with {_list(ok)} kg but not with {_list(bad)} kg"
+            key = f"with {_list(ok)} kg but not {_list([m for m in loads if m not in ok])} kg"
         else:
-            head = f"at T = {tms:g} ms they are unstable with every load"
-        per_load = []
+            key = "with none of the loads"
+        groups.setdefault(key, []).append(tms)
+    shipped = "; ".join(f"{k} at T = {_list(v)} ms" for k, v in groups.items())
+    per_t = []
+    for j, tms in enumerate(periods):
+        cells = []
         for li, m in enumerate(loads):
             ok_scales = [sc for i, sc in enumerate(scales) if stable[li, i, j]]
-            per_load.append(f"{m:g} kg: {_list(ok_scales) if ok_scales else 'none'}")
-        parts.append(f"{head} (stable scales, {'; '.join(per_load)})")
-    text = "; ".join(parts)
+            cells.append(f"{m:g} kg: {_list(ok_scales) if ok_scales else 'none'}")
+        per_t.append(f"T = {tms:g} ms, " + "; ".join(cells))
     return (
-        "Step command, variant (a) (no pre-roll, torque clipped), F, F', M and M' scaled together by "
-        f"{_list(scales)}; stable means no divergence and every error at most {UNSTABLE_DEG:g} deg. "
-        f"{text[0].upper()}{text[1:]}."
+        f"{command.capitalize()} command (variant (a): no pre-roll, torque clipped; stable = no divergence and "
+        f"every error at most {UNSTABLE_DEG:g} deg), with F, F', M and M' scaled together by "
+        f"{_list(scales)}: the shipped gains (scale 1) are stable {shipped}. Stable scales per sample "
+        f"period and load: {'. '.join(per_t)}."
     )
 
 
-def write_stability_csv(path: Path, grid: np.ndarray, scales, periods, loads) -> None:
-    lines = ["load_kg,scale,sample_period_ms,max_error_deg"]
-    for li, m in enumerate(loads):
-        for i, s in enumerate(scales):
-            for j, tms in enumerate(periods):
-                lines.append(f"{m:g},{s:g},{tms:g},{grid[li, i, j]:.6g}")
+def stability_sentences(maps: dict[str, tuple]) -> str:
+    """One generated sentence per command of :func:`stability_map` results."""
+    return "\n\n".join(stability_sentence(*m, command=c) for c, m in maps.items())
+
+
+def write_stability_csv(path: Path, maps: dict[str, tuple]) -> None:
+    lines = ["command,load_kg,scale,sample_period_ms,max_error_deg"]
+    for command, (grid, scales, periods, loads) in maps.items():
+        for li, m in enumerate(loads):
+            for i, s in enumerate(scales):
+                for j, tms in enumerate(periods):
+                    lines.append(f"{command},{m:g},{s:g},{tms:g},{grid[li, i, j]:.6g}")
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
-def read_stability_csv(path: Path) -> tuple[np.ndarray, tuple, tuple, tuple]:
+def read_stability_csv(path: Path) -> dict[str, tuple]:
     rows = [line.split(",") for line in path.read_text().splitlines()[1:]]
-    loads = tuple(sorted({float(r[0]) for r in rows}))
-    scales = tuple(sorted({float(r[1]) for r in rows}))
-    periods = tuple(sorted({float(r[2]) for r in rows}))
-    grid = np.full((len(loads), len(scales), len(periods)), np.nan)
-    for r in rows:
-        grid[loads.index(float(r[0])), scales.index(float(r[1])), periods.index(float(r[2]))] = float(r[3])
-    return grid, scales, periods, loads
+    out = {}
+    for command in dict.fromkeys(r[0] for r in rows):
+        sub = [r for r in rows if r[0] == command]
+        loads = tuple(sorted({float(r[1]) for r in sub}))
+        scales = tuple(sorted({float(r[2]) for r in sub}))
+        periods = tuple(sorted({float(r[3]) for r in sub}))
+        grid = np.full((len(loads), len(scales), len(periods)), np.nan)
+        for r in sub:
+            grid[loads.index(float(r[1])), scales.index(float(r[2])), periods.index(float(r[3]))] = float(
+                r[4]
+            )
+        out[command] = (grid, scales, periods, loads)
+    return out
 
 
-def _stability_figure(grid, scales, periods, loads, path: Path) -> None:
+def _stability_figure(maps: dict[str, tuple], path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    fig, ax = figure(1, len(loads), width=4.0 * len(loads), height_per_row=3.6)
+    loads = next(iter(maps.values()))[3]
+    fig, ax = figure(len(maps), len(loads), width=4.0 * len(loads), height_per_row=3.2)
     with np.errstate(divide="ignore"):
-        shown = np.log10(np.where(np.isfinite(grid), grid, np.nan))
-    vmin, vmax = np.nanmin(shown), np.nanmax(shown)
-    for li, m in enumerate(loads):
-        a = ax[0, li]
-        im = a.imshow(shown[li], origin="lower", cmap="viridis", aspect="auto", vmin=vmin, vmax=vmax)
-        for i in range(grid.shape[1]):
-            for j in range(grid.shape[2]):
-                g = grid[li, i, j]
-                txt = "unstable" if not np.isfinite(g) else f"{g:.3g}"
-                a.text(j, i, txt, ha="center", va="center", fontsize=7, color="w" if np.isfinite(g) else "r")
-        a.set_xticks(range(len(periods)), [f"{p:g}" for p in periods])
-        a.set_yticks(range(len(scales)), [f"{s:g}" for s in scales])
-        a.set_xlabel("sample period T [ms]")
-        a.set_title(f"{m:g} kg")
-        a.grid(False)
-    ax[0, 0].set_ylabel("scale on F, F', M, M' (1 = shipped)")
-    plt.colorbar(im, ax=ax[0, -1], label="log10 max error [deg]")
-    fig.suptitle(
-        "Kim & Shin AMFC stability map: step, variant (a), every load (unstable: diverged or > 10 deg)"
-    )
+        shown = {c: np.log10(np.where(np.isfinite(m[0]), m[0], np.nan)) for c, m in maps.items()}
+    finite = np.concatenate([v[np.isfinite(v)] for v in shown.values()])
+    vmin, vmax = (finite.min(), finite.max()) if finite.size else (0.0, 1.0)
+    im = None
+    for ci, (command, (grid, scales, periods, loads)) in enumerate(maps.items()):
+        for li, m in enumerate(loads):
+            a = ax[ci, li]
+            im = a.imshow(
+                shown[command][li], origin="lower", cmap="viridis", aspect="auto", vmin=vmin, vmax=vmax
+            )
+            for i in range(grid.shape[1]):
+                for j in range(grid.shape[2]):
+                    g = grid[li, i, j]
+                    txt = "unstable" if not np.isfinite(g) else f"{g:.3g}"
+                    a.text(
+                        j, i, txt, ha="center", va="center", fontsize=7, color="w" if np.isfinite(g) else "r"
+                    )
+            a.set_xticks(range(len(periods)), [f"{p:g}" for p in periods])
+            a.set_yticks(range(len(scales)), [f"{s:g}" for s in scales])
+            a.set_xlabel("sample period T [ms]")
+            a.set_title(f"{command}, {m:g} kg")
+            a.grid(False)
+        ax[ci, 0].set_ylabel("scale on F, F', M, M'")
+    plt.colorbar(im, ax=ax.ravel().tolist(), label="log10 max error [deg]")
+    fig.suptitle("Kim & Shin AMFC stability map, variant (a), every load (unstable: diverged or > 10 deg)")
     save(fig, path)
 
 
@@ -511,18 +540,18 @@ def run(out_dir: Path) -> Section:
         md.append(f"| {r['robot']} | {r['command']} | {r['load_kg']:g} | {r['status']} | {err} | {pk} |")
     md.append("")
 
-    grid, scales, periods, loads = stability_map()
-    write_stability_csv(out_dir / "tables" / "kim_shin_stability.csv", grid, scales, periods, loads)
-    _stability_figure(grid, scales, periods, loads, out_dir / "figures" / "kim_shin_stability.png")
-    stable = np.isfinite(grid)
+    maps = {command: stability_map(command) for command in COMMANDS}
+    write_stability_csv(out_dir / "tables" / "kim_shin_stability.csv", maps)
+    _stability_figure(maps, out_dir / "figures" / "kim_shin_stability.png")
+    stable = np.concatenate([np.isfinite(m[0]).ravel() for m in maps.values()])
     md += [
         "### Stability margin of the chosen gains, every load",
         "",
-        "Maximum error over the three joints (step command, variant (a)), with F, F', M and M' scaled",
+        "Maximum error over the three joints (both commands, variant (a)), with F, F', M and M' scaled",
         "together and the sample period varied. Cells marked unstable diverged or exceeded 10 deg.",
+        f"{int(stable.sum())} of {stable.size} cells are stable.",
         "",
-        stability_sentence(grid, scales, periods, loads)
-        + f" {int(stable.sum())} of {stable.size} cells are stable.",
+        stability_sentences(maps),
         "",
         "![stability map](figures/kim_shin_stability.png)",
         "",
@@ -532,7 +561,7 @@ def run(out_dir: Path) -> Section:
         worst_ratio_paper_faithful=worst_a,
         cells_lost_paper_faithful=lost_a,
         other_arms=arms,
-        stability=grid.tolist(),
+        stability={c: m[0].tolist() for c, m in maps.items()},
     )
     return Section(
         "Kim & Shin (1983): adaptive model following control of the PUMA 600", "\n".join(md), numbers=numbers

@@ -1,8 +1,8 @@
 """Kim & Shin under variant (a): gain sensitivity, stability map and a gain search (slow).
 
-    .venv/bin/python benchmarks/kim_shin_gains.py sensitivity   # ~1 min: table for the docs
+    .venv/bin/python benchmarks/kim_shin_gains.py sensitivity   # ~5 min: table for the docs
     .venv/bin/python benchmarks/kim_shin_gains.py map           # ~1 min: the stability map
-    .venv/bin/python benchmarks/kim_shin_gains.py search        # ~10 min: the gain search log
+    .venv/bin/python benchmarks/kim_shin_gains.py search        # ~15 min: the gain search log
     .venv/bin/python benchmarks/kim_shin_gains.py docs          # rewrite the generated docs blocks
 
 Variant (a) is the paper-faithful setting: no pre-roll, torque clipped at the PUMA 600's
@@ -20,8 +20,9 @@ stable set and then minimises the worst ratio among stable ones.
 Stopping rule: (1) every point of the grid F = M in {250, 500, 1000, 2000, 4000, 8000} x
 F' = M' in {0, 3, 10, 30}; (2) from the best grid point by that ranking, a compass search over
 the four gains separately (each multiplied and divided by a step, starting at 2; a zero gain
-tries 1 instead), moving to the first neighbour that ranks better and halving the step when
-none does; stop when the step falls below 2^(1/4) or after 40 evaluations in stage 2.
+tries 1 instead), moving to the first neighbour that ranks better and halving the step in log
+space (x2, x2^(1/2), x2^(1/4)) when none does; stop when the step falls below 2^(1/4) or after
+40 evaluations in stage 2.
 A gain set "wins every cell" if it is feasible and its worst ratio is <= 1.
 """
 
@@ -134,7 +135,7 @@ def search() -> None:
             if moved or n_eval >= 40:
                 break
         if not moved:
-            step /= 2.0
+            step = step**0.5  # halve the step in log space: x2, x1.41, x1.19
     feasible = [r for r in seen.values() if r["feasible"]]
     emit(
         f"Stopped (step {step:.3g}, {n_eval} stage-2 evaluations, {len(seen)} in all, {len(feasible)} feasible;"

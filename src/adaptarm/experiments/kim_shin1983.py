@@ -348,21 +348,17 @@ def read_stability_csv(path: Path) -> dict[str, tuple]:
 
 
 def _stability_figure(maps: dict[str, tuple], path: Path) -> None:
-    import matplotlib.pyplot as plt
-
+    """One panel per command and load; colour is log10 of the max error, unstable cells blank."""
     loads = next(iter(maps.values()))[3]
     fig, ax = figure(len(maps), len(loads), width=4.0 * len(loads), height_per_row=3.2)
     with np.errstate(divide="ignore"):
         shown = {c: np.log10(np.where(np.isfinite(m[0]), m[0], np.nan)) for c, m in maps.items()}
     finite = np.concatenate([v[np.isfinite(v)] for v in shown.values()])
     vmin, vmax = (finite.min(), finite.max()) if finite.size else (0.0, 1.0)
-    im = None
     for ci, (command, (grid, scales, periods, loads)) in enumerate(maps.items()):
         for li, m in enumerate(loads):
             a = ax[ci, li]
-            im = a.imshow(
-                shown[command][li], origin="lower", cmap="viridis", aspect="auto", vmin=vmin, vmax=vmax
-            )
+            a.imshow(shown[command][li], origin="lower", cmap="viridis", aspect="auto", vmin=vmin, vmax=vmax)
             for i in range(grid.shape[1]):
                 for j in range(grid.shape[2]):
                     g = grid[li, i, j]
@@ -376,7 +372,6 @@ def _stability_figure(maps: dict[str, tuple], path: Path) -> None:
             a.set_title(f"{command}, {m:g} kg")
             a.grid(False)
         ax[ci, 0].set_ylabel("scale on F, F', M, M'")
-    plt.colorbar(im, ax=ax.ravel().tolist(), label="log10 max error [deg]")
     fig.suptitle("Kim & Shin AMFC stability map, variant (a), every load (unstable: diverged or > 10 deg)")
     save(fig, path)
 

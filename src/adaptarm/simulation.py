@@ -288,6 +288,7 @@ def simulate(
     tau_lim = np.asarray(plant.torque_limits_Nm)
     check_limits = torque_limits != "off"
     clip_torque = torque_limits == "clip"
+    neg_tau_lim = -tau_lim
     abs_tau = np.zeros(n)
     over = np.zeros(n, dtype=bool)
     saturated = np.zeros(n, dtype=np.int64)  # logged samples over a limit, per joint
@@ -342,7 +343,7 @@ def simulate(
                 if k >= 0:
                     saturated += over
                 if clip_torque:
-                    np.clip(tau_hold, -tau_lim, tau_lim, out=tau_hold)
+                    np.clip(tau_hold, neg_tau_lim, tau_lim, out=tau_hold)
             bad = _first_bad(t, controller, tau_hold, q, v, max_speed_rad_s)
             if k >= 0:
                 log_q[k], log_qd[k], log_tau[k] = q, v, tau_hold

@@ -347,8 +347,8 @@ def test_acceptance_table_all_controllers_on_the_real_arms_and_docs_in_sync():
     table = arm_acceptance.rows()
     assert len(table) == len(arm_acceptance.ARMS) * len(scenarios.CONTROLLERS)
     for row in table:
-        # TODO(issue 12): accept "torque_limited" once the simulator flags it.
-        assert row.status == "ok", row
+        assert row.status in ("ok", "torque_limited"), row
+        assert (row.status == "torque_limited") == (row.samples_over_torque_limit > 0), row
         if row.estimate_kg is not None:
             assert abs(row.estimate_kg - arm_acceptance.MASS_KG) <= 0.02 * arm_acceptance.MASS_KG, row
     doc = (ROOT / "docs" / "robots.md").read_text()

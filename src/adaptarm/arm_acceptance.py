@@ -52,14 +52,13 @@ def run_row(arm: str, controller: str) -> Row:
     m = res.metrics()
     limits = np.asarray(res.robot.torque_limits_Nm)
     ratio = np.abs(res.tau) / limits
-    # TODO(issue 12): use the simulator's torque-limit flag (`saturated_samples`) once merged.
-    over = int(np.max(np.sum(ratio > 1.0, axis=0)))
+    over = int(max(m["saturated_samples"]))
     th = m["theta_hat_final"]
     err = m["max_abs_tracking_error_deg"] or [float("nan")]
     return Row(
         arm,
         controller,
-        m["status"],
+        "torque_limited" if m["torque_limited"] else m["status"],
         float(max(err)),
         None if th is None else float(th[0]),
         over,

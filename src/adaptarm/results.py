@@ -136,6 +136,9 @@ class SimResult:
             controller_step_median_us=float(np.median(self.step_time_ns) / 1e3) if len(e) else None,
             wall_time_s=self.wall_time_s,
         )
+        # "torque_limited": the run finished but asked for more torque than the robot has on
+        # some samples (applied unclipped under torque_limits = "flag", clipped under "clip").
+        m["torque_limited"] = bool(self.status == "ok" and m.get("torque_limit_exceeded"))
         if "theta_hat" in self.signals and len(e):
             m["theta_true"] = self.signals["theta_true"][-1].tolist()
             m["theta_hat_final"] = self.signals["theta_hat"][-1].tolist()

@@ -150,7 +150,4 @@ def animate(
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise os_error("--out", out, exc) from None
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
     return out

@@ -19,8 +19,7 @@ from .robots import Robot
 from .scenarios import Scenario
 from .simulation import MeasurementModel, PayloadEvent, simulate
 from .trajectories import Hold, Quintic, ReferenceModel, SaturatedRamp, Step, SumOfSines
-
-DEG = np.pi / 180.0
+from .units import RAD_PER_DEG
 
 
 @dataclass
@@ -126,7 +125,7 @@ def _joint_vector(
                 "robot.locked_joints",
                 source or None,
             )
-        v = np.asarray(deg, dtype=float) * DEG
+        v = np.asarray(deg, dtype=float) * RAD_PER_DEG
         if v.shape != (robot.n,):
             raise ConfigError(key, f"expected {robot.n} angles, got {len(deg)}", source or None)
         return robot.check_configuration(key, v)
@@ -168,7 +167,7 @@ def build_reference(sc: Scenario, robot: Robot):
         return Hold(start)
     if r.type == "sines":
         amp = (
-            np.broadcast_to(np.asarray(r.amplitude_deg, float) * DEG, (robot.n,))
+            np.broadcast_to(np.asarray(r.amplitude_deg, float) * RAD_PER_DEG, (robot.n,))
             if len(r.amplitude_deg) in (1, robot.n)
             else None
         )

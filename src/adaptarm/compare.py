@@ -11,8 +11,6 @@ adaptive gains their equilibrium and the estimators the same head start).
 
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import os
 import tomllib
@@ -26,7 +24,9 @@ import numpy as np
 from . import build, scenarios
 from .errors import ConfigError
 from .io import atomic_write_text
+from .metrics import rms_over_columns
 from .paths import scenario_dir
+from .tables import write_csv
 
 CONTROLLERS = (
     "pd_gravity",
@@ -141,11 +141,9 @@ def cell_scenario(cell: Cell, controller: str) -> scenarios.Scenario:
 
 def run_one(args: tuple[Cell, str]) -> dict[str, Any]:
     """One controller in one cell -> one leaderboard row (never raises)."""
-    import warnings
 
     from threadpoolctl import threadpool_limits
 
-    warnings.filterwarnings("ignore", message=r".*published value kept.*")
     with threadpool_limits(limits=1):
         return _run_one(args)
 
@@ -165,14 +163,13 @@ def _run_one(args: tuple[Cell, str]) -> dict[str, Any]:
         return row | {"status": "failed", "note": str(exc)}
     m = res.metrics()
     row |= {"status": res.status, "note": res.message}
-    if m["max_abs_tracking_error_deg"]:
-        e = res.error
+    if m["max_abs_tracking_error_deg"]:  # every number is metrics.json's, summarised over joints
         row |= {
-            "rms_error_deg": float(np.degrees(np.sqrt(np.mean(e**2)))),
-            "max_error_deg": float(np.degrees(np.abs(e).max())),
+            "rms_error_deg": rms_over_columns(m["rms_tracking_error_deg"]),
+            "max_error_deg": max(m["max_abs_tracking_error_deg"]),
             "settling_time_s": m["settling_time_2pct_s"],
-            "rms_torque_Nm": float(np.sqrt(np.mean(res.tau**2))),
-            "peak_torque_Nm": float(np.abs(res.tau).max()),
+            "rms_torque_Nm": rms_over_columns(m["rms_torque_Nm"]),
+            "peak_torque_Nm": max(m["peak_abs_torque_Nm"]),
             "step_median_us": m["controller_step_median_us"],
         }
     if m["theta_hat_final"] is not None:
@@ -222,12 +219,7 @@ def run_compare(
 
 
 def write_outputs(out_dir: Path, rows: list[dict]) -> None:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=FIELDS, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: ("" if r.get(k) is None else r.get(k, "")) for k in FIELDS})
-    atomic_write_text(out_dir / "leaderboard.csv", buf.getvalue())
+    write_csv(out_dir / "leaderboard.csv", FIELDS, ([r.get(k) for k in FIELDS] for r in rows))
     atomic_write_text(out_dir / "leaderboard.md", leaderboard_markdown(rows))
     plot_leaderboard(out_dir, rows)
 

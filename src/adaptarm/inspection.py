@@ -22,8 +22,7 @@ from . import robots
 from .errors import ConfigError
 from .payload import inertia_problem
 from .robots.urdf import UrdfInfo, _limits, home_pose, load_urdf_model, parse_urdf, tool_frame_candidates
-
-DEG = 180.0 / np.pi
+from .units import DEG_PER_RAD
 
 
 @dataclass
@@ -75,7 +74,7 @@ class Inspection:
             elif math.isinf(j.lower) and math.isinf(j.upper):
                 lo, hi, unit = "-inf", "inf", "rad/s"
             else:
-                lo, hi, unit = f"{j.lower * DEG:.1f} deg", f"{j.upper * DEG:.1f} deg", "rad/s"
+                lo, hi, unit = f"{j.lower * DEG_PER_RAD:.1f} deg", f"{j.upper * DEG_PER_RAD:.1f} deg", "rad/s"
             eff = f"{j.effort:.4g}" if j.effort > 0 else "MISSING"
             vel = f"{j.velocity:>5.3g} {unit}" if 0 < j.velocity < 1e300 else "    -"
             out.append(
@@ -116,7 +115,7 @@ class Inspection:
 def _vector(q: np.ndarray, joints: list[JointRow]) -> str:
     parts = []
     for v, j in zip(q, [j for j in joints if j.kind != "mimic"], strict=True):
-        parts.append(f"{v:.4g} m" if j.kind == "prismatic" else f"{v * DEG:.2f} deg")
+        parts.append(f"{v:.4g} m" if j.kind == "prismatic" else f"{v * DEG_PER_RAD:.2f} deg")
     return "(" + ", ".join(parts) + ")"
 
 
@@ -406,7 +405,7 @@ def starter_scenario(ins: Inspection, out_path: str | Path) -> str:
         lines += [
             'type = "quintic"',
             f'start_pose = "{start}"',
-            f"target_deg = {_toml_list(target * DEG)}   # home + min(20 % of the range, 45 deg), inside the limits",
+            f"target_deg = {_toml_list(target * DEG_PER_RAD)}   # home + min(20 % of the range, 45 deg), inside the limits",
             "move_time_s = 2.0",
         ]
     lines += [

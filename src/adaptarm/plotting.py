@@ -4,13 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import matplotlib as mpl
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-DEG = 180.0 / np.pi
+from .units import DEG_PER_RAD
 
 STYLE = {
     "figure.dpi": 110,
@@ -24,11 +21,15 @@ STYLE = {
 
 
 def figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height_per_row: float = 2.2, **kw):
-    """A figure in the house style."""
-    with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(
-            nrows, ncols, figsize=(width, height_per_row * nrows + 0.6), squeeze=False, **kw
-        )
+    """A figure in the house style.
+
+    A plain :class:`matplotlib.figure.Figure`, not a pyplot one: importing or using adaptarm
+    neither selects a backend nor registers figures with pyplot, so notebooks keep their own
+    backend and long sweeps keep no figures alive.
+    """
+    with mpl.rc_context(STYLE):
+        fig = Figure(figsize=(width, height_per_row * nrows + 0.6))
+        axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
     for ax in axes.flat:
         ax.grid(True, alpha=0.3)
         ax.spines["top"].set_visible(False)
@@ -37,13 +38,12 @@ def figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height_per_row
 
 
 def save(fig, path: str | Path | None) -> None:
-    """Save atomically (if ``path``) and close."""
+    """Save atomically (if ``path``)."""
     if path is not None:
         from .io import atomic_savefig
 
         fig.tight_layout()
         atomic_savefig(fig, Path(path), dpi=110)
-        plt.close(fig)
 
 
 def plot_result(result, path=None, *, title: str | None = None):
@@ -54,12 +54,12 @@ def plot_result(result, path=None, *, title: str | None = None):
     ax = axes[:, 0]
     t = result.t
     n = result.q.shape[1]
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = mpl.rcParams["axes.prop_cycle"].by_key()["color"]
     for i in range(n):
         c = colors[i % len(colors)]
-        ax[0].plot(t, result.q[:, i] * DEG, color=c, label=f"q{i + 1}")
-        ax[0].plot(t, result.q_ref[:, i] * DEG, color=c, ls="--", lw=0.8)
-        ax[1].plot(t, result.error[:, i] * DEG, color=c, label=f"joint {i + 1}")
+        ax[0].plot(t, result.q[:, i] * DEG_PER_RAD, color=c, label=f"q{i + 1}")
+        ax[0].plot(t, result.q_ref[:, i] * DEG_PER_RAD, color=c, ls="--", lw=0.8)
+        ax[1].plot(t, result.error[:, i] * DEG_PER_RAD, color=c, label=f"joint {i + 1}")
         ax[2].plot(t, result.tau[:, i], color=c, label=f"tau{i + 1}")
     ax[0].set_ylabel("joint angle [deg]")
     ax[0].legend(ncol=min(n, 6), fontsize=7, title="solid: plant, dashed: reference", title_fontsize=7)

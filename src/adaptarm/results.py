@@ -2,35 +2,15 @@
 
 from __future__ import annotations
 
-import csv
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .metrics import peak_abs, relative_band_entry_time_s, rms, settling_time_s
 from .robots import Robot
-
-DEG = 180.0 / np.pi
-
-
-def band_entry_time(
-    t: np.ndarray, x: np.ndarray, target: np.ndarray, rel_tol: float, abs_floor: float
-) -> float | None:
-    """First time after which every column of ``x`` stays within ``rel_tol`` of ``target``.
-
-    ``x`` and ``target`` have shape (N, p). The band is ``rel_tol * max(|target|, abs_floor)``.
-    Returns ``None`` if the last sample is outside the band.
-    """
-    if len(t) == 0:
-        return None
-    band = rel_tol * np.maximum(np.abs(target), abs_floor)
-    outside = np.any(np.abs(x - target) > band, axis=1)
-    if outside[-1]:
-        return None
-    idx = np.flatnonzero(outside)
-    return float(t[0]) if idx.size == 0 else float(t[idx[-1] + 1])
+from .units import DEG_PER_RAD
 
 
 @dataclass
@@ -96,43 +76,34 @@ class SimResult:
         """Time after which every moving joint stays within ``tol`` of its move to the final reference."""
         if len(self.t) < 2:
             return None
-        final = self.q_ref[-1]
-        move = np.abs(final - self.q[0])
-        moving = move > 1e-6
-        if not moving.any():
-            return 0.0
-        outside = np.any(np.abs(self.q[:, moving] - final[moving]) > tol * move[moving], axis=1)
-        if outside[-1]:
-            return None
-        idx = np.flatnonzero(outside)
-        return float(self.t[0]) if idx.size == 0 else float(self.t[idx[-1] + 1])
+        return settling_time_s(self.t, self.q, self.q[0], self.q_ref[-1], tol)
 
     def estimate_within_after_s(self, rel_tol: float = 0.02, abs_floor: float = 1e-3) -> float | None:
         """Time after which every estimated parameter stays within ``rel_tol`` of the truth."""
         if "theta_hat" not in self.signals or "theta_true" not in self.signals:
             return None
-        return band_entry_time(
+        return relative_band_entry_time_s(
             self.t, self.signals["theta_hat"], self.signals["theta_true"], rel_tol, abs_floor
         )
 
     def metrics(self) -> dict[str, Any]:
         """Summary numbers (JSON-serialisable); see ``docs/scenarios.md`` for each key."""
-        e = self.error * DEG
+        e = self.error * DEG_PER_RAD
         m: dict[str, Any] = dict(self.meta)
         m.update(
             status=self.status,
             message=self.message,
             samples=len(self.t),
-            max_abs_tracking_error_deg=np.abs(e).max(axis=0).tolist() if len(e) else None,
-            rms_tracking_error_deg=np.sqrt(np.mean(e**2, axis=0)).tolist() if len(e) else None,
-            peak_abs_torque_Nm=np.abs(self.tau).max(axis=0).tolist() if len(e) else None,
-            rms_torque_Nm=np.sqrt(np.mean(self.tau**2, axis=0)).tolist() if len(e) else None,
+            max_abs_tracking_error_deg=peak_abs(e).tolist() if len(e) else None,
+            rms_tracking_error_deg=rms(e).tolist() if len(e) else None,
+            peak_abs_torque_Nm=peak_abs(self.tau).tolist() if len(e) else None,
+            rms_torque_Nm=rms(self.tau).tolist() if len(e) else None,
             settling_time_2pct_s=self.settling_time_s(),
             parameter_names=list(self.parameter_names),
             theta_true=None,
             theta_hat_final=None,
             estimate_within_2pct_after_s=None,
-            tool_position_final_m=self.tool_positions()[-1].tolist() if len(e) else None,
+            tool_position_final_m=self.robot.tool_position(self.q[-1]).tolist() if len(e) else None,
             controller_step_median_us=float(np.median(self.step_time_ns) / 1e3) if len(e) else None,
             wall_time_s=self.wall_time_s,
         )
@@ -169,18 +140,11 @@ class SimResult:
 
     def to_csv(self, path: str | Path | None = None) -> str:
         """Write the time series as CSV (atomically, if ``path`` is given); return the text."""
-        names, table = self.columns()
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(names)
-        for row in table:
-            w.writerow([f"{x:.10g}" for x in row])
-        text = buf.getvalue()
-        if path is not None:
-            from .io import atomic_write_text
+        from .tables import csv_text, write_csv
 
-            atomic_write_text(Path(path), text)
-        return text
+        names, table = self.columns()
+        rows = ([f"{x:.10g}" for x in row] for row in table)
+        return csv_text(names, rows) if path is None else write_csv(path, names, rows)
 
     def plot(self, path: str | Path | None = None, *, title: str | None = None):
         """Joint tracking, errors, torques and (if any) parameter estimates; returns the figure."""

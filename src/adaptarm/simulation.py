@@ -83,7 +83,6 @@ class Plant:
         self.robot = robot
         self.model = robot.model
         self._datas = [robot.model.createData() for _ in range(4)]
-        self.data = self._datas[0]
         n = robot.n
         self._friction = robot.friction and robot.friction_model.active
         self._friction_torque = robot.friction_model.torque

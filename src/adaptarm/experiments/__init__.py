@@ -5,9 +5,8 @@ from dataclasses import dataclass, field
 
 @dataclass
 class Section:
-    """One report section: markdown text, figure paths and tables (relative to the report)."""
+    """One report section: its markdown (figures are linked inside it) and the numbers behind it."""
 
     title: str
     markdown: str
-    figures: list[tuple[str, str]] = field(default_factory=list)  # (relative path, caption)
     numbers: dict = field(default_factory=dict)

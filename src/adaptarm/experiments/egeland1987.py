@@ -7,26 +7,21 @@ from pathlib import Path
 import numpy as np
 
 from .. import build, scenarios
-from ..io import atomic_write_text
+from ..metrics import band_entry_time_s, settling_time_s
 from ..paths import scenario_path
 from ..plotting import figure, save
 from ..results import SimResult
+from ..tables import markdown_table, write_csv
+from ..units import DEG_PER_RAD
 from . import Section
 
-DEG = 180.0 / np.pi
 Z_TARGET_M = 1.0
 
 
 def tip_metrics(res: SimResult, z_target: float = Z_TARGET_M, z0: float = 0.8) -> dict:
     """Overshoot and 2 % settling time of the tip height z0."""
     z = res.tool_positions()[:, 2]
-    band = 0.02 * abs(z_target - z0)
-    outside = np.flatnonzero(np.abs(z - z_target) > band)
-    settle = (
-        float(res.t[outside[-1] + 1])
-        if outside.size and outside[-1] + 1 < len(res.t)
-        else (0.0 if not outside.size else None)
-    )
+    settle = settling_time_s(res.t, z, z0, z_target, 0.02)
     late = res.t >= 0.3
     return {
         "z_overshoot_mm": float(max(0.0, (z.max() - z_target) * 1e3)),
@@ -70,10 +65,7 @@ def _fmt(v, nd=3):
 
 
 def _table(rows: list[dict], cols: list[tuple[str, str, int]]) -> str:
-    head = "| " + " | ".join(c[1] for c in cols) + " |"
-    sep = "|" + "---|" * len(cols)
-    body = ["| " + " | ".join(_fmt(r[c[0]], c[2]) for c in cols) + " |" for r in rows]
-    return "\n".join([head, sep, *body])
+    return markdown_table([c[1] for c in cols], ([_fmt(r[c[0]], c[2]) for c in cols] for r in rows))
 
 
 def _clipped_sentence(rows: list[dict]) -> str:
@@ -153,10 +145,7 @@ def run(out_dir: Path) -> Section:
         ("saturated_samples", "samples over the limit j1, j2, j3", 0),
         ("step_median_us", "median step [us]", 1),
     ]
-    csv_lines = [",".join(c[0] for c in cols)] + [
-        ",".join(f'"{r[c[0]]}"' if ", " in str(r[c[0]]) else str(r[c[0]]) for c in cols) for r in rows
-    ]
-    atomic_write_text(tab_dir / "egeland_table.csv", "\n".join(csv_lines) + "\n")
+    write_csv(tab_dir / "egeland_table.csv", [c[0] for c in cols], ([r[c[0]] for c in cols] for r in rows))
 
     # Figs. 3-6 equivalents: both modes on the same axes.
     p, v = results["position (paper)"], results["position+velocity (paper)"]
@@ -198,7 +187,7 @@ def run(out_dir: Path) -> Section:
     ax[0, 0].plot(lc.t, lc.signals["theta_true"][:, 0], "k:", label="true load")
     ax[0, 0].set_ylabel("mass [kg]")
     ax[0, 0].legend()
-    ax[1, 0].plot(lc.t, lc.error * DEG)
+    ax[1, 0].plot(lc.t, lc.error * DEG_PER_RAD)
     ax[1, 0].set_ylabel("tracking error [deg]")
     ax[1, 0].set_xlabel("time [s]")
     fig.suptitle(
@@ -209,13 +198,8 @@ def run(out_dir: Path) -> Section:
     th, tr = lc.signals["theta_hat"][:, 0], lc.signals["theta_true"][:, 0]
     for t_ev, t_next in ((0.5, 2.5), (2.5, np.inf)):
         sel = (lc.t >= t_ev) & (lc.t < t_next)
-        tt, e = lc.t[sel], np.abs(th[sel] - tr[sel])
-        bad = np.flatnonzero(e > max(0.02 * abs(tr[sel][-1]), 0.02))
-        back = (
-            None
-            if bad.size and bad[-1] == len(tt) - 1
-            else float((tt[bad[-1] + 1] if bad.size else tt[0]) - t_ev)
-        )
+        entry = band_entry_time_s(lc.t[sel], th[sel], tr[sel], max(0.02 * abs(tr[sel][-1]), 0.02))
+        back = None if entry is None else entry - t_ev
         lc_rows.append({"event_s": t_ev, "true_after_kg": float(tr[sel][0]), "back_within_s": back})
 
     # Beyond: identifiability with p = 4 on the PUMA 560.

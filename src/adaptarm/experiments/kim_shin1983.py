@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 
 from .. import build, scenarios
-from ..io import atomic_write_text
 from ..paths import scenario_path
 from ..plotting import figure, save
 from ..results import SimResult
+from ..tables import read_csv, write_csv
+from ..units import DEG_PER_RAD
 from . import Section
 
-DEG = 180.0 / np.pi
 LOADS_KG = (0.0, 2.5, 5.0)
 
 # Tables II and III of the paper: maximum position tracking error [deg], joints 1-3.
@@ -104,8 +104,7 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
     def fmt(v):
         return f"{v:.4f}" if isinstance(v, float) and not float(v).is_integer() else str(v)
 
-    lines = [",".join(CSV_COLUMNS)] + [",".join(fmt(r[c]) for c in CSV_COLUMNS) for r in rows]
-    atomic_write_text(path, "\n".join(lines) + "\n")
+    write_csv(path, CSV_COLUMNS, ([fmt(r[c]) for c in CSV_COLUMNS] for r in rows))
 
 
 def reference_torque_demand(command: str) -> dict[float, np.ndarray]:
@@ -205,10 +204,10 @@ def _figure(command: str, results: dict[float, SimResult], path: Path) -> None:
     for i, (m, res) in enumerate(results.items()):
         ls = ("-", "--", ":")[i]
         if i == 0:
-            ax[0, 0].plot(res.t, res.r[:, 1] * DEG, color="0.5", lw=0.8, label="command r")
-            ax[0, 0].plot(res.t, res.q_ref[:, 1] * DEG, "k:", lw=1.2, label="reference model")
-        ax[0, 0].plot(res.t, res.q[:, 1] * DEG, ls, lw=0.9, label=f"manipulator, {m:g} kg")
-        ax[1, 0].plot(res.t, res.error[:, 1] * DEG, ls, label=f"{m:g} kg")
+            ax[0, 0].plot(res.t, res.r[:, 1] * DEG_PER_RAD, color="0.5", lw=0.8, label="command r")
+            ax[0, 0].plot(res.t, res.q_ref[:, 1] * DEG_PER_RAD, "k:", lw=1.2, label="reference model")
+        ax[0, 0].plot(res.t, res.q[:, 1] * DEG_PER_RAD, ls, lw=0.9, label=f"manipulator, {m:g} kg")
+        ax[1, 0].plot(res.t, res.error[:, 1] * DEG_PER_RAD, ls, label=f"{m:g} kg")
         ax[2, 0].plot(res.t, res.tau[:, 1], ls, label=f"{m:g} kg")
         ax[3, 0].plot(res.t, res.signals["dK_r"][:, 2], ls, label=f"{m:g} kg")
     ax[0, 0].set_ylabel("joint 2 [deg]")
@@ -321,17 +320,18 @@ def stability_sentences(maps: dict[str, tuple]) -> str:
 
 
 def write_stability_csv(path: Path, maps: dict[str, tuple]) -> None:
-    lines = ["command,load_kg,scale,sample_period_ms,max_error_deg"]
-    for command, (grid, scales, periods, loads) in maps.items():
-        for li, m in enumerate(loads):
-            for i, s in enumerate(scales):
-                for j, tms in enumerate(periods):
-                    lines.append(f"{command},{m:g},{s:g},{tms:g},{grid[li, i, j]:.6g}")
-    atomic_write_text(path, "\n".join(lines) + "\n")
+    rows = [
+        (command, f"{m:g}", f"{s:g}", f"{tms:g}", f"{grid[li, i, j]:.6g}")
+        for command, (grid, scales, periods, loads) in maps.items()
+        for li, m in enumerate(loads)
+        for i, s in enumerate(scales)
+        for j, tms in enumerate(periods)
+    ]
+    write_csv(path, ("command", "load_kg", "scale", "sample_period_ms", "max_error_deg"), rows)
 
 
 def read_stability_csv(path: Path) -> dict[str, tuple]:
-    rows = [line.split(",") for line in path.read_text().splitlines()[1:]]
+    _, rows = read_csv(path)
     out = {}
     for command in dict.fromkeys(r[0] for r in rows):
         sub = [r for r in rows if r[0] == command]

@@ -9,10 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..units import RAD_PER_DEG
 from .dh import DHLink, build_dh_model
 from .robot import Robot, check_link_inertias
-
-DEG = np.pi / 180.0
 
 
 def _diag(*v: float) -> np.ndarray:
@@ -40,7 +39,11 @@ def puma600() -> Robot:
         (15.91, (-0.216, 0.0, 0.0), (0.9897, 0.1237, 0.1237)),
         (11.36, (0.0, 0.0, 0.216), (0.0074, 0.0074, 0.7067)),
     ]
-    geometry = [(0.0, -90 * DEG, 0.0), (0.432, 0.0, 0.149), (0.0, 90 * DEG, 0.0)]  # a, alpha, d
+    geometry = [
+        (0.0, -90 * RAD_PER_DEG, 0.0),
+        (0.432, 0.0, 0.149),
+        (0.0, 90 * RAD_PER_DEG, 0.0),
+    ]  # a, alpha, d
     links = [
         DHLink(
             a,
@@ -58,12 +61,12 @@ def puma600() -> Robot:
         model=model,
         tool_joint_id=3,
         tool_placement=last * pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.432])),
-        position_limits_rad=np.array([[-160, 160], [-225, 45], [-45, 225]]) * DEG,
+        position_limits_rad=np.array([[-160, 160], [-225, 45], [-45, 225]]) * RAD_PER_DEG,
         torque_limits_Nm=np.array([97.6, 186.4, 89.4]),
         poses={
             "zero": np.zeros(3),
-            "flat": np.array([-60, -180, 90]) * DEG,
-            "raised": np.array([-120, -135, 135]) * DEG,
+            "flat": np.array([-60, -180, 90]) * RAD_PER_DEG,
+            "raised": np.array([-120, -135, 135]) * RAD_PER_DEG,
         },
         rated_payload_kg=2.5,
         description="Kim & Shin (1983) PUMA 600, joints 1-3, Table I inertias; tool at the wrist centre",
@@ -73,11 +76,11 @@ def puma600() -> Robot:
 # Armstrong, Khatib & Burdick (1986) with Corke & Armstrong-Helouvry (1994) motor data,
 # as in the Robotics Toolbox model (standard DH).
 _P560_DH = [  # a, alpha, d
-    (0.0, 90 * DEG, 0.0),
+    (0.0, 90 * RAD_PER_DEG, 0.0),
     (0.4318, 0.0, 0.0),
-    (0.0203, -90 * DEG, 0.15005),
-    (0.0, 90 * DEG, 0.4318),
-    (0.0, -90 * DEG, 0.0),
+    (0.0203, -90 * RAD_PER_DEG, 0.15005),
+    (0.0, 90 * RAD_PER_DEG, 0.4318),
+    (0.0, -90 * RAD_PER_DEG, 0.0),
     (0.0, 0.0, 0.0),
 ]
 _P560_MASS = [0.0, 17.4, 4.8, 0.82, 0.34, 0.09]
@@ -101,14 +104,16 @@ _P560_JM = [200e-6, 200e-6, 200e-6, 33e-6, 33e-6, 33e-6]
 _P560_G = [-62.6111, 107.815, -53.7063, 76.0364, 71.923, 76.686]
 _P560_B = [1.48e-3, 0.817e-3, 1.38e-3, 71.2e-6, 82.6e-6, 36.7e-6]  # motor side
 _P560_TC = [0.395, 0.126, 0.132, 11.2e-3, 9.26e-3, 3.96e-3]  # motor side, positive direction
-_P560_QLIM = np.array([[-160, 160], [-45, 225], [-225, 45], [-110, 170], [-100, 100], [-266, 266]]) * DEG
+_P560_QLIM = (
+    np.array([[-160, 160], [-45, 225], [-225, 45], [-110, 170], [-100, 100], [-266, 266]]) * RAD_PER_DEG
+)
 _P560_TAU = np.array([97.6, 186.4, 89.4, 24.2, 20.1, 21.3])
 _P560_POSES = {
     "qz": np.zeros(6),
-    "qr": np.array([0.0, 90, -90, 0, 0, 0]) * DEG,
-    "qs": np.array([0.0, 0, -90, 0, 0, 0]) * DEG,
+    "qr": np.array([0.0, 90, -90, 0, 0, 0]) * RAD_PER_DEG,
+    "qs": np.array([0.0, 0, -90, 0, 0, 0]) * RAD_PER_DEG,
     # The toolbox writes q3 = +180 deg; -180 deg is the same configuration inside the limits.
-    "qn": np.array([0.0, 45, -180, 0, 45, 0]) * DEG,
+    "qn": np.array([0.0, 45, -180, 0, 45, 0]) * RAD_PER_DEG,
 }
 
 
@@ -193,7 +198,7 @@ def egeland3() -> Robot:
         # frame 1 axes are (x0, -z0, y0): the vertical moment of inertia is I_yy here.
         DHLink(
             0.0,
-            -90 * DEG,
+            -90 * RAD_PER_DEG,
             0.3,
             mass_kg=20.0,
             com_m=(0.0, 0.15, 0.0),
@@ -222,9 +227,9 @@ def egeland3() -> Robot:
         model=model,
         tool_joint_id=3,
         tool_placement=last,
-        position_limits_rad=np.array([[-180, 180], [-180, 0], [-170, 170]]) * DEG,
+        position_limits_rad=np.array([[-180, 180], [-180, 0], [-170, 170]]) * RAD_PER_DEG,
         torque_limits_Nm=np.array([200.0, 400.0, 200.0]),
-        poses={"zero": np.zeros(3), "start": np.array([0.0, -90.0, 90.0]) * DEG},
+        poses={"zero": np.zeros(3), "start": np.array([0.0, -90.0, 90.0]) * RAD_PER_DEG},
         rated_payload_kg=2.0,
         description="Egeland (1987) positioning arm, 3 joints (numbers documented in docs/robots.md)",
     )

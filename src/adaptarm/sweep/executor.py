@@ -28,11 +28,9 @@ DASK_ADDRESS = re.compile(r"(tcp|tls|inproc|ucx|ws|wss)://[^\s/:]+(:(\d{1,5}))?/
 
 def run_batch(batch: list[RunSpec]) -> list[dict[str, Any]]:
     """Run a batch in this process; never raises for a single run's failure."""
-    import warnings
 
     from threadpoolctl import threadpool_limits
 
-    warnings.filterwarnings("ignore", message=r".*published value kept.*")
     # Parallelism is across runs: one BLAS thread per worker avoids two workers' BLAS
     # thread pools fighting over the same cores.
     with threadpool_limits(limits=1):

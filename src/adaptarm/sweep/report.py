@@ -24,11 +24,8 @@ def sweep_report(
     With ``sweep_file``, only the rows of that spec's runs are reported (rows left by an
     earlier version of the spec are not mixed in).
     """
-    import csv
-    import io
-
-    from ..io import atomic_write_text
     from ..plotting import figure, save
+    from ..tables import write_csv
 
     out = Path(out_dir)
     db = out / "results.sqlite"
@@ -40,23 +37,24 @@ def sweep_report(
         raise ConfigError("sweep-report", f"no rows to report in {db}")
     pkeys = sorted({k for r in rows for k in r["params"]})
     mkeys = sorted({k for r in rows for k, v in r["metrics"].items() if scalar(v) is not None})
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["run_id", "base", "status", "error", "wall_time_s", "code_version", *pkeys, *mkeys])
-    for r in rows:
-        w.writerow(
+    header = ["run_id", "base", "status", "error", "wall_time_s", "code_version", *pkeys, *mkeys]
+    write_csv(
+        out / "results.csv",
+        header,
+        (
             [
                 r["run_id"],
                 r["base"],
                 r["status"],
-                r["error"] or "",
+                r["error"],
                 r["wall_time_s"],
                 r["code_version"],
                 *[json.dumps(r["params"].get(k)) for k in pkeys],
                 *[scalar(r["metrics"].get(k)) for k in mkeys],
             ]
-        )
-    atomic_write_text(out / "results.csv", buf.getvalue())
+            for r in rows
+        ),
+    )
     fig, ax = figure(1, 1, height_per_row=3.4)
     groups: dict[str, list[tuple[float, float]]] = {}
     for r in rows:

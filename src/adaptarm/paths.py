@@ -1,20 +1,41 @@
-"""Where the shipped scenario files live."""
+"""Where the shipped scenario and sweep files live.
+
+Installed from a wheel, they are package data (``adaptarm/data/scenarios``, ``.../sweeps``),
+found through :mod:`importlib.resources`. In a source checkout (an editable install) they are
+the repository's top-level ``scenarios/`` and ``sweeps/`` folders. Either way a missing folder
+is a one-line error, never a silently different result.
+"""
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 from .errors import ConfigError
 
 
-def scenario_dir() -> Path:
-    """The repository's ``scenarios/`` folder (the package is installed from the source tree)."""
+def _shipped(folder: str, marker: str) -> Path:
+    packaged = Path(str(resources.files("adaptarm"))) / "data" / folder
+    if (packaged / marker).is_file():
+        return packaged
     here = Path(__file__).resolve()
     for parent in here.parents:
-        cand = parent / "scenarios"
-        if (cand / "egeland-position.toml").is_file():
+        cand = parent / folder
+        if (cand / marker).is_file():
             return cand
-    raise ConfigError("scenarios", "cannot find the shipped scenarios/ folder; run from a source checkout")
+    raise ConfigError(
+        folder, f"cannot find the shipped {folder}/ folder (not in the package data, no checkout)"
+    )
+
+
+def scenario_dir() -> Path:
+    """The shipped ``scenarios/`` folder (package data, or the checkout's)."""
+    return _shipped("scenarios", "egeland-position.toml")
+
+
+def sweep_dir() -> Path:
+    """The shipped ``sweeps/`` folder (package data, or the checkout's)."""
+    return _shipped("sweeps", "small.toml")
 
 
 def scenario_path(name: str) -> Path:

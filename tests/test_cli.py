@@ -56,7 +56,7 @@ def test_run_writes_timeseries_metrics_and_plot(tmp_path):
         ),
         (
             ["run", "scenarios/egeland-velocity.toml", "--set", "controller.gain=1"],
-            r"controller.gain: unknown key",
+            r"controller.gain: not a key of controller type 'egeland'",
         ),
         (["run", "scenarios/egeland-velocity.toml", "--set", "nonsense"], r"--set: expected key=value"),
         (

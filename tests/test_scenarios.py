@@ -104,8 +104,12 @@ def test_scenario_reference_doc_is_generated_and_up_to_date():
 def test_every_schema_key_is_documented():
     import dataclasses
 
+    from adaptarm import registry
+
     text = scenarios.reference_markdown()
-    for name, cls in scenarios.SECTIONS.items():
+    classes = [(n, c) for n, c in scenarios.SECTIONS.items() if c is not None]
+    classes += [("controller", registry.controller_type(t).config) for t in registry.BUILTIN]
+    for name, cls in classes:
         for f in dataclasses.fields(cls):
             assert f.metadata.get("doc"), f"{name}.{f.name} has no documentation"
             assert f"| `{f.name}` |" in text

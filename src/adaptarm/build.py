@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from . import robots, timing
+from . import registry, robots, timing
 from .errors import ConfigError
 from .estimators.rpem import RPEMEstimator
 from .payload import ParameterMap, Payload
@@ -256,144 +256,76 @@ def _bounds(sc: Scenario, pmap: ParameterMap, key: str):
     return np.asarray(v, float)
 
 
-def _design_pose(sc: Scenario, robot: Robot, reference) -> np.ndarray:
-    """``controller.q_design_deg``, else midway between the reference's start and end."""
-    c = sc.controller
-    if c.q_design_deg:
-        return _joint_vector(robot, "controller.q_design_deg", c.q_design_deg, "", None, sc.source)
-    with np.errstate(all="ignore"):  # only positions are used; a bad reference is refused later
-        q0, *_ = reference.sample_many(np.array([-1e-9, 1e9]))
-    return 0.5 * (q0[0] + q0[1])
+@dataclass
+class BuildContext:
+    """What a controller factory (``from_config(ctx, config)``) may use to build itself.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    robot : Robot
+        The bare robot: the controller's nominal model (no payload).
+    plant : Robot
+        The true plant with its initial payload (only an oracle may look at it).
+    reference : Reference
+    measurement : MeasurementModel
+    """
+
+    scenario: Scenario
+    robot: Robot
+    plant: Robot
+    reference: Any
+    measurement: MeasurementModel
+
+    def design_pose(self) -> np.ndarray:
+        """``controller.q_design_deg``, else midway between the reference's start and end [rad]."""
+        c = self.scenario.controller
+        if c.q_design_deg:
+            return _joint_vector(
+                self.robot, "controller.q_design_deg", c.q_design_deg, "", None, self.scenario.source
+            )
+        with np.errstate(all="ignore"):  # only positions are used; a bad reference is refused later
+            q0, *_ = self.reference.sample_many(np.array([-1e-9, 1e9]))
+        return 0.5 * (q0[0] + q0[1])
+
+    def model_with_point_load(self, mass_kg: float) -> Robot:
+        """The nominal model carrying a point load of ``mass_kg`` at ``payload.com_m``."""
+        if mass_kg > 0:
+            return self.robot.with_payload(Payload.point_mass(mass_kg, self.scenario.payload.com_m))
+        return self.robot
+
+    def parameter_map(self) -> ParameterMap:
+        """The unknown payload parameters of ``[estimator]``."""
+        return build_parameter_map(self.scenario)
+
+    def theta0(self, pmap: ParameterMap) -> np.ndarray:
+        """The initial estimate of ``[estimator]``."""
+        return _theta0(self.scenario, pmap)
+
+    def estimator(self, pmap: ParameterMap):
+        """The recursive estimator of ``[estimator]`` (a :class:`~adaptarm.estimators.ParameterEstimator`)."""
+        return build_estimator(self.scenario, pmap)
+
+
+def build_estimator(sc: Scenario, pmap: ParameterMap):
+    """The RPEM estimator described by ``[estimator]``."""
+    e = sc.estimator
+    return RPEMEstimator(
+        _theta0(sc, pmap),
+        e.P0,
+        e.V,
+        e.W,
+        trace_limit=e.trace_limit,
+        theta_min=_bounds(sc, pmap, "theta_min"),
+        theta_max=_bounds(sc, pmap, "theta_max"),
+        dead_zone=e.dead_zone,
+    )
 
 
 def build_controller(sc: Scenario, robot: Robot, plant: Robot, reference, measurement: MeasurementModel):
-    """The controller named by ``controller.type``, given the bare robot and the true plant."""
-    c, e = sc.controller, sc.estimator
-    kind = c.type
-    bw = {
-        "bandwidth_rad_s": c.bandwidth_rad_s,
-        "damping_ratio": c.damping_ratio,
-        "q_design_rad": _design_pose(sc, robot, reference),
-    }
-    if kind in ("computed_torque", "computed_torque_oracle", "pd_gravity"):
-        if kind == "computed_torque_oracle":
-            model = plant
-        elif c.model_payload_mass_kg > 0:
-            model = robot.with_payload(Payload.point_mass(c.model_payload_mass_kg, sc.payload.com_m))
-        else:
-            model = robot
-        if kind == "pd_gravity":
-            from .controllers.pd_gravity import PDGravity
-
-            return PDGravity(
-                model,
-                kp_Nm_per_rad=c.kp_Nm_per_rad,
-                kd_Nms_per_rad=c.kd_Nms_per_rad,
-                velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
-                **bw,
-            )
-        from .controllers.computed_torque import ComputedTorque
-
-        return ComputedTorque(
-            model,
-            kp_per_s2=c.kp_per_s2,
-            kd_per_s=c.kd_per_s,
-            name=kind,
-            velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
-            **bw,
-        )
-    if kind == "egeland":
-        from .controllers.egeland import EgelandAdaptiveCT
-
-        pmap = build_parameter_map(sc)
-        est = RPEMEstimator(
-            _theta0(sc, pmap),
-            e.P0,
-            e.V,
-            e.W,
-            trace_limit=e.trace_limit,
-            theta_min=_bounds(sc, pmap, "theta_min"),
-            theta_max=_bounds(sc, pmap, "theta_max"),
-            dead_zone=e.dead_zone,
-        )
-        if c.mode == "position_velocity" and not measurement.has_velocity:
-            raise ConfigError(
-                "controller.mode",
-                "position_velocity needs measurement.mode = 'position_velocity'",
-                sc.source or None,
-            )
-        return EgelandAdaptiveCT(
-            robot,
-            pmap,
-            est,
-            mode=c.mode,
-            kp_per_s2=c.kp_per_s2,
-            kd_per_s=c.kd_per_s,
-            K1=c.K1,
-            K2_times_T=c.K2_times_T,
-            prediction=c.prediction,
-            **bw,
-        )
-    if kind == "kim_shin":
-        from .controllers.kim_shin import KimShinAMFC
-
-        q_design = bw["q_design_rad"]
-        amfc = KimShinAMFC(
-            robot,
-            natural_frequency_rad_s=c.natural_frequency_rad_s,
-            damping_ratio=c.damping_ratio,
-            Q_position=c.Q_position,
-            Q_velocity=c.Q_velocity,
-            F=c.F,
-            F_prime=c.F_prime,
-            M=c.M,
-            M_prime=c.M_prime,
-            G_position=c.G_position,
-            G_velocity=c.G_velocity,
-            N=c.N,
-            q_design_rad=q_design,
-            decoupled=c.decoupled,
-            velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
-        )
-        if isinstance(reference, ReferenceModel):
-            for key, ours, theirs in (
-                ("natural_frequency_rad_s", amfc.omega, reference.omega),
-                ("damping_ratio", amfc.zeta, reference.zeta),
-            ):
-                if not np.allclose(ours, theirs):
-                    raise ConfigError(
-                        f"controller.{key}",
-                        f"{getattr(c, key)} differs from reference.{key} "
-                        f"{getattr(sc.reference, key)}: the AMFC design needs the reference model "
-                        "it follows",
-                        sc.source or None,
-                    )
-        return amfc
-    if kind in ("slotine_li", "craig_hsu_sastry"):
-        from .controllers.baselines import CraigHsuSastry, SlotineLi
-
-        pmap = build_parameter_map(sc)
-        cls = SlotineLi if kind == "slotine_li" else CraigHsuSastry
-        if kind == "craig_hsu_sastry":
-            extra = {
-                "acceleration_filter_cutoff_hz": c.acceleration_filter_cutoff_hz,
-                "kp_per_s2": c.kp_per_s2,
-                "kd_per_s": c.kd_per_s,
-            }
-        else:
-            extra = {"kd_Nms_per_rad": c.kd_Nms_per_rad}
-        return cls(
-            robot,
-            pmap,
-            theta0=_theta0(sc, pmap),
-            gamma=e.gamma,
-            lambda_per_s=c.lambda_per_s,
-            project=e.project,
-            velocity_filter_cutoff_hz=c.velocity_filter_cutoff_hz,
-            **extra,
-            **bw,
-        )
-    raise AssertionError(kind)
+    """The controller named by ``controller.type``, built by its registered factory."""
+    kind = registry.controller_type(sc.controller.type, sc.source or None)
+    return kind.build(BuildContext(sc, robot, plant, reference, measurement), sc.controller)
 
 
 @contextlib.contextmanager

@@ -15,53 +15,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import loaders
+from . import loaders, registry
 from .errors import ConfigError
 from .outputs import check_name
+from .schema import KINDS, _err, coerce, markdown_rows, parse_section
+from .schema import key as _f
+
+__all__ = ["KINDS", "Scenario", "coerce", "from_dict", "load", "parse_override", "reference_markdown"]
 
 # ---------------------------------------------------------------------------- declarations
-KINDS = ("float", "int", "bool", "str", "floats", "vector", "matrix", "changes", "joint_values", "friction")
-
-
-def _f(
-    default: Any,
-    kind: str,
-    unit: str,
-    doc: str,
-    *,
-    choices: tuple[str, ...] | None = None,
-    optional: bool = False,
-    min_value: float | None = None,
-    max_value: float | None = None,
-):
-    """Declare a scenario key: its default, kind, unit and one-line meaning."""
-    meta = {
-        "kind": kind,
-        "unit": unit,
-        "doc": doc,
-        "choices": choices,
-        "optional": optional,
-        "min": min_value,
-        "max": max_value,
-    }
-    if isinstance(default, list):
-        return field(default_factory=lambda d=tuple(default): list(d), metadata=meta)
-    if isinstance(default, dict):
-        items = tuple(default.items())
-        return field(default_factory=lambda d=items: dict(d), metadata=meta)
-    return field(default=default, metadata=meta)
 
 
 ROBOT_NAMES = ("puma600", "puma560", "puma560-3", "egeland3", "ur5", "panda")
-CONTROLLERS = (
-    "computed_torque",
-    "computed_torque_oracle",
-    "pd_gravity",
-    "egeland",
-    "kim_shin",
-    "slotine_li",
-    "craig_hsu_sastry",
-)
+CONTROLLERS = tuple(registry.BUILTIN)  # the built-in controller types; see adaptarm.registry
 REFERENCES = ("hold", "step", "ramp", "reference_model", "quintic", "cartesian_step", "sines")
 
 
@@ -128,99 +94,6 @@ class PayloadSection:
         "changes",
         "s, kg",
         "Further changes: a list of tables {t_s = ..., mass_kg = ...} (point loads at com_m).",
-    )
-
-
-@dataclass(frozen=True)
-class ControllerSection:
-    """Which controller runs and its gains. Keys that do not apply to `type` are ignored."""
-
-    type: str = _f("computed_torque", "str", "", "Controller.", choices=CONTROLLERS)
-    model_payload_mass_kg: float = _f(
-        0.0,
-        "float",
-        "kg",
-        "Point load assumed by a fixed-model controller (computed_torque, pd_gravity).",
-        min_value=0.0,
-    )
-    bandwidth_rad_s: float = _f(
-        20.0,
-        "floats",
-        "rad/s",
-        "Loop bandwidth w: every gain key left unset follows from it, damping_ratio and the inertia "
-        "M_ii(q_design) (docs/robots.md, 'Gains that fit the arm'). Not used by kim_shin.",
-    )
-    kp_per_s2: float = _f(
-        None,
-        "floats",
-        "1/s^2",
-        "Position gain of the linearised loop (computed torque, Egeland: G1 = -kp, Craig); unset: w^2.",
-        optional=True,
-    )
-    kd_per_s: float = _f(
-        None,
-        "floats",
-        "1/s",
-        "Velocity gain of the linearised loop (Egeland: G2 = -kd); unset: 2 zeta w.",
-        optional=True,
-    )
-    kp_Nm_per_rad: float = _f(
-        None, "floats", "N m/rad", "PD+gravity stiffness; unset: w^2 M_ii(q_design).", optional=True
-    )
-    kd_Nms_per_rad: float = _f(
-        None,
-        "floats",
-        "N m s/rad",
-        "PD+gravity damping (also Slotine-Li K_D); unset: 2 zeta w M_ii (Slotine-Li: w (zeta + sqrt(zeta^2 - 1)) M_ii).",
-        optional=True,
-    )
-    lambda_per_s: float = _f(
-        None,
-        "floats",
-        "1/s",
-        "Slotine-Li and Craig sliding-surface bandwidth Lambda; unset: Craig w, Slotine-Li w (zeta - sqrt(zeta^2 - 1)).",
-        optional=True,
-    )
-    mode: str = _f(
-        "position", "str", "", "Egeland: what the estimator uses.", choices=("position", "position_velocity")
-    )
-    K1: float = _f(1.0, "floats", "", "Egeland position-estimator gain K1 (eq. 17a).")
-    K2_times_T: float = _f(0.2, "floats", "", "Egeland K2 * T (eq. 17b); the paper's K2 = 0.2/T.")
-    prediction: str = _f(
-        "euler",
-        "str",
-        "",
-        "Egeland predictor: the paper's Euler step or the exact ZOH one.",
-        choices=("euler", "exact"),
-    )
-    natural_frequency_rad_s: float = _f(3.0, "floats", "rad/s", "Kim-Shin reference-model omega (eq. 3).")
-    damping_ratio: float = _f(
-        1.0,
-        "floats",
-        "",
-        "Damping ratio zeta of the loop-bandwidth form; Kim-Shin: reference-model zeta (eq. 3).",
-    )
-    Q_position: float = _f(10.0, "floats", "", "Kim-Shin diag(Q), position entries (eq. 13).")
-    Q_velocity: float = _f(1.0, "floats", "", "Kim-Shin diag(Q), velocity entries (eq. 13).")
-    F: float = _f(2000.0, "matrix", "", "Kim-Shin integral feedback adaptation gain (eq. 10).")
-    F_prime: float = _f(0.0, "matrix", "", "Kim-Shin proportional feedback adaptation gain (eq. 10).")
-    M: float = _f(2000.0, "matrix", "", "Kim-Shin integral feedforward adaptation gain (eq. 11).")
-    M_prime: float = _f(0.0, "matrix", "", "Kim-Shin proportional feedforward adaptation gain (eq. 11).")
-    G_position: float = _f(1.0, "floats", "", "Kim-Shin weight G on q (eq. 10).")
-    G_velocity: float = _f(1.0, "floats", "", "Kim-Shin weight G on qd (eq. 10).")
-    N: float = _f(1.0, "matrix", "", "Kim-Shin weight N on r (eq. 11).")
-    q_design_deg: list = _f(
-        [],
-        "vector",
-        "deg",
-        "Configuration whose inertia M(q_design) scales the gains (Kim-Shin: K_y, K_r; default: midway start-target).",
-    )
-    decoupled: bool = _f(True, "bool", "", "Kim-Shin: per-joint adaptation loops (else full matrices).")
-    velocity_filter_cutoff_hz: float = _f(
-        50.0, "float", "Hz", "Velocity from positions (when not measured): low-pass cut-off.", min_value=0.0
-    )
-    acceleration_filter_cutoff_hz: float = _f(
-        30.0, "float", "Hz", "Craig-Hsu-Sastry: cut-off of the filtered velocity derivative.", min_value=0.0
     )
 
 
@@ -333,7 +206,7 @@ class SimulationSection:
 SECTIONS: dict[str, type] = {
     "robot": RobotSection,
     "payload": PayloadSection,
-    "controller": ControllerSection,
+    "controller": None,  # a tagged union on controller.type: the registry's Config classes
     "estimator": EstimatorSection,
     "reference": ReferenceSection,
     "measurement": MeasurementSection,
@@ -349,7 +222,7 @@ class Scenario:
     description: str = ""
     robot: RobotSection = field(default_factory=RobotSection)
     payload: PayloadSection = field(default_factory=PayloadSection)
-    controller: ControllerSection = field(default_factory=ControllerSection)
+    controller: Any = field(default_factory=lambda: registry.controller_type(registry.DEFAULT_TYPE).config())
     estimator: EstimatorSection = field(default_factory=EstimatorSection)
     reference: ReferenceSection = field(default_factory=ReferenceSection)
     measurement: MeasurementSection = field(default_factory=MeasurementSection)
@@ -364,114 +237,14 @@ class Scenario:
         return out
 
     def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
-        """A new scenario with dotted keys replaced, validated like a file."""
+        """A new scenario with dotted keys replaced, validated like a file.
+
+        Overriding ``controller.type`` keeps only the current controller keys that the new
+        type also has (the shared ones); every explicitly overridden key must belong to it.
+        """
         raw = self.to_dict()
-        for key, value in overrides.items():
-            _set_dotted(raw, key, value, self.source)
+        _apply_overrides(raw, overrides, self.source)
         return from_dict(raw, source=self.source)
-
-
-# ---------------------------------------------------------------------------- validation
-def _err(key: str, problem: str, source: str) -> ConfigError:
-    return ConfigError(key, problem, source or None)
-
-
-def _number(key: str, v: Any, source: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise _err(key, f"expected a number, got {type(v).__name__} {v!r}", source)
-    f = float(v)
-    if f != f or f in (float("inf"), float("-inf")):
-        raise _err(key, "must be finite", source)
-    return f
-
-
-def _coerce(key: str, meta: dict, v: Any, source: str) -> Any:
-    kind = meta["kind"]
-    if v is None:
-        if meta["optional"]:
-            return None
-        raise _err(key, "must not be empty", source)
-    if kind == "str":
-        if not isinstance(v, str):
-            raise _err(key, f"expected a string, got {type(v).__name__} {v!r}", source)
-        if meta["choices"] and v not in meta["choices"]:
-            hint = difflib.get_close_matches(v, meta["choices"], n=1)
-            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
-            raise _err(key, f"{v!r} is not one of {', '.join(meta['choices'])}{extra}", source)
-        return v
-    if kind == "bool":
-        if not isinstance(v, bool):
-            raise _err(key, f"expected true or false, got {v!r}", source)
-        return v
-    if kind == "int":
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise _err(key, f"expected an integer, got {v!r}", source)
-        if meta["min"] is not None and v < meta["min"]:
-            raise _err(key, f"must be >= {meta['min']:g}, got {v}", source)
-        if meta["max"] is not None and v > meta["max"]:
-            raise _err(key, f"must be <= {meta['max']:g}, got {v}", source)
-        return v
-    if kind == "float":
-        f = _number(key, v, source)
-        if meta["min"] is not None and f < meta["min"]:
-            raise _err(key, f"must be >= {meta['min']:g}, got {f:g}", source)
-        if meta["max"] is not None and f > meta["max"]:
-            raise _err(key, f"must be <= {meta['max']:g}, got {f:g}", source)
-        return f
-    if kind == "floats":
-        if isinstance(v, (list, tuple)):
-            return [_number(f"{key}[{i}]", x, source) for i, x in enumerate(v)]
-        return _number(key, v, source)
-    if kind == "vector":
-        if not isinstance(v, (list, tuple)):
-            raise _err(key, f"expected a list of numbers, got {type(v).__name__} {v!r}", source)
-        return [_number(f"{key}[{i}]", x, source) for i, x in enumerate(v)]
-    if kind == "matrix":
-        if isinstance(v, (list, tuple)):
-            if not v:
-                raise _err(key, "expected a number, a diagonal or a square matrix, got an empty list", source)
-            if any(isinstance(r, (list, tuple)) for r in v):
-                if not all(isinstance(r, (list, tuple)) and len(r) == len(v) for r in v):
-                    raise _err(key, "a matrix must be a square list of equal-length rows", source)
-                return [
-                    [_number(f"{key}[{i}][{j}]", x, source) for j, x in enumerate(r)] for i, r in enumerate(v)
-                ]
-            return [_number(f"{key}[{i}]", x, source) for i, x in enumerate(v)]
-        return _number(key, v, source)
-    if kind == "joint_values":
-        if not isinstance(v, dict):
-            raise _err(key, "expected a table {joint_name = value, ...}", source)
-        return {str(k): _number(f"{key}.{k}", x, source) for k, x in v.items()}
-    if kind == "friction":
-        if isinstance(v, bool):
-            return v
-        if not isinstance(v, dict):
-            raise _err(key, "expected true, false or a [robot.friction] table", source)
-        out: dict[str, Any] = {}
-        for k, x in v.items():
-            if k == "model":
-                if not isinstance(x, str):
-                    raise _err(f"{key}.model", "expected a string", source)
-                out[k] = x
-            elif isinstance(x, (list, tuple)):
-                out[k] = [_number(f"{key}.{k}[{i}]", y, source) for i, y in enumerate(x)]
-            else:
-                out[k] = _number(f"{key}.{k}", x, source)
-        return out
-    if kind == "changes":
-        if not isinstance(v, list):
-            raise _err(key, "expected a list of tables {t_s = ..., mass_kg = ...}", source)
-        out = []
-        for i, item in enumerate(v):
-            if not isinstance(item, dict) or set(item) != {"t_s", "mass_kg"}:
-                raise _err(f"{key}[{i}]", "expected a table with exactly t_s and mass_kg", source)
-            t = _number(f"{key}[{i}].t_s", item["t_s"], source)
-            m = _number(f"{key}[{i}].mass_kg", item["mass_kg"], source)
-            if t < 0 or m < 0:
-                raise _err(f"{key}[{i}]", "t_s and mass_kg must be >= 0", source)
-            out.append({"t_s": t, "mass_kg": m})
-        return out
-    raise AssertionError(kind)
 
 
 # Keys that were replaced: the old spelling is refused with the new one named.
@@ -480,23 +253,17 @@ REPLACED_KEYS = {
 }
 
 
-def _section(name: str, cls: type, raw: Any, source: str):
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise _err(name, "must be a table", source)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    kwargs = {}
-    for key, value in raw.items():
-        dotted = f"{name}.{key}"
-        if dotted in REPLACED_KEYS:
-            raise _err(dotted, REPLACED_KEYS[dotted], source)
-        if key not in fields:
-            hint = difflib.get_close_matches(key, list(fields), n=1)
-            extra = f" (did you mean {name}.{hint[0]}?)" if hint else ""
-            raise _err(dotted, f"unknown key{extra}", source)
-        kwargs[key] = _coerce(dotted, fields[key].metadata, value, source)
-    return cls(**kwargs)
+def _section(name: str, cls: type | None, raw: Any, source: str):
+    if name == "controller":
+        table = {} if raw is None else raw
+        if not isinstance(table, dict):
+            raise _err(name, "must be a table", source)
+        kind = registry.controller_type(table.get("type", registry.DEFAULT_TYPE), source or None)
+        table = {"type": kind.name, **table}
+        return parse_section(
+            name, kind.config, table, source, replaced=REPLACED_KEYS, owner=f"controller type {kind.name!r}"
+        )
+    return parse_section(name, cls, raw, source, replaced=REPLACED_KEYS)
 
 
 def from_dict(raw: dict[str, Any], *, source: str = "") -> Scenario:
@@ -527,9 +294,25 @@ def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
     """Read a scenario TOML file and apply ``overrides`` (dotted keys)."""
     path = Path(path)
     raw = read_toml(path)
-    for key, value in (overrides or {}).items():
-        _set_dotted(raw, key, value, str(path))
+    _apply_overrides(raw, overrides or {}, str(path))
     return from_dict(raw, source=str(path))
+
+
+def _apply_overrides(raw: dict, overrides: dict[str, Any], source: str) -> None:
+    """Set dotted keys in ``raw``. Switching ``controller.type`` keeps only the controller keys
+    the new type also has (a sweep over types shares one base file); every key given
+    explicitly must still belong to the type."""
+    new_type = overrides.get("controller.type")
+    table = raw.get("controller")
+    if (
+        new_type is not None
+        and isinstance(table, dict)
+        and table.get("type", registry.DEFAULT_TYPE) != new_type
+    ):
+        keep = {f.name for f in dataclasses.fields(registry.controller_type(new_type, source or None).config)}
+        raw["controller"] = {k: v for k, v in table.items() if k in keep}
+    for key, value in overrides.items():
+        _set_dotted(raw, key, value, source)
 
 
 def _set_dotted(raw: dict, key: str, value: Any, source: str) -> None:
@@ -573,6 +356,23 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, loaders.parse_toml_value(value, key)
 
 
+def _controller_markdown() -> list[str]:
+    header = ["| key | type | unit | default | meaning |", "|---|---|---|---|---|"]
+    lines = [
+        "## [controller]",
+        "",
+        "A tagged union on `type`: each controller type has its own keys, declared once in its",
+        "module's `Config` (`adaptarm.registry`); a key the chosen type lacks is an error.",
+        "",
+    ]
+    for name in registry.BUILTIN:
+        cls = registry.controller_type(name).config
+        lines += [f'### type = "{name}"', "", (cls.__doc__ or "").strip(), "", *header]
+        lines += markdown_rows(cls)
+        lines.append("")
+    return lines
+
+
 def reference_markdown() -> str:
     """The scenario reference (``docs/scenarios.md``), generated from the declarations."""
     lines = [
@@ -585,21 +385,13 @@ def reference_markdown() -> str:
         "Top level: `name` (string), `description` (string).",
         "",
     ]
+    header = ["| key | type | unit | default | meaning |", "|---|---|---|---|---|"]
     for name, cls in SECTIONS.items():
-        lines += [
-            f"## [{name}]",
-            "",
-            (cls.__doc__ or "").strip(),
-            "",
-            "| key | type | unit | default | meaning |",
-            "|---|---|---|---|---|",
-        ]
-        for f in dataclasses.fields(cls):
-            meta = f.metadata
-            default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-            kind = meta["kind"] + (f" ({' / '.join(meta['choices'])})" if meta["choices"] else "")
-            shown = "unset" if default is None else repr(default).replace("'", '"').replace("|", "\\|")
-            lines.append(f"| `{f.name}` | {kind} | {meta['unit'] or '-'} | `{shown}` | {meta['doc']} |")
+        if cls is None:
+            lines += _controller_markdown()
+            continue
+        lines += [f"## [{name}]", "", (cls.__doc__ or "").strip(), "", *header]
+        lines += markdown_rows(cls)
         lines.append("")
     lines += [
         "Kinds: `float` a number; `int` an integer; `bool` true/false; `str` a string;",

@@ -33,6 +33,8 @@ the rotational diagonal >= 0).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pinocchio as pin
 
@@ -41,6 +43,7 @@ from ..estimators.rpem import spd
 from ..payload import ParameterMap
 from ..regressor import PayloadRegressor
 from ..robots import Robot
+from ..schema import key
 from .base import (
     Measurement,
     ReferenceSample,
@@ -49,6 +52,7 @@ from .base import (
     positive_gains,
     velocity_source,
 )
+from .config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
 
 
 def _projection_mask(pmap: ParameterMap) -> np.ndarray:
@@ -288,3 +292,68 @@ class CraigHsuSastry(_PayloadAdaptive):
         self._e1 += ed
         self._prev = (q.copy(), qd.copy(), self._e1.copy())
         return tau
+
+
+LAMBDA_PER_S = dict(
+    default=None,
+    kind="floats",
+    unit="1/s",
+    doc="Sliding-surface bandwidth Lambda; unset: Craig w, Slotine-Li w (zeta - sqrt(zeta^2 - 1)).",
+    optional=True,
+)
+
+
+@dataclass(frozen=True)
+class SlotineLiConfig(LoopConfig):
+    """``type = "slotine_li"``: Slotine & Li (1987) adaptive control; Gamma from ``[estimator]``."""
+
+    type: str = key("slotine_li", "str", "", "Controller type.")
+    lambda_per_s: float = key(**LAMBDA_PER_S)
+    kd_Nms_per_rad: float = key(
+        None,
+        "floats",
+        "N m s/rad",
+        "K_D; unset: w (zeta + sqrt(zeta^2 - 1)) M_ii(q_design).",
+        optional=True,
+    )
+
+
+@dataclass(frozen=True)
+class CraigHsuSastryConfig(LoopConfig):
+    """``type = "craig_hsu_sastry"``: Craig, Hsu & Sastry (1986) adaptive computed torque."""
+
+    type: str = key("craig_hsu_sastry", "str", "", "Controller type.")
+    lambda_per_s: float = key(**LAMBDA_PER_S)
+    kp_per_s2: float = key(**KP_PER_S2)
+    kd_per_s: float = key(**KD_PER_S)
+    acceleration_filter_cutoff_hz: float = key(
+        30.0, "float", "Hz", "Cut-off of the filtered velocity derivative.", min_value=0.0
+    )
+
+
+def from_config(ctx, cfg: SlotineLiConfig | CraigHsuSastryConfig) -> SlotineLi | CraigHsuSastry:
+    """Build from a scenario; Gamma, theta(0) and the projection come from ``[estimator]``."""
+    pmap = ctx.parameter_map()
+    e = ctx.scenario.estimator
+    if isinstance(cfg, CraigHsuSastryConfig):
+        cls, extra = (
+            CraigHsuSastry,
+            {
+                "acceleration_filter_cutoff_hz": cfg.acceleration_filter_cutoff_hz,
+                "kp_per_s2": cfg.kp_per_s2,
+                "kd_per_s": cfg.kd_per_s,
+            },
+        )
+    else:
+        cls, extra = SlotineLi, {"kd_Nms_per_rad": cfg.kd_Nms_per_rad}
+    return cls(
+        ctx.robot,
+        pmap,
+        theta0=ctx.theta0(pmap),
+        gamma=e.gamma,
+        lambda_per_s=cfg.lambda_per_s,
+        project=e.project,
+        velocity_filter_cutoff_hz=cfg.velocity_filter_cutoff_hz,
+        **extra,
+        **joint_space_gains(ctx, cfg),
+    )

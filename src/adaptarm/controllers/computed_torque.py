@@ -8,10 +8,13 @@ the bare robot for the *nominal* baseline, or ``plant.with_payload(true_payload)
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pinocchio as pin
 
 from ..robots import Robot
+from ..schema import key
 from .base import (
     Measurement,
     ReferenceSample,
@@ -20,6 +23,7 @@ from .base import (
     positive_gains,
     velocity_source,
 )
+from .config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
 
 
 class ComputedTorque:
@@ -80,3 +84,40 @@ class ComputedTorque:
         u += reference.qdd
         u += self.kd * (reference.qd - qd)
         return pin.rnea(self.model, self.data, q, qd, u)
+
+
+@dataclass(frozen=True)
+class ComputedTorqueConfig(LoopConfig):
+    """``type = "computed_torque"``: computed torque on a fixed model of the payload."""
+
+    type: str = key("computed_torque", "str", "", "Controller type.")
+    model_payload_mass_kg: float = key(
+        0.0, "float", "kg", "Point load (at payload.com_m) the fixed model assumes.", min_value=0.0
+    )
+    kp_per_s2: float = key(**KP_PER_S2)
+    kd_per_s: float = key(**KD_PER_S)
+
+
+@dataclass(frozen=True)
+class ComputedTorqueOracleConfig(LoopConfig):
+    """``type = "computed_torque_oracle"``: computed torque on the true plant (a lower bound)."""
+
+    type: str = key("computed_torque_oracle", "str", "", "Controller type.")
+    kp_per_s2: float = key(**KP_PER_S2)
+    kd_per_s: float = key(**KD_PER_S)
+
+
+def from_config(ctx, cfg: ComputedTorqueConfig | ComputedTorqueOracleConfig) -> ComputedTorque:
+    """Build from a scenario: the oracle's model is the true plant, the other's a fixed point load."""
+    if isinstance(cfg, ComputedTorqueOracleConfig):
+        model = ctx.plant
+    else:
+        model = ctx.model_with_point_load(cfg.model_payload_mass_kg)
+    return ComputedTorque(
+        model,
+        kp_per_s2=cfg.kp_per_s2,
+        kd_per_s=cfg.kd_per_s,
+        name=cfg.type,
+        velocity_filter_cutoff_hz=cfg.velocity_filter_cutoff_hz,
+        **joint_space_gains(ctx, cfg),
+    )

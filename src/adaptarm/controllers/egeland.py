@@ -34,6 +34,8 @@ discretisation to ``xbar1`` and ``Z1`` (an option beyond the paper).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import ConfigError
@@ -41,7 +43,9 @@ from ..estimators.rpem import RPEMEstimator
 from ..payload import ParameterMap
 from ..regressor import PayloadRegressor
 from ..robots import Robot
+from ..schema import key
 from .base import Measurement, ReferenceSample, bandwidth_gains, positive_gains
+from .config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
 
 MODES = ("position", "position_velocity")
 
@@ -212,3 +216,45 @@ class EgelandAdaptiveCT:
         self._x_hat[len(x1) :] = x2
         np.copyto(self._P_diag, np.diagonal(est.P))
         return tau
+
+
+@dataclass(frozen=True)
+class EgelandConfig(LoopConfig):
+    """``type = "egeland"``: adaptive computed torque with a recursive load estimate (Egeland 1987)."""
+
+    type: str = key("egeland", "str", "", "Controller type.")
+    mode: str = key(
+        "position", "str", "", "What the estimator uses.", choices=("position", "position_velocity")
+    )
+    kp_per_s2: float = key(**KP_PER_S2)
+    kd_per_s: float = key(**KD_PER_S)
+    K1: float = key(1.0, "floats", "", "Position-estimator gain K1 (eq. 17a).")
+    K2_times_T: float = key(0.2, "floats", "", "K2 * T (eq. 17b); the paper's K2 = 0.2/T.")
+    prediction: str = key(
+        "euler",
+        "str",
+        "",
+        "Predictor: the paper's Euler step or the exact ZOH one.",
+        choices=("euler", "exact"),
+    )
+
+
+def from_config(ctx, cfg: EgelandConfig) -> EgelandAdaptiveCT:
+    """Build from a scenario; the estimator comes from its ``[estimator]`` section."""
+    from ..errors import ConfigError
+
+    if cfg.mode == "position_velocity" and not ctx.measurement.has_velocity:
+        raise ConfigError("controller.mode", "position_velocity needs measurement.mode = 'position_velocity'")
+    pmap = ctx.parameter_map()
+    return EgelandAdaptiveCT(
+        ctx.robot,
+        pmap,
+        ctx.estimator(pmap),
+        mode=cfg.mode,
+        kp_per_s2=cfg.kp_per_s2,
+        kd_per_s=cfg.kd_per_s,
+        K1=cfg.K1,
+        K2_times_T=cfg.K2_times_T,
+        prediction=cfg.prediction,
+        **joint_space_gains(ctx, cfg),
+    )

@@ -32,12 +32,16 @@ Implementation note: the integrator state is stored with the linear gain already
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from ..errors import ConfigError
 from ..robots import Robot
+from ..schema import key
 from .base import Measurement, ReferenceSample, VelocityFromPosition, gain_vector, velocity_source
+from .config import ControllerConfig
 
 
 def lyapunov_P(a_m: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -123,16 +127,16 @@ class KimShinAMFC:
         self.decoupled = bool(decoupled)
         # Adaptation gains: numbers or vectors (diagonal), or full matrices when not decoupled.
         self.gain_matrices: dict[str, np.ndarray] = {}
-        for key, value, definite in (
+        for gain, value, definite in (
             ("F", F, False),
             ("F_prime", F_prime, False),
             ("M", M, False),
             ("M_prime", M_prime, False),
             ("N", N, True),
         ):
-            mat = self._gain(f"controller.{key}", value, n, definite)
-            self.gain_matrices[key] = mat
-            setattr(self, key, np.diag(mat).copy())
+            mat = self._gain(f"controller.{gain}", value, n, definite)
+            self.gain_matrices[gain] = mat
+            setattr(self, gain, np.diag(mat).copy())
         self.G_position = _nonneg("controller.G_position", G_position, n, strict=True)
         self.G_velocity = _nonneg("controller.G_velocity", G_velocity, n, strict=True)
         if G is None:
@@ -279,3 +283,59 @@ class KimShinAMFC:
         self._dKv[:] = np.diag(ky[:, n:] + self.K_y[:, n:])
         self._dKr[:] = np.diag(kr - self.K_r)
         return ky @ y + kr @ r
+
+
+@dataclass(frozen=True)
+class KimShinConfig(ControllerConfig):
+    """``type = "kim_shin"``: adaptive model following control (Kim & Shin 1983)."""
+
+    type: str = key("kim_shin", "str", "", "Controller type.")
+    natural_frequency_rad_s: float = key(3.0, "floats", "rad/s", "Reference-model omega (eq. 3).")
+    damping_ratio: float = key(1.0, "floats", "", "Reference-model zeta (eq. 3).")
+    Q_position: float = key(10.0, "floats", "", "diag(Q), position entries (eq. 13).")
+    Q_velocity: float = key(1.0, "floats", "", "diag(Q), velocity entries (eq. 13).")
+    F: float = key(2000.0, "matrix", "", "Integral feedback adaptation gain (eq. 10).")
+    F_prime: float = key(0.0, "matrix", "", "Proportional feedback adaptation gain (eq. 10).")
+    M: float = key(2000.0, "matrix", "", "Integral feedforward adaptation gain (eq. 11).")
+    M_prime: float = key(0.0, "matrix", "", "Proportional feedforward adaptation gain (eq. 11).")
+    G_position: float = key(1.0, "floats", "", "Weight G on q (eq. 10).")
+    G_velocity: float = key(1.0, "floats", "", "Weight G on qd (eq. 10).")
+    N: float = key(1.0, "matrix", "", "Weight N on r (eq. 11).")
+    decoupled: bool = key(True, "bool", "", "Per-joint adaptation loops (else full matrices).")
+
+
+def from_config(ctx, cfg: KimShinConfig) -> KimShinAMFC:
+    """Build from a scenario; the design must use the reference model the arm follows."""
+    from ..trajectories import ReferenceModel
+
+    amfc = KimShinAMFC(
+        ctx.robot,
+        natural_frequency_rad_s=cfg.natural_frequency_rad_s,
+        damping_ratio=cfg.damping_ratio,
+        Q_position=cfg.Q_position,
+        Q_velocity=cfg.Q_velocity,
+        F=cfg.F,
+        F_prime=cfg.F_prime,
+        M=cfg.M,
+        M_prime=cfg.M_prime,
+        G_position=cfg.G_position,
+        G_velocity=cfg.G_velocity,
+        N=cfg.N,
+        q_design_rad=ctx.design_pose(),
+        decoupled=cfg.decoupled,
+        velocity_filter_cutoff_hz=cfg.velocity_filter_cutoff_hz,
+    )
+    ref = ctx.reference
+    if isinstance(ref, ReferenceModel):
+        for name, ours, theirs in (
+            ("natural_frequency_rad_s", amfc.omega, ref.omega),
+            ("damping_ratio", amfc.zeta, ref.zeta),
+        ):
+            if not np.allclose(ours, theirs):
+                raise ConfigError(
+                    f"controller.{name}",
+                    f"{getattr(cfg, name)} differs from reference.{name} "
+                    f"{getattr(ctx.scenario.reference, name)}: the AMFC design needs the reference model "
+                    "it follows",
+                )
+    return amfc

@@ -5,10 +5,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pinocchio as pin
 
 from ..robots import Robot
+from ..schema import key
 from .base import (
     Measurement,
     ReferenceSample,
@@ -17,6 +20,7 @@ from .base import (
     positive_gains,
     velocity_source,
 )
+from .config import LoopConfig, joint_space_gains
 
 
 class PDGravity:
@@ -74,3 +78,30 @@ class PDGravity:
         tau += self.kd * (reference.qd - qd)
         tau += pin.computeGeneralizedGravity(self.model, self.data, q)
         return tau
+
+
+@dataclass(frozen=True)
+class PDGravityConfig(LoopConfig):
+    """``type = "pd_gravity"``: PD plus gravity compensation on a fixed model."""
+
+    type: str = key("pd_gravity", "str", "", "Controller type.")
+    model_payload_mass_kg: float = key(
+        0.0, "float", "kg", "Point load (at payload.com_m) the gravity model assumes.", min_value=0.0
+    )
+    kp_Nm_per_rad: float = key(
+        None, "floats", "N m/rad", "Stiffness; unset: w^2 M_ii(q_design).", optional=True
+    )
+    kd_Nms_per_rad: float = key(
+        None, "floats", "N m s/rad", "Damping; unset: 2 zeta w M_ii(q_design).", optional=True
+    )
+
+
+def from_config(ctx, cfg: PDGravityConfig) -> PDGravity:
+    """Build from a scenario."""
+    return PDGravity(
+        ctx.model_with_point_load(cfg.model_payload_mass_kg),
+        kp_Nm_per_rad=cfg.kp_Nm_per_rad,
+        kd_Nms_per_rad=cfg.kd_Nms_per_rad,
+        velocity_filter_cutoff_hz=cfg.velocity_filter_cutoff_hz,
+        **joint_space_gains(ctx, cfg),
+    )

@@ -117,6 +117,15 @@ def build_reference(sc: Scenario, robot: Robot):
     start = _joint_vector(robot, "reference.start_deg", r.start_deg, r.start_pose, default_start, src)
     if r.type == "hold":
         return Hold(start)
+    if r.type == "file":
+        from .identification.excitation import read_trajectory
+
+        if not r.file:
+            raise ConfigError("reference.file", "is required for type = 'file'", src or None)
+        path = Path(r.file)
+        if not path.is_absolute() and src:
+            path = Path(src).parent / path
+        return read_trajectory(path, robot.n, src or None)
     if r.type == "sines":
         amp = (
             np.broadcast_to(np.asarray(r.amplitude_deg, float) * DEG, (robot.n,))

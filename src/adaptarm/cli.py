@@ -53,6 +53,8 @@ def cmd_run(args) -> int:
     atomic_write_json(out / "metrics.json", m)
     atomic_write_json(out / "scenario.json", sc.to_dict() | {"source": sc.source})
     res.plot(out / "response.png", title=f"{sc.name}: {res.controller_name} on {res.robot.name}")
+    if args.log:
+        _write_run_log(args.log, res, sc)
     err = m["max_abs_tracking_error_deg"] or []
     print(
         f"{sc.name}: {m['status']} | robot {m['robot']} | controller {m['controller']} | "
@@ -129,6 +131,9 @@ def make_parser() -> argparse.ArgumentParser:
         action="append",
         metavar="KEY=VALUE",
         help="override a scenario key, e.g. payload.mass_kg=2.5",
+    )
+    s.add_argument(
+        "--log", metavar="FILE.csv", help="also write the measurement as a joint log (docs/logs.md)"
     )
     s.set_defaults(func=cmd_run)
     s = sub.add_parser("reproduce", help="run the paper reproductions and write report.md / report.html")
@@ -274,7 +279,146 @@ def _add_api_doc(sub) -> None:
     s.set_defaults(func=cmd_api_doc)
 
 
-_EXTRA_COMMANDS: list = [_add_compare, _add_sweep, _add_animate, _add_api_doc]
+def _write_run_log(path: str, res, sc) -> None:
+    """``run --log``: the simulated measurement in the log format (noise seeded from simulation.seed)."""
+    import numpy as np
+
+    from .identification.logs import log_from_result, write_log
+
+    m = sc.measurement
+    rng = np.random.default_rng([sc.simulation.seed, 15])  # a stream apart from the controller's noise
+    cols = log_from_result(
+        res, m, rng, torque_noise_std_Nm=m.torque_noise_std_Nm, torque_resolution_Nm=m.torque_resolution_Nm
+    )
+    write_log(path, cols["t"], cols["q"], cols["tau"], cols["qd"])
+    print(f"  wrote the joint log {path} ({len(cols['t'])} rows)")
+
+
+def _window(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected A:B in seconds, got {text!r}") from None
+    return a, b
+
+
+def cmd_estimate(args) -> int:
+    from .identification.estimate import EstimateOptions, estimate, load_robot, write_outputs
+    from .identification.preprocess import PreprocessOptions
+
+    robot = load_robot(args.robot, args.tool_frame)
+    methods = ("wls", "rls", "rpem") if args.method == "all" else (args.method,)
+    pre = PreprocessOptions(
+        sample_period_s=args.sample_period_s,
+        clock=args.clock,
+        max_gap_s=args.max_gap_s,
+        window_s=args.window_s,
+        cutoff_hz=args.cutoff_hz,
+        savgol_window=args.savgol_window,
+    )
+    com = tuple(args.com_m) if args.com_m else (0.0, 0.0, 0.0)
+    opts = EstimateOptions(args.params, methods, args.offsets, com, args.forgetting, pre)
+    est = estimate(args.log, robot, opts)
+    jpath, ppath = write_outputs(est, args.out)
+    for w in est.record["warnings"]:
+        print(f"adaptarm: warning: {w}", file=sys.stderr)
+    print(est.summary())
+    for name, m in est.record["methods"].items():
+        if name != est.record["method"]:
+            diff = ", ".join(f"{d:+.2f}" for d in m["difference_from_wls_in_std"])
+            print(f"  {name}: theta {[round(x, 5) for x in m['theta_hat']]} ({diff} std from wls)")
+    print(f"  wrote {jpath} and {ppath}")
+    return 0
+
+
+def _add_estimate(sub) -> None:
+    s = sub.add_parser("estimate", help="estimate the payload from a joint log (docs/logs.md)")
+    s.add_argument("log", help="the log CSV: time_s, q*_rad, [qd*_rad_s], tau*_Nm")
+    s.add_argument(
+        "--robot", required=True, help="built-in robot name, URDF file or robot TOML ([robot] table)"
+    )
+    s.add_argument("--out", required=True, help="output folder for estimate.json and estimate.png")
+    s.add_argument("--params", default="mass", choices=["mass", "mass_com", "full"], help="p = 1, 4 or 10")
+    s.add_argument("--method", default="wls", choices=["wls", "rls", "rpem", "all"])
+    s.add_argument("--offsets", action="store_true", help="estimate one constant torque offset per joint")
+    s.add_argument("--tool-frame", help="model frame the payload is fixed to")
+    s.add_argument("--window-s", type=_window, metavar="A:B", help="use only this time window of the log")
+    s.add_argument(
+        "--com-m", type=float, nargs=3, metavar=("X", "Y", "Z"), help="--params mass: load position"
+    )
+    s.add_argument(
+        "--cutoff-hz", type=float, help="differentiator and filter cut-off (default: from the data)"
+    )
+    s.add_argument("--savgol-window", type=int, help="Savitzky-Golay window in samples (odd)")
+    s.add_argument("--sample-period-s", type=float, help="nominal sample period (default: from the stamps)")
+    s.add_argument(
+        "--clock", default="auto", choices=["auto", "index", "stamps"], help="uniform clock rebuild"
+    )
+    s.add_argument("--max-gap-s", type=float, help="largest gap resampled over (default max(25 T, 25 ms))")
+    s.add_argument("--forgetting", type=float, help="RLS forgetting factor per kept sample")
+    s.set_defaults(func=cmd_estimate)
+
+
+def cmd_excite(args) -> int:
+    import numpy as np
+
+    from .identification.estimate import load_robot
+    from .identification.excitation import design, write_trajectory
+
+    robot = load_robot(args.robot, args.tool_frame)
+    if args.start_deg:
+        q0 = np.radians(args.start_deg)
+    elif args.pose:
+        if args.pose not in robot.poses:
+            raise ConfigError(
+                "--pose", f"{robot.name} has no pose {args.pose!r}; it has {', '.join(robot.poses)}"
+            )
+        q0 = np.array(robot.poses[args.pose])
+    else:
+        q0 = None
+    res = design(
+        robot,
+        duration_s=args.duration_s,
+        params=args.params,
+        offsets=not args.no_offsets,
+        q0=q0,
+        harmonics=args.harmonics,
+        max_amplitude_rad=np.radians(args.max_amplitude_deg),
+        max_velocity_rad_s=args.max_velocity_rad_s,
+        max_acceleration_rad_s2=args.max_acceleration_rad_s2,
+        iterations=args.iterations,
+        rng=np.random.default_rng(args.seed),
+    )
+    write_trajectory(args.out, res.trajectory, args.sample_period_s)
+    print(
+        f"wrote {args.out}: {args.duration_s:g} s Fourier excitation ({args.harmonics} harmonics) for "
+        f"--params {args.params}; regressor condition number {res.condition_number:.3g} "
+        f"(random start {res.condition_number_initial:.3g}, {res.iterations} iterations)"
+    )
+    return 0
+
+
+def _add_excite(sub) -> None:
+    s = sub.add_parser("excite", help="design an exciting trajectory for payload estimation (CSV)")
+    s.add_argument("robot", help="built-in robot name, URDF file or robot TOML ([robot] table)")
+    s.add_argument("--duration-s", type=float, default=20.0)
+    s.add_argument("--out", required=True, help="trajectory CSV to write")
+    s.add_argument("--params", default="mass_com", choices=["mass", "mass_com", "full"])
+    s.add_argument("--no-offsets", action="store_true", help="do not plan for estimating torque offsets")
+    s.add_argument("--tool-frame", help="model frame the payload is fixed to")
+    s.add_argument("--pose", help="named robot pose to start and end at (default: zero)")
+    s.add_argument("--start-deg", type=float, nargs="+", help="start and end configuration [deg]")
+    s.add_argument("--harmonics", type=_positive_int, default=5)
+    s.add_argument("--max-amplitude-deg", type=float, default=90.0, help="largest excursion from the pose")
+    s.add_argument("--max-velocity-rad-s", type=float, help="cap below the model's velocity limits")
+    s.add_argument("--max-acceleration-rad-s2", type=float, default=5.0)
+    s.add_argument("--iterations", type=_positive_int, default=30, help="optimiser iterations")
+    s.add_argument("--sample-period-s", type=float, default=1e-3)
+    s.add_argument("--seed", type=int, default=0, help="seed of the random start")
+    s.set_defaults(func=cmd_excite)
+
+
+_EXTRA_COMMANDS: list = [_add_compare, _add_sweep, _add_animate, _add_api_doc, _add_estimate, _add_excite]
 
 
 def main(argv: list[str] | None = None) -> int:

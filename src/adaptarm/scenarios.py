@@ -56,7 +56,7 @@ CONTROLLERS = (
     "slotine_li",
     "craig_hsu_sastry",
 )
-REFERENCES = ("hold", "step", "ramp", "reference_model", "quintic", "cartesian_step", "sines")
+REFERENCES = ("hold", "step", "ramp", "reference_model", "quintic", "cartesian_step", "sines", "file")
 
 
 @dataclass(frozen=True)
@@ -224,6 +224,12 @@ class ReferenceSection:
     move_time_s: float = _f(1.0, "float", "s", "quintic: duration of the move.", min_value=0.0)
     amplitude_deg: list = _f([20.0], "vector", "deg", "sines: amplitude per joint.")
     frequencies_hz: list = _f([0.3, 0.7, 1.1], "vector", "Hz", "sines: base frequencies.")
+    file: str = _f(
+        "",
+        "str",
+        "path",
+        "file: trajectory CSV (e.g. from `adaptarm excite`), relative to the scenario file.",
+    )
 
 
 @dataclass(frozen=True)
@@ -239,6 +245,16 @@ class MeasurementSection:
     )
     position_resolution_rad: float = _f(
         0.0, "float", "rad", "Encoder quantisation step (0: none).", min_value=0.0
+    )
+    torque_noise_std_Nm: float = _f(
+        0.0, "float", "N m", "`run --log`: std of Gaussian noise on the logged joint torque.", min_value=0.0
+    )
+    torque_resolution_Nm: float = _f(
+        0.0,
+        "float",
+        "N m",
+        "`run --log`: quantisation step of the logged joint torque (0: none).",
+        min_value=0.0,
     )
 
 

@@ -287,3 +287,45 @@ class ReferenceModel(_Base):
         x, xd = out[:, :, 0], out[:, :, 1]
         xdd = self.omega**2 * (r_all - x) - 2 * self.zeta * self.omega * xd
         return x, xd, xdd, r_all
+
+
+class Sampled(_Base):
+    """A reference given as samples (e.g. a CSV from ``adaptarm excite``), interpolated.
+
+    With velocities, positions are cubic Hermite (``scipy.interpolate.CubicHermiteSpline``);
+    with accelerations too, velocities are as well and accelerations linear. Without them, a
+    quintic spline (``make_interp_spline``, k = 5) gives all three. Before the first and after
+    the last sample the arm rests at the end values.
+    """
+
+    def __init__(self, t_s, q_rad, qd_rad_s=None, qdd_rad_s2=None) -> None:
+        from scipy.interpolate import CubicHermiteSpline, make_interp_spline
+
+        self.t = np.asarray(t_s, dtype=float)
+        q = np.asarray(q_rad, dtype=float)
+        self.n = q.shape[1]
+        self._q0, self._q1 = q[0].copy(), q[-1].copy()
+        if qd_rad_s is not None:
+            qd = np.asarray(qd_rad_s, dtype=float)
+            self._q = CubicHermiteSpline(self.t, q, qd, axis=0)
+            if qdd_rad_s2 is not None:
+                self._qd = CubicHermiteSpline(self.t, qd, np.asarray(qdd_rad_s2, float), axis=0)
+                qdd = np.asarray(qdd_rad_s2, dtype=float)
+                self._qdd = lambda x: np.column_stack(
+                    [np.interp(x, self.t, qdd[:, j]) for j in range(self.n)]
+                )
+            else:
+                self._qd = self._q.derivative()
+                self._qdd = self._q.derivative(2)
+        else:
+            spl = make_interp_spline(self.t, q, k=5, axis=0)
+            self._q, self._qd, self._qdd = spl, spl.derivative(), spl.derivative(2)
+
+    def sample_many(self, t_s):
+        t = np.asarray(t_s, dtype=float)
+        inside = (t >= self.t[0]) & (t <= self.t[-1])
+        tc = np.clip(t, self.t[0], self.t[-1])
+        q = np.asarray(self._q(tc))
+        qd = np.asarray(self._qd(tc)) * inside[:, None]
+        qdd = np.asarray(self._qdd(tc)) * inside[:, None]
+        return q, qd, qdd, q.copy()

@@ -1,5 +1,6 @@
 """Parameter estimators."""
 
+from .rls import RLSEstimator
 from .rpem import RPEMEstimator
 
-__all__ = ["RPEMEstimator"]
+__all__ = ["RLSEstimator", "RPEMEstimator"]

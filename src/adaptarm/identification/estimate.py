@@ -1,0 +1,320 @@
+"""``adaptarm estimate``: payload parameters from a joint log, with honest error bars.
+
+Pipeline: read the log (:mod:`.logs`), preprocess it (:mod:`.preprocess`), check that the
+torques are plausible for the model, build the filtered residual and regressor
+(:mod:`.regression`), fit (:mod:`.methods`), attach HAC standard errors
+(:mod:`.uncertainty`), then write ``estimate.json`` and ``estimate.png`` and return a
+one-line summary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..payload import ParameterMap
+from ..robots import Robot
+from . import methods as M
+from .logs import JointLog, read_log
+from .preprocess import PreprocessOptions, options_record, prepare
+from .regression import Regression, build_regression
+from .uncertainty import hac_covariance
+
+PARAMS = {"mass": "mass", "mass_com": "mass_first_moment", "full": "full"}
+VIF_WARN = 100.0
+
+
+@dataclass(frozen=True)
+class EstimateOptions:
+    """What to estimate and how.
+
+    Parameters
+    ----------
+    params : {"mass", "mass_com", "full"}
+        p = 1 (mass at ``com_m``), 4 (mass and first moment, point-mass inertia), 10.
+    methods : tuple of {"wls", "rls", "rpem"}
+        The first one is the reported estimate; the others are compared with it.
+    offsets : bool
+        Estimate a constant torque offset per joint.
+    com_m : (3,) floats
+        For ``params = "mass"``: where the load sits in the tool frame [m].
+    forgetting : float, optional
+        RLS forgetting factor per kept sample (default: memory equal to the log's length).
+    preprocess : PreprocessOptions
+    """
+
+    params: str = "mass"
+    methods: tuple[str, ...] = ("wls",)
+    offsets: bool = False
+    com_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    forgetting: float | None = None
+    preprocess: PreprocessOptions = field(default_factory=PreprocessOptions)
+
+    def __post_init__(self):
+        if self.params not in PARAMS:
+            raise ConfigError("--params", f"must be one of {', '.join(PARAMS)}, got {self.params!r}")
+        for m in self.methods:
+            if m not in M.METHODS:
+                raise ConfigError("--method", f"must be one of {', '.join(M.METHODS)} or all, got {m!r}")
+        if not self.methods:
+            raise ConfigError("--method", "no method given")
+        if self.forgetting is not None and not (0 < self.forgetting <= 1):
+            raise ConfigError("--forgetting", f"must be in (0, 1], got {self.forgetting}")
+
+
+# ---------------------------------------------------------------------------- robots
+def with_tool_frame(robot: Robot, frame: str) -> Robot:
+    """``robot`` with payloads attached at the model frame ``frame``."""
+    model = robot.bare_model
+    if not model.existFrame(frame):
+        names = ", ".join(f.name for f in model.frames)
+        raise ConfigError("--tool-frame", f"no frame named {frame!r} in {robot.name} (frames: {names})")
+    fr = model.frames[model.getFrameId(frame)]
+    if fr.parentJoint == 0:
+        raise ConfigError("--tool-frame", f"{frame!r} is fixed to the base")
+    return dataclasses.replace(robot, tool_joint_id=int(fr.parentJoint), tool_placement=fr.placement)
+
+
+def load_robot(spec: str, tool_frame: str | None = None) -> Robot:
+    """A built-in name, a URDF file or a robot TOML (a ``[robot]`` table as in a scenario)."""
+    from .. import robots
+
+    path = Path(spec)
+    if spec.endswith(".urdf"):
+        return robots.from_urdf(path, tool_frame=tool_frame)
+    if spec.endswith(".toml"):
+        from ..build import build_robot
+        from ..scenarios import from_dict, read_toml
+
+        raw = read_toml(path, "robot")
+        if "robot" not in raw:
+            raise ConfigError("robot", "a robot file needs a [robot] table", str(path))
+        sc = from_dict({"robot": raw["robot"]}, source=str(path))
+        robot = build_robot(sc)
+    else:
+        robot = robots.get(spec)
+    return with_tool_frame(robot, tool_frame) if tool_frame else robot
+
+
+# ---------------------------------------------------------------------------- checks
+def check_torque_plausible(log: JointLog, robot: Robot, reg: Regression | None = None) -> None:
+    """Refuse torques that cannot be in N m for this model (a unit slip of 1000, say).
+
+    Two checks per joint: no sample above three times the effort limit, and the RMS of the
+    measured torque within a factor 5 of the model's nominal torque's RMS wherever that is
+    above 1 N m.
+    """
+    lim = np.asarray(robot.torque_limits_Nm)
+    over = np.abs(log.tau) > 3 * lim
+    if over.any():
+        k, j = np.argwhere(over)[0]
+        raise ConfigError(
+            f"line {int(log.lines[k])}, column tau{j + 1}_Nm",
+            f"{log.tau[k, j]:.6g} is {abs(log.tau[k, j]) / lim[j]:.0f}x the effort limit {lim[j]:g} N m "
+            "of the model: torques must be in N m (is the log in mN m?)",
+            log.source,
+        )
+    if reg is None:
+        return
+    rms_nom = np.sqrt(np.mean(reg.nominal_torque**2, axis=0))
+    rms_meas = np.sqrt(np.mean(reg.measured_torque**2, axis=0))
+    for j in range(robot.n):
+        if rms_nom[j] > 1.0:
+            ratio = rms_meas[j] / rms_nom[j]
+            if not 0.2 <= ratio <= 5.0:
+                raise ConfigError(
+                    f"column tau{j + 1}_Nm",
+                    f"RMS {rms_meas[j]:.4g} N m is {ratio:.3g}x the model's gravity and inertia "
+                    f"torque ({rms_nom[j]:.4g} N m): wrong units (kN m? mN m?), joint order or robot model",
+                    log.source,
+                )
+
+
+# ---------------------------------------------------------------------------- pipeline
+@dataclass
+class Estimate:
+    """Everything ``estimate.json`` and ``estimate.png`` hold, plus the arrays behind them."""
+
+    record: dict[str, Any]
+    regression: Regression
+    fits: dict[str, M.Fit]
+    running: M.Fit
+    std_inflation: np.ndarray
+
+    def summary(self) -> str:
+        """``mass 1.012 ± 0.021 kg (wls, 19.6 s, cond 41)``."""
+        r = self.record
+        th, sd = r["theta_hat"], r["theta_std"]
+        parts = [f"mass {th[0]:.4g} ± {sd[0]:.2g} kg"]
+        d = r.get("derived") or {}
+        if "com_m" in d and d["com_m"] is not None:
+            c, cs = d["com_m"], d["com_std_m"]
+            parts.append(
+                "com ("
+                + ", ".join(f"{x:.4f}" for x in c)
+                + ") ± ("
+                + ", ".join(f"{x:.2g}" for x in cs)
+                + ") m"
+            )
+        return (
+            ", ".join(parts) + f" ({r['method']}, {r['duration_s']:.1f} s, cond {r['condition_number']:.3g})"
+        )
+
+
+def _derived(x: np.ndarray, cov: np.ndarray, kind: str) -> dict[str, Any]:
+    if kind == "mass":
+        return {}
+    m, h = float(x[0]), x[1:4]
+    if m <= 1e-9:
+        return {"com_m": None, "com_std_m": None}
+    c = h / m
+    J = np.hstack([-h[:, None] / m**2, np.eye(3) / m])  # d c / d [m, h]
+    cc = J @ cov[:4, :4] @ J.T
+    return {"com_m": c.tolist(), "com_std_m": np.sqrt(np.maximum(np.diag(cc), 0.0)).tolist()}
+
+
+def estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions | None = None) -> Estimate:
+    """Estimate the payload carried in the log at ``log_path`` (see the module notes)."""
+    opts = opts or EstimateOptions()
+    wall = time.perf_counter()
+    log = read_log(log_path, robot.n)
+    check_torque_plausible(log, robot)
+    prep = prepare(log, opts.preprocess)
+    reg = build_regression(prep, robot)
+    check_torque_plausible(log, robot, reg)
+    kind = PARAMS[opts.params]
+    pmap = ParameterMap.for_kind(kind, point_m=np.asarray(opts.com_m, float))
+    p = pmap.p
+    wfit, pmap, A = M.fit_wls(reg, pmap, opts.offsets)
+    b = reg.residual - reg.Y10 @ pmap.pi0
+    cov, cov_white, bw = hac_covariance(A, wfit.residual, wfit.weights)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    std_white = np.sqrt(np.maximum(np.diag(cov_white), 0.0))
+    inflation = std / np.maximum(std_white, 1e-300)
+    Ms = A.shape[0]
+    duration = Ms * reg.sample_period_s
+    forgetting = opts.forgetting or (1.0 - 1.0 / Ms)
+    fits = {"wls": wfit}
+    for m in opts.methods:
+        if m != "wls":
+            fits[m] = M.fit_recursive(m, A, b, wfit.weights, forgetting=forgetting if m == "rls" else 1.0)
+    running = fits.get("rls") or M.fit_recursive("rls", A, b, wfit.weights, forgetting=forgetting)
+    main = fits[opts.methods[0]]
+    names = wfit.names
+    cond = M.weighted_condition_number(A, wfit.weights, p)
+    vif = M.variance_inflation(A, wfit.weights, p)
+    warnings = [
+        f"parameter {names[i]} is poorly excited (variance inflation {vif[i]:.3g} > {VIF_WARN:g}): "
+        "excite the arm more (adaptarm excite) or estimate fewer parameters"
+        for i in range(p)
+        if not vif[i] <= VIF_WARN
+    ]
+    res_rms = np.sqrt(np.mean(main.residual**2, axis=0))
+    record: dict[str, Any] = {
+        "log": str(log_path),
+        "robot": robot.name,
+        "tool_joint": robot.joint_names[robot.tool_joint_id - 1],
+        "params": opts.params,
+        "parameter_names": names[:p],
+        "theta_hat": main.x[:p].tolist(),
+        "theta_std": std[:p].tolist(),
+        "theta_std_white_residuals": std_white[:p].tolist(),
+        "method": main.method,
+        "samples_used": int(Ms),
+        "rows_in_log": len(log.t),
+        "duration_s": float(duration),
+        "residual_rms_Nm": res_rms.tolist(),
+        "condition_number": cond,
+        "variance_inflation": vif.tolist(),
+        "uncertainty": {
+            "method": "HAC sandwich, Bartlett kernel, Andrews (1991) AR(1) bandwidth",
+            "bandwidth_samples": bw,
+            "std_inflation_over_white": inflation[:p].tolist(),
+        },
+        "derived": _derived(main.x, cov, kind),
+        "warnings": warnings,
+        "notes": main.notes + (wfit.notes if main is not wfit else []),
+        "preprocessing": {"options": options_record(opts.preprocess), "steps": prep.steps},
+        "nominal_model": {
+            "inverse_dynamics": "pinocchio computeJointTorqueRegressor (RNEA) + armature, no payload",
+            "friction": bool(robot.friction),
+            "viscous_friction_Nms": np.asarray(robot.viscous_friction_Nms).tolist(),
+            "coulomb_friction_Nm": np.asarray(robot.coulomb_friction_Nm).tolist(),
+        },
+        "methods": {
+            k: {
+                "theta_hat": f.x[:p].tolist(),
+                "difference_from_wls_in_std": ((f.x[:p] - wfit.x[:p]) / std[:p]).tolist(),
+                "notes": f.notes,
+            }
+            for k, f in fits.items()
+        },
+    }
+    if kind == "mass_first_moment":
+        record["pi0_inertia_about_tool_origin"] = pmap.pi0[4:].tolist()
+    if opts.offsets:
+        record["offsets_Nm"] = main.x[p:].tolist()
+        record["offsets_std_Nm"] = std[p:].tolist()
+    record["wall_time_s"] = time.perf_counter() - wall
+    return Estimate(record, reg, fits, running, inflation)
+
+
+# ---------------------------------------------------------------------------- outputs
+def write_outputs(est: Estimate, out: str | Path) -> tuple[Path, Path]:
+    """Write ``estimate.json`` and ``estimate.png`` into ``out``."""
+    from ..io import atomic_write_json
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jpath = out / "estimate.json"
+    atomic_write_json(jpath, est.record)
+    ppath = out / "estimate.png"
+    plot_estimate(est, ppath)
+    return jpath, ppath
+
+
+def plot_estimate(est: Estimate, path: Path) -> None:
+    """Residual per joint, and the running RLS estimate with its (HAC-inflated) 2-sigma band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..io import atomic_write_bytes
+
+    r = est.record
+    p = len(r["parameter_names"])
+    show = min(p, 4)
+    fig, axes = plt.subplots(1 + show, 1, figsize=(8, 2.4 * (1 + show)), sharex=True)
+    t = est.regression.t
+    main = est.fits[r["method"]]
+    for j in range(main.residual.shape[1]):
+        axes[0].plot(t, main.residual[:, j], lw=0.8, label=f"joint {j + 1}")
+    axes[0].set_ylabel("residual [N m]")
+    axes[0].set_title(f"{r['robot']}: residual after {r['method']} (filtered)")
+    axes[0].legend(fontsize=7, ncol=min(7, main.residual.shape[1]))
+    h, hv = est.running.history, est.running.history_var
+    for i in range(show):
+        ax = axes[1 + i]
+        band = 2 * np.sqrt(np.maximum(hv[:, i], 0)) * est.std_inflation[i]
+        ax.fill_between(t, h[:, i] - band, h[:, i] + band, alpha=0.3, label="2 sigma (RLS P x HAC inflation)")
+        ax.plot(t, h[:, i], label="running RLS")
+        ax.axhline(r["theta_hat"][i], color="k", ls="--", lw=0.8, label=f"{r['method']} estimate")
+        lo, hi = r["theta_hat"][i] - 6 * r["theta_std"][i], r["theta_hat"][i] + 6 * r["theta_std"][i]
+        ax.set_ylim(lo - 1e-9, hi + 1e-9)
+        ax.set_ylabel(r["parameter_names"][i])
+        ax.legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    import io as _io
+
+    buf = _io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())

@@ -1,0 +1,246 @@
+"""Exciting trajectories for payload identification: optimised finite Fourier series.
+
+Each joint follows a finite Fourier series with base frequency ``w_f = 2 pi / duration``
+(Swevers, Ganseman, Tukel, De Schutter & Van Brussel 1997, eq. 9):
+
+    q_j(t) = q0_j + c_j + sum_{l=1}^{L} a_jl / (l w_f) sin(l w_f t) - b_jl / (l w_f) cos(l w_f t)
+
+The trajectory is periodic over the duration. It starts and ends at rest at ``q0``:
+``qd(0) = sum_l a_jl = 0`` and ``qdd(0) = w_f sum_l l b_jl = 0`` fix ``a_j1`` and ``b_j1``,
+and ``c_j = sum_l b_jl / (l w_f)`` makes ``q(0) = q0``.
+
+The free coefficients minimise the condition number of the payload regressor stacked over
+the trajectory (columns scaled to unit norm; with the offset columns when offsets are
+estimated), by ``scipy.optimize.minimize`` (L-BFGS-B) from a seeded random start. Limits
+hold by construction: every candidate is scaled down (about ``q0``) until its positions,
+velocities and accelerations are inside the limits on a dense time grid.
+
+The CSV written by :func:`write_trajectory` has ``time_s, q*_rad, qd*_rad_s, qdd*_rad_s2``;
+the scenario reference ``type = "file"`` plays it.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..errors import ConfigError
+from ..payload import ParameterMap
+from ..regressor import PayloadRegressor
+from ..robots import Robot
+
+PARAM_KINDS = {"mass": "mass", "mass_com": "mass_first_moment", "full": "full"}
+
+
+@dataclass(frozen=True)
+class FourierTrajectory:
+    """A finite Fourier series per joint, at rest at ``q0`` at ``t = 0`` and ``t = duration``.
+
+    Parameters
+    ----------
+    q0 : ndarray (n,)
+    a, b : ndarray (n, L)
+        Coefficients (``a[:, 0]`` and ``b[:, 0]`` must satisfy the rest conditions; use
+        :meth:`from_free`).
+    duration_s : float
+    """
+
+    q0: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    duration_s: float
+
+    @property
+    def n(self) -> int:
+        return len(self.q0)
+
+    @property
+    def wf(self) -> float:
+        return 2 * np.pi / self.duration_s
+
+    @classmethod
+    def from_free(cls, q0, free: np.ndarray, harmonics: int, duration_s: float) -> FourierTrajectory:
+        """Build from the free coefficients (``a_jl, b_jl`` for ``l >= 2``), shape (n * 2 (L-1),)."""
+        q0 = np.asarray(q0, dtype=float)
+        n, L = len(q0), harmonics
+        fr = np.asarray(free, dtype=float).reshape(n, 2, L - 1)
+        a = np.zeros((n, L))
+        b = np.zeros((n, L))
+        a[:, 1:], b[:, 1:] = fr[:, 0], fr[:, 1]
+        ls = np.arange(2, L + 1)
+        a[:, 0] = -a[:, 1:].sum(axis=1)  # qd(0) = 0
+        b[:, 0] = -(b[:, 1:] * ls).sum(axis=1)  # qdd(0) = 0
+        return cls(q0, a, b, float(duration_s))
+
+    def scaled(self, s: float) -> FourierTrajectory:
+        """The same shape with every deviation from ``q0`` scaled by ``s``."""
+        return FourierTrajectory(self.q0, self.a * s, self.b * s, self.duration_s)
+
+    def sample_many(self, t_s):
+        """``q, qd, qdd, r`` at times ``t_s`` (outside [0, duration] the arm rests at ``q0``)."""
+        t = np.clip(np.asarray(t_s, dtype=float), 0.0, self.duration_s)[:, None, None]
+        L = self.a.shape[1]
+        lw = self.wf * np.arange(1, L + 1)  # (L,)
+        s, c = np.sin(lw * t), np.cos(lw * t)  # (N, 1, L)
+        a, b = self.a[None], self.b[None]
+        off = (self.b / lw).sum(axis=1)
+        q = self.q0 + off + np.sum(a / lw * s - b / lw * c, axis=2)
+        qd = np.sum(a * c + b * s, axis=2)
+        qdd = np.sum(-a * lw * s + b * lw * c, axis=2)
+        return q, qd, qdd, q.copy()
+
+
+def limits_of(robot: Robot, max_velocity_rad_s: float | None, max_acceleration_rad_s2: float):
+    """Position (n, 2), velocity (n,) and acceleration (n,) limits used by the design."""
+    vel = np.array(robot.model.velocityLimit, dtype=float)
+    if max_velocity_rad_s is not None:
+        vel = np.minimum(np.where(vel > 0, vel, np.inf), max_velocity_rad_s)
+    vel = np.where(np.isfinite(vel) & (vel > 0), vel, 2.0)
+    return np.asarray(robot.position_limits_rad), vel, np.full(robot.n, float(max_acceleration_rad_s2))
+
+
+def feasible_scale(traj: FourierTrajectory, t: np.ndarray, pos, vel, acc, margin: float = 0.98) -> float:
+    """Largest ``s <= 1`` that keeps ``traj.scaled(s)`` within the limits on the grid ``t``."""
+    q, qd, qdd, _ = traj.sample_many(t)
+    dev = q - traj.q0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        up = np.where(dev > 0, (pos[:, 1] - traj.q0) / dev, np.inf)
+        dn = np.where(dev < 0, (pos[:, 0] - traj.q0) / dev, np.inf)
+        sv = vel / np.abs(qd)
+        sa = acc / np.abs(qdd)
+    s = min(1.0, float(np.min(up)), float(np.min(dn)), float(np.min(sv)), float(np.min(sa)))
+    return margin * max(s, 0.0)
+
+
+@dataclass
+class ExcitationResult:
+    trajectory: FourierTrajectory
+    condition_number: float
+    condition_number_initial: float
+    iterations: int
+
+
+def stacked_regressor(reg: PayloadRegressor, q, qd, qdd, offsets: bool) -> np.ndarray:
+    """Payload regressor stacked over samples (rows), offset columns appended; columns not scaled."""
+    rows = [reg.Y_theta(a, b, c) for a, b, c in zip(q, qd, qdd, strict=True)]
+    Y = np.vstack(rows)
+    if offsets:
+        Y = np.hstack([Y, np.tile(np.eye(q.shape[1]), (len(q), 1))])
+    return Y
+
+
+def scaled_condition(Y: np.ndarray) -> float:
+    norms = np.linalg.norm(Y, axis=0)
+    if np.any(norms < 1e-12):
+        return 1e12
+    return float(np.linalg.cond(Y / norms))
+
+
+def design(
+    robot: Robot,
+    *,
+    duration_s: float = 20.0,
+    params: str = "mass_com",
+    offsets: bool = True,
+    q0: np.ndarray | None = None,
+    harmonics: int = 5,
+    max_amplitude_rad: float = np.pi / 2,
+    max_velocity_rad_s: float | None = None,
+    max_acceleration_rad_s2: float = 5.0,
+    samples: int = 60,
+    iterations: int = 30,
+    rng: np.random.Generator | None = None,
+) -> ExcitationResult:
+    """Optimise a Fourier excitation for the payload parameters ``params`` (see the module notes)."""
+    if params not in PARAM_KINDS:
+        raise ConfigError("--params", f"must be one of {', '.join(PARAM_KINDS)}, got {params!r}")
+    if not (np.isfinite(duration_s) and duration_s > 0):
+        raise ConfigError("--duration-s", f"must be > 0, got {duration_s}")
+    if harmonics < 2:
+        raise ConfigError("--harmonics", f"must be >= 2, got {harmonics}")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    q0 = robot.check_configuration("--start", np.zeros(robot.n) if q0 is None else q0)
+    pos, vel, acc = limits_of(robot, max_velocity_rad_s, max_acceleration_rad_s2)
+    pos = np.column_stack(
+        [np.maximum(pos[:, 0], q0 - max_amplitude_rad), np.minimum(pos[:, 1], q0 + max_amplitude_rad)]
+    )
+    reg = PayloadRegressor(robot, ParameterMap.for_kind(PARAM_KINDS[params]))
+    t_dense = np.linspace(0.0, duration_s, 2000)
+    t_opt = np.linspace(0.0, duration_s, samples, endpoint=False)
+    n_free = robot.n * 2 * (harmonics - 1)
+
+    def feasible(z):
+        tr = FourierTrajectory.from_free(q0, z, harmonics, duration_s)
+        return tr.scaled(feasible_scale(tr, t_dense, pos, vel, acc))
+
+    def cost(z):
+        tr = feasible(z)
+        q, qd, qdd, _ = tr.sample_many(t_opt)
+        return np.log(scaled_condition(stacked_regressor(reg, q, qd, qdd, offsets)))
+
+    z0 = rng.standard_normal(n_free)
+    c0 = float(np.exp(cost(z0)))
+    sol = minimize(cost, z0, method="L-BFGS-B", options={"maxiter": iterations, "eps": 1e-4})
+    best = feasible(sol.x)
+    q, qd, qdd, _ = best.sample_many(t_opt)
+    cond = scaled_condition(stacked_regressor(reg, q, qd, qdd, offsets))
+    return ExcitationResult(best, cond, c0, int(sol.nit))
+
+
+def write_trajectory(path: str | Path | None, traj, sample_period_s: float = 1e-3) -> str:
+    """Write ``time_s, q*_rad, qd*_rad_s, qdd*_rad_s2`` from 0 to the duration; return the text."""
+    t = np.arange(0.0, traj.duration_s + 0.5 * sample_period_s, sample_period_s)
+    q, qd, qdd, _ = traj.sample_many(t)
+    n = q.shape[1]
+    cols = (
+        ["time_s"]
+        + [f"q{i + 1}_rad" for i in range(n)]
+        + [f"qd{i + 1}_rad_s" for i in range(n)]
+        + [f"qdd{i + 1}_rad_s2" for i in range(n)]
+    )
+    buf = io.StringIO()
+    buf.write(",".join(cols) + "\n")
+    np.savetxt(buf, np.hstack([t[:, None], q, qd, qdd]), fmt="%.12g", delimiter=",")
+    text = buf.getvalue()
+    if path is not None:
+        from ..io import atomic_write_text
+
+        atomic_write_text(Path(path), text)
+    return text
+
+
+def read_trajectory(path: str | Path, n: int, source: str | None = None):
+    """Read a trajectory CSV (``time_s, q*_rad`` and optionally ``qd*_rad_s, qdd*_rad_s2``)."""
+    from ..trajectories import Sampled
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("reference.file", f"file not found: {path}", source)
+    with open(path, encoding="utf-8") as f:
+        header = [h.strip() for h in f.readline().split(",")]
+    want_q = [f"q{i + 1}_rad" for i in range(n)]
+    for c in ["time_s"] + want_q:
+        if c not in header:
+            raise ConfigError("reference.file", f"{path.name}: column {c} missing", source)
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise ConfigError("reference.file", f"{path.name}: {str(exc).splitlines()[0]}", source) from None
+    if not np.all(np.isfinite(data)):
+        row = int(np.argwhere(~np.isfinite(data))[0][0]) + 2
+        raise ConfigError("reference.file", f"{path.name}: line {row} has a non-finite value", source)
+    col = {c: data[:, header.index(c)] for c in header if c}
+    t = col["time_s"]
+    if len(t) < 2 or np.any(np.diff(t) <= 0):
+        raise ConfigError("reference.file", f"{path.name}: time_s must increase strictly", source)
+    q = np.column_stack([col[c] for c in want_q])
+    qd = qdd = None
+    if all(f"qd{i + 1}_rad_s" in col for i in range(n)):
+        qd = np.column_stack([col[f"qd{i + 1}_rad_s"] for i in range(n)])
+    if all(f"qdd{i + 1}_rad_s2" in col for i in range(n)):
+        qdd = np.column_stack([col[f"qdd{i + 1}_rad_s2"] for i in range(n)])
+    return Sampled(t, q, qd, qdd)

@@ -1,0 +1,78 @@
+"""The residual torque of a log and its payload regressor.
+
+Nominal torque = the model's inverse dynamics with its friction, no payload:
+``tau_nom = RNEA(q, qd, qdd) + armature * qdd - f(qd)`` (``f`` is
+:meth:`~adaptarm.robots.Robot.friction_torque`, the torque friction exerts on the joints).
+The payload enters linearly (``docs/egeland1987.md``; :class:`~adaptarm.regressor.PayloadRegressor`):
+
+    tau_meas - tau_nom = Y10(q, qd, qdd) pi + o + e
+
+with ``pi`` the payload's ten dynamic parameters in the tool frame, ``o`` a constant sensor
+offset per joint and ``e`` what is left. Residual and regressor then go through the same
+zero-phase filter (:class:`~adaptarm.identification.preprocess.ZeroPhaseFilter`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..payload import ParameterMap
+from ..regressor import PayloadRegressor
+from ..robots import Robot
+from .preprocess import Prepared
+
+
+@dataclass
+class Regression:
+    """Filtered, trimmed and decimated residual torque and full payload regressor.
+
+    Attributes
+    ----------
+    t : ndarray (M,)
+        Times of the kept samples [s].
+    residual : ndarray (M, n)
+        ``tau_meas - tau_nom`` after filtering [N m].
+    Y10 : ndarray (M, n, 10)
+        ``d tau / d pi`` for the tool-frame payload parameters, filtered identically.
+    nominal_torque : ndarray (M, n)
+        ``tau_nom`` (unfiltered, at the kept samples), for plausibility checks and plots.
+    measured_torque : ndarray (M, n)
+        ``tau_meas`` (unfiltered, at the kept samples).
+    sample_period_s : float
+        Period of the kept samples.
+    """
+
+    t: np.ndarray
+    residual: np.ndarray
+    Y10: np.ndarray
+    nominal_torque: np.ndarray
+    measured_torque: np.ndarray
+    sample_period_s: float
+
+
+def nominal_and_regressor(robot: Robot, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
+    """``tau_nom`` (N, n) and ``Y10`` (N, n, 10) along a trajectory (one Pinocchio call per sample)."""
+    reg = PayloadRegressor(robot, ParameterMap.for_kind("full"))
+    N, n = q.shape
+    tau = np.empty((N, n))
+    Y = np.empty((N, n, 10))
+    for k in range(N):
+        tau[k], Y[k] = reg.torque_and_regressor(q[k], qd[k], qdd[k])
+    tau -= robot.friction_torque(qd) if robot.friction else 0.0
+    return tau, Y
+
+
+def build_regression(prep: Prepared, robot: Robot) -> Regression:
+    """Residual torque and payload regressor of a prepared log, filtered identically."""
+    tau_nom, Y = nominal_and_regressor(robot, prep.q, prep.qd, prep.qdd)
+    f = prep.filter
+    return Regression(
+        t=f.trim(prep.t),
+        residual=f.apply(prep.tau - tau_nom),
+        Y10=f.apply(Y),
+        nominal_torque=f.trim(tau_nom),
+        measured_torque=f.trim(prep.tau),
+        sample_period_s=prep.sample_period_s * f.decimate,
+    )

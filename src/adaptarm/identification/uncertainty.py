@@ -1,0 +1,77 @@
+"""Standard errors that hold when the residuals of a log are coloured.
+
+The residual of a real log is not white: friction and model errors follow the motion, the
+filter correlates neighbouring samples. The white-noise covariance ``(A^T W A)^-1`` (what a
+recursive estimator's ``P`` reports) is then far too small. We use the heteroskedasticity-
+and autocorrelation-consistent (HAC) sandwich of Newey & West (1987),
+
+    Cov(theta) = H^-1 S H^-1,   H = sum_k A_k^T W A_k,
+    S = Gamma_0 + sum_{l=1}^{L} (1 - l / (L + 1)) (Gamma_l + Gamma_l^T),
+    Gamma_l = sum_k s_k s_{k-l}^T,   s_k = A_k^T W e_k,
+
+(Bartlett kernel) with the bandwidth ``L`` chosen from the data by Andrews' (1991, eq. 6.2
+and sec. 6) AR(1) plug-in rule, ``L = 1.1447 (alpha(1) M)^(1/3)``. ``k`` runs over time
+samples; all joints of one sample enter one score ``s_k``, so correlation across joints is
+kept too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def andrews_bandwidth(scores: np.ndarray) -> float:
+    """Andrews (1991) AR(1) plug-in bandwidth for the Bartlett kernel; ``scores`` is (M, p)."""
+    M = scores.shape[0]
+    num = den = 0.0
+    for a in range(scores.shape[1]):
+        x = scores[:, a] - scores[:, a].mean()
+        xx = float(x[:-1] @ x[:-1])
+        if xx <= 0:
+            continue
+        rho = float(np.clip(x[1:] @ x[:-1] / xx, -0.99, 0.99))
+        s2 = float(np.mean((x[1:] - rho * x[:-1]) ** 2))
+        num += 4 * rho**2 * s2**2 / ((1 - rho) ** 6 * (1 + rho) ** 2)
+        den += s2**2 / (1 - rho) ** 4
+    alpha = num / den if den > 0 else 0.0
+    return float(min(1.1447 * (alpha * M) ** (1 / 3), M - 1))
+
+
+def hac_covariance(
+    A: np.ndarray, e: np.ndarray, w: np.ndarray, *, bandwidth: float | None = None
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """HAC covariance of a weighted least-squares estimate.
+
+    Parameters
+    ----------
+    A : ndarray (M, n, P)
+        Design: row ``A[k, j]`` maps the unknowns to joint ``j`` at sample ``k``.
+    e : ndarray (M, n)
+        Residuals at the estimate.
+    w : ndarray (n,)
+        Per-joint weights used by the estimate.
+    bandwidth : float, optional
+        Bartlett bandwidth ``L`` in samples (default: Andrews' plug-in).
+
+    Returns
+    -------
+    cov_hac : ndarray (P, P)
+        The sandwich covariance.
+    cov_white : ndarray (P, P)
+        ``sigma^2 H^-1`` with ``sigma^2`` the weighted residual variance: what white
+        residuals would give.
+    bandwidth : float
+    """
+    Aw = A * w[None, :, None]
+    H = np.einsum("kjp,kjq->pq", Aw, A)
+    scores = np.einsum("kjp,kj->kp", Aw, e)
+    L = andrews_bandwidth(scores) if bandwidth is None else float(bandwidth)
+    S = scores.T @ scores
+    for lag in range(1, int(np.floor(L)) + 1):
+        g = scores[lag:].T @ scores[:-lag]
+        S += (1.0 - lag / (L + 1.0)) * (g + g.T)
+    Hinv = np.linalg.inv(H)
+    cov = Hinv @ S @ Hinv
+    dof = max(e.size - A.shape[2], 1)
+    sigma2 = float(np.sum(w[None, :] * e**2) / dof)
+    return 0.5 * (cov + cov.T), sigma2 * Hinv, L

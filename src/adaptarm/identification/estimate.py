@@ -144,8 +144,17 @@ class Estimate:
     record: dict[str, Any]
     regression: Regression
     fits: dict[str, M.Fit]
-    running: M.Fit
+    running: M.Fit | None
     std_inflation: np.ndarray
+    design: tuple[np.ndarray, np.ndarray] | None = None
+    forgetting: float = 1.0
+
+    def running_estimate(self) -> M.Fit:
+        """The running RLS estimate (computed on first use when ``rls`` was not a method)."""
+        if self.running is None:
+            A, b = self.design
+            self.running = M.fit_recursive("rls", A, b, self.fits["wls"].weights, forgetting=self.forgetting)
+        return self.running
 
     def summary(self) -> str:
         """``mass 1.012 ± 0.021 kg (wls, 19.6 s, cond 41)``."""
@@ -180,8 +189,17 @@ def _derived(x: np.ndarray, cov: np.ndarray, kind: str) -> dict[str, Any]:
 
 
 def estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions | None = None) -> Estimate:
-    """Estimate the payload carried in the log at ``log_path`` (see the module notes)."""
-    opts = opts or EstimateOptions()
+    """Estimate the payload carried in the log at ``log_path`` (see the module notes).
+
+    Runs with one BLAS thread: the matrices are small and threads only contend.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _estimate(log_path, robot, opts or EstimateOptions())
+
+
+def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Estimate:
     wall = time.perf_counter()
     log = read_log(log_path, robot.n)
     check_torque_plausible(log, robot)
@@ -204,7 +222,7 @@ def estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions | None = 
     for m in opts.methods:
         if m != "wls":
             fits[m] = M.fit_recursive(m, A, b, wfit.weights, forgetting=forgetting if m == "rls" else 1.0)
-    running = fits.get("rls") or M.fit_recursive("rls", A, b, wfit.weights, forgetting=forgetting)
+    running = fits.get("rls")
     main = fits[opts.methods[0]]
     names = wfit.names
     cond = M.weighted_condition_number(A, wfit.weights, p)
@@ -262,7 +280,7 @@ def estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions | None = 
         record["offsets_Nm"] = main.x[p:].tolist()
         record["offsets_std_Nm"] = std[p:].tolist()
     record["wall_time_s"] = time.perf_counter() - wall
-    return Estimate(record, reg, fits, running, inflation)
+    return Estimate(record, reg, fits, running, inflation, (A, b), forgetting)
 
 
 # ---------------------------------------------------------------------------- outputs
@@ -299,7 +317,8 @@ def plot_estimate(est: Estimate, path: Path) -> None:
     axes[0].set_ylabel("residual [N m]")
     axes[0].set_title(f"{r['robot']}: residual after {r['method']} (filtered)")
     axes[0].legend(fontsize=7, ncol=min(7, main.residual.shape[1]))
-    h, hv = est.running.history, est.running.history_var
+    run = est.running_estimate()
+    h, hv = run.history, run.history_var
     for i in range(show):
         ax = axes[1 + i]
         band = 2 * np.sqrt(np.maximum(hv[:, i], 0)) * est.std_inflation[i]

@@ -173,7 +173,8 @@ def _make_consistent(fit: Fit, A: np.ndarray, b: np.ndarray, p: int) -> Fit:
     def jac(v):
         return np.hstack([Aw[:, :p] @ _lc_jac(v[:p]), Aw[:, p:]]) if n_off else Aw @ _lc_jac(v[:p])
 
-    sol = least_squares(res, x0, jac=jac, method="trf", x_scale="jac")
+    with np.errstate(over="ignore", invalid="ignore"):  # exp() of trial steps may overflow
+        sol = least_squares(res, x0, jac=jac, method="trf", x_scale="jac")
     x = np.concatenate([_lc_to_pi(sol.x[:p]), sol.x[p:]])
     fit.notes.append(
         "full: unconstrained WLS estimate not physically consistent; refitted over Pinocchio's "

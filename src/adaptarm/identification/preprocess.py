@@ -13,16 +13,18 @@ Steps, in order (each is recorded with its settings in ``estimate.json``):
    signals are resampled linearly on the stamps onto a uniform grid
    (``scipy.interpolate.make_interp_spline``, ``clock = "stamps"``).
 4. **Window**: keep ``window_s = (A, B)`` (log time, seconds from the first stamp).
-5. **Zero-phase differentiation**: Savitzky-Golay (``scipy.signal.savgol_filter``) of the
-   positions (or of the measured velocities) gives ``q, qd, qdd``. Its window follows from
-   the cut-off frequency (Schafer 2011, eq. 11), which is chosen from the data: five times the
-   frequency below which 99.9 % of the position signal's power lies (Welch), within
-   [``min_cutoff_hz``, fs / 20].
+5. **Zero-phase differentiation**: by default the positions (or the measured velocities) go
+   through a zero-phase Butterworth filter (``scipy.signal.sosfiltfilt``) and are then
+   differentiated by central differences (``np.gradient``); optionally Savitzky-Golay
+   (``scipy.signal.savgol_filter``, window from the cut-off by Schafer 2011, eq. 11). The
+   cut-off is chosen from the data: five times the frequency below which 99.9 % of the
+   position signal's power lies (Welch), within [``min_cutoff_hz``, fs / 20], or set by the
+   user.
 6. **Identical filtering**: the residual torque and every regressor column go through the
    same zero-phase Butterworth filter (``scipy.signal.sosfiltfilt``) at the same cut-off, so
    the linear relation between them is kept exactly (:class:`ZeroPhaseFilter`).
-7. **Edge trimming and decimation**: the Savitzky-Golay half window plus one filter time
-   constant ``fs / cutoff`` are dropped at both ends; the filtered signals are then kept every
+7. **Edge trimming and decimation**: ``3 fs / cutoff`` samples (Savitzky-Golay:
+   the half window plus one) are dropped at both ends; the filtered signals are then kept every
    ``decimate`` samples (``fs / (10 cutoff)``), which loses nothing below the cut-off.
 """
 
@@ -40,6 +42,7 @@ from ..errors import ConfigError
 from .logs import JointLog
 
 CLOCKS = ("auto", "index", "stamps")
+DIFFERENTIATORS = ("butter", "savgol")
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,10 @@ class PreprocessOptions:
         Lower bound of the data-driven cut-off.
     decimate : int, optional
         Keep every ``decimate``-th filtered sample (default ``fs / (10 cutoff)``).
+    differentiator : {"butter", "savgol"}
+        ``"butter"``: zero-phase Butterworth (``sosfiltfilt``) then central differences;
+        ``"savgol"``: Savitzky-Golay derivatives (refused where SciPy's coefficients are
+        numerically wrong, e.g. 941 samples at order 5).
     """
 
     sample_period_s: float | None = None
@@ -84,8 +91,14 @@ class PreprocessOptions:
     filter_order: int = 4
     min_cutoff_hz: float = 2.0
     decimate: int | None = None
+    differentiator: str = "butter"
 
     def __post_init__(self):
+        if self.differentiator not in DIFFERENTIATORS:
+            raise ConfigError(
+                "--differentiator",
+                f"must be one of {', '.join(DIFFERENTIATORS)}, got {self.differentiator!r}",
+            )
         if self.clock not in CLOCKS:
             raise ConfigError("--clock", f"must be one of {', '.join(CLOCKS)}, got {self.clock!r}")
         for key in ("sample_period_s", "clock_tolerance_s", "max_gap_s", "cutoff_hz"):
@@ -119,7 +132,7 @@ class ZeroPhaseFilter:
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         """Filter along axis 0, trim ``edge`` samples at both ends, keep every ``decimate``-th."""
-        y = signal.sosfiltfilt(self.sos, x, axis=0)
+        y = signal.sosfiltfilt(self.sos, x, axis=0, padlen=min(self.edge, x.shape[0] - 1))
         n = y.shape[0]
         return y[self.edge : n - self.edge : self.decimate]
 
@@ -276,41 +289,67 @@ def prepare(log: JointLog, opts: PreprocessOptions | None = None) -> Prepared:
         cutoff, f_sig = cutoff_from_data(q, fs, opts.min_cutoff_hz)
         how = "data: 5 x f99.9 of the position power (Welch)"
     cutoff = min(cutoff, 0.45 * fs)
-    order = opts.savgol_polyorder
-    win = opts.savgol_window or savgol_window_for(cutoff, fs, order)
-    edge = win // 2 + int(math.ceil(fs / cutoff))
-    if len(t) < 2 * edge + 10 or win > len(t):
+    sos = signal.butter(opts.filter_order, cutoff, fs=fs, output="sos")
+    if opts.differentiator == "savgol":
+        order = opts.savgol_polyorder
+        win = opts.savgol_window or savgol_window_for(cutoff, fs, order)
+        if abs(signal.savgol_coeffs(win, order).sum() - 1.0) > 1e-6:
+            raise ConfigError(
+                "--savgol-window",
+                f"{win} samples at order {order} is numerically ill-conditioned in SciPy; "
+                "use a shorter window, a lower order or --differentiator butter",
+            )
+        edge = win // 2 + int(math.ceil(fs / cutoff))
+    else:
+        win = None
+        edge = int(math.ceil(3 * fs / cutoff))
+    if len(t) < 2 * edge + 10 or (win or 0) > len(t):
         raise ConfigError(
             "log",
-            f"{len(t) * T:.3g} s is too short for a {win}-sample differentiator window "
-            f"(cut-off {cutoff:.3g} Hz): record longer or raise --cutoff-hz",
+            f"{len(t) * T:.3g} s is too short for a differentiator with cut-off {cutoff:.3g} Hz "
+            f"({2 * edge} samples are trimmed): record longer or raise --cutoff-hz",
             log.source,
         )
-    sg = {"window_length": win, "polyorder": order, "delta": T, "mode": "interp"}
-    if qd_log is None:
-        qf = signal.savgol_filter(q, deriv=0, axis=0, **sg)
-        qd = signal.savgol_filter(q, deriv=1, axis=0, **sg)
-        qdd = signal.savgol_filter(q, deriv=2, axis=0, **sg)
-        source = "positions"
-    else:
-        qf = signal.savgol_filter(q, deriv=0, axis=0, **sg)
-        qd = signal.savgol_filter(qd_log, deriv=0, axis=0, **sg)
-        qdd = signal.savgol_filter(qd_log, deriv=1, axis=0, **sg)
-        source = "measured velocities"
-    steps.append(
-        {
-            "step": "differentiate",
+    base = qd_log if qd_log is not None else q
+    source = "measured velocities" if qd_log is not None else "positions"
+    if win is not None:
+        sg = {"window_length": win, "polyorder": order, "delta": T, "mode": "interp", "axis": 0}
+        qf = signal.savgol_filter(q, deriv=0, **sg)
+        if qd_log is None:
+            qd = signal.savgol_filter(q, deriv=1, **sg)
+            qdd = signal.savgol_filter(q, deriv=2, **sg)
+        else:
+            qd = signal.savgol_filter(qd_log, deriv=0, **sg)
+            qdd = signal.savgol_filter(qd_log, deriv=1, **sg)
+        diff_rec = {
             "method": "scipy.signal.savgol_filter",
-            "from": source,
             "window_samples": win,
             "window_s": win * T,
             "polyorder": order,
+        }
+    else:
+        pad = min(edge, len(t) - 1)  # odd extension over the part that is trimmed anyway
+        qf = signal.sosfiltfilt(sos, q, axis=0, padlen=pad)
+        smooth = signal.sosfiltfilt(sos, base, axis=0, padlen=pad)
+        if qd_log is None:
+            qd = np.gradient(smooth, T, axis=0)
+        else:
+            qd = smooth
+        qdd = np.gradient(qd, T, axis=0)
+        diff_rec = {
+            "method": "scipy.signal.butter + sosfiltfilt (zero phase), then central differences (np.gradient)",
+            "order": opts.filter_order,
+        }
+    steps.append(
+        {
+            "step": "differentiate",
+            "from": source,
+            **diff_rec,
             "cutoff_hz": cutoff,
             "cutoff_chosen_by": how,
             "position_power_f99_9_hz": f_sig,
         }
     )
-    sos = signal.butter(opts.filter_order, cutoff, fs=fs, output="sos")
     dec = opts.decimate or max(1, int(fs // (10 * cutoff)))
     filt = ZeroPhaseFilter(sos, edge, dec)
     steps.append(

@@ -141,6 +141,7 @@ def _edit(path, fn):
         ("joint_count", "wrong joint count"),
         ("millinewton", "column tau2_Nm"),
         ("gap", "line 2001, column time_s: gap of"),
+        ("sign", "column tau2_Nm: anti-correlated"),
     ],
 )
 def test_bad_logs_get_one_line_errors(defect, expect, sims, tmp_path, capsys):
@@ -179,6 +180,16 @@ def test_bad_logs_get_one_line_errors(defect, expect, sims, tmp_path, capsys):
             return out
 
         _edit(path, milli)
+    elif defect == "sign":
+
+        def flip(ls):
+            out = [ls[0]]
+            for x in ls[1:]:
+                f = x.split(",")
+                out.append(",".join(f[:8] + [f"{-float(f[8]):.6g}"] + f[9:]))
+            return out
+
+        _edit(path, flip)
     elif defect == "gap":
         _edit(path, lambda ls: ls[:2000] + ls[2300:])
     err = _cli_error(

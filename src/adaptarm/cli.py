@@ -315,6 +315,7 @@ def cmd_estimate(args) -> int:
         window_s=args.window_s,
         cutoff_hz=args.cutoff_hz,
         savgol_window=args.savgol_window,
+        differentiator="savgol" if args.savgol_window else args.differentiator,
     )
     com = tuple(args.com_m) if args.com_m else (0.0, 0.0, 0.0)
     opts = EstimateOptions(args.params, methods, args.offsets, com, args.forgetting, pre)
@@ -349,7 +350,13 @@ def _add_estimate(sub) -> None:
     s.add_argument(
         "--cutoff-hz", type=float, help="differentiator and filter cut-off (default: from the data)"
     )
-    s.add_argument("--savgol-window", type=int, help="Savitzky-Golay window in samples (odd)")
+    s.add_argument(
+        "--differentiator",
+        default="butter",
+        choices=["butter", "savgol"],
+        help="zero-phase Butterworth + central differences (default) or Savitzky-Golay",
+    )
+    s.add_argument("--savgol-window", type=int, help="Savitzky-Golay window in samples (odd; implies savgol)")
     s.add_argument("--sample-period-s", type=float, help="nominal sample period (default: from the stamps)")
     s.add_argument(
         "--clock", default="auto", choices=["auto", "index", "stamps"], help="uniform clock rebuild"

@@ -106,9 +106,9 @@ def load_robot(spec: str, tool_frame: str | None = None) -> Robot:
 def check_torque_plausible(log: JointLog, robot: Robot, reg: Regression | None = None) -> None:
     """Refuse torques that cannot be in N m for this model (a unit slip of 1000, say).
 
-    Two checks per joint: no sample above three times the effort limit, and the RMS of the
-    measured torque within a factor 5 of the model's nominal torque's RMS wherever that is
-    above 1 N m.
+    Checks per joint: no sample above three times the effort limit; and wherever the model's
+    nominal torque has an RMS above 1 N m, the measured torque's RMS within a factor 5 of it
+    and not anti-correlated with it (correlation below -0.5: a flipped sign or joint order).
     """
     lim = np.asarray(robot.torque_limits_Nm)
     over = np.abs(log.tau) > 3 * lim
@@ -126,6 +126,14 @@ def check_torque_plausible(log: JointLog, robot: Robot, reg: Regression | None =
     rms_meas = np.sqrt(np.mean(reg.measured_torque**2, axis=0))
     for j in range(robot.n):
         if rms_nom[j] > 1.0:
+            corr = float(np.corrcoef(reg.nominal_torque[:, j], reg.measured_torque[:, j])[0, 1])
+            if corr < -0.5:
+                raise ConfigError(
+                    f"column tau{j + 1}_Nm",
+                    f"anti-correlated with the model's torque (r = {corr:.2f}): is the sign convention "
+                    "flipped or the joint order different from the model's?",
+                    log.source,
+                )
             ratio = rms_meas[j] / rms_nom[j]
             if not 0.2 <= ratio <= 5.0:
                 raise ConfigError(
@@ -160,20 +168,20 @@ class Estimate:
         """``mass 1.012 ± 0.021 kg (wls, 19.6 s, cond 41)``."""
         r = self.record
         th, sd = r["theta_hat"], r["theta_std"]
-        parts = [f"mass {th[0]:.4g} ± {sd[0]:.2g} kg"]
+        parts = [f"mass {_pm(th[0], sd[0])} kg"]
         d = r.get("derived") or {}
         if "com_m" in d and d["com_m"] is not None:
             c, cs = d["com_m"], d["com_std_m"]
-            parts.append(
-                "com ("
-                + ", ".join(f"{x:.4f}" for x in c)
-                + ") ± ("
-                + ", ".join(f"{x:.2g}" for x in cs)
-                + ") m"
-            )
+            parts.append("com (" + ", ".join(_pm(x, e) for x, e in zip(c, cs, strict=True)) + ") m")
         return (
             ", ".join(parts) + f" ({r['method']}, {r['duration_s']:.1f} s, cond {r['condition_number']:.3g})"
         )
+
+
+def _pm(x: float, std: float) -> str:
+    """``x ± std`` with two significant digits of ``std``."""
+    d = int(np.clip(1 - np.floor(np.log10(std)), 1, 6)) if std > 0 and np.isfinite(std) else 4
+    return f"{x:.{d}f} ± {std:.{d}f}"
 
 
 def _derived(x: np.ndarray, cov: np.ndarray, kind: str) -> dict[str, Any]:

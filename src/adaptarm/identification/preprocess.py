@@ -200,6 +200,12 @@ def uniform_clock(log: JointLog, opts: PreprocessOptions) -> tuple[dict[str, Any
     t = log.t - log.t[0]
     dt = np.diff(t)
     T = float(opts.sample_period_s or np.median(dt))
+    if T > 0.05:
+        raise ConfigError(
+            "column time_s",
+            f"median interval {T:.4g} s is too slow to identify dynamics: is the time in milliseconds?",
+            log.source,
+        )
     tol = opts.clock_tolerance_s or max(10 * T, 0.01)
     max_gap = opts.max_gap_s or max(25 * T, 0.025)
     k = np.arange(len(t))

@@ -115,66 +115,57 @@ def main() -> None:
             f"one estimate (20 k rows, all three methods) {np.median(walls):.2f} s (median).",
             "",
         ]
-        # calibration
+        # calibration: each log estimated on its whole length and on its first 10 s, with and
+        # without prewhitening of the HAC error bars
         keys = list(sims)
-        errs, stds, whites = [], [], []
+        variants = {
+            "20 s": dict(window=None, prewhiten=True),
+            "20 s, no prewhitening": dict(window=None, prewhiten=False),
+            "first 10 s": dict(window=(0.0, 10.0), prewhiten=True),
+            "first 10 s, no prewhitening": dict(window=(0.0, 10.0), prewhiten=False),
+        }
+        errs = {k: [] for k in variants}
+        stds = {k: [] for k in variants}
+        whites = {k: [] for k in variants}
         for seed in range(40):
             (res, sc), m, c = sims[keys[seed % 4]]
             log = tmp / "cal.csv"
             S.synthetic_log(log, res, sc, seed=1000 + seed)
             scale = 1.0 + np.random.default_rng(seed).uniform(-0.1, 0.1, 6)
-            r = estimate(
-                log, S.with_friction(S.ur5(), scale), EstimateOptions(params="mass_com", offsets=True)
-            ).record
-            errs.append(np.array(r["theta_hat"]) - S.theta_true("mass_first_moment", m, c))
-            stds.append(r["theta_std"])
-            whites.append(r["theta_std_white_residuals"])
-        errs, stds, whites = map(np.array, (errs, stds, whites))
+            mdl = S.with_friction(S.ur5(), scale)
+            for k, v in variants.items():
+                o = EstimateOptions(
+                    params="mass_com",
+                    offsets=True,
+                    prewhiten=v["prewhiten"],
+                    preprocess=PreprocessOptions(window_s=v["window"]),
+                )
+                r = estimate(log, mdl, o).record
+                errs[k].append(np.array(r["theta_hat"]) - S.theta_true("mass_first_moment", m, c))
+                stds[k].append(r["theta_std"])
+                whites[k].append(r["theta_std_white_residuals"])
         names = ["m_kg", "mcx_kgm", "mcy_kgm", "mcz_kgm"]
         lines += [
             "## Calibration of `theta_std` (40 seeded logs)",
             "",
             "Each log: one of the four runs above, its own degradation seed, and its own model friction",
-            "error (×(1 + U(-0.1, 0.1)) per joint). Criterion of issue 15: coverage >= 85 % and",
-            "median std <= 3× the empirical std of the errors.",
+            "error (×(1 + U(-0.1, 0.1)) per joint), estimated with `--params mass_com --offsets`.",
+            "Criterion of issue 15: coverage (|error| <= 2 std) >= 85 % and median std <= 3× the",
+            "empirical std of the errors. Default error bars: HAC with VAR(1) prewhitening. The",
+            "white-noise error bar is what a recursive estimator's covariance would claim.",
             "",
-            "| parameter | coverage (HAC, 2 std) | median HAC std / std of errors | coverage with white-noise std | median white std / std of errors |",
-            "|---|---|---|---|---|",
+            "| logs | error bar | " + " | ".join(f"{nm} coverage, std ratio" for nm in names) + " |",
+            "|---|---|" + "---|" * len(names),
         ]
-        for i, nm in enumerate(names):
-            sd_err = errs[:, i].std()
-            lines.append(
-                f"| {nm} | {np.mean(np.abs(errs[:, i]) <= 2 * stds[:, i]):.0%} | {np.median(stds[:, i]) / sd_err:.2f} | "
-                f"{np.mean(np.abs(errs[:, i]) <= 2 * whites[:, i]):.0%} | {np.median(whites[:, i]) / sd_err:.2f} |"
-            )
-        # the same 40 logs cut to their first 10 s (half a period of the excitation)
-        errs10, stds10 = [], []
-        for seed in range(40):
-            (res, sc), m, c = sims[keys[seed % 4]]
-            log = tmp / "cal.csv"
-            S.synthetic_log(log, res, sc, seed=1000 + seed)
-            scale = 1.0 + np.random.default_rng(seed).uniform(-0.1, 0.1, 6)
-            o10 = EstimateOptions(
-                params="mass_com", offsets=True, preprocess=PreprocessOptions(window_s=(0.0, 10.0))
-            )
-            r = estimate(log, S.with_friction(S.ur5(), scale), o10).record
-            errs10.append(np.array(r["theta_hat"]) - S.theta_true("mass_first_moment", m, c))
-            stds10.append(r["theta_std"])
-        errs10, stds10 = np.array(errs10), np.array(stds10)
-        lines += [
-            "",
-            "The same 40 logs cut to their first 10 s (`--window-s 0:10`, half a period of the",
-            "excitation): the friction error then follows the motion on the time scale of the whole",
-            "window and the HAC estimate no longer covers it.",
-            "",
-            "| parameter | coverage (HAC, 2 std), 10 s | median HAC std / std of errors, 10 s |",
-            "|---|---|---|",
-        ]
-        for i, nm in enumerate(names):
-            lines.append(
-                f"| {nm} | {np.mean(np.abs(errs10[:, i]) <= 2 * stds10[:, i]):.0%} | "
-                f"{np.median(stds10[:, i]) / errs10[:, i].std():.2f} |"
-            )
+        for k in variants:
+            e, sd, wh = np.array(errs[k]), np.array(stds[k]), np.array(whites[k])
+            rows = [("HAC", sd)] + ([("white noise", wh)] if "no prewhitening" not in k else [])
+            for label, s_ in rows:
+                cells = [
+                    f"{np.mean(np.abs(e[:, i]) <= 2 * s_[:, i]):.0%}, {np.median(s_[:, i]) / e[:, i].std():.2f}"
+                    for i in range(len(names))
+                ]
+                lines.append(f"| {k} | {label} | " + " | ".join(cells) + " |")
         # ablations on the 1 kg case
         (res, sc), m, c = sims[keys[0]]
         log = tmp / "abl.csv"
@@ -208,6 +199,11 @@ def main() -> None:
                 EstimateOptions(params="mass", offsets=True),
             ),
             ("`--params full` (log-Cholesky)", model, EstimateOptions(params="full", offsets=True)),
+            (
+                "`--friction` (friction corrections estimated too)",
+                model,
+                EstimateOptions(params="mass_com", offsets=True, friction=True),
+            ),
         ]
         lines += [
             "",

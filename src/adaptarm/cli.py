@@ -318,7 +318,7 @@ def cmd_estimate(args) -> int:
         differentiator="savgol" if args.savgol_window else args.differentiator,
     )
     com = tuple(args.com_m) if args.com_m else (0.0, 0.0, 0.0)
-    opts = EstimateOptions(args.params, methods, args.offsets, com, args.forgetting, pre)
+    opts = EstimateOptions(args.params, methods, args.offsets, com, args.forgetting, pre, args.friction)
     est = estimate(args.log, robot, opts)
     jpath, ppath = write_outputs(est, args.out)
     for w in est.record["warnings"]:
@@ -342,6 +342,9 @@ def _add_estimate(sub) -> None:
     s.add_argument("--params", default="mass", choices=["mass", "mass_com", "full"], help="p = 1, 4 or 10")
     s.add_argument("--method", default="wls", choices=["wls", "rls", "rpem", "all"])
     s.add_argument("--offsets", action="store_true", help="estimate one constant torque offset per joint")
+    s.add_argument(
+        "--friction", action="store_true", help="also estimate per-joint corrections to the model's friction"
+    )
     s.add_argument("--tool-frame", help="model frame the payload is fixed to")
     s.add_argument("--window-s", type=_window, metavar="A:B", help="use only this time window of the log")
     s.add_argument(

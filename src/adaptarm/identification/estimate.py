@@ -47,6 +47,10 @@ class EstimateOptions:
     forgetting : float, optional
         RLS forgetting factor per kept sample (default: memory equal to the log's length).
     preprocess : PreprocessOptions
+    friction : bool
+        Also estimate per-joint corrections to the model's viscous and Coulomb friction.
+    prewhiten : bool
+        VAR(1) prewhitening of the HAC error bars (:mod:`.uncertainty`).
     """
 
     params: str = "mass"
@@ -55,6 +59,8 @@ class EstimateOptions:
     com_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     forgetting: float | None = None
     preprocess: PreprocessOptions = field(default_factory=PreprocessOptions)
+    friction: bool = False
+    prewhiten: bool = True
 
     def __post_init__(self):
         if self.params not in PARAMS:
@@ -217,9 +223,9 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Esti
     kind = PARAMS[opts.params]
     pmap = ParameterMap.for_kind(kind, point_m=np.asarray(opts.com_m, float))
     p = pmap.p
-    wfit, pmap, A = M.fit_wls(reg, pmap, opts.offsets)
+    wfit, pmap, A = M.fit_wls(reg, pmap, opts.offsets, opts.friction)
     b = reg.residual - reg.Y10 @ pmap.pi0
-    cov, cov_white, bw = hac_covariance(A, wfit.residual, wfit.weights)
+    cov, cov_white, bw = hac_covariance(A, wfit.residual, wfit.weights, prewhiten=opts.prewhiten)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     std_white = np.sqrt(np.maximum(np.diag(cov_white), 0.0))
     inflation = std / np.maximum(std_white, 1e-300)
@@ -259,7 +265,8 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Esti
         "condition_number": cond,
         "variance_inflation": vif.tolist(),
         "uncertainty": {
-            "method": "HAC sandwich, Bartlett kernel, Andrews (1991) AR(1) bandwidth",
+            "method": "HAC sandwich, Bartlett kernel, Andrews (1991) AR(1) bandwidth"
+            + (", VAR(1) prewhitening (Andrews & Monahan 1992)" if opts.prewhiten else ""),
             "bandwidth_samples": bw,
             "std_inflation_over_white": inflation[:p].tolist(),
         },
@@ -284,9 +291,18 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Esti
     }
     if kind == "mass_first_moment":
         record["pi0_inertia_about_tool_origin"] = pmap.pi0[4:].tolist()
+    k = p
     if opts.offsets:
-        record["offsets_Nm"] = main.x[p:].tolist()
-        record["offsets_std_Nm"] = std[p:].tolist()
+        record["offsets_Nm"] = main.x[k : k + robot.n].tolist()
+        record["offsets_std_Nm"] = std[k : k + robot.n].tolist()
+        k += robot.n
+    if opts.friction:
+        record["friction_corrections"] = {
+            "viscous_Nms": main.x[k : k + 2 * robot.n : 2].tolist(),
+            "viscous_std_Nms": std[k : k + 2 * robot.n : 2].tolist(),
+            "coulomb_Nm": main.x[k + 1 : k + 2 * robot.n : 2].tolist(),
+            "coulomb_std_Nm": std[k + 1 : k + 2 * robot.n : 2].tolist(),
+        }
     record["wall_time_s"] = time.perf_counter() - wall
     return Estimate(record, reg, fits, running, inflation, (A, b), forgetting)
 

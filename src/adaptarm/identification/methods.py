@@ -1,7 +1,8 @@
 """Identification methods on a filtered regression: WLS, RLS, RPEM, physically consistent full inertia.
 
-The unknowns are ``x = [theta, o]``: the payload parameters of a
-:class:`~adaptarm.payload.ParameterMap` and, with ``offsets``, one torque offset per joint.
+The unknowns are ``x = [theta, o, df]``: the payload parameters of a
+:class:`~adaptarm.payload.ParameterMap`, with ``offsets`` one torque offset per joint, and
+with ``friction`` per-joint corrections to the model's viscous and Coulomb coefficients.
 The design is ``A[k, j] = [Y10[k, j] S, e_j]`` and the data ``b[k, j] = r[k, j] - Y10[k, j] pi0``.
 
 * ``wls``: weighted batch least squares; the weight of joint ``j`` is ``1 / sigma_j^2`` with
@@ -75,17 +76,24 @@ def point_mass_inertia(theta4: np.ndarray) -> np.ndarray:
     return (float(h @ h) * np.eye(3) - np.outer(h, h)) / m
 
 
-def design(reg: Regression, pmap: ParameterMap, offsets: bool) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """``A`` (M, n, P) and ``b`` (M, n) for the unknowns ``[theta, offsets]``."""
+def design(
+    reg: Regression, pmap: ParameterMap, offsets: bool, friction: bool = False
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """``A`` (M, n, P) and ``b`` (M, n) for the unknowns ``[theta, offsets, friction corrections]``."""
     M, n, _ = reg.Y10.shape
-    A_th = reg.Y10 @ pmap.S
+    blocks = [reg.Y10 @ pmap.S]
     b = reg.residual - reg.Y10 @ pmap.pi0
     names = list(pmap.names)
     if offsets:
-        A = np.concatenate([A_th, np.broadcast_to(np.eye(n), (M, n, n))], axis=2)
+        blocks.append(np.broadcast_to(np.eye(n), (M, n, n)))
         names += [f"offset{j + 1}_Nm" for j in range(n)]
-    else:
-        A = A_th
+    if friction:  # joint j's row holds qd_j and tanh(qd_j / eps) in its own two columns
+        fr = np.zeros((M, n, 2 * n))
+        for j in range(n):
+            fr[:, j, 2 * j : 2 * j + 2] = reg.friction_columns[:, j, :]
+        blocks.append(fr)
+        names += [f"{k}{j + 1}" for j in range(n) for k in ("dFv_Nms", "dFc_Nm")]
+    A = np.concatenate(blocks, axis=2) if len(blocks) > 1 else blocks[0]
     return A, b, names
 
 
@@ -113,12 +121,14 @@ def _named_map(pmap: ParameterMap, pi0: np.ndarray) -> ParameterMap:
     return ParameterMap(pmap.kind, pmap.names, pmap.S, pi0)
 
 
-def fit_wls(reg: Regression, pmap: ParameterMap, offsets: bool) -> tuple[Fit, ParameterMap, np.ndarray]:
+def fit_wls(
+    reg: Regression, pmap: ParameterMap, offsets: bool, friction: bool = False
+) -> tuple[Fit, ParameterMap, np.ndarray]:
     """WLS fit; returns the fit, the (possibly point-mass-updated) map and the design ``A``."""
     notes = []
     passes = 3 if pmap.kind == "mass_first_moment" else 1
     for _ in range(passes):
-        A, b, names = design(reg, pmap, offsets)
+        A, b, names = design(reg, pmap, offsets, friction)
         x, w = wls(A, b)
         if pmap.kind == "mass_first_moment":
             i_o = point_mass_inertia(x[:4])
@@ -127,7 +137,7 @@ def fit_wls(reg: Regression, pmap: ParameterMap, offsets: bool) -> tuple[Fit, Pa
             pmap = _named_map(pmap, pi0)
     if pmap.kind == "mass_first_moment":
         notes.append("mass_com: point-mass inertia about the tool origin implied by m and m c, 3 passes")
-        A, b, names = design(reg, pmap, offsets)
+        A, b, names = design(reg, pmap, offsets, friction)
         x, w = wls(A, b)
     fit = Fit("wls", x, names, b - A @ x, w, notes=notes)
     if pmap.kind == "full":

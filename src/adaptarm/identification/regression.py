@@ -21,6 +21,7 @@ import numpy as np
 from ..payload import ParameterMap
 from ..regressor import PayloadRegressor
 from ..robots import Robot
+from ..simulation import COULOMB_SMOOTHING_RAD_S
 from .preprocess import Prepared
 
 
@@ -42,6 +43,9 @@ class Regression:
         ``tau_meas`` (unfiltered, at the kept samples).
     sample_period_s : float
         Period of the kept samples.
+    friction_columns : ndarray (M, n, 2)
+        ``qd_j`` and ``tanh(qd_j / 1e-3)`` filtered identically: the regressor of per-joint
+        corrections to the model's viscous and Coulomb friction.
     """
 
     t: np.ndarray
@@ -50,6 +54,7 @@ class Regression:
     nominal_torque: np.ndarray
     measured_torque: np.ndarray
     sample_period_s: float
+    friction_columns: np.ndarray
 
 
 def nominal_and_regressor(robot: Robot, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
@@ -75,4 +80,5 @@ def build_regression(prep: Prepared, robot: Robot) -> Regression:
         nominal_torque=f.trim(tau_nom),
         measured_torque=f.trim(prep.tau),
         sample_period_s=prep.sample_period_s * f.decimate,
+        friction_columns=f.apply(np.stack([prep.qd, np.tanh(prep.qd / COULOMB_SMOOTHING_RAD_S)], axis=2)),
     )

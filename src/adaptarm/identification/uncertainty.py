@@ -10,9 +10,15 @@ and autocorrelation-consistent (HAC) sandwich of Newey & West (1987),
     Gamma_l = sum_k s_k s_{k-l}^T,   s_k = A_k^T W e_k,
 
 (Bartlett kernel) with the bandwidth ``L`` chosen from the data by Andrews' (1991, eq. 6.2
-and sec. 6) AR(1) plug-in rule, ``L = 1.1447 (alpha(1) M)^(1/3)``. ``k`` runs over time
+and sec. 6) AR(1) plug-in rule, ``L = 1.1447 (alpha(1) M)^(1/3)``, after VAR(1)
+prewhitening of the scores (Andrews & Monahan 1992): ``s_k = Phi^T s_{k-1} + u_k``, the HAC
+estimate of the innovations ``u``, recoloured by ``(I - Phi^T)^-1``. ``k`` runs over time
 samples; all joints of one sample enter one score ``s_k``, so correlation across joints is
 kept too.
+
+Measured on 40 synthetic logs (``docs/identification.md``): without prewhitening the error
+bars covered 95-100 % on 20 s logs but only 57-80 % on 10 s windows; with it, 90-100 % on
+both.
 """
 
 from __future__ import annotations
@@ -38,7 +44,7 @@ def andrews_bandwidth(scores: np.ndarray) -> float:
 
 
 def hac_covariance(
-    A: np.ndarray, e: np.ndarray, w: np.ndarray, *, bandwidth: float | None = None
+    A: np.ndarray, e: np.ndarray, w: np.ndarray, *, bandwidth: float | None = None, prewhiten: bool = True
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """HAC covariance of a weighted least-squares estimate.
 
@@ -52,6 +58,8 @@ def hac_covariance(
         Per-joint weights used by the estimate.
     bandwidth : float, optional
         Bartlett bandwidth ``L`` in samples (default: Andrews' plug-in).
+    prewhiten : bool
+        VAR(1) prewhitening (Andrews & Monahan 1992) before the kernel estimate.
 
     Returns
     -------
@@ -65,11 +73,21 @@ def hac_covariance(
     Aw = A * w[None, :, None]
     H = np.einsum("kjp,kjq->pq", Aw, A)
     scores = np.einsum("kjp,kj->kp", Aw, e)
+    recolor = None
+    if prewhiten:  # Andrews & Monahan (1992): VAR(1) prewhitening, HAC of the innovations, recolouring
+        phi, *_ = np.linalg.lstsq(scores[:-1], scores[1:], rcond=None)  # s_k^T = s_{k-1}^T phi
+        eig = np.abs(np.linalg.eigvals(phi))
+        if eig.max() > 0.97:  # keep (I - phi) invertible, as Andrews & Monahan do
+            phi *= 0.97 / eig.max()
+        scores = scores[1:] - scores[:-1] @ phi
+        recolor = np.linalg.inv(np.eye(phi.shape[0]) - phi.T)
     L = andrews_bandwidth(scores) if bandwidth is None else float(bandwidth)
     S = scores.T @ scores
     for lag in range(1, int(np.floor(L)) + 1):
         g = scores[lag:].T @ scores[:-lag]
         S += (1.0 - lag / (L + 1.0)) * (g + g.T)
+    if recolor is not None:
+        S = recolor @ S @ recolor.T * (A.shape[0] / scores.shape[0])
     Hinv = np.linalg.inv(H)
     cov = Hinv @ S @ Hinv
     dof = max(e.size - A.shape[2], 1)

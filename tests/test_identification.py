@@ -90,25 +90,31 @@ def test_calibration_of_theta_std(sims, tmp_path):
     """40 seeded logs: |error| <= 2 std in >= 85 %, median std <= 3x the errors' spread.
 
     Each log draws its own degradation (noise, offsets, repeats, jitter) and its own friction
-    error of the model (+-10 % per joint), on one of four closed-loop runs.
+    error of the model (+-10 % per joint), on one of four closed-loop runs. Checked on the
+    whole 20 s and on the first 10 s (half a period: the friction error is slower there).
     """
     keys = list(sims)
-    errs, stds = [], []
+    errs, stds = {20: [], 10: []}, {20: [], 10: []}
     for seed in range(40):
         (res, sc), m, com = sims[keys[seed % 4]]
         log = tmp_path / f"log{seed}.csv"
         synthetic_log(log, res, sc, seed=1000 + seed)
-        scale = 1.0 + np.random.default_rng(seed).uniform(-0.1, 0.1, 6)
-        r = estimate(
-            log, with_friction(ur5(), scale), EstimateOptions(params="mass_com", offsets=True)
-        ).record
-        errs.append(np.array(r["theta_hat"]) - theta_true("mass_first_moment", m, com))
-        stds.append(r["theta_std"])
-    errs, stds = np.array(errs), np.array(stds)
-    coverage = np.mean(np.abs(errs) <= 2 * stds, axis=0)
-    ratio = np.median(stds, axis=0) / errs.std(axis=0)
-    assert np.all(coverage >= 0.85), coverage
-    assert np.all(ratio <= 3.0), ratio
+        model = with_friction(ur5(), 1.0 + np.random.default_rng(seed).uniform(-0.1, 0.1, 6))
+        for length, window in ((20, None), (10, (0.0, 10.0))):
+            opts = EstimateOptions(
+                params="mass_com", offsets=True, preprocess=PreprocessOptions(window_s=window)
+            )
+            r = estimate(log, model, opts).record
+            errs[length].append(np.array(r["theta_hat"]) - theta_true("mass_first_moment", m, com))
+            stds[length].append(r["theta_std"])
+    # The issue's criterion on the 20 s logs. On 10 s windows a looser floor (binomial spread of
+    # 40 draws at 90 % is +-5 %): without prewhitening the coverage there was 57-80 %.
+    for length, floor in ((20, 0.85), (10, 0.75)):
+        e, s = np.array(errs[length]), np.array(stds[length])
+        coverage = np.mean(np.abs(e) <= 2 * s, axis=0)
+        ratio = np.median(s, axis=0) / e.std(axis=0)
+        assert np.all(coverage >= floor), (length, coverage)
+        assert np.all(ratio <= 3.0), (length, ratio)
 
 
 def _clean_log(sims, tmp_path):

@@ -323,3 +323,58 @@ def test_hac_matches_the_closed_form_for_ar1_errors():
         ratios.append(cov[0, 0] / (1.0 / (1 - rho) ** 2 / M))
     assert 0.7 < np.median(ratios) < 1.1  # Bartlett HAC is mildly biased downwards
     assert white[0, 0] < 0.2 * cov[0, 0]  # the white-noise formula is 1/(1-rho)^2 ~ 25x too small
+
+
+def _host_stamps(t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Host stamps of a real log: mostly on time, now and then up to 8 ms late, then catching up.
+
+    Intervals range from about 0.1 to 9 ms, as in the real 7-joint log of issue 15.
+    """
+    delay = np.zeros_like(t)
+    d = 0.0
+    for k in range(len(t)):
+        if rng.random() < 0.01:
+            d = max(d, rng.uniform(2e-3, 8e-3))  # never earlier than the previous stamp
+        delay[k] = d
+        d = max(0.0, d - 0.9e-3)  # the host catches up
+    return t + delay
+
+
+@pytest.mark.parametrize("defect", ["late_host_stamps", "missing_rows"])
+def test_real_log_timing_defects(defect, sims, model, tmp_path):
+    """Bursty late stamps keep the index clock; 3 % of rows lost switch to resampling on the stamps."""
+    from adaptarm.identification.logs import Degradation, degrade
+
+    (res, sc), m, com = sims["1.0"]
+    rng = np.random.default_rng(11)
+    if defect == "late_host_stamps":  # late stamps instead of the uniform jitter; repeats keep their stamp
+        cols, _ = degrade(_host_stamps(res.t, rng), res.q, res.tau, None, rng, Degradation(jitter_s=0.0))
+    else:
+        cols, _ = degrade(res.t, res.q, res.tau, None, rng)
+    t, q, tau = cols["t"], cols["q"], cols["tau"]
+    if defect == "late_host_stamps":
+        dt = np.diff(t)
+        assert dt[dt > 0].max() > 5e-3 and dt[dt > 0].min() < 0.5e-3
+    else:
+        keep = rng.random(len(t)) > 0.03
+        t, q, tau = t[keep], q[keep], tau[keep]
+    log = tmp_path / "log.csv"
+    write_log(log, t, q, tau)
+    r = estimate(log, model, OPTS).record
+    clock = next(s for s in r["preprocessing"]["steps"] if s["step"] == "uniform_clock")
+    assert clock["clock"] == ("index" if defect == "late_host_stamps" else "stamps")
+    assert abs(r["theta_hat"][0] - m) <= 0.03
+    np.testing.assert_allclose(r["derived"]["com_m"], com, atol=0.01)
+
+
+def test_robot_argument_forms(tmp_path):
+    from adaptarm.identification.estimate import load_robot
+
+    assert load_robot("puma560").n == 6
+    assert load_robot("puma560", "link5").tool_joint_id == 5
+    toml = tmp_path / "robot.toml"
+    toml.write_text(f'[robot]\nurdf = "{ur5_urdf()}"\ntool_frame = "tool0"\n')
+    a, b = load_robot(str(toml)), load_robot(str(ur5_urdf()), "tool0")
+    np.testing.assert_allclose(a.tool_placement.homogeneous, b.tool_placement.homogeneous)
+    with pytest.raises(Exception, match="no frame named 'nope'"):
+        load_robot("puma560", "nope")

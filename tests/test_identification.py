@@ -378,3 +378,18 @@ def test_robot_argument_forms(tmp_path):
     np.testing.assert_allclose(a.tool_placement.homogeneous, b.tool_placement.homogeneous)
     with pytest.raises(Exception, match="no frame named 'nope'"):
         load_robot("puma560", "nope")
+
+
+def test_spreadsheet_exports_are_read_or_refused(tmp_path):
+    from adaptarm.errors import ConfigError
+    from adaptarm.identification.logs import read_log
+
+    t = np.arange(50) * 1e-3
+    rows = "".join(f"{x},{x},{x}\r\n" for x in t)
+    bom = tmp_path / "bom.csv"
+    bom.write_text("time_s,q1_rad,tau1_Nm\r\n" + rows, encoding="utf-8-sig")
+    np.testing.assert_allclose(read_log(bom, 1).t, t)  # byte-order mark and CRLF are fine
+    semi = tmp_path / "semi.csv"
+    semi.write_text("time_s;q1_rad;tau1_Nm\n" + rows.replace(",", ";"))
+    with pytest.raises(ConfigError, match="comma-separated"):
+        read_log(semi, 1)

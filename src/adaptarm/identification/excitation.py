@@ -107,7 +107,7 @@ def feasible_scale(traj: FourierTrajectory, t: np.ndarray, pos, vel, acc, margin
     """Largest ``s <= 1`` that keeps ``traj.scaled(s)`` within the limits on the grid ``t``."""
     q, qd, qdd, _ = traj.sample_many(t)
     dev = q - traj.q0
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         up = np.where(dev > 0, (pos[:, 1] - traj.q0) / dev, np.inf)
         dn = np.where(dev < 0, (pos[:, 0] - traj.q0) / dev, np.inf)
         sv = vel / np.abs(qd)

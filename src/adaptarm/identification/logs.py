@@ -131,13 +131,15 @@ def read_log(path: str | Path, n_joints: int) -> JointLog:
     if not path.is_file():
         raise ConfigError("log", f"file not found: {path}")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (spreadsheet export) is dropped
     except UnicodeDecodeError:
         raise ConfigError("log", "not a UTF-8 text file", source) from None
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
     if not header:
         raise ConfigError("log", "empty file (expected a header row)", source)
+    if len(header) == 1 and any(sep in header[0] for sep in ";\t "):
+        raise ConfigError("log", "the header has one column: the file must be comma-separated", source)
     index, velocities, ignored = _joint_columns(header, n_joints, source)
     cols = column_names(n_joints, velocities=velocities)
     take = [index[c] for c in cols]

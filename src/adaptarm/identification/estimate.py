@@ -239,7 +239,7 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Esti
     running = fits.get("rls")
     main = fits[opts.methods[0]]
     names = wfit.names
-    cond = M.weighted_condition_number(A, wfit.weights, p)
+    cond = M.weighted_condition_number(A, wfit.weights, A.shape[2])  # all unknowns, offsets too
     vif = M.variance_inflation(A, wfit.weights, p)
     warnings = [
         f"parameter {names[i]} is poorly excited (variance inflation {vif[i]:.3g} > {VIF_WARN:g}): "

@@ -231,7 +231,11 @@ def fit_recursive(method: str, A: np.ndarray, b: np.ndarray, w: np.ndarray, *, f
 
 
 def weighted_condition_number(A: np.ndarray, w: np.ndarray, p: int) -> float:
-    """Condition number of the weighted payload regressor (first ``p`` columns), columns scaled to unit norm."""
+    """Condition number of the first ``p`` columns of the weighted design, each scaled to unit norm.
+
+    ``estimate`` reports it for all unknowns (payload parameters, offsets, friction
+    corrections), the matrix whose conditioning decides how well they can be told apart.
+    """
     Aw = (A[:, :, :p] * np.sqrt(w)[None, :, None]).reshape(-1, p)
     norms = np.linalg.norm(Aw, axis=0)
     if np.any(norms == 0):

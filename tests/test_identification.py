@@ -393,3 +393,25 @@ def test_spreadsheet_exports_are_read_or_refused(tmp_path):
     semi.write_text("time_s;q1_rad;tau1_Nm\n" + rows.replace(",", ";"))
     with pytest.raises(ConfigError, match="comma-separated"):
         read_log(semi, 1)
+
+
+def test_run_log_noise_and_quantisation(sims):
+    """``run --log`` columns: torque noise of the given std, quantised to exact multiples."""
+    from adaptarm.identification.logs import log_from_result
+
+    (res, sc), *_ = sims["0.0"]
+    cols = log_from_result(
+        res, sc.measurement, np.random.default_rng(0), torque_noise_std_Nm=0.1, torque_resolution_Nm=0.037
+    )
+    steps = cols["tau"] / 0.037
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)
+    err = cols["tau"] - res.tau
+    assert 0.095 < err.std() < 0.107  # sqrt(0.1^2 + 0.037^2 / 12) = 0.1006
+    assert cols["qd"] is not None  # position_velocity scenarios log velocities
+
+
+def test_file_reference_errors_are_one_line(tmp_path, capsys):
+    sc = tmp_path / "s.toml"
+    sc.write_text(f'[robot]\nurdf = "{ur5_urdf()}"\n[reference]\ntype = "file"\nfile = "missing.csv"\n')
+    err = _cli_error(capsys, ["run", str(sc), "--out", str(tmp_path / "o")])
+    assert "reference.file" in err and "file not found" in err

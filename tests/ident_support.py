@@ -45,6 +45,16 @@ def ur5():
     return robots.from_urdf(ur5_urdf(), tool_frame="tool0", name="ur5")
 
 
+def ur5_table() -> dict:
+    """The same UR5 as a scenario ``[robot]`` table (switch with :func:`ur5`)."""
+    return {"urdf": str(ur5_urdf()), "tool_frame": "tool0"}
+
+
+def ur5_cli() -> list[str]:
+    """The same UR5 as the ``ROBOT`` argument of ``estimate``/``excite`` plus its tool frame."""
+    return [str(ur5_urdf()), "--tool-frame", "tool0"]
+
+
 def with_friction(robot, scale: np.ndarray | float = 1.0):
     s = np.broadcast_to(np.asarray(scale, float), (robot.n,))
     return dataclasses.replace(
@@ -55,7 +65,7 @@ def with_friction(robot, scale: np.ndarray | float = 1.0):
 def scenario(traj_csv: Path, *, mass_kg: float, com_m, duration_s: float, seed: int = 0):
     raw = {
         "name": "ur5-excite",
-        "robot": {"urdf": str(ur5_urdf()), "tool_frame": "tool0"},
+        "robot": ur5_table(),
         "payload": {"mass_kg": mass_kg, "com_m": list(com_m)},
         "controller": {"type": "computed_torque", "kp_per_s2": 400.0, "kd_per_s": 40.0},
         "reference": {"type": "file", "file": str(traj_csv)},

@@ -14,7 +14,17 @@ import json
 
 import numpy as np
 import pytest
-from ident_support import START, simulate, synthetic_log, theta_true, ur5, ur5_urdf, with_friction
+from ident_support import (
+    START,
+    simulate,
+    synthetic_log,
+    theta_true,
+    ur5,
+    ur5_cli,
+    ur5_table,
+    ur5_urdf,
+    with_friction,
+)
 
 from adaptarm.cli import main
 from adaptarm.estimators import RLSEstimator
@@ -33,7 +43,7 @@ def excitation(tmp_path_factory):
     path = tmp_path_factory.mktemp("excite") / "traj.csv"
     start = [f"{x:.6f}" for x in np.degrees(START)]
     rc = main(
-        ["excite", str(ur5_urdf()), "--tool-frame", "tool0", "--duration-s", "20", "--out", str(path)]
+        ["excite", *ur5_cli(), "--duration-s", "20", "--out", str(path)]
         + ["--params", "mass_com", "--iterations", "6", "--start-deg", *start]
     )
     assert rc == 0
@@ -198,9 +208,7 @@ def test_bad_logs_get_one_line_errors(defect, expect, sims, tmp_path, capsys):
         _edit(path, flip)
     elif defect == "gap":
         _edit(path, lambda ls: ls[:2000] + ls[2300:])
-    err = _cli_error(
-        capsys, ["estimate", str(path), "--robot", str(ur5_urdf()), "--out", str(tmp_path / "o")]
-    )
+    err = _cli_error(capsys, ["estimate", str(path), "--robot", *ur5_cli(), "--out", str(tmp_path / "o")])
     assert expect in err, err
     assert not (tmp_path / "o" / "estimate.json").exists()
 
@@ -210,7 +218,7 @@ def test_estimate_cli_writes_json_png_and_summary(sims, tmp_path, capsys):
     log = tmp_path / "log.csv"
     synthetic_log(log, res, sc, seed=3)
     out = tmp_path / "est"
-    argv = ["estimate", str(log), "--robot", str(ur5_urdf()), "--tool-frame", "tool0", "--out", str(out)]
+    argv = ["estimate", str(log), "--robot", *ur5_cli(), "--out", str(out)]
     assert main(argv + ["--params", "mass_com", "--offsets", "--method", "all", "--window-s", "1:19"]) == 0
     line = capsys.readouterr().out.splitlines()[0]
     assert line.startswith("mass ") and "(wls, " in line and "cond " in line
@@ -412,6 +420,7 @@ def test_run_log_noise_and_quantisation(sims):
 
 def test_file_reference_errors_are_one_line(tmp_path, capsys):
     sc = tmp_path / "s.toml"
-    sc.write_text(f'[robot]\nurdf = "{ur5_urdf()}"\n[reference]\ntype = "file"\nfile = "missing.csv"\n')
+    robot = "".join(f'{k} = "{v}"\n' for k, v in ur5_table().items())
+    sc.write_text(f'[robot]\n{robot}[reference]\ntype = "file"\nfile = "missing.csv"\n')
     err = _cli_error(capsys, ["run", str(sc), "--out", str(tmp_path / "o")])
     assert "reference.file" in err and "file not found" in err

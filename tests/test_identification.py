@@ -424,3 +424,16 @@ def test_file_reference_errors_are_one_line(tmp_path, capsys):
     sc.write_text(f'[robot]\n{robot}[reference]\ntype = "file"\nfile = "missing.csv"\n')
     err = _cli_error(capsys, ["run", str(sc), "--out", str(tmp_path / "o")])
     assert "reference.file" in err and "file not found" in err
+
+
+def test_logs_with_velocity_columns(sims, model, tmp_path):
+    from adaptarm.identification.logs import Degradation
+
+    (res, sc), m, com = sims["1.0"]
+    log = tmp_path / "log.csv"
+    synthetic_log(log, res, sc, seed=7, spec=Degradation(drop_velocities=False))
+    r = estimate(log, model, OPTS).record
+    diff = next(s for s in r["preprocessing"]["steps"] if s["step"] == "differentiate")
+    assert diff["from"] == "measured velocities"
+    assert abs(r["theta_hat"][0] - m) <= 0.03
+    np.testing.assert_allclose(r["derived"]["com_m"], com, atol=0.01)

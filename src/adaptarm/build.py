@@ -70,6 +70,8 @@ def input_files(sc: Scenario) -> dict[str, Path]:
     files = {}
     if sc.robot.urdf:
         files["robot.urdf"] = resolve_input(sc, sc.robot.urdf)
+    if sc.reference.type == "file" and sc.reference.file:
+        files["reference.file"] = resolve_input(sc, sc.reference.file)
     return files
 
 
@@ -165,6 +167,12 @@ def build_reference(sc: Scenario, robot: Robot):
     start = _joint_vector(robot, "reference.start_deg", r.start_deg, r.start_pose, default_start, src)
     if r.type == "hold":
         return Hold(start)
+    if r.type == "file":
+        from .identification.excitation import read_trajectory
+
+        if not r.file:
+            raise ConfigError("reference.file", "is required for type = 'file'", src or None)
+        return read_trajectory(resolve_input(sc, r.file), robot.n, src or None)
     if r.type == "sines":
         amp = (
             np.broadcast_to(np.asarray(r.amplitude_deg, float) * RAD_PER_DEG, (robot.n,))
@@ -302,14 +310,38 @@ class BuildContext:
         """The initial estimate of ``[estimator]``."""
         return _theta0(self.scenario, pmap)
 
-    def estimator(self, pmap: ParameterMap):
-        """The recursive estimator of ``[estimator]`` (a :class:`~adaptarm.estimators.ParameterEstimator`)."""
-        return build_estimator(self.scenario, pmap)
+    def estimator(
+        self, pmap: ParameterMap, *, default: str = "rpem", allowed: tuple[str, ...] = ("rpem", "rls")
+    ):
+        """The estimator of ``[estimator]`` (a :class:`~adaptarm.estimators.ParameterEstimator`)."""
+        return build_estimator(self.scenario, pmap, default=default, allowed=allowed)
 
 
-def build_estimator(sc: Scenario, pmap: ParameterMap):
-    """The RPEM estimator described by ``[estimator]``."""
+def build_estimator(
+    sc: Scenario,
+    pmap: ParameterMap,
+    *,
+    default: str = "rpem",
+    allowed: tuple[str, ...] = ("rpem", "rls", "gradient"),
+):
+    """The estimator ``[estimator] type`` names (``auto``: ``default``), if the controller takes it."""
+    from .estimators import GradientEstimator, PhysicalProjection, RLSEstimator
+
     e = sc.estimator
+    kind = default if e.type == "auto" else e.type
+    if kind not in allowed:
+        raise ConfigError(
+            "estimator.type",
+            f"{kind!r} cannot feed controller {sc.controller.type!r}; it takes {', '.join(allowed)}",
+            sc.source or None,
+        )
+    if kind == "rls":
+        return RLSEstimator(_theta0(sc, pmap), e.P0, e.W, forgetting=e.forgetting)
+    if kind == "gradient":
+        projection = PhysicalProjection(pmap) if e.project else None
+        return GradientEstimator(
+            _theta0(sc, pmap), e.gamma, sc.simulation.sample_period_s, projection=projection
+        )
     return RPEMEstimator(
         _theta0(sc, pmap),
         e.P0,

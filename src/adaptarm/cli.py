@@ -48,7 +48,7 @@ def cmd_robots(args) -> int:
 def cmd_run(args) -> int:
     from . import build, scenarios
     from .io import atomic_write_json
-    from .outputs import StagedDir
+    from .outputs import StagedDir, check_output_file
     from .record import load_record, scenario_record
 
     if (args.file is None) == (args.from_dir is None):
@@ -63,6 +63,8 @@ def cmd_run(args) -> int:
     record = scenario_record(sc)
     out = Path(args.out) if args.out else Path("runs") / sc.name
     staged = StagedDir(out)  # refuses an unusable --out before the simulation runs
+    if args.log:
+        check_output_file(args.log, "--log")
     res = setup.run()
     m = res.metrics()
     with staged:
@@ -70,6 +72,8 @@ def cmd_run(args) -> int:
         atomic_write_json(staged.path / "metrics.json", m)
         atomic_write_json(staged.path / "scenario.json", record)
         res.plot(staged.path / "response.png", title=f"{sc.name}: {res.controller_name} on {res.robot.name}")
+    if args.log:
+        _write_run_log(args.log, res, sc)
     err = m["max_abs_tracking_error_deg"] or []
     print(
         f"{sc.name}: {m['status']} | robot {m['robot']} | controller {m['controller']} | "
@@ -162,6 +166,9 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a scenario key, e.g. payload.mass_kg=2.5",
     )
+    s.add_argument(
+        "--log", metavar="FILE.csv", help="also write the measurement as a joint log (docs/logs.md)"
+    )
     s.set_defaults(func=cmd_run)
     s = sub.add_parser("reproduce", help="run the paper reproductions and write report.md / report.html")
     s.add_argument("--out", default="results", help="output folder (default results)")
@@ -184,7 +191,9 @@ def cmd_compare(args) -> int:
     from .outputs import check_output_dir
 
     out = check_output_dir(args.out)
-    rows = run_compare(out, quick=args.quick, workers=args.workers, progress=_progress_enabled())
+    rows = run_compare(
+        out, quick=args.quick, workers=args.workers, scheduler=args.scheduler, progress=_progress_enabled()
+    )
     print(f"{len(rows)} runs; wrote {out}/leaderboard.csv, leaderboard.md, leaderboard.png")
     for line in verdicts(rows):
         print(line)
@@ -203,6 +212,7 @@ def _add_compare(sub) -> None:
     s.add_argument("--quick", action="store_true", help="a subset that finishes in well under 2 minutes")
     s.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
     s.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default 2)")
+    s.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")
     s.set_defaults(func=cmd_compare)
 
 
@@ -359,7 +369,168 @@ def _add_inspect(sub) -> None:
     s.set_defaults(func=cmd_inspect)
 
 
-_EXTRA_COMMANDS: list = [_add_compare, _add_sweep, _add_animate, _add_api_doc, _add_inspect]
+def _write_run_log(path: str, res, sc) -> None:
+    """``run --log``: the simulated measurement in the log format (noise seeded from simulation.seed)."""
+    import numpy as np
+
+    from .identification.logs import log_from_result, write_log
+
+    m = sc.measurement
+    rng = np.random.default_rng([sc.simulation.seed, 15])  # a stream apart from the controller's noise
+    cols = log_from_result(
+        res, m, rng, torque_noise_std_Nm=m.torque_noise_std_Nm, torque_resolution_Nm=m.torque_resolution_Nm
+    )
+    write_log(path, cols["t"], cols["q"], cols["tau"], cols["qd"])
+    print(f"  wrote the joint log {path} ({len(cols['t'])} rows)")
+
+
+def _window(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected A:B in seconds, got {text!r}") from None
+    return a, b
+
+
+def cmd_estimate(args) -> int:
+    from .identification.estimate import EstimateOptions, estimate, load_robot, write_outputs
+    from .identification.preprocess import PreprocessOptions
+    from .outputs import StagedDir
+
+    StagedDir(args.out)  # refuses an unusable --out before the work
+    robot = load_robot(args.robot, args.tool_frame)
+    methods = ("wls", "rls", "rpem") if args.method == "all" else (args.method,)
+    pre = PreprocessOptions(
+        sample_period_s=args.sample_period_s,
+        clock=args.clock,
+        max_gap_s=args.max_gap_s,
+        window_s=args.window_s,
+        cutoff_hz=args.cutoff_hz,
+        savgol_window=args.savgol_window,
+        differentiator="savgol" if args.savgol_window else args.differentiator,
+    )
+    com = tuple(args.com_m) if args.com_m else (0.0, 0.0, 0.0)
+    opts = EstimateOptions(args.params, methods, args.offsets, com, args.forgetting, pre, args.friction)
+    est = estimate(args.log, robot, opts)
+    jpath, ppath = write_outputs(est, args.out)
+    for w in est.record["warnings"]:
+        print(f"adaptarm: warning: {w}", file=sys.stderr)
+    print(est.summary())
+    for name, m in est.record["methods"].items():
+        if name != est.record["method"]:
+            diff = ", ".join(f"{d:+.2f}" for d in m["difference_from_wls_in_std"])
+            print(f"  {name}: theta {[round(x, 5) for x in m['theta_hat']]} ({diff} std from wls)")
+    print(f"  wrote {jpath} and {ppath}")
+    return 0
+
+
+def _add_estimate(sub) -> None:
+    s = sub.add_parser("estimate", help="estimate the payload from a joint log (docs/logs.md)")
+    s.add_argument("log", help="the log CSV: time_s, q*_rad, [qd*_rad_s], tau*_Nm")
+    s.add_argument(
+        "--robot", required=True, help="built-in robot name, URDF file or robot TOML ([robot] table)"
+    )
+    s.add_argument("--out", required=True, help="output folder for estimate.json and estimate.png")
+    s.add_argument("--params", default="mass", choices=["mass", "mass_com", "full"], help="p = 1, 4 or 10")
+    s.add_argument("--method", default="wls", choices=["wls", "rls", "rpem", "all"])
+    s.add_argument("--offsets", action="store_true", help="estimate one constant torque offset per joint")
+    s.add_argument(
+        "--friction", action="store_true", help="also estimate per-joint corrections to the model's friction"
+    )
+    s.add_argument("--tool-frame", help="model frame the payload is fixed to")
+    s.add_argument("--window-s", type=_window, metavar="A:B", help="use only this time window of the log")
+    s.add_argument(
+        "--com-m", type=float, nargs=3, metavar=("X", "Y", "Z"), help="--params mass: load position"
+    )
+    s.add_argument(
+        "--cutoff-hz", type=float, help="differentiator and filter cut-off (default: from the data)"
+    )
+    s.add_argument(
+        "--differentiator",
+        default="butter",
+        choices=["butter", "savgol"],
+        help="zero-phase Butterworth + central differences (default) or Savitzky-Golay",
+    )
+    s.add_argument("--savgol-window", type=int, help="Savitzky-Golay window in samples (odd; implies savgol)")
+    s.add_argument("--sample-period-s", type=float, help="nominal sample period (default: from the stamps)")
+    s.add_argument(
+        "--clock", default="auto", choices=["auto", "index", "stamps"], help="uniform clock rebuild"
+    )
+    s.add_argument("--max-gap-s", type=float, help="largest gap resampled over (default max(25 T, 25 ms))")
+    s.add_argument("--forgetting", type=float, help="RLS forgetting factor per kept sample")
+    s.set_defaults(func=cmd_estimate)
+
+
+def cmd_excite(args) -> int:
+    import numpy as np
+
+    from .identification.estimate import load_robot
+    from .identification.excitation import design, write_trajectory
+    from .outputs import check_output_file
+
+    check_output_file(args.out)
+    robot = load_robot(args.robot, args.tool_frame)
+    if args.start_deg:
+        q0 = np.radians(args.start_deg)
+    elif args.pose:
+        if args.pose not in robot.poses:
+            raise ConfigError(
+                "--pose", f"{robot.name} has no pose {args.pose!r}; it has {', '.join(robot.poses)}"
+            )
+        q0 = np.array(robot.poses[args.pose])
+    else:
+        q0 = None
+    res = design(
+        robot,
+        duration_s=args.duration_s,
+        params=args.params,
+        offsets=not args.no_offsets,
+        q0=q0,
+        harmonics=args.harmonics,
+        max_amplitude_rad=np.radians(args.max_amplitude_deg),
+        max_velocity_rad_s=args.max_velocity_rad_s,
+        max_acceleration_rad_s2=args.max_acceleration_rad_s2,
+        iterations=args.iterations,
+        rng=np.random.default_rng(args.seed),
+    )
+    write_trajectory(args.out, res.trajectory, args.sample_period_s)
+    print(
+        f"wrote {args.out}: {args.duration_s:g} s Fourier excitation ({args.harmonics} harmonics) for "
+        f"--params {args.params}; regressor condition number {res.condition_number:.3g} "
+        f"(random start {res.condition_number_initial:.3g}, {res.iterations} iterations)"
+    )
+    return 0
+
+
+def _add_excite(sub) -> None:
+    s = sub.add_parser("excite", help="design an exciting trajectory for payload estimation (CSV)")
+    s.add_argument("robot", help="built-in robot name, URDF file or robot TOML ([robot] table)")
+    s.add_argument("--duration-s", type=float, default=20.0)
+    s.add_argument("--out", required=True, help="trajectory CSV to write")
+    s.add_argument("--params", default="mass_com", choices=["mass", "mass_com", "full"])
+    s.add_argument("--no-offsets", action="store_true", help="do not plan for estimating torque offsets")
+    s.add_argument("--tool-frame", help="model frame the payload is fixed to")
+    s.add_argument("--pose", help="named robot pose to start and end at (default: zero)")
+    s.add_argument("--start-deg", type=float, nargs="+", help="start and end configuration [deg]")
+    s.add_argument("--harmonics", type=_positive_int, default=5)
+    s.add_argument("--max-amplitude-deg", type=float, default=90.0, help="largest excursion from the pose")
+    s.add_argument("--max-velocity-rad-s", type=float, help="cap below the model's velocity limits")
+    s.add_argument("--max-acceleration-rad-s2", type=float, default=5.0)
+    s.add_argument("--iterations", type=_positive_int, default=30, help="optimiser iterations")
+    s.add_argument("--sample-period-s", type=float, default=1e-3)
+    s.add_argument("--seed", type=int, default=0, help="seed of the random start")
+    s.set_defaults(func=cmd_excite)
+
+
+_EXTRA_COMMANDS: list = [
+    _add_compare,
+    _add_sweep,
+    _add_animate,
+    _add_api_doc,
+    _add_inspect,
+    _add_estimate,
+    _add_excite,
+]
 
 
 def _on_sigterm(signum, frame) -> None:

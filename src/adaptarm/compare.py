@@ -12,9 +12,7 @@ adaptive gains their equilibrium and the estimators the same head start).
 from __future__ import annotations
 
 import itertools
-import os
 import tomllib
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -139,13 +137,20 @@ def cell_scenario(cell: Cell, controller: str) -> scenarios.Scenario:
     return scenarios.from_dict(raw, source=f"scenarios/compare/{controller}.toml")
 
 
-def run_one(args: tuple[Cell, str]) -> dict[str, Any]:
-    """One controller in one cell -> one leaderboard row (never raises)."""
-
+def run_batch(batch: list[tuple[Cell, str]]) -> list[dict[str, Any]]:
+    """Leaderboard rows of a batch of (cell, controller) jobs (never raises for one run)."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        return _run_one(args)
+        return [{"job": i, **_run_one(job)} for i, job in batch]
+
+
+def _lost(batch: list, message: str) -> list[dict[str, Any]]:
+    return [
+        {"job": i, "robot": c.robot, "payload": c.payload, "command": c.command, "measurement": c.measurement}
+        | {"controller": ctrl, "status": "failed", "note": message}
+        for i, (c, ctrl) in batch
+    ]
 
 
 def _run_one(args: tuple[Cell, str]) -> dict[str, Any]:
@@ -201,19 +206,43 @@ FIELDS = [
 
 
 def run_compare(
-    out_dir: Path, *, quick: bool = False, workers: int | None = None, progress: bool = False
+    out_dir: Path,
+    *,
+    quick: bool = False,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = False,
 ) -> list[dict]:
-    """Run the matrix, write ``leaderboard.csv``, ``leaderboard.md`` and plots; return the rows."""
-    jobs = [(cell, c) for cell in matrix(quick) for c in CONTROLLERS]
-    workers = workers or min(2, os.cpu_count() or 1)
-    rows: list[dict] = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        it = pool.map(run_one, jobs, chunksize=2)
-        if progress:
-            from tqdm import tqdm
+    """Run the matrix, write ``leaderboard.csv``, ``leaderboard.md`` and plots; return the rows.
 
-            it = tqdm(it, total=len(jobs), desc="compare", unit="run")
-        rows.extend(it)
+    The runs go through the sweep engine's executor (:mod:`adaptarm.sweep.executor`): local
+    workers that survive a dead worker, SIGTERM handled like Ctrl-C, or a Dask cluster.
+    """
+    from .sweep.executor import check_scheduler, execute, worker_count
+
+    if scheduler:
+        check_scheduler(scheduler)
+    jobs = list(enumerate((cell, c) for cell in matrix(quick) for c in CONTROLLERS))
+    batches = [jobs[i : i + 2] for i in range(0, len(jobs), 2)]
+    n = worker_count(workers, len(batches))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc="compare", unit="run")
+    found: dict[int, dict] = {}
+    stream = execute(batches, n, scheduler, fn=run_batch, lost=_lost)
+    try:
+        for rows in stream:
+            for r in rows:
+                found[r.pop("job")] = r
+            if bar is not None:
+                bar.update(len(rows))
+    finally:
+        stream.close()
+        if bar is not None:
+            bar.close()
+    rows = [found[i] for i in range(len(jobs))]
     write_outputs(out_dir, rows)
     return rows
 

@@ -216,6 +216,24 @@ OUTPUT = [
     ),
     Attack("output locations", "bench --json a folder", lambda w, o: ["bench", "--quick", "--json", str(w)]),
     Attack("output locations", "reproduce --out a file", _reproduce_to_file),
+    Attack(
+        "output locations",
+        "run --log under /proc",
+        lambda w, o: ["run", _scenario(), *SHORT, "--out", str(w / "r"), "--log", "/proc/x/log.csv"],
+    ),
+    Attack(
+        "output locations",
+        "estimate --out an existing file",
+        lambda w, o: [
+            "estimate",
+            _write(w / "log.csv", "time_s\n"),
+            "--robot",
+            "ur5",
+            "--out",
+            _write(w / "f", "x"),
+        ],
+    ),
+    Attack("output locations", "excite --out a folder", lambda w, o: ["excite", "ur5", "--out", str(w)]),
 ]
 
 
@@ -418,7 +436,84 @@ ROBOT_FILES = [
     Attack("robot files", "URDF that is not XML", _urdf("<?xml", "<<<<")),
 ]
 
-ATTACKS: list[Attack] = PARSER + TIMING + OUTPUT + SWEEP + DATABASE + RUN_FOLDERS + ROBOT_FILES
+
+# ----------------------------------------------------------------------------------- robot logs
+def _log(damage: Callable[[str, list[list[str]]], str | bytes]) -> Callable[[Path, Path], list[str]]:
+    """A healthy egeland3 log from `run --log`, damaged, then handed to `adaptarm estimate`."""
+
+    def argv(work: Path, outside: Path) -> list[str]:
+        from .cli import main
+
+        good = work / "good.csv"
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            rc = main(["run", _scenario(), "--out", str(work / "run"), "--log", str(good)])
+        if rc != 0:
+            raise RuntimeError(f"the run to be logged exited {rc}")
+        lines = good.read_text().splitlines()
+        bad = work / "bad.csv"
+        _write(bad, damage(lines[0], [ln.split(",") for ln in lines[1:]]))
+        return ["estimate", str(bad), "--robot", "egeland3", "--out", str(work / "est")]
+
+    return argv
+
+
+def _rows(header: str, rows: list[list[str]]) -> str:
+    return header + "\n" + "\n".join(",".join(r) for r in rows) + "\n"
+
+
+def _set(col: int, row: int, value: str) -> Callable[[str, list[list[str]]], str]:
+    def damage(h: str, rows: list[list[str]]) -> str:
+        rows[row][col] = value
+        return _rows(h, rows)
+
+    return damage
+
+
+def _scale(col: int, factor: float) -> Callable[[str, list[list[str]]], str]:
+    def damage(h: str, rows: list[list[str]]) -> str:
+        for r in rows:
+            r[col] = repr(float(r[col]) * factor)
+        return _rows(h, rows)
+
+    return damage
+
+
+LOGS = [
+    Attack("robot logs", "empty log", _log(lambda h, r: "")),
+    Attack("robot logs", "header only", _log(lambda h, r: h + "\n")),
+    Attack(
+        "robot logs",
+        "a missing column",
+        _log(lambda h, r: _rows(",".join(h.split(",")[:-1]), [x[:-1] for x in r])),
+    ),
+    Attack("robot logs", "a NaN", _log(_set(2, 40, "nan"))),
+    Attack("robot logs", "an inf", _log(_set(8, 40, "inf"))),
+    Attack("robot logs", "a word", _log(_set(3, 40, "banana"))),
+    Attack("robot logs", "time going back", _log(_set(0, 40, "0.001"))),
+    Attack(
+        "robot logs",
+        "a joint too many",
+        _log(lambda h, r: _rows(h.replace("q1_rad", "q1_rad,q4_rad"), [[x[0], x[1], *x[1:]] for x in r])),
+    ),
+    Attack("robot logs", "torque in mN m", _log(_scale(8, 1000.0))),
+    Attack("robot logs", "position 1e308", _log(_set(2, 40, "1e308"))),
+    Attack("robot logs", "velocity in mrad/s", _log(_scale(5, 1000.0))),
+    Attack("robot logs", "semicolon separated", _log(lambda h, r: _rows(h, r).replace(",", ";"))),
+    Attack("robot logs", "a NUL byte", _log(lambda h, r: _rows(h, r).replace("\n", "\n\x00", 1))),
+    Attack("robot logs", "binary garbage", _log(lambda h, r: np.random.default_rng(2).bytes(4096))),
+    Attack("robot logs", "Latin-1 header", _log(lambda h, r: (h + ",caf\xe9\n").encode("latin-1"))),
+    Attack(
+        "robot logs", "a duplicated column", _log(lambda h, r: _rows(h + ",q1_rad", [x + [x[1]] for x in r]))
+    ),
+    Attack("robot logs", "one row", _log(lambda h, r: _rows(h, r[:1]))),
+    Attack(
+        "robot logs",
+        "a 2 s gap",
+        _log(lambda h, r: _rows(h, r[:100] + [[repr(float(x[0]) + 2.0), *x[1:]] for x in r[100:]])),
+    ),
+]
+
+ATTACKS: list[Attack] = PARSER + TIMING + OUTPUT + SWEEP + DATABASE + RUN_FOLDERS + ROBOT_FILES + LOGS
 FAMILIES = tuple(dict.fromkeys(a.family for a in ATTACKS))
 
 
@@ -583,7 +678,7 @@ def _signal_sweep(root: Path, signum: int, code: int) -> str:
     sw = _write(
         root / "sweep.toml",
         f'base = "{_scenario()}"\nbatch_size = 1\n[grid]\n"payload.mass_kg" = [{masses}]\n'
-        '"simulation.duration_s" = [60.0]\n',
+        '"simulation.duration_s" = [600.0]\n',
     )
     proc = _cli("sweep", sw, "--out", str(root / "out"), "--workers", "2")
     workers: list[int] = []

@@ -47,6 +47,8 @@ def scenario_record(sc: scenarios.Scenario) -> dict[str, Any]:
     raw = sc.to_dict()
     if "robot.urdf" in inputs:
         raw["robot"]["urdf"] = inputs["robot.urdf"]["path"]
+    if "reference.file" in inputs:
+        raw["reference"]["file"] = inputs["reference.file"]["path"]
     source = str(Path(sc.source).resolve()) if sc.source else ""
     return {"format": FORMAT, **raw, "source": source, "inputs": inputs}
 

@@ -28,7 +28,7 @@ __all__ = ["KINDS", "Scenario", "coerce", "from_dict", "load", "parse_override",
 
 ROBOT_NAMES = ("puma600", "puma560", "puma560-3", "egeland3", "ur5", "panda")
 CONTROLLERS = tuple(registry.BUILTIN)  # the built-in controller types; see adaptarm.registry
-REFERENCES = ("hold", "step", "ramp", "reference_model", "quintic", "cartesian_step", "sines")
+REFERENCES = ("hold", "step", "ramp", "reference_model", "quintic", "cartesian_step", "sines", "file")
 
 
 @dataclass(frozen=True)
@@ -101,6 +101,14 @@ class PayloadSection:
 class EstimatorSection:
     """The unknown payload parameters and how they are estimated."""
 
+    type: str = _f(
+        "auto",
+        "str",
+        "",
+        "Estimator (adaptarm.estimators): auto = the controller's own (egeland: rpem; slotine_li, "
+        "craig_hsu_sastry: gradient); egeland also takes rls.",
+        choices=("auto", "rpem", "rls", "gradient"),
+    )
     parameters: str = _f(
         "mass", "str", "", "Unknown parameters theta.", choices=("mass", "mass_first_moment", "full")
     )
@@ -124,6 +132,9 @@ class EstimatorSection:
     theta_max: list = _f([], "vector", "SI", "Upper bound the estimate is projected onto (empty: none).")
     dead_zone: float = _f(
         0.0, "float", "", "Skip updates with normalised innovation below this.", min_value=0.0
+    )
+    forgetting: float = _f(
+        1.0, "float", "", "RLS forgetting factor lambda in (0, 1].", min_value=1e-6, max_value=1.0
     )
     gamma: float = _f(
         5.0,
@@ -159,6 +170,12 @@ class ReferenceSection:
     move_time_s: float = _f(1.0, "float", "s", "quintic: duration of the move.", min_value=0.0)
     amplitude_deg: list = _f([20.0], "vector", "deg", "sines: amplitude per joint.")
     frequencies_hz: list = _f([0.3, 0.7, 1.1], "vector", "Hz", "sines: base frequencies.")
+    file: str = _f(
+        "",
+        "str",
+        "path",
+        "file: trajectory CSV (e.g. from `adaptarm excite`), relative to the scenario file.",
+    )
 
 
 @dataclass(frozen=True)
@@ -174,6 +191,16 @@ class MeasurementSection:
     )
     position_resolution_rad: float = _f(
         0.0, "float", "rad", "Encoder quantisation step (0: none).", min_value=0.0
+    )
+    torque_noise_std_Nm: float = _f(
+        0.0, "float", "N m", "`run --log`: std of Gaussian noise on the logged joint torque.", min_value=0.0
+    )
+    torque_resolution_Nm: float = _f(
+        0.0,
+        "float",
+        "N m",
+        "`run --log`: quantisation step of the logged joint torque (0: none).",
+        min_value=0.0,
     )
 
 

@@ -191,3 +191,14 @@ def bandwidth_gains(
         "inertia": m,
         "damping_ratio": z,
     }
+
+
+def loop_gains(robot, given: dict, bandwidth_rad_s, damping_ratio, q_design_rad) -> dict[str, np.ndarray]:
+    """Each gain of ``given`` (name -> value or ``None``) as a positive length-n vector.
+
+    Gains left ``None`` follow from the loop bandwidth (:func:`bandwidth_gains`).
+    """
+    if any(v is None for v in given.values()):
+        g = bandwidth_gains(robot, bandwidth_rad_s, damping_ratio, q_design_rad)
+        given = {k: g[k] if v is None else v for k, v in given.items()}
+    return {k: positive_gains(f"controller.{k}", v, robot.n) for k, v in given.items()}

@@ -27,8 +27,9 @@ through a first-order low-pass (``acceleration_filter_cutoff_hz``; ``None`` for 
 update at sample k uses the state, input and M_hat of sample k-1 so that the acceleration
 estimate and the regressor refer to the same interval.
 
-Both optionally project theta onto the physical set: mass >= 0 (for the "full" map also
-the rotational diagonal >= 0).
+Both adapt through :class:`~adaptarm.estimators.GradientEstimator` (the discretised gradient
+law) and optionally project theta with :class:`~adaptarm.estimators.PhysicalProjection`:
+mass >= 0, and for the "full" map a physically consistent inertia about the centre of mass.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import ConfigError
+from ..estimators import GradientEstimator, PhysicalProjection
 from ..estimators.rpem import spd
 from ..payload import ParameterMap
 from ..regressor import PayloadRegressor
@@ -53,13 +55,6 @@ from .base import (
     velocity_source,
 )
 from .config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
-
-
-def _projection_mask(pmap: ParameterMap) -> np.ndarray:
-    """Indices of theta that must stay >= 0 (mass; diagonal inertias for 'full')."""
-    if pmap.kind == "full":
-        return np.array([0, 4, 6, 9])
-    return np.array([0])
 
 
 class _PayloadAdaptive:
@@ -82,21 +77,17 @@ class _PayloadAdaptive:
             raise ConfigError("estimator.theta0", f"expected {p} values")
         self.gamma = spd("estimator.gamma", gamma, p)
         self.project = bool(project)
-        self._mask = _projection_mask(parameter_map)
         self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
 
     def _start(self, measurement: Measurement, sample_period_s: float) -> None:
         self.T = float(sample_period_s)
         self.reg = PayloadRegressor(self.robot, self.parameter_map)
-        self.theta = self.theta0.copy()
+        projection = PhysicalProjection(self.parameter_map) if self.project else None
+        self.estimator = GradientEstimator(self.theta0, self.gamma, self.T, projection=projection)
+        self.theta = self.estimator.theta  # the estimator's state, updated in place
         self.reg.set_theta(self.theta)
         self._vel.reset(measurement.q, self.T)
-
-    def _project(self) -> None:
-        if self.project:
-            m = self._mask
-            self.theta[m] = np.maximum(self.theta[m], 0.0)
 
 
 class SlotineLi(_PayloadAdaptive):
@@ -195,8 +186,7 @@ class SlotineLi(_PayloadAdaptive):
         tau -= self.kd * self.s
         # Adaptation, after the torque: theta' = -Gamma Y_theta^T s
         y_theta = y[:, reg.columns] @ reg.TS
-        self.theta -= self.T * (self.gamma @ (y_theta.T @ self.s))
-        self._project()
+        self.estimator.update(self.s, -y_theta.T)  # eps = s, psi = -Y_theta^T
         reg.set_theta(self.theta)
         return tau
 
@@ -279,8 +269,7 @@ class CraigHsuSastry(_PayloadAdaptive):
             y_theta = reg.Y_theta(q0, qd0, self.qdd_est)
             self._tmp[:, 0] = e1
             w = reg.solve_mass(q0, self._tmp, self._tmp.copy())[:, 0]
-            self.theta += self.T * (self.gamma @ (y_theta.T @ w))
-            self._project()
+            self.estimator.update(w, y_theta.T)  # eps = M_hat^-1 E1, psi = Y_theta^T
         e = reference.q - q
         ed = reference.qd - qd
         u = self._u
@@ -335,6 +324,10 @@ def from_config(ctx, cfg: SlotineLiConfig | CraigHsuSastryConfig) -> SlotineLi |
     """Build from a scenario; Gamma, theta(0) and the projection come from ``[estimator]``."""
     pmap = ctx.parameter_map()
     e = ctx.scenario.estimator
+    if e.type not in ("auto", "gradient"):
+        raise ConfigError(
+            "estimator.type", f"{e.type!r} cannot feed controller {cfg.type!r}; it takes gradient"
+        )
     if isinstance(cfg, CraigHsuSastryConfig):
         cls, extra = (
             CraigHsuSastry,

@@ -19,8 +19,7 @@ from .base import (
     Measurement,
     ReferenceSample,
     VelocityFromPosition,
-    bandwidth_gains,
-    positive_gains,
+    loop_gains,
     velocity_source,
 )
 from .config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
@@ -58,13 +57,14 @@ class ComputedTorque:
     ) -> None:
         self.robot = model_robot
         self.name = name
-        n = model_robot.n
-        if kp_per_s2 is None or kd_per_s is None:
-            g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
-            kp_per_s2 = g["kp_per_s2"] if kp_per_s2 is None else kp_per_s2
-            kd_per_s = g["kd_per_s"] if kd_per_s is None else kd_per_s
-        self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)
-        self.kd = positive_gains("controller.kd_per_s", kd_per_s, n)
+        g = loop_gains(
+            model_robot,
+            {"kp_per_s2": kp_per_s2, "kd_per_s": kd_per_s},
+            bandwidth_rad_s,
+            damping_ratio,
+            q_design_rad,
+        )
+        self.kp, self.kd = g["kp_per_s2"], g["kd_per_s"]
         self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
 

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
-from ..estimators.rpem import RPEMEstimator
+from ..estimators.base import ParameterEstimator
 from ..payload import ParameterMap
 from ..regressor import PayloadRegressor
 from ..robots import Robot
@@ -60,8 +60,10 @@ class EgelandAdaptiveCT:
         replaced by the estimated one.
     parameter_map : ParameterMap
         How the unknown ``theta`` enters the tool body.
-    estimator : RPEMEstimator
-        Holds ``theta``, ``P``, ``V`` and ``W``.
+    estimator : ParameterEstimator
+        Any estimator of the protocol (:mod:`adaptarm.estimators.base`): the predictor and the
+        sensitivity equations (14)-(24) feed it ``eps`` and ``Psi``. The paper's is RPEM in EKF
+        form (:class:`~adaptarm.estimators.RPEMEstimator`, (8)-(10)); RLS with forgetting also fits.
     mode : {"position", "position_velocity"}
         What the estimator uses: eqs. (14)-(20) or (21)-(24).
     kp_per_s2, kd_per_s : float or (n,)
@@ -88,7 +90,7 @@ class EgelandAdaptiveCT:
         self,
         model_robot: Robot,
         parameter_map: ParameterMap,
-        estimator: RPEMEstimator,
+        estimator: ParameterEstimator,
         *,
         mode: str = "position",
         kp_per_s2=None,
@@ -159,8 +161,10 @@ class EgelandAdaptiveCT:
             "innovation": self.estimator.innovation,
             "x_hat": self._x_hat,
         }
-        if self.estimator.track_information:
+        if getattr(self.estimator, "track_information", False):
             self.signals["information"] = self.estimator.information
+        cov = self.estimator.covariance
+        self._cov = cov if cov is not None and cov.ndim == 2 else None
 
     # ------------------------------------------------------------------ one sample
     def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
@@ -214,7 +218,8 @@ class EgelandAdaptiveCT:
 
         self._x_hat[: len(x1)] = x1
         self._x_hat[len(x1) :] = x2
-        np.copyto(self._P_diag, np.diagonal(est.P))
+        if self._cov is not None:
+            np.copyto(self._P_diag, np.diagonal(self._cov))
         return tau
 
 

@@ -16,8 +16,7 @@ from .base import (
     Measurement,
     ReferenceSample,
     VelocityFromPosition,
-    bandwidth_gains,
-    positive_gains,
+    loop_gains,
     velocity_source,
 )
 from .config import LoopConfig, joint_space_gains
@@ -53,13 +52,9 @@ class PDGravity:
     ) -> None:
         self.robot = model_robot
         self.name = name
-        n = model_robot.n
-        if kp_Nm_per_rad is None or kd_Nms_per_rad is None:
-            g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
-            kp_Nm_per_rad = g["kp_Nm_per_rad"] if kp_Nm_per_rad is None else kp_Nm_per_rad
-            kd_Nms_per_rad = g["kd_Nms_per_rad"] if kd_Nms_per_rad is None else kd_Nms_per_rad
-        self.kp = positive_gains("controller.kp_Nm_per_rad", kp_Nm_per_rad, n)
-        self.kd = positive_gains("controller.kd_Nms_per_rad", kd_Nms_per_rad, n)
+        given = {"kp_Nm_per_rad": kp_Nm_per_rad, "kd_Nms_per_rad": kd_Nms_per_rad}
+        g = loop_gains(model_robot, given, bandwidth_rad_s, damping_ratio, q_design_rad)
+        self.kp, self.kd = g["kp_Nm_per_rad"], g["kd_Nms_per_rad"]
         self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
 

@@ -186,6 +186,20 @@ class RPEMEstimator:
         self._bound()
         return self.theta
 
+    @property
+    def covariance(self) -> np.ndarray:
+        """``P``: the estimate's covariance as the EKF models it."""
+        return self.P
+
+    @property
+    def signals(self) -> dict[str, np.ndarray]:
+        """Inspectable state: ``theta``, ``P_diag``, ``innovation`` (copies)."""
+        return {
+            "theta": self.theta.copy(),
+            "P_diag": np.diag(self.P).copy(),
+            "innovation": self.innovation.copy(),
+        }
+
     def _bound(self) -> None:
         P = self.P
         if self.p > 1:

@@ -134,7 +134,7 @@ class FrictionModel:
         """``tau_f(qd)``, shape (n,): the torque spent on friction (opposes the motion)."""
         qd = np.asarray(qd, dtype=float)
         if out is None:
-            out = np.zeros(self.n)
+            out = np.zeros(np.shape(qd))  # (n,) or a batch (N, n)
         if self.model == "viscous_coulomb":
             np.divide(qd, self.coulomb_smoothing_rad_s, out=out)
             np.tanh(out, out=out)

@@ -13,7 +13,7 @@ import os
 import re
 import signal
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -82,17 +82,31 @@ def check_scheduler(address: str) -> str:
     return address.strip()
 
 
-def execute(jobs: list[list[RunSpec]], workers: int, scheduler: str | None) -> Iterator[list[dict[str, Any]]]:
-    """Yield each batch's rows as it completes (in completion order)."""
+def execute(
+    jobs: list[list[Any]],
+    workers: int,
+    scheduler: str | None,
+    *,
+    fn: Callable[[list[Any]], list[dict[str, Any]]] = None,
+    lost: Callable[[list[Any], str], list[dict[str, Any]]] = None,
+) -> Iterator[list[dict[str, Any]]]:
+    r"""Yield each batch's rows as it completes (in completion order).
+
+    ``fn(batch) -> rows`` runs one batch (default :func:`run_batch` on :class:`RunSpec`\ s) and
+    must not raise for a single run's failure; ``lost(batch, message) -> rows`` records a batch
+    whose worker died twice alone (default: ``failed`` rows of its run specs).
+    """
+    fn = fn or run_batch
+    lost = lost or _failed_rows
     if not jobs:
         return
     if scheduler:
-        yield from _dask(jobs, scheduler)
+        yield from _dask(jobs, scheduler, fn)
     elif workers == 1:
         for b in jobs:
-            yield run_batch(b)
+            yield fn(b)
     else:
-        yield from _local(jobs, workers)
+        yield from _local(jobs, workers, fn, lost)
 
 
 def _worker_init() -> None:
@@ -116,7 +130,7 @@ def _stop(pool: ProcessPoolExecutor) -> None:
             p.join(timeout=5)
 
 
-def _local(jobs: list[list[RunSpec]], workers: int) -> Iterator[list[dict[str, Any]]]:
+def _local(jobs: list[list[Any]], workers: int, fn, lost) -> Iterator[list[dict[str, Any]]]:
     pending = dict(enumerate(jobs))
     deaths = dict.fromkeys(pending, 0)
     while pending:
@@ -125,7 +139,7 @@ def _local(jobs: list[list[RunSpec]], workers: int) -> Iterator[list[dict[str, A
         pool = ProcessPoolExecutor(
             max_workers=1 if suspects else min(workers, len(group)), initializer=_worker_init
         )
-        futures = {pool.submit(run_batch, pending[i]): i for i in group}
+        futures = {pool.submit(fn, pending[i]): i for i in group}
         try:
             for fut in as_completed(futures):
                 i = futures[fut]
@@ -146,10 +160,10 @@ def _local(jobs: list[list[RunSpec]], workers: int) -> Iterator[list[dict[str, A
         for i in lost:
             deaths[i] += 1
             if suspects and deaths[i] > MAX_SHARED_DEATHS:
-                yield _failed_rows(pending.pop(i), "the worker process died while running this batch, alone")
+                yield lost(pending.pop(i), "the worker process died while running this batch, alone")
 
 
-def _dask(jobs: list[list[RunSpec]], scheduler: str) -> Iterator[list[dict[str, Any]]]:
+def _dask(jobs: list[list[Any]], scheduler: str, fn) -> Iterator[list[dict[str, Any]]]:
     address = check_scheduler(scheduler)
     try:
         from dask.distributed import Client
@@ -163,7 +177,7 @@ def _dask(jobs: list[list[RunSpec]], scheduler: str) -> Iterator[list[dict[str, 
     except (OSError, TimeoutError, ValueError) as exc:
         raise ConfigError("--scheduler", f"cannot connect to {address}: {exc}") from None
     try:
-        futures = [client.submit(run_batch, b, pure=False, retries=3) for b in jobs]
+        futures = [client.submit(fn, b, pure=False, retries=3) for b in jobs]
         try:
             for fut in dask_completed(futures):
                 yield fut.result()

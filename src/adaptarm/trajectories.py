@@ -159,40 +159,6 @@ class SumOfSines(_Base):
         return q, qd, qdd, q.copy()
 
 
-class Waypoints(_Base):
-    """Quintic moves between poses with dwells: ``poses[k]`` is reached at ``arrive_s[k]``.
-
-    The arm rests at ``poses[0]`` until ``depart_s[0]``, moves to ``poses[1]`` by
-    ``arrive_s[0]``, rests until ``depart_s[1]``, and so on.
-    """
-
-    def __init__(self, poses_rad, depart_s, arrive_s) -> None:
-        self.poses = np.asarray(poses_rad, dtype=float)
-        self.depart = np.asarray(depart_s, dtype=float)
-        self.arrive = np.asarray(arrive_s, dtype=float)
-        k = len(self.poses) - 1
-        if self.poses.ndim != 2 or k < 1 or self.depart.shape != (k,) or self.arrive.shape != (k,):
-            raise ConfigError("reference.waypoints", "need K+1 poses and K departure and arrival times")
-        if np.any(self.arrive <= self.depart) or np.any(self.depart[1:] < self.arrive[:-1]):
-            raise ConfigError("reference.waypoints", "times must increase: depart < arrive <= next depart")
-        self.n = self.poses.shape[1]
-        self._moves = [
-            Quintic(self.poses[i], self.poses[i + 1], self.depart[i], self.arrive[i] - self.depart[i])
-            for i in range(k)
-        ]
-
-    def sample_many(self, t_s):
-        t = np.asarray(t_s, dtype=float)
-        q = np.tile(self.poses[0], (len(t), 1))
-        qd, qdd = np.zeros_like(q), np.zeros_like(q)
-        for i, mv in enumerate(self._moves):
-            sel = t >= self.depart[i]
-            if sel.any():
-                a, b, c, _ = mv.sample_many(t[sel])
-                q[sel], qd[sel], qdd[sel] = a, b, c
-        return q, qd, qdd, q.copy()
-
-
 class ReferenceModel(_Base):
     """Kim & Shin's reference model, eqs. (3)-(4): ``x'' + 2 zeta w x' + w^2 x = w^2 r``.
 

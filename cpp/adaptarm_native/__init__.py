@@ -1,0 +1,7 @@
+"""adaptarm's native core (C++ on Pinocchio); see cpp/include/adaptarm/core.hpp."""
+
+import pinocchio  # noqa: F401  (loads libpinocchio_default before the extension)
+
+from ._core import ComputedTorque, Controller, PDGravity, Plant, run
+
+__all__ = ["ComputedTorque", "Controller", "PDGravity", "Plant", "run"]

@@ -1,0 +1,167 @@
+// adaptarm native core: the RK4 zero-order-hold plant and the built-in fixed-model controllers
+// on Pinocchio's C++ API. Python (src/adaptarm) is the readable reference; every operation
+// here follows the order of its Python twin so that both backends agree to rounding.
+//
+// Real-time contract: `reset` sizes every buffer; `step` (controllers) and `Plant::rk4` perform
+// no heap allocation (checked by cpp/tests/alloc_test.cpp).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+#include <pinocchio/multibody/data.hpp>
+#include <pinocchio/multibody/model.hpp>
+
+namespace adaptarm {
+
+using Vec = Eigen::VectorXd;
+using Model = pinocchio::Model;
+using Data = pinocchio::Data;
+
+/// A Pinocchio model from the text archive that Python's `pin.Model.saveToString()` writes.
+Model model_from_string(const std::string& text);
+/// A model saved as text (round trip of model_from_string).
+std::string model_to_string(const Model& model);
+
+/// Joint friction tau_f(qd) (src/adaptarm/robots/friction.py): the plant accelerates under
+/// tau - tau_f(qd).
+struct Friction {
+  enum Kind { None = 0, ViscousCoulomb = 1, Sigmoid = 2 };
+  Kind kind = None;
+  Vec viscous, coulomb, smoothing;  // tau_f = B qd + Fc tanh(qd / s)
+  Vec a, b, c;                      // Gaz et al. (2019) eq. 5, offset so that tau_f(0) = 0
+  /// out = tau_f(qd); no allocation.
+  void torque(const Vec& qd, Vec& out) const;
+};
+
+/// Classical RK4 on ABA with the torque held (src/adaptarm/simulation.py Plant); one Data per stage.
+class Plant {
+ public:
+  Plant(Model model, Friction friction);
+  int n() const { return static_cast<int>(model_.nv); }
+  const Model& model() const { return model_; }
+  /// qdd = ABA(q, v, tau - tau_f(v)), into the stage's Data.
+  const Vec& acceleration(const Vec& q, const Vec& v, const Vec& tau, int stage);
+  /// Advance (q, v) in place by one RK4 step of length h with tau held.
+  void rk4(Vec& q, Vec& v, const Vec& tau, double h);
+
+ private:
+  Model model_;
+  Friction friction_;
+  std::vector<Data> datas_;
+  Vec tau_f_, qt_, v2_, v3_, v4_, a1_, a2_, a3_, a4_;
+};
+
+/// Velocity from sampled positions: v_k = a v_{k-1} + (1 - a) (q_k - q_{k-1}) / T,
+/// a = exp(-2 pi f_c T) (src/adaptarm/controllers/base.py VelocityFromPosition).
+class VelocityFromPosition {
+ public:
+  explicit VelocityFromPosition(double cutoff_hz = 50.0) : cutoff_hz_(cutoff_hz) {}
+  void reset(const Vec& q, double sample_period_s);
+  const Vec& update(const Vec& q);
+
+ private:
+  double cutoff_hz_, T_ = 0.0, alpha_ = 0.0;
+  Vec q_prev_, v_, diff_;
+};
+
+/// The controller protocol of src/adaptarm/controllers/base.py. `qd` is nullptr when only
+/// positions are measured.
+class Controller {
+ public:
+  virtual ~Controller() = default;
+  virtual std::string name() const = 0;
+  virtual void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) = 0;
+  virtual const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref,
+                          const Vec& qd_ref, const Vec& qdd_ref, const Vec& r) = 0;
+  /// Internal signals logged every sample (name, vector), valid after reset.
+  const std::vector<std::pair<std::string, const Vec*>>& signals() const { return signals_; }
+
+ protected:
+  std::vector<std::pair<std::string, const Vec*>> signals_;
+};
+
+/// Computed torque on a fixed model (Egeland 1987, eq. 2):
+/// tau = M(q) u + C(q, qd) qd + g(q) = RNEA(q, qd, u), u = qdd_r + Kp e + Kd e', e = q_r - q.
+class ComputedTorque : public Controller {
+ public:
+  ComputedTorque(Model model, Vec kp_per_s2, Vec kd_per_s, double velocity_filter_cutoff_hz = 50.0,
+                 std::string name = "computed_torque");
+  std::string name() const override { return name_; }
+  void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
+                  const Vec& qdd_ref, const Vec& r) override;
+
+ private:
+  Model model_;
+  Data data_;
+  Vec kp_, kd_, u_, tmp_;
+  VelocityFromPosition vel_;
+  std::string name_;
+};
+
+/// PD plus gravity: tau = Kp e + Kd e' + g(q) (src/adaptarm/controllers/pd_gravity.py).
+class PDGravity : public Controller {
+ public:
+  PDGravity(Model model, Vec kp_Nm_per_rad, Vec kd_Nms_per_rad, double velocity_filter_cutoff_hz = 50.0,
+            std::string name = "pd_gravity");
+  std::string name() const override { return name_; }
+  void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
+                  const Vec& qdd_ref, const Vec& r) override;
+
+ private:
+  Model model_;
+  Data data_;
+  Vec kp_, kd_, tau_, tmp_;
+  VelocityFromPosition vel_;
+  std::string name_;
+};
+
+/// Inputs of the sampled-data loop (src/adaptarm/simulation.py simulate), everything precomputed:
+/// row-major (rows x n) arrays. Row i of the reference and time arrays is sample i of the loop
+/// (pre-roll first); noise rows: row 0 is the measurement before `reset`, row i + 1 sample i.
+struct LoopInput {
+  int n = 0;
+  int n_samples = 0;  // pre-roll + logged
+  int n_pre = 0;
+  double sample_period_s = 0.0;
+  int steps_per_sample = 1;
+  double plant_step_s = 0.0;
+  const double* times = nullptr;                                           // (n_samples)
+  const double *ref_q = nullptr, *ref_qd = nullptr, *ref_qdd = nullptr, *ref_r = nullptr;  // (n_samples, n)
+  const double* noise_q = nullptr;   // (n_samples + 1, n) added to q, or nullptr
+  const double* noise_qd = nullptr;  // (n_samples + 1, n) added to qd, or nullptr
+  bool has_velocity = true;
+  double position_resolution_rad = 0.0;
+  const double* q0 = nullptr;
+  const double* qd0 = nullptr;
+  enum TorqueLimits { Clip = 0, Flag = 1, Off = 2 } torque_limits = Flag;
+  const double* tau_limits = nullptr;  // (n)
+  double max_speed_rad_s = 1e3;
+  std::vector<int> switch_k;  // plant index p is active from sample k >= switch_k[p - 1]
+};
+
+/// Logs, written into caller-owned (n_log, n) arrays; n_log = n_samples - n_pre.
+struct LoopOutput {
+  double* q = nullptr;
+  double* qd = nullptr;
+  double* tau = nullptr;
+  std::vector<double*> signals;  // one (n_log, n) array per controller signal, or nullptr
+  std::int64_t* step_ns = nullptr;
+  std::int64_t* plant_index = nullptr;
+  std::int64_t* saturated = nullptr;  // (n)
+  // Filled by run_loop:
+  int k_end = 0;
+  bool diverged = false;
+  double bad_t_s = 0.0;
+  std::string bad_signal, bad_detail;
+};
+
+/// The loop of src/adaptarm/simulation.py simulate, with the same order of operations.
+void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& controller, LoopOutput& out);
+
+}  // namespace adaptarm

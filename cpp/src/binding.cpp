@@ -1,0 +1,161 @@
+// nanobind module adaptarm_native._core: thin wrappers over the C++ library.
+#include <nanobind/eigen/dense.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include "adaptarm/core.hpp"
+
+namespace nb = nanobind;
+using namespace adaptarm;
+
+using In1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using In2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Out2 = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using OutI1 = nb::ndarray<std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+
+namespace {
+
+Friction make_friction(int kind, const Vec& viscous, const Vec& coulomb, const Vec& smoothing, const Vec& a,
+                       const Vec& b, const Vec& c) {
+  Friction f;
+  f.kind = static_cast<Friction::Kind>(kind);
+  f.viscous = viscous;
+  f.coulomb = coulomb;
+  f.smoothing = smoothing;
+  f.a = a;
+  f.b = b;
+  f.c = c;
+  return f;
+}
+
+nb::dict run(std::vector<Plant*> plants, std::vector<int> switch_k, Controller& controller, In1 times, In2 ref_q,
+             In2 ref_qd, In2 ref_qdd, In2 ref_r, nb::object noise_q, nb::object noise_qd, bool has_velocity,
+             double resolution, In1 q0, In1 qd0, int n_pre, double T, int sub, double h, int torque_limits,
+             In1 tau_limits, double max_speed, Out2 log_q, Out2 log_qd, Out2 log_tau, std::vector<Out2> log_signals,
+             OutI1 step_ns, OutI1 plant_index, OutI1 saturated) {
+  LoopInput in;
+  in.n = static_cast<int>(q0.shape(0));
+  in.n_samples = static_cast<int>(times.shape(0));
+  in.n_pre = n_pre;
+  in.sample_period_s = T;
+  in.steps_per_sample = sub;
+  in.plant_step_s = h;
+  in.times = times.data();
+  in.ref_q = ref_q.data();
+  in.ref_qd = ref_qd.data();
+  in.ref_qdd = ref_qdd.data();
+  in.ref_r = ref_r.data();
+  In2 nq, nqd;
+  if (!noise_q.is_none()) {
+    nq = nb::cast<In2>(noise_q);
+    in.noise_q = nq.data();
+  }
+  if (!noise_qd.is_none()) {
+    nqd = nb::cast<In2>(noise_qd);
+    in.noise_qd = nqd.data();
+  }
+  in.has_velocity = has_velocity;
+  in.position_resolution_rad = resolution;
+  in.q0 = q0.data();
+  in.qd0 = qd0.data();
+  in.torque_limits = static_cast<LoopInput::TorqueLimits>(torque_limits);
+  in.tau_limits = tau_limits.data();
+  in.max_speed_rad_s = max_speed;
+  in.switch_k = std::move(switch_k);
+  LoopOutput out;
+  out.q = log_q.data();
+  out.qd = log_qd.data();
+  out.tau = log_tau.data();
+  for (auto& s : log_signals) out.signals.push_back(s.data());
+  out.step_ns = step_ns.data();
+  out.plant_index = plant_index.data();
+  out.saturated = saturated.data();
+  {
+    nb::gil_scoped_release release;
+    run_loop(in, plants, controller, out);
+  }
+  nb::dict d;
+  d["k_end"] = out.k_end;
+  d["diverged"] = out.diverged;
+  d["bad_t_s"] = out.bad_t_s;
+  d["bad_signal"] = out.bad_signal;
+  d["bad_detail"] = out.bad_detail;
+  return d;
+}
+
+}  // namespace
+
+NB_MODULE(_core, m) {
+  m.doc() = "adaptarm native core (C++ on Pinocchio): plant, controllers and the sampled-data loop";
+
+  nb::class_<Plant>(m, "Plant")
+      .def(
+          "__init__",
+          [](Plant* self, const std::string& model, int kind, const Vec& viscous, const Vec& coulomb,
+             const Vec& smoothing, const Vec& a, const Vec& b, const Vec& c) {
+            new (self) Plant(model_from_string(model), make_friction(kind, viscous, coulomb, smoothing, a, b, c));
+          },
+          nb::arg("model"), nb::arg("friction_kind"), nb::arg("viscous"), nb::arg("coulomb"), nb::arg("smoothing"),
+          nb::arg("a"), nb::arg("b"), nb::arg("c"))
+      .def_prop_ro("n", &Plant::n)
+      .def(
+          "rk4",
+          [](Plant& p, Vec q, Vec v, const Vec& tau, double h) {
+            p.rk4(q, v, tau, h);
+            return nb::make_tuple(q, v);
+          },
+          "One RK4 step; returns the new (q, v).")
+      .def(
+          "acceleration", [](Plant& p, const Vec& q, const Vec& v, const Vec& tau) -> Vec {
+            return p.acceleration(q, v, tau, 0);
+          });
+
+  nb::class_<Controller>(m, "Controller")
+      .def_prop_ro("name", &Controller::name)
+      .def(
+          "reset",
+          [](Controller& c, double t, const Vec& q, nb::object qd, double T) {
+            if (qd.is_none()) {
+              c.reset(t, q, nullptr, T);
+            } else {
+              Vec v = nb::cast<Vec>(qd);
+              c.reset(t, q, &v, T);
+            }
+          },
+          nb::arg("t_s"), nb::arg("q"), nb::arg("qd").none(), nb::arg("sample_period_s"))
+      .def(
+          "step",
+          [](Controller& c, double t, const Vec& q, nb::object qd, const Vec& qr, const Vec& qdr, const Vec& qddr,
+             const Vec& r) -> Vec {
+            if (qd.is_none()) return c.step(t, q, nullptr, qr, qdr, qddr, r);
+            Vec v = nb::cast<Vec>(qd);
+            return c.step(t, q, &v, qr, qdr, qddr, r);
+          },
+          nb::arg("t_s"), nb::arg("q"), nb::arg("qd").none(), nb::arg("q_ref"), nb::arg("qd_ref"),
+          nb::arg("qdd_ref"), nb::arg("r"))
+      .def_prop_ro("signal_names", [](const Controller& c) {
+        std::vector<std::string> names;
+        for (const auto& s : c.signals()) names.push_back(s.first);
+        return names;
+      });
+
+  nb::class_<ComputedTorque, Controller>(m, "ComputedTorque")
+      .def(
+          "__init__",
+          [](ComputedTorque* self, const std::string& model, const Vec& kp, const Vec& kd, double cutoff,
+             const std::string& name) { new (self) ComputedTorque(model_from_string(model), kp, kd, cutoff, name); },
+          nb::arg("model"), nb::arg("kp_per_s2"), nb::arg("kd_per_s"), nb::arg("velocity_filter_cutoff_hz"),
+          nb::arg("name"));
+
+  nb::class_<PDGravity, Controller>(m, "PDGravity")
+      .def(
+          "__init__",
+          [](PDGravity* self, const std::string& model, const Vec& kp, const Vec& kd, double cutoff,
+             const std::string& name) { new (self) PDGravity(model_from_string(model), kp, kd, cutoff, name); },
+          nb::arg("model"), nb::arg("kp_Nm_per_rad"), nb::arg("kd_Nms_per_rad"),
+          nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"));
+
+  m.def("run", &run, "The sampled-data loop of adaptarm.simulation.simulate, written into the log arrays.");
+}

@@ -1,0 +1,97 @@
+// Counts heap allocations during 1000 steps of each native controller and of the plant.
+// Usage: alloc_test MODEL.txt  (a Pinocchio text archive, e.g. pin.Model.saveToString()).
+// Exit status 0 and "0 allocations" lines when every step is allocation-free.
+#include <atomic>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <memory>
+#include <new>
+#include <sstream>
+
+#include "adaptarm/core.hpp"
+
+static std::atomic<long> g_allocations{0};
+static std::atomic<bool> g_counting{false};
+
+void* operator new(std::size_t size) {
+  if (g_counting) ++g_allocations;
+  if (void* p = std::malloc(size ? size : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t size) { return operator new(size); }
+void* operator new(std::size_t size, std::align_val_t al) {
+  if (g_counting) ++g_allocations;
+  const std::size_t a = static_cast<std::size_t>(al);
+  if (void* p = std::aligned_alloc(a, (size + a - 1) / a * a)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t size, std::align_val_t al) { return operator new(size, al); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+
+using adaptarm::Vec;
+
+static long count_steps(adaptarm::Controller& c, adaptarm::Plant& plant, bool with_velocity, bool step_plant) {
+  const int n = plant.n();
+  Vec q = Vec::Constant(n, 0.1), v = Vec::Zero(n), qr = Vec::Constant(n, 0.3), qdr = Vec::Constant(n, 0.2);
+  Vec qddr = Vec::Constant(n, -0.1), r = qr, tau(n);
+  c.reset(0.0, q, with_velocity ? &v : nullptr, 1e-3);
+  g_allocations = 0;
+  g_counting = true;
+  for (int k = 0; k < 1000; ++k) {
+    tau = c.step(k * 1e-3, q, with_velocity ? &v : nullptr, qr, qdr, qddr, r);
+    if (step_plant) plant.rk4(q, v, tau, 1e-3);
+  }
+  g_counting = false;
+  return g_allocations.load();
+}
+
+int main(int argc, char** argv) {
+  if (argc != 2) {
+    std::fprintf(stderr, "usage: %s MODEL.txt\n", argv[0]);
+    return 2;
+  }
+  std::ifstream f(argv[1]);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  const adaptarm::Model model = adaptarm::model_from_string(ss.str());
+  const int n = static_cast<int>(model.nv);
+  adaptarm::Friction fr;
+  fr.kind = adaptarm::Friction::ViscousCoulomb;
+  fr.viscous = Vec::Constant(n, 0.5);
+  fr.coulomb = Vec::Constant(n, 0.2);
+  fr.smoothing = Vec::Constant(n, 1e-3);
+  adaptarm::Plant plant(model, fr);
+  const Vec kp = Vec::Constant(n, 400.0), kd = Vec::Constant(n, 40.0);
+  adaptarm::ComputedTorque ct(model, kp, kd, 50.0);
+  adaptarm::PDGravity pd(model, kp, kd, 50.0);
+  int failures = 0;
+  struct Case {
+    const char* name;
+    adaptarm::Controller* c;
+    bool velocity;
+    bool plant;
+  } cases[] = {{"computed_torque", &ct, true, false},     {"computed_torque (position only)", &ct, false, false},
+               {"pd_gravity", &pd, true, false},          {"pd_gravity (position only)", &pd, false, false},
+               {"computed_torque + RK4 plant", &ct, true, true}};
+  for (const Case& cs : cases) {
+    const long a = count_steps(*cs.c, plant, cs.velocity, cs.plant);
+    std::printf("%s: 1000 steps, %ld allocations\n", cs.name, a);
+    failures += a != 0;
+  }
+  // The counter itself works: an allocation while counting is seen.
+  g_allocations = 0;
+  g_counting = true;
+  auto probe = std::make_unique<Vec>(n);
+  g_counting = false;
+  std::printf("counter probe: %ld allocations (expect > 0)\n", g_allocations.load());
+  if (g_allocations.load() == 0) ++failures;
+  return failures == 0 ? 0 : 1;
+}

@@ -55,6 +55,7 @@ class Setup:
             rng=self.rng,
             pre_roll_s=sim.pre_roll_s,
             scenario=self.scenario.name,
+            backend=sim.backend,
         )
 
 

@@ -328,6 +328,14 @@ class SimulationSection:
         choices=("clip", "flag", "off"),
     )
     seed: int = _f(0, "int", "", "Seed of the measurement-noise generator.", min_value=0)
+    backend: str = _f(
+        "auto",
+        "str",
+        "",
+        "Simulation loop: the C++ core (native), the Python reference (python), or native when the "
+        "plant and controller have a native twin and python otherwise (auto; metrics.json says which ran and why).",
+        choices=("auto", "python", "native"),
+    )
 
 
 SECTIONS: dict[str, type] = {

@@ -180,6 +180,7 @@ def simulate(
     pre_roll_s: float = 0.0,
     max_speed_rad_s: float = 1e3,
     scenario: str = "",
+    backend: str = "python",
 ) -> SimResult:
     """Simulate ``plant`` under ``controller`` tracking ``reference``.
 
@@ -216,6 +217,10 @@ def simulate(
         logged). Lets adaptive gains reach equilibrium (Kim & Shin's ``Delta K(0)``).
     max_speed_rad_s : float
         A joint faster than this counts as divergence.
+    backend : {"python", "native", "auto"}
+        ``"native"`` runs the loop on the C++ core (:mod:`adaptarm.native`; an error when the
+        plant or controller has no native twin); ``"auto"`` does so when they all have one and
+        runs python otherwise, with the reason in ``meta["backend_reason"]``.
 
     Returns
     -------
@@ -227,6 +232,33 @@ def simulate(
             "simulation.torque_limits",
             f"must be one of {', '.join(TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
         )
+    backend_reason = None
+    if backend != "python":
+        from . import native
+
+        if backend not in native.BACKENDS:
+            raise ConfigError("simulation.backend", f"must be one of {', '.join(native.BACKENDS)}, got {backend!r}")
+        backend_reason = native.unsupported_reason(plant, controller)
+        if backend_reason is None:
+            return native.simulate_native(
+                plant,
+                controller,
+                reference,
+                duration_s=duration_s,
+                sample_period_s=sample_period_s,
+                plant_step_s=plant_step_s,
+                measurement=measurement,
+                q0_rad=q0_rad,
+                qd0_rad_s=qd0_rad_s,
+                torque_limits=torque_limits,
+                events=events,
+                rng=rng,
+                pre_roll_s=pre_roll_s,
+                max_speed_rad_s=max_speed_rad_s,
+                scenario=scenario,
+            )
+        if backend == "native":
+            raise ConfigError("simulation.backend", f"native: {backend_reason}")
     evs = sorted(events, key=lambda e: e.t_s)
     n = plant.n
     timing = plan_timing(
@@ -378,6 +410,8 @@ def simulate(
             "saturated_samples": saturated.tolist() if check_limits else None,
             "torque_limit_exceeded": bool(saturated.any()) if check_limits else None,
             "payload_events": [(e.t_s, None if e.payload is None else e.payload.mass_kg) for e in evs],
+            "backend": "python",
+            "backend_reason": backend_reason,
         },
         status=status,
         message=message,

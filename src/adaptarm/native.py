@@ -1,0 +1,280 @@
+"""The native (C++) backend: builds the C++ twins of a Python plant and controller and runs the loop.
+
+The C++ core (``cpp/``, Python module ``adaptarm_native``) implements the plant and some of the
+built-in controllers with the same order of floating-point operations as their Python twins in
+:mod:`adaptarm.simulation` and :mod:`adaptarm.controllers`; Python stays the readable reference.
+This module reads the already-built Python objects (gains, models, filters) and builds the twins,
+so that the scenario machinery is unchanged. Measurement noise is drawn here, from the same seeded
+generator and in the same order as :func:`adaptarm.simulation.simulate`, and handed to the C++
+loop precomputed: both backends see identical inputs.
+
+Backends: ``"python"``, ``"native"`` (an error if the scenario has no native twin) and ``"auto"``
+(native when every part has a twin, else python; :func:`unsupported_reason` says why not).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from .controllers.base import Controller
+from .controllers.computed_torque import ComputedTorque
+from .controllers.pd_gravity import PDGravity
+from .errors import ConfigError, DivergenceError
+from .results import SimResult
+from .robots import Robot
+from .timing import plan as plan_timing
+from .trajectories import Reference
+
+BACKENDS = ("auto", "python", "native")
+_FRICTION_KIND = {"none": 0, "viscous_coulomb": 1, "sigmoid": 2}
+_LIMITS = {"clip": 0, "flag": 1, "off": 2}
+_TWINS = (ComputedTorque, PDGravity)
+
+try:  # the extension is optional: without it every scenario runs on python
+    import adaptarm_native as _native
+
+    IMPORT_ERROR = ""
+except ImportError as exc:  # pragma: no cover - exercised only without the extension
+    _native = None
+    IMPORT_ERROR = f"the native extension is not installed ({exc})"
+
+
+def available() -> bool:
+    """Whether the C++ extension ``adaptarm_native`` imports."""
+    return _native is not None
+
+
+def _robot_reason(robot: Robot, role: str) -> str | None:
+    if robot.has_mimic:
+        return f"the {role} has mimic joints (the native plant has no mimic forward dynamics)"
+    if robot.model.nq != robot.model.nv:
+        return f"the {role} has joints whose configuration is not one angle (nq != nv)"
+    if robot.friction and robot.friction_model.model not in _FRICTION_KIND:
+        return f"the {role}'s friction model {robot.friction_model.model!r} has no native twin"
+    return None
+
+
+def unsupported_reason(plant: Robot, controller: Controller) -> str | None:
+    """Why ``(plant, controller)`` cannot run natively, or ``None`` when it can."""
+    if _native is None:
+        return IMPORT_ERROR
+    if type(controller) not in _TWINS:
+        return (
+            f"controller {type(controller).__name__} ({controller.name!r}) has no native twin "
+            f"(native: {', '.join(c.__name__ for c in _TWINS)})"
+        )
+    return _robot_reason(plant, "plant") or _robot_reason(controller.robot, "controller's model")
+
+
+def plant_twin(robot: Robot):
+    """The C++ plant of ``robot`` (its model and, when enabled, its friction)."""
+    fm = robot.friction_model
+    kind = _FRICTION_KIND[fm.model] if robot.friction else 0
+    return _native.Plant(
+        robot.model.saveToString(),
+        kind,
+        fm.viscous_Nms_per_rad,
+        fm.coulomb_Nm,
+        fm.coulomb_smoothing_rad_s,
+        fm.sigmoid_a_Nm,
+        fm.sigmoid_b_s_per_rad,
+        fm.sigmoid_c_rad_s,
+    )
+
+
+def controller_twin(controller: Controller):
+    """The C++ twin of a built-in Python controller, with the same gains and model."""
+    model = controller.robot.model.saveToString()
+    cutoff = controller._vel.cutoff_hz
+    if type(controller) is ComputedTorque:
+        return _native.ComputedTorque(model, controller.kp, controller.kd, cutoff, controller.name)
+    if type(controller) is PDGravity:
+        return _native.PDGravity(model, controller.kp, controller.kd, cutoff, controller.name)
+    raise ConfigError("simulation.backend", f"controller {controller.name!r} has no native twin")
+
+
+def simulate_native(
+    plant: Robot,
+    controller: Controller,
+    reference: Reference,
+    *,
+    duration_s: float,
+    sample_period_s: float,
+    plant_step_s: float | None = None,
+    measurement=None,
+    q0_rad: np.ndarray | None = None,
+    qd0_rad_s: np.ndarray | None = None,
+    torque_limits: str = "flag",
+    events: Sequence = (),
+    rng: np.random.Generator | None = None,
+    pre_roll_s: float = 0.0,
+    max_speed_rad_s: float = 1e3,
+    scenario: str = "",
+) -> SimResult:
+    """:func:`adaptarm.simulation.simulate` on the C++ core; same arguments, same result.
+
+    The checks and the set-up (timing plan, reference sampling, initial state) are the Python
+    ones; the loop (measurement, controller step, torque limits, divergence checks, RK4) is C++.
+    """
+    from . import simulation as sim
+
+    if torque_limits not in sim.TORQUE_LIMIT_MODES:
+        raise ConfigError(
+            "simulation.torque_limits",
+            f"must be one of {', '.join(sim.TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
+        )
+    reason = unsupported_reason(plant, controller)
+    if reason is not None:
+        raise ConfigError("simulation.backend", f"native: {reason}")
+    evs = sorted(events, key=lambda e: e.t_s)
+    n = plant.n
+    timing = plan_timing(
+        duration_s=duration_s,
+        sample_period_s=sample_period_s,
+        plant_step_s=plant_step_s,
+        pre_roll_s=pre_roll_s,
+        n_joints=n,
+        event_times_s=[("payload event", e.t_s) for e in evs],
+    )
+    T, sub, h = timing.sample_period_s, timing.steps_per_sample, timing.plant_step_s
+    meas_model = measurement or sim.MeasurementModel()
+    rng = rng if rng is not None else np.random.default_rng(0)
+    if reference.n != n:
+        raise ConfigError("reference", f"has {reference.n} joints, the robot {n}")
+    if plant.friction:
+        sim._check_friction_step(plant, h)
+    n_pre, n_log = timing.n_pre, timing.n_log
+    k_all = np.arange(-n_pre, n_log)
+    times = k_all * T
+    with np.errstate(all="ignore"):
+        ref_q, ref_qd, ref_qdd, ref_r = reference.sample_many(times)
+    sim._check_reference(times, ref_q, ref_qd, ref_qdd, max_speed_rad_s, plant.position_limits_rad)
+    if q0_rad is None:
+        q0_rad = reference.sample_many(np.array([times[0] - 1e-9]))[0][0]
+    q0 = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
+    v0 = np.zeros(n) if qd0_rad_s is None else np.array(qd0_rad_s, dtype=float)
+    if v0.shape != (n,):
+        raise ConfigError("simulation.qd0_deg_s", f"expected {n} values")
+
+    plants = [plant_twin(plant)] + [plant_twin(plant.with_payload(e.payload)) for e in evs]
+    switch_k = [int(np.ceil(e.t_s / T - 1e-9)) for e in evs]
+    twin = controller_twin(controller)
+
+    # Noise, drawn as simulate's measure() draws it: one call before reset, then one per sample;
+    # per call n position draws then n velocity draws (a block draw equals the sequence of calls).
+    calls = len(k_all) + 1
+    sig_q, sig_v, res = (
+        meas_model.position_noise_std_rad,
+        meas_model.velocity_noise_std_rad_s,
+        meas_model.position_resolution_rad,
+    )
+    draw_q, draw_v = sig_q > 0, meas_model.has_velocity and sig_v > 0
+    noise_q = noise_qd = None
+    if draw_q or draw_v:
+        z = rng.standard_normal((calls, int(draw_q) + int(draw_v), n))
+        if draw_q:
+            noise_q = np.ascontiguousarray(sig_q * z[:, 0])
+        if draw_v:
+            noise_qd = np.ascontiguousarray(sig_v * z[:, -1])
+
+    tau_lim = np.asarray(plant.torque_limits_Nm, dtype=float)
+    log_q = np.zeros((n_log, n))
+    log_qd = np.zeros((n_log, n))
+    log_tau = np.zeros((n_log, n))
+    log_step_ns = np.zeros(n_log, dtype=np.int64)
+    log_plant = np.zeros(n_log, dtype=np.int64)
+    saturated = np.zeros(n, dtype=np.int64)
+    c = np.ascontiguousarray
+    wall0 = time.perf_counter()
+    # Signal buffers are sized after reset inside run; the twin names them up front.
+    sig_names = _signal_names(twin, n, T)
+    log_sig = [np.full((n_log, n), np.nan) for _ in sig_names]
+    out = _native.run(
+        plants,
+        switch_k,
+        twin,
+        c(times, dtype=float),
+        c(ref_q),
+        c(ref_qd),
+        c(ref_qdd),
+        c(ref_r),
+        noise_q,
+        noise_qd,
+        meas_model.has_velocity,
+        float(res),
+        q0,
+        c(v0),
+        n_pre,
+        float(T),
+        int(sub),
+        float(h),
+        _LIMITS[torque_limits],
+        c(tau_lim),
+        float(max_speed_rad_s),
+        log_q,
+        log_qd,
+        log_tau,
+        log_sig,
+        log_step_ns,
+        log_plant,
+        saturated,
+    )
+    wall = time.perf_counter() - wall0
+    status, message = "ok", ""
+    k_end = int(out["k_end"])
+    if out["diverged"]:
+        status = "diverged"
+        name, sig = controller.name, out["bad_signal"]
+        detail = {
+            "max_speed": f"|qd| > {max_speed_rad_s:g} rad/s",
+            "absurd": "non-finite or larger than 1e12",
+        }.get(out["bad_detail"], "")
+        message = str(DivergenceError(float(out["bad_t_s"]), sig, name, detail))
+    check_limits = torque_limits != "off"
+    sl = slice(0, k_end)
+    signals = {name: buf[sl] for name, buf in zip(sig_names, log_sig, strict=True)}
+    li = n_pre
+    return SimResult(
+        t=times[li : li + k_end],
+        q=log_q[sl],
+        qd=log_qd[sl],
+        q_ref=ref_q[li : li + k_end],
+        qd_ref=ref_qd[li : li + k_end],
+        qdd_ref=ref_qdd[li : li + k_end],
+        r=ref_r[li : li + k_end],
+        tau=log_tau[sl],
+        signals=signals,
+        step_time_ns=log_step_ns[sl],
+        robot=plant,
+        controller_name=controller.name,
+        parameter_names=(),
+        meta={
+            "robot": plant.name,
+            "controller": controller.name,
+            "scenario": scenario,
+            "sample_period_s": T,
+            "plant_step_s": h,
+            "duration_s": float(duration_s),
+            "pre_roll_s": n_pre * T,
+            "measurement": meas_model.mode,
+            "torque_limits": torque_limits,
+            "torque_limits_Nm": tau_lim.tolist(),
+            "saturated_samples": saturated.tolist() if check_limits else None,
+            "torque_limit_exceeded": bool(saturated.any()) if check_limits else None,
+            "payload_events": [(e.t_s, None if e.payload is None else e.payload.mass_kg) for e in evs],
+            "backend": "native",
+            "backend_reason": None,
+        },
+        status=status,
+        message=message,
+        wall_time_s=wall,
+    )
+
+
+def _signal_names(twin, n: int, T: float) -> list[str]:
+    """The twin's signal names (known after a reset; the loop resets it again)."""
+    twin.reset(0.0, np.zeros(n), np.zeros(n), T)
+    return list(twin.signal_names)

@@ -31,7 +31,7 @@ Friction make_friction(int kind, const Vec& viscous, const Vec& coulomb, const V
 }
 
 nb::dict run(std::vector<Plant*> plants, std::vector<int> switch_k, Controller& controller, In1 times, In2 ref_q,
-             In2 ref_qd, In2 ref_qdd, In2 ref_r, nb::object noise_q, nb::object noise_qd, bool has_velocity,
+             In2 ref_qd, In2 ref_qdd, In2 ref_r, In2 noise_q, In2 noise_qd, bool has_velocity,
              double resolution, In1 q0, In1 qd0, int n_pre, double T, int sub, double h, int torque_limits,
              In1 tau_limits, double max_speed, Out2 log_q, Out2 log_qd, Out2 log_tau, std::vector<Out2> log_signals,
              OutI1 step_ns, OutI1 plant_index, OutI1 saturated) {
@@ -47,15 +47,9 @@ nb::dict run(std::vector<Plant*> plants, std::vector<int> switch_k, Controller& 
   in.ref_qd = ref_qd.data();
   in.ref_qdd = ref_qdd.data();
   in.ref_r = ref_r.data();
-  In2 nq, nqd;
-  if (!noise_q.is_none()) {
-    nq = nb::cast<In2>(noise_q);
-    in.noise_q = nq.data();
-  }
-  if (!noise_qd.is_none()) {
-    nqd = nb::cast<In2>(noise_qd);
-    in.noise_qd = nqd.data();
-  }
+  // An empty (0, n) noise array means no noise.
+  if (noise_q.shape(0) > 0) in.noise_q = noise_q.data();
+  if (noise_qd.shape(0) > 0) in.noise_qd = noise_qd.data();
   in.has_velocity = has_velocity;
   in.position_resolution_rad = resolution;
   in.q0 = q0.data();

@@ -172,7 +172,7 @@ def simulate_native(
         meas_model.position_resolution_rad,
     )
     draw_q, draw_v = sig_q > 0, meas_model.has_velocity and sig_v > 0
-    noise_q = noise_qd = None
+    noise_q = noise_qd = np.zeros((0, n))  # empty: no noise
     if draw_q or draw_v:
         z = rng.standard_normal((calls, int(draw_q) + int(draw_v), n))
         if draw_q:
@@ -212,7 +212,7 @@ def simulate_native(
         int(sub),
         float(h),
         _LIMITS[torque_limits],
-        c(tau_lim),
+        tau_lim.copy(),
         float(max_speed_rad_s),
         log_q,
         log_qd,

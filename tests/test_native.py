@@ -1,0 +1,188 @@
+"""The native (C++) backend agrees with the Python reference, allocates nothing per step, and
+falls back to python under ``auto`` when a scenario has no native twin."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adaptarm import build, compare, native, scenarios
+from adaptarm.errors import ConfigError
+from adaptarm.paths import scenario_dir
+
+pytestmark = pytest.mark.skipif(not native.available(), reason=native.IMPORT_ERROR)
+
+REL_TOL = 1e-9
+NATIVE_CONTROLLERS = ("computed_torque", "computed_torque_oracle", "pd_gravity")
+# Metrics that are measurements of the machine, not of the simulation.
+TIMING_KEYS = {"wall_time_s", "controller_step_median_us", "backend", "backend_reason"}
+
+
+def _close(a, b, tol=REL_TOL) -> bool:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        return False
+    both_nan = np.isnan(a) & np.isnan(b)
+    scale = np.maximum(np.abs(a), np.abs(b))
+    return bool(np.all(both_nan | (np.abs(a - b) <= tol * scale)))
+
+
+def _same_metrics(mp: dict, mn: dict) -> None:
+    assert mp.keys() == mn.keys()
+    for key in mp.keys() - TIMING_KEYS:
+        a, b = mp[key], mn[key]
+        if isinstance(a, (list, tuple)) and a and isinstance(a[0], (int, float)) and not isinstance(a[0], bool):
+            assert _close(a, b), key
+        elif isinstance(a, float) and not isinstance(a, bool):
+            assert math.isclose(a, b, rel_tol=REL_TOL) or (math.isnan(a) and math.isnan(b)), key
+        else:
+            assert a == b, key
+
+
+def _both(sc: scenarios.Scenario):
+    rp = build.build(sc.with_overrides({"simulation.backend": "python"})).run()
+    rn = build.build(sc.with_overrides({"simulation.backend": "native"})).run()
+    assert rp.meta["backend"] == "python" and rn.meta["backend"] == "native"
+    return rp, rn
+
+
+def _assert_equivalent(rp, rn) -> None:
+    assert rp.status == rn.status and rp.message == rn.message
+    for name in ("t", "q", "qd", "tau"):
+        assert _close(getattr(rp, name), getattr(rn, name)), name
+    assert rp.signals.keys() == rn.signals.keys()
+    for name in rp.signals:
+        assert _close(rp.signals[name], rn.signals[name]), name
+    _same_metrics(rp.metrics(), rn.metrics())
+
+
+# Every compare cell axis value appears with every native controller: each robot with each
+# payload, the commands and measurement modes rotating through them (12 cells of the 72).
+_CELLS = [
+    compare.Cell(robot, payload, compare.COMMANDS[(i + j) % 3], compare.MEASUREMENTS[(i + j) % 2])
+    for i, robot in enumerate(compare.ROBOT_MOVES)
+    for j, payload in enumerate(compare.PAYLOADS)
+]
+
+
+@pytest.mark.parametrize("controller", NATIVE_CONTROLLERS)
+def test_compare_scenarios_native_equals_python(controller):
+    """scenarios/compare/*: whole q, qd, tau and signal logs and every metric to 1e-9 relative."""
+    warnings.filterwarnings("ignore", message=r".*published value kept.*")
+    for cell in _CELLS:
+        sc = compare.cell_scenario(cell, controller)
+        rp, rn = _both(sc)
+        assert rp.status == "ok", cell
+        _assert_equivalent(rp, rn)
+
+
+def _custom(**over) -> scenarios.Scenario:
+    raw = {
+        "name": "native-check",
+        "robot": {"name": "puma560"},
+        "payload": {"mass_kg": 1.0, "pickup_s": 0.2},
+        "controller": {"type": "computed_torque"},
+        "reference": {
+            "type": "quintic",
+            "t_start_s": 0.0,
+            "move_time_s": 0.5,
+            "start_deg": compare.ROBOT_MOVES["puma560"][0],
+            "target_deg": compare.ROBOT_MOVES["puma560"][1],
+        },
+        "measurement": {"mode": "position_velocity"},
+        "simulation": {"duration_s": 0.6, "sample_period_s": 0.002, "plant_step_s": 0.0005},
+    }
+    for key, val in over.items():
+        sec, k = key.split(".", 1)
+        raw.setdefault(sec, {})[k] = val
+    return scenarios.from_dict(raw)
+
+
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"robot.friction": {"model": "viscous_coulomb", "viscous_Nms_per_rad": 2.0, "coulomb_Nm": 1.0,
+                            "coulomb_smoothing_rad_s": 0.05}},
+        {"robot.friction": {"model": "sigmoid", "sigmoid_a_Nm": 1.0, "sigmoid_b_s_per_rad": 5.0,
+                            "sigmoid_c_rad_s": 0.02}},
+        {"measurement.mode": "position", "measurement.position_noise_std_rad": 1e-4,
+         "measurement.position_resolution_rad": 1e-4, "controller.type": "pd_gravity"},
+        {"simulation.torque_limits": "clip", "reference.type": "step", "reference.t_step_s": 0.05},
+        {"simulation.torque_limits": "off", "simulation.pre_roll_s": 0.1, "controller.type": "computed_torque_oracle"},
+    ],
+    ids=["viscous_coulomb", "sigmoid", "position_only_noise", "clip", "off_preroll"],
+)
+def test_plant_options_native_equals_python(over):
+    """Friction models, torque limits, position-only measurement with noise, pre-roll."""
+    rp, rn = _both(_custom(**over))
+    _assert_equivalent(rp, rn)
+    if over.get("simulation.torque_limits") == "clip":
+        assert rp.metrics()["torque_limit_exceeded"]  # the clip branch ran
+
+
+def test_divergence_is_reported_identically():
+    sc = _custom(**{"controller.kp_per_s2": 1e9, "controller.kd_per_s": 1e2, "simulation.torque_limits": "off"})
+    rp, rn = _both(sc)
+    assert rp.status == "diverged"
+    _assert_equivalent(rp, rn)
+
+
+def test_auto_falls_back_and_says_why(tmp_path):
+    """A scenario whose controller has no native twin runs on python under auto; metrics say so."""
+    sc = _custom(**{"controller.type": "egeland", "simulation.duration_s": 0.05, "payload.pickup_s": 0.02})
+    assert sc.simulation.backend == "auto"
+    m = build.run(sc).metrics()
+    assert m["backend"] == "python"
+    assert "EgelandAdaptiveCT" in m["backend_reason"] or "no native twin" in m["backend_reason"]
+    with pytest.raises(ConfigError, match="simulation.backend"):
+        build.run(sc.with_overrides({"simulation.backend": "native"}))
+    m = build.run(_custom(**{"simulation.duration_s": 0.05, "payload.pickup_s": 0.02})).metrics()
+    assert m["backend"] == "native" and m["backend_reason"] is None
+
+
+def test_paper_scenarios_say_which_backend_auto_picks():
+    """scenarios/*.toml: each one's auto choice; those with a twin are checked for equivalence."""
+    for path in sorted(scenario_dir().glob("*.toml")):
+        setup = build.build(scenarios.load(path))
+        reason = native.unsupported_reason(setup.plant, setup.controller)
+        if reason is None:
+            rp, rn = _both(scenarios.load(path))
+            _assert_equivalent(rp, rn)
+        else:
+            assert "no native twin" in reason or "mimic" in reason or "nq != nv" in reason, (path, reason)
+
+
+def test_cli_metrics_json_records_backend(tmp_path):
+    import json
+
+    from adaptarm.cli import main
+
+    path = tmp_path / "s.toml"
+    path.write_text(
+        'name = "b"\n[robot]\nname = "puma560"\n[controller]\ntype = "pd_gravity"\n'
+        "[simulation]\nduration_s = 0.05\n"
+    )
+    assert main(["run", str(path), "--out", str(tmp_path / "run")]) == 0
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert m["backend"] == "native" and m["backend_reason"] is None
+
+
+def test_allocation_counter_binary(tmp_path):
+    """cpp/tests/alloc_test.cpp: 1000 steps of each native controller (and RK4) allocate nothing."""
+    import adaptarm_native
+
+    from adaptarm import robots
+
+    exe = Path(adaptarm_native.__file__).parent / "bin" / "alloc_test"
+    model = tmp_path / "puma560.txt"
+    model.write_text(robots.get("puma560").model.saveToString())
+    out = subprocess.run([str(exe), str(model)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = [ln for ln in out.stdout.splitlines() if "1000 steps" in ln]
+    assert len(lines) >= 5 and all(ln.endswith(" 0 allocations") for ln in lines), out.stdout
+    assert "counter probe: 0 " not in out.stdout  # the counter sees an allocation when there is one

@@ -36,7 +36,12 @@ def _same_metrics(mp: dict, mn: dict) -> None:
     assert mp.keys() == mn.keys()
     for key in mp.keys() - TIMING_KEYS:
         a, b = mp[key], mn[key]
-        if isinstance(a, (list, tuple)) and a and isinstance(a[0], (int, float)) and not isinstance(a[0], bool):
+        if (
+            isinstance(a, (list, tuple))
+            and a
+            and isinstance(a[0], (int, float))
+            and not isinstance(a[0], bool)
+        ):
             assert _close(a, b), key
         elif isinstance(a, float) and not isinstance(a, bool):
             assert math.isclose(a, b, rel_tol=REL_TOL) or (math.isnan(a) and math.isnan(b)), key
@@ -106,14 +111,34 @@ def _custom(**over) -> scenarios.Scenario:
 @pytest.mark.parametrize(
     "over",
     [
-        {"robot.friction": {"model": "viscous_coulomb", "viscous_Nms_per_rad": 2.0, "coulomb_Nm": 1.0,
-                            "coulomb_smoothing_rad_s": 0.05}},
-        {"robot.friction": {"model": "sigmoid", "sigmoid_a_Nm": 1.0, "sigmoid_b_s_per_rad": 5.0,
-                            "sigmoid_c_rad_s": 0.02}},
-        {"measurement.mode": "position", "measurement.position_noise_std_rad": 1e-4,
-         "measurement.position_resolution_rad": 1e-4, "controller.type": "pd_gravity"},
+        {
+            "robot.friction": {
+                "model": "viscous_coulomb",
+                "viscous_Nms_per_rad": 2.0,
+                "coulomb_Nm": 1.0,
+                "coulomb_smoothing_rad_s": 0.05,
+            }
+        },
+        {
+            "robot.friction": {
+                "model": "sigmoid",
+                "sigmoid_a_Nm": 1.0,
+                "sigmoid_b_s_per_rad": 5.0,
+                "sigmoid_c_rad_s": 0.02,
+            }
+        },
+        {
+            "measurement.mode": "position",
+            "measurement.position_noise_std_rad": 1e-4,
+            "measurement.position_resolution_rad": 1e-4,
+            "controller.type": "pd_gravity",
+        },
         {"simulation.torque_limits": "clip", "reference.type": "step", "reference.t_step_s": 0.05},
-        {"simulation.torque_limits": "off", "simulation.pre_roll_s": 0.1, "controller.type": "computed_torque_oracle"},
+        {
+            "simulation.torque_limits": "off",
+            "simulation.pre_roll_s": 0.1,
+            "controller.type": "computed_torque_oracle",
+        },
     ],
     ids=["viscous_coulomb", "sigmoid", "position_only_noise", "clip", "off_preroll"],
 )
@@ -126,7 +151,9 @@ def test_plant_options_native_equals_python(over):
 
 
 def test_divergence_is_reported_identically():
-    sc = _custom(**{"controller.kp_per_s2": 1e9, "controller.kd_per_s": 1e2, "simulation.torque_limits": "off"})
+    sc = _custom(
+        **{"controller.kp_per_s2": 1e9, "controller.kd_per_s": 1e2, "simulation.torque_limits": "off"}
+    )
     rp, rn = _both(sc)
     assert rp.status == "diverged"
     _assert_equivalent(rp, rn)

@@ -237,7 +237,9 @@ def simulate(
         from . import native
 
         if backend not in native.BACKENDS:
-            raise ConfigError("simulation.backend", f"must be one of {', '.join(native.BACKENDS)}, got {backend!r}")
+            raise ConfigError(
+                "simulation.backend", f"must be one of {', '.join(native.BACKENDS)}, got {backend!r}"
+            )
         backend_reason = native.unsupported_reason(plant, controller)
         if backend_reason is None:
             return native.simulate_native(

@@ -5,6 +5,8 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include <stdexcept>
+
 #include "adaptarm/core.hpp"
 
 namespace nb = nanobind;
@@ -47,6 +49,24 @@ nb::dict run(std::vector<Plant*> plants, std::vector<int> switch_k, Controller& 
   in.ref_qd = ref_qd.data();
   in.ref_qdd = ref_qdd.data();
   in.ref_r = ref_r.data();
+  const std::size_t n = q0.shape(0), rows = times.shape(0);
+  for (const In2* a : {&ref_q, &ref_qd, &ref_qdd, &ref_r})
+    if (a->shape(0) != rows || a->shape(1) != n) throw std::invalid_argument("run: reference arrays must be (samples, n)");
+  for (const In2* a : {&noise_q, &noise_qd})
+    if (a->shape(0) != 0 && (a->shape(0) != rows + 1 || a->shape(1) != n))
+      throw std::invalid_argument("run: noise arrays must be (samples + 1, n) or empty");
+  if (qd0.shape(0) != n || tau_limits.shape(0) != n || saturated.shape(0) != n)
+    throw std::invalid_argument("run: q0, qd0, tau_limits and saturated must have n entries");
+  if (n_pre < 0 || static_cast<std::size_t>(n_pre) >= rows) throw std::invalid_argument("run: bad n_pre");
+  const std::size_t n_log = rows - static_cast<std::size_t>(n_pre);
+  for (const Out2* a : {&log_q, &log_qd, &log_tau})
+    if (a->shape(0) != n_log || a->shape(1) != n) throw std::invalid_argument("run: logs must be (n_log, n)");
+  for (const auto& a : log_signals)
+    if (a.shape(0) != n_log || a.shape(1) != n) throw std::invalid_argument("run: signal logs must be (n_log, n)");
+  if (log_signals.size() != controller.signals().size() && !controller.signals().empty())
+    throw std::invalid_argument("run: one signal log per controller signal");
+  if (step_ns.shape(0) != n_log || plant_index.shape(0) != n_log)
+    throw std::invalid_argument("run: step_ns and plant_index must have n_log entries");
   // An empty (0, n) noise array means no noise.
   if (noise_q.shape(0) > 0) in.noise_q = noise_q.data();
   if (noise_qd.shape(0) > 0) in.noise_qd = noise_qd.data();
@@ -151,5 +171,14 @@ NB_MODULE(_core, m) {
           nb::arg("model"), nb::arg("kp_Nm_per_rad"), nb::arg("kd_Nms_per_rad"),
           nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"));
 
+  m.def(
+      "floor_step_us",
+      [](const std::string& model, int number, int repeat) {
+        const Model md = model_from_string(model);
+        nb::gil_scoped_release release;
+        return floor_step_us(md, number, repeat);
+      },
+      nb::arg("model"), nb::arg("number"), nb::arg("repeat") = 7,
+      "Time of four ABA calls plus one RNEA call [us], timed in C++ (best of repeat batches).");
   m.def("run", &run, "The sampled-data loop of adaptarm.simulation.simulate, written into the log arrays.");
 }

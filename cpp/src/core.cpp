@@ -4,6 +4,7 @@
 // Python's pin.aba / pin.rnea run, and a short compile.
 #include "adaptarm/core.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -292,6 +293,24 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
     if (k < n_log - 1)
       for (int s = 0; s < in.steps_per_sample; ++s) p.rk4(q, v, tau_hold, in.plant_step_s);
   }
+}
+
+double floor_step_us(const Model& model, int number, int repeat) {
+  Data d(model);
+  const Eigen::Index n = model.nv;
+  Vec q = Vec::Constant(n, 0.3), v = Vec::Constant(n, 0.2), a = Vec::Constant(n, 0.1);
+  double best = std::numeric_limits<double>::infinity();
+  volatile double sink = 0.0;
+  for (int r = 0; r < repeat; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    for (int i = 0; i < number; ++i) {
+      for (int s = 0; s < 4; ++s) sink = sink + pinocchio::aba(model, d, CRef(q), CRef(v), CRef(a))[0];
+      sink = sink + pinocchio::rnea(model, d, CRef(q), CRef(v), CRef(a))[0];
+    }
+    const double us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count();
+    best = std::min(best, us / number);
+  }
+  return best;
 }
 
 }  // namespace adaptarm

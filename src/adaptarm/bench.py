@@ -139,6 +139,7 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
                         "n": robot.n,
                         "controller": cname,
                         "p": p,
+                        "backend": "python",
                         "step_median_us": step_us,
                         "step_in_rnea": step_us / raw["rnea"],
                         "status": res.status,
@@ -151,14 +152,94 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
                             "robot": name,
                             "controller": cname,
                             "p": p,
+                            "backend": "python",
                             "wall_s": wall,
                             "per_control_step_us": per_step,
                             "per_control_step_in_rnea": per_step / raw["rnea"],
                             "wall_s_for_5s_at_1kHz": per_step * 5001 / 1e6,
                         }
                     )
+        _native_rows(result, name, robot, plant, ref, duration, number)
+    result["runs_per_s_per_core"] = runs_per_s_per_core()
     result["table4"] = table4()
     return result
+
+
+def _native_rows(result, name, robot, plant, ref, duration, number) -> None:
+    """The native (C++) twins: step rows, simulation rows and the C++-timed floor (4 aba + 1 rnea)."""
+    from . import native
+
+    if not native.available():
+        result.setdefault("native_unavailable", native.IMPORT_ERROR)
+        return
+    import adaptarm_native
+
+    raw = result["baseline"][name]
+    raw["floor_4aba_1rnea_cpp"] = adaptarm_native.floor_step_us(robot.model.saveToString(), number)
+    for cname, ctrl in (
+        ("computed_torque", ComputedTorque(robot, kp_per_s2=400, kd_per_s=40)),
+        ("pd_gravity", PDGravity(robot, kp_Nm_per_rad=2000, kd_Nms_per_rad=100)),
+    ):
+        t0 = time.perf_counter()
+        res = simulate(plant, ctrl, ref, duration_s=duration, sample_period_s=1e-3, backend="native")
+        wall = time.perf_counter() - t0
+        step_us = float(np.median(res.step_time_ns) / 1e3)
+        result["controllers"].append(
+            {
+                "robot": name,
+                "n": robot.n,
+                "controller": cname,
+                "p": None,
+                "backend": "native",
+                "step_median_us": step_us,
+                "step_in_rnea": step_us / raw["rnea"],
+                "status": res.status,
+            }
+        )
+        loop_us = res.wall_time_s / len(res.t) * 1e6  # the C++ loop alone
+        per_step = wall / len(res.t) * 1e6  # with the Python set-up
+        result["simulations"].append(
+            {
+                "robot": name,
+                "controller": cname,
+                "p": None,
+                "backend": "native",
+                "wall_s": wall,
+                "per_control_step_us": per_step,
+                "per_control_step_in_rnea": per_step / raw["rnea"],
+                "loop_per_control_step_us": loop_us,
+                "loop_per_control_step_in_rnea": loop_us / raw["rnea"],
+                "wall_s_for_5s_at_1kHz": per_step * 5001 / 1e6,
+            }
+        )
+
+
+def runs_per_s_per_core(robot_name: str = "puma560", repeat: int = 3) -> dict[str, Any]:
+    """Complete 5 s, 1 kHz computed-torque runs per second on one core, per backend (best of ``repeat``).
+
+    Each run is one :func:`~adaptarm.simulation.simulate` call (set-up, reference sampling, loop,
+    result), as a Monte Carlo or sweep worker runs it.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from . import native
+
+    robot = robots.get(robot_name)
+    plant = robot.with_payload(Payload.point_mass(1.0))
+    q0 = _start(robot)
+    ref = SumOfSines(q0, np.full(robot.n, 0.2), (0.3, 0.7))
+    out: dict[str, Any] = {"robot": robot_name, "controller": "computed_torque", "duration_s": 5.0}
+    backends = ("python", "native") if native.available() else ("python",)
+    with threadpool_limits(limits=1):
+        for backend in backends:
+            best = float("inf")
+            for _ in range(repeat):
+                ctrl = ComputedTorque(robot, kp_per_s2=400, kd_per_s=40)
+                t0 = time.perf_counter()
+                simulate(plant, ctrl, ref, duration_s=5.0, sample_period_s=1e-3, backend=backend)
+                best = min(best, time.perf_counter() - t0)
+            out[backend] = 1.0 / best
+    return out
 
 
 def table4() -> dict[str, Any]:
@@ -217,12 +298,19 @@ def targets_markdown(result: dict[str, Any]) -> str:
         r = next(
             x
             for x in result["controllers"]
-            if x["robot"] == "puma560" and x["controller"] == ctrl and x["p"] == p
+            if x["robot"] == "puma560"
+            and x["controller"] == ctrl
+            and x["p"] == p
+            and x.get("backend", "python") == "python"
         )
         ok = "yes" if r["step_in_rnea"] <= limit else f"no ({r['step_in_rnea'] / limit:.1f}x over)"
         lines.append(f"| {label} | {limit:g} | {r['step_in_rnea']:.1f} | {r['step_median_us']:.2f} | {ok} |")
     sim = next(
-        x for x in result["simulations"] if x["robot"] == "puma560" and x["controller"] == "computed_torque"
+        x
+        for x in result["simulations"]
+        if x["robot"] == "puma560"
+        and x["controller"] == "computed_torque"
+        and x.get("backend", "python") == "python"
     )
     ok = (
         "yes"
@@ -242,6 +330,70 @@ def targets_markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+# Issue 16's targets for the native core, puma560, in rnea calls.
+NATIVE_TARGETS = [
+    ("computed-torque step", "computed_torque", None, 1.0),
+    ("AMFC step", "kim_shin_amfc", None, 1.0),
+    ("Egeland RPEM step, p = 1", "egeland_pv", 1, 3.0),
+    ("Egeland RPEM step, p = 10", "egeland_pv", 10, 8.0),
+    ("Slotine-Li step, p = 10", "slotine_li", 10, 6.0),
+]
+
+
+def native_targets_markdown(result: dict[str, Any]) -> str:
+    """Issue 16's native targets on puma560 against this run (a row without a native twin says so)."""
+    if "native_unavailable" in result:
+        return f"Native backend not measured: {result['native_unavailable']}."
+    rnea = result["baseline"]["puma560"]["rnea"]
+    lines = [
+        "| item (puma560, n = 6, native) | target | measured | met |",
+        "|---|---|---|---|",
+    ]
+    for label, ctrl, p, limit in NATIVE_TARGETS:
+        r = next(
+            (
+                x
+                for x in result["controllers"]
+                if x["robot"] == "puma560"
+                and x["controller"] == ctrl
+                and x["p"] == p
+                and x["backend"] == "native"
+            ),
+            None,
+        )
+        if r is None:
+            lines.append(f"| {label} | <= {limit:g} rnea | no native twin yet | not built |")
+            continue
+        ok = "yes" if r["step_in_rnea"] <= limit else f"no ({r['step_in_rnea'] / limit:.1f}x over)"
+        lines.append(
+            f"| {label} | <= {limit:g} rnea | {r['step_in_rnea']:.2f} rnea ({r['step_median_us']:.2f} us) | {ok} |"
+        )
+    sim = next(
+        x
+        for x in result["simulations"]
+        if x["robot"] == "puma560" and x["controller"] == "computed_torque" and x["backend"] == "native"
+    )
+    floor = result["baseline"]["puma560"]["floor_4aba_1rnea_cpp"]
+    step = sim["loop_per_control_step_us"]
+    ok = step / rnea <= 10 and step <= 2 * floor
+    lines.append(
+        f"| simulated step (RK4 + computed torque, C++ loop) | <= 10 rnea and <= 2x (4 aba + 1 rnea in C++ "
+        f"= {floor:.2f} us) | {step / rnea:.2f} rnea ({step:.2f} us, {step / floor:.2f}x the floor) | "
+        f"{'yes' if ok else 'no'} |"
+    )
+    lines.append(
+        f"| same, with the Python set-up of each run | - | {sim['per_control_step_in_rnea']:.2f} rnea "
+        f"({sim['per_control_step_us']:.2f} us) | - |"
+    )
+    rps = result.get("runs_per_s_per_core", {})
+    if "native" in rps:
+        lines.append(
+            f"| runs/s/core, computed torque, 5 s at 1 kHz | >= 25 | {rps['native']:.1f} "
+            f"(python: {rps['python']:.2f}) | {'yes' if rps['native'] >= 25 else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
 def full_markdown(result: dict[str, Any]) -> str:
     """Everything for docs/performance.md: baseline calls, targets, controllers, simulations, Table IV."""
     lines = ["| robot | pin.rnea [us] | pin.aba [us] |", "|---|---|---|"]
@@ -249,27 +401,33 @@ def full_markdown(result: dict[str, Any]) -> str:
         lines.append(f"| {name} | {raw['rnea']:.2f} | {raw['aba']:.2f} |")
     lines += [
         "",
+        "Python backend (issue 7's targets):",
+        "",
         targets_markdown(result),
         "",
-        "| robot | controller | p | step [us] | step [rnea calls] |",
-        "|---|---|---|---|---|",
+        "Native backend (C++ core, issue 16's targets):",
+        "",
+        native_targets_markdown(result),
+        "",
+        "| robot | controller | p | backend | step [us] | step [rnea calls] |",
+        "|---|---|---|---|---|---|",
     ]
     for r in result["controllers"]:
         lines.append(
-            f"| {r['robot']} | {r['controller']} | {r['p'] or '-'} | {r['step_median_us']:.2f} | "
-            f"{r['step_in_rnea']:.1f} |"
+            f"| {r['robot']} | {r['controller']} | {r['p'] or '-'} | {r.get('backend', 'python')} | "
+            f"{r['step_median_us']:.2f} | {r['step_in_rnea']:.2f} |"
         )
     lines += [
         "",
         f"Simulated runs ({result['settings']['duration_s']:g} s at 1 kHz, RK4, one plant step per sample):",
         "",
-        "| robot | controller | p | per control step [us] | [rnea calls] | 5 s at 1 kHz [s] |",
-        "|---|---|---|---|---|---|",
+        "| robot | controller | p | backend | per control step [us] | [rnea calls] | 5 s at 1 kHz [s] |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in result["simulations"]:
         lines.append(
-            f"| {r['robot']} | {r['controller']} | {r['p'] or '-'} | {r['per_control_step_us']:.1f} | "
-            f"{r['per_control_step_in_rnea']:.1f} | {r['wall_s_for_5s_at_1kHz']:.3f} |"
+            f"| {r['robot']} | {r['controller']} | {r['p'] or '-'} | {r.get('backend', 'python')} | "
+            f"{r['per_control_step_us']:.2f} | {r['per_control_step_in_rnea']:.2f} | {r['wall_s_for_5s_at_1kHz']:.3f} |"
         )
     lines += ["", table4_markdown(result["table4"])]
     return "\n".join(lines)
@@ -286,15 +444,21 @@ def summary(result: dict[str, Any]) -> str:
     for r in result["controllers"]:
         p = f"p={r['p']}" if r["p"] else "   "
         out.append(
-            f"  {r['robot']:9s} {r['controller']:18s} {p:5s} step {r['step_median_us']:7.2f} us = "
+            f"  {r['robot']:9s} {r['controller']:18s} {p:5s} {r.get('backend', 'python'):6s} step {r['step_median_us']:7.2f} us = "
             f"{r['step_in_rnea']:5.1f} rnea"
         )
     for r in result["simulations"]:
         p = f"p={r['p']}" if r["p"] else "   "
         out.append(
-            f"  sim {r['robot']:9s} {r['controller']:18s} {p:5s} {r['per_control_step_us']:7.2f} us/step = "
+            f"  sim {r['robot']:9s} {r['controller']:18s} {p:5s} {r.get('backend', 'python'):6s} {r['per_control_step_us']:7.2f} us/step = "
             f"{r['per_control_step_in_rnea']:5.1f} rnea; 5 s at 1 kHz: {r['wall_s_for_5s_at_1kHz']:.3f} s"
         )
+    rps = result.get("runs_per_s_per_core", {})
+    for backend in ("python", "native"):
+        if backend in rps:
+            out.append(
+                f"  runs/s/core ({backend}, computed torque, 5 s at 1 kHz, puma560): {rps[backend]:.2f}"
+            )
     out.append(table4_markdown(result["table4"]))
     return "\n".join(out)
 
@@ -324,7 +488,7 @@ def table4_section():
         "| robot | controller | p | step [us] | step [rnea calls] |",
         "|---|---|---|---|---|",
     ]
-    for r in result["controllers"]:
+    for r in (x for x in result["controllers"] if x.get("backend", "python") == "python"):
         md.append(
             f"| {r['robot']} | {r['controller']} | {r['p'] or '-'} | {r['step_median_us']:.2f} | "
             f"{r['step_in_rnea']:.1f} |"

@@ -161,6 +161,10 @@ struct LoopOutput {
   std::string bad_signal, bad_detail;
 };
 
+/// The hardware floor of one simulated step: the time of four ABA calls plus one RNEA call on
+/// `model` [us], best of `repeat` batches of `number` (arguments: a fixed non-trivial state).
+double floor_step_us(const Model& model, int number, int repeat = 7);
+
 /// The loop of src/adaptarm/simulation.py simulate, with the same order of operations.
 void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& controller, LoopOutput& out);
 

@@ -18,18 +18,24 @@ from adaptarm.paths import scenario_dir
 pytestmark = pytest.mark.skipif(not native.available(), reason=native.IMPORT_ERROR)
 
 REL_TOL = 1e-9
-NATIVE_CONTROLLERS = ("computed_torque", "computed_torque_oracle", "pd_gravity")
+NATIVE_CONTROLLERS = ("computed_torque", "computed_torque_oracle", "pd_gravity", "egeland")
 # Metrics that are measurements of the machine, not of the simulation.
 TIMING_KEYS = {"wall_time_s", "controller_step_median_us", "backend", "backend_reason"}
 
 
 def _close(a, b, tol=REL_TOL) -> bool:
+    """``|a - b| <= tol * max |a|`` everywhere: relative to the trajectory's (or list's) scale,
+    so that entries that pass through zero are held to the same absolute bound."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.shape != b.shape:
         return False
-    both_nan = np.isnan(a) & np.isnan(b)
-    scale = np.maximum(np.abs(a), np.abs(b))
-    return bool(np.all(both_nan | (np.abs(a - b) <= tol * scale)))
+    nan_a, nan_b = np.isnan(a), np.isnan(b)
+    if not np.array_equal(nan_a, nan_b):
+        return False
+    if nan_a.all():
+        return True
+    scale = max(np.nanmax(np.abs(a)), np.nanmax(np.abs(b)))
+    return bool(np.all(np.abs(a[~nan_a] - b[~nan_b]) <= tol * scale))
 
 
 def _same_metrics(mp: dict, mn: dict) -> None:
@@ -150,6 +156,44 @@ def test_plant_options_native_equals_python(over):
         assert rp.metrics()["torque_limit_exceeded"]  # the clip branch ran
 
 
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"controller.mode": "position", "estimator.parameters": "mass"},
+        {
+            "controller.mode": "position",
+            "controller.prediction": "exact",
+            "estimator.parameters": "full",
+            "estimator.theta0": [0.0] * 10,
+        },
+        {
+            "controller.mode": "position_velocity",
+            "estimator.parameters": "mass_first_moment",
+            "estimator.theta0": [0.0] * 4,
+            "estimator.dead_zone": 1e-3,
+            "estimator.theta_min": [0.0, -1.0, -1.0, -1.0],
+            "estimator.theta_max": [1.5, 1.0, 1.0, 1.0],
+            "estimator.trace_limit": 2.0,
+        },
+        {
+            "controller.mode": "position_velocity",
+            "estimator.parameters": "full",
+            "estimator.theta0": [0.0] * 10,
+            "measurement.position_noise_std_rad": 1e-5,
+            "estimator.P0": 1e-4,
+            "estimator.W": 1e-2,
+            "measurement.velocity_noise_std_rad_s": 1e-3,
+        },
+    ],
+    ids=["p_mass", "p_full_exact", "pv_p4_bounds_deadzone", "pv_full_noise"],
+)
+def test_egeland_native_equals_python(over):
+    """Egeland + RPEM: both modes, p = 1, 4, 10, both predictors, the estimator's safeguards."""
+    rp, rn = _both(_custom(**{"controller.type": "egeland", **over}))
+    assert rp.status == "ok" and "theta_hat" in rn.signals and "theta_true" in rn.signals
+    _assert_equivalent(rp, rn)
+
+
 def test_divergence_is_reported_identically():
     sc = _custom(
         **{"controller.kp_per_s2": 1e9, "controller.kd_per_s": 1e2, "simulation.torque_limits": "off"}
@@ -161,11 +205,11 @@ def test_divergence_is_reported_identically():
 
 def test_auto_falls_back_and_says_why(tmp_path):
     """A scenario whose controller has no native twin runs on python under auto; metrics say so."""
-    sc = _custom(**{"controller.type": "egeland", "simulation.duration_s": 0.05, "payload.pickup_s": 0.02})
+    sc = _custom(**{"controller.type": "slotine_li", "simulation.duration_s": 0.05, "payload.pickup_s": 0.02})
     assert sc.simulation.backend == "auto"
     m = build.run(sc).metrics()
     assert m["backend"] == "python"
-    assert "EgelandAdaptiveCT" in m["backend_reason"] or "no native twin" in m["backend_reason"]
+    assert "SlotineLi" in m["backend_reason"] and "no native twin" in m["backend_reason"]
     with pytest.raises(ConfigError, match="simulation.backend"):
         build.run(sc.with_overrides({"simulation.backend": "native"}))
     m = build.run(_custom(**{"simulation.duration_s": 0.05, "payload.pickup_s": 0.02})).metrics()

@@ -61,10 +61,12 @@ nb::dict run(std::vector<Plant*> plants, std::vector<int> switch_k, Controller& 
   const std::size_t n_log = rows - static_cast<std::size_t>(n_pre);
   for (const Out2* a : {&log_q, &log_qd, &log_tau})
     if (a->shape(0) != n_log || a->shape(1) != n) throw std::invalid_argument("run: logs must be (n_log, n)");
-  for (const auto& a : log_signals)
-    if (a.shape(0) != n_log || a.shape(1) != n) throw std::invalid_argument("run: signal logs must be (n_log, n)");
-  if (log_signals.size() != controller.signals().size() && !controller.signals().empty())
+  if (log_signals.size() != controller.signals().size())
     throw std::invalid_argument("run: one signal log per controller signal");
+  for (std::size_t s = 0; s < log_signals.size(); ++s)
+    if (log_signals[s].shape(0) != n_log ||
+        log_signals[s].shape(1) != static_cast<std::size_t>(controller.signals()[s].size))
+      throw std::invalid_argument("run: signal logs must be (n_log, signal size)");
   if (step_ns.shape(0) != n_log || plant_index.shape(0) != n_log)
     throw std::invalid_argument("run: step_ns and plant_index must have n_log entries");
   // An empty (0, n) noise array means no noise.
@@ -149,10 +151,16 @@ NB_MODULE(_core, m) {
           },
           nb::arg("t_s"), nb::arg("q"), nb::arg("qd").none(), nb::arg("q_ref"), nb::arg("qd_ref"),
           nb::arg("qdd_ref"), nb::arg("r"))
-      .def_prop_ro("signal_names", [](const Controller& c) {
-        std::vector<std::string> names;
-        for (const auto& s : c.signals()) names.push_back(s.first);
-        return names;
+      .def_prop_ro("signal_names",
+                   [](const Controller& c) {
+                     std::vector<std::string> names;
+                     for (const auto& s : c.signals()) names.push_back(s.name);
+                     return names;
+                   })
+      .def_prop_ro("signal_sizes", [](const Controller& c) {
+        std::vector<long> sizes;
+        for (const auto& s : c.signals()) sizes.push_back(static_cast<long>(s.size));
+        return sizes;
       });
 
   nb::class_<ComputedTorque, Controller>(m, "ComputedTorque")
@@ -170,6 +178,27 @@ NB_MODULE(_core, m) {
              const std::string& name) { new (self) PDGravity(model_from_string(model), kp, kd, cutoff, name); },
           nb::arg("model"), nb::arg("kp_Nm_per_rad"), nb::arg("kd_Nms_per_rad"),
           nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"));
+
+  nb::class_<EgelandAdaptiveCT, Controller>(m, "EgelandAdaptiveCT")
+      .def(
+          "__init__",
+          [](EgelandAdaptiveCT* self, const std::string& bare_model, int tool_joint, const Mat& TS,
+             const Vec& pi_link_fixed, const Vec& pi_all, bool minv_upper_only, const Vec& theta0, const Mat& P0,
+             const Mat& V, const Mat& W, const Mat& Winv, double trace_limit, const Vec& theta_min,
+             const Vec& theta_max, double dead_zone, bool track_information, bool position_velocity,
+             bool exact_prediction, const Vec& kp, const Vec& kd, const Vec& K1, const Vec& K2T,
+             const std::string& name) {
+            RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
+            RPEMConfig ec{theta0, P0, V, W, Winv, trace_limit, theta_min, theta_max, dead_zone, track_information};
+            new (self) EgelandAdaptiveCT(rc, ec, position_velocity, exact_prediction, kp, kd, K1, K2T, name);
+          },
+          nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
+          nb::arg("minv_upper_only"), nb::arg("theta0"), nb::arg("P0"), nb::arg("V"), nb::arg("W"), nb::arg("Winv"),
+          nb::arg("trace_limit"), nb::arg("theta_min"), nb::arg("theta_max"), nb::arg("dead_zone"),
+          nb::arg("track_information"), nb::arg("position_velocity"), nb::arg("exact_prediction"), nb::arg("kp"),
+          nb::arg("kd"), nb::arg("K1"), nb::arg("K2_times_T"), nb::arg("name"))
+      .def_prop_ro("theta", [](const EgelandAdaptiveCT& c) -> Vec { return c.estimator().theta; })
+      .def_prop_ro("P", [](const EgelandAdaptiveCT& c) -> Mat { return c.estimator().P; });
 
   m.def(
       "floor_step_us",

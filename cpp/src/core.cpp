@@ -11,6 +11,9 @@
 #include <stdexcept>
 
 #include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/cholesky.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/regressor.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/serialization/model.hpp>
 
@@ -139,7 +142,7 @@ void ComputedTorque::reset(double, const Vec& q, const Vec*, double T) {
   u_.setZero(model_.nv);
   tmp_.setZero(model_.nv);
   vel_.reset(q, T);
-  signals_ = {{"u", &u_}};
+  signals_ = {{"u", u_.data(), u_.size()}};
 }
 
 const Vec& ComputedTorque::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
@@ -182,6 +185,222 @@ const Vec& PDGravity::step(double, const Vec& q, const Vec* qd_meas, const Vec& 
   tau_ += tmp_;
   tau_ += pinocchio::computeGeneralizedGravity(model_, data_, CRef(q));
   return tau_;
+}
+
+// ---------------------------------------------------------------------------------- RPEM
+void RPEMEstimator::reset() {
+  const Eigen::Index p = cfg_.theta0.size(), m = cfg_.W.rows();
+  theta = cfg_.theta0;
+  P = cfg_.P0;
+  K.setZero(p, m);
+  innovation.setZero(m);
+  information.setZero(p, p);
+  ppsi_.setZero(p, m);
+  s_.setZero(m, m);
+  kt_.setZero(m, p);
+  pt_.setZero(p, p);
+  kppsi_.setZero(p, p);
+  a_.setZero(m);
+  llt_ = Eigen::LLT<Mat>(m);
+  lu_ = Eigen::PartialPivLU<Mat>(m);
+}
+
+void RPEMEstimator::update(const Vec& eps, const Eigen::Ref<const Mat>& psi) {
+  innovation = eps;
+  const Eigen::Index m = eps.size();
+  if (cfg_.track_information) {  // sum of Psi W^-1 Psi^T
+    ppsi_.noalias() = psi * cfg_.Winv;
+    pt_.noalias() = ppsi_ * psi.transpose();
+    information += pt_;
+  }
+  if (cfg_.dead_zone > 0) {
+    a_.noalias() = cfg_.Winv.transpose() * eps;  // eps @ Winv
+    if (std::sqrt(a_.dot(eps) / static_cast<double>(m)) < cfg_.dead_zone) {
+      K.setZero();
+      P += cfg_.V;
+      bound();
+      return;
+    }
+  }
+  if (p() == 1) {
+    a_.noalias() = cfg_.Winv.transpose() * psi.row(0).transpose();  // psi[0] @ Winv
+    const double p_post = 1.0 / (1.0 / P(0, 0) + a_.dot(psi.row(0).transpose()));
+    K.row(0) = a_.transpose() * p_post;  // (9) in information form
+    theta[0] += K.row(0).dot(eps);        // (8)
+    P(0, 0) = p_post + cfg_.V(0, 0);      // (10)
+  } else {
+    ppsi_.noalias() = P * psi;                // (p, m)
+    s_.noalias() = psi.transpose() * ppsi_;  // Psi^T P Psi
+    s_ += cfg_.W;                             // + W
+    llt_.compute(s_);                         // S K^T = (P Psi)^T, eq. (9)
+    if (llt_.info() == Eigen::Success) {
+      kt_ = llt_.solve(ppsi_.transpose());
+    } else {  // S not numerically SPD: a general solve
+      lu_.compute(s_);
+      kt_ = lu_.solve(ppsi_.transpose());
+    }
+    K = kt_.transpose();
+    a_.setZero();
+    theta.noalias() += K * eps;                // (8)
+    kppsi_.noalias() = K * ppsi_.transpose();  // (10): (I - K Psi^T) P
+    P -= kppsi_;
+    P += cfg_.V;
+  }
+  bound();
+}
+
+void RPEMEstimator::bound() {
+  if (p() > 1) {
+    pt_ = P.transpose();
+    P += pt_;
+    P *= 0.5;
+  }
+  const double tr = P.trace();
+  if (tr > cfg_.trace_limit) P *= cfg_.trace_limit / tr;
+  if (cfg_.theta_min.size()) theta = theta.cwiseMax(cfg_.theta_min);
+  if (cfg_.theta_max.size()) theta = theta.cwiseMin(cfg_.theta_max);
+}
+
+// ---------------------------------------------------------------------------- regressor
+PayloadRegressor::PayloadRegressor(const RegressorConfig& cfg)
+    : model_(model_from_string(cfg.bare_model)), data_(model_), j_(cfg.tool_joint),
+      col0_(10 * (cfg.tool_joint - 1)), TS_(cfg.TS), pi_link_fixed_(cfg.pi_link_fixed), pi_all_(cfg.pi_all),
+      armature_(model_.armature), minv_upper_only_(cfg.minv_upper_only) {
+  const Eigen::Index n = model_.nv, p = TS_.cols();
+  if (TS_.rows() != 10 || pi_link_fixed_.size() != 10 || pi_all_.size() != 10 * (model_.njoints - 1) || j_ < 1 ||
+      j_ >= model_.njoints)
+    throw std::invalid_argument("PayloadRegressor: inconsistent sizes");
+  tau.setZero(n);
+  y_theta.setZero(n, p);
+  minv_.setZero(n, n);
+  theta_.setZero(p);
+  pi_tool_.setZero(10);
+  col_.setZero(n);
+  set_theta(theta_);
+}
+
+void PayloadRegressor::set_theta(const Vec& theta) {
+  theta_ = theta;
+  pi_tool_.noalias() = TS_ * theta_;
+  pi_tool_ = pi_link_fixed_ + pi_tool_;  // pi_link + T (pi0 + S theta)
+  pi_all_.segment(col0_, 10) = pi_tool_;
+  model_.inertias[static_cast<std::size_t>(j_)] = pinocchio::Inertia::FromDynamicParameters(pi_tool_);
+}
+
+void PayloadRegressor::torque_and_regressor(const Vec& q, const Vec& qd, const Vec& qdd, const Vec& theta) {
+  set_theta(theta);
+  const Mat& Y = pinocchio::computeJointTorqueRegressor(model_, data_, q, qd, qdd);
+  tau.noalias() = Y * pi_all_;
+  tau.array() += armature_.array() * qdd.array();
+  y_theta.noalias() = Y.middleCols(col0_, 10) * TS_;  // Y_theta = Y[:, tool] T S
+}
+
+void PayloadRegressor::solve_mass(const Vec& q, const Mat& B, Mat& out) {
+  if (B.cols() <= 3) {  // one CRBA and one sparse Cholesky, reused for every column
+    pinocchio::crba(model_, data_, CRef(q));
+    pinocchio::cholesky::decompose(model_, data_);
+    for (Eigen::Index c = 0; c < B.cols(); ++c) {
+      col_ = B.col(c);
+      pinocchio::cholesky::solve(model_, data_, col_);
+      out.col(c) = col_;
+    }
+    return;
+  }
+  pinocchio::computeMinverse(model_, data_, CRef(q));
+  // Pinocchio's C++ computeMinverse fills the upper triangle; Python's binding (and the Python
+  // twin's fix for versions that do not) mirror it: mirror it here in every case.
+  minv_ = data_.Minv;
+  minv_.triangularView<Eigen::StrictlyLower>() = minv_.transpose();
+  out.noalias() = minv_ * B;
+}
+
+// ------------------------------------------------------------------------------ Egeland
+EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, RPEMConfig est, bool position_velocity,
+                                     bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T, std::string name)
+    : reg_(reg), est_(std::move(est)), pv_(position_velocity), exact_(exact_prediction), kp_(std::move(kp)),
+      kd_(std::move(kd)), K1_(std::move(K1)), K2T_(std::move(K2T)), name_(std::move(name)) {
+  const Eigen::Index n = reg_.tau.size();
+  for (const Vec* g : {&kp_, &kd_, &K1_, &K2T_})
+    if (g->size() != n) throw std::invalid_argument("EgelandAdaptiveCT: expected one gain per joint");
+}
+
+void EgelandAdaptiveCT::reset(double, const Vec& q, const Vec* qd, double T) {
+  const Eigen::Index n = q.size(), p = est_.p();
+  if (pv_ && !qd) throw std::invalid_argument("measurement.mode: position_velocity needs velocity measurements");
+  T_ = T;
+  K2_ = K2T_ / T;
+  a1_ = (1.0 - K1_.array()) - K2T_.array();  // (I - K1 - T K2) in (19a)
+  est_.reset();
+  xbar1_ = q;
+  xbar2_ = qd ? *qd : Vec::Zero(n);
+  xhat1_ = xbar1_;
+  xhat2_ = xbar2_;
+  Z1_.setZero(n, p);
+  Z2_.setZero(n, p);
+  z1_old_.setZero(n, p);
+  A_.setZero(n, p);
+  psi_.setZero(p, n);
+  u_.setZero(n);
+  eps_.setZero(n);
+  tmp_.setZero(n);
+  x_hat_.setZero(2 * n);
+  P_diag_.setZero(p);
+  reg_.set_theta(est_.theta);
+  signals_ = {{"theta_hat", est_.theta.data(), p},
+              {"P_diag", P_diag_.data(), p},
+              {"innovation", est_.innovation.data(), est_.innovation.size()},
+              {"x_hat", x_hat_.data(), 2 * n}};
+  if (est_.tracks_information()) signals_.push_back({"information", est_.information.data(), p * p});
+}
+
+const Vec& EgelandAdaptiveCT::step(double, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
+                                   const Vec& qdd_ref, const Vec&) {
+  const double T = T_;
+  const Eigen::Index n = q.size();
+  if (!pv_) {
+    eps_ = q - xbar1_;                     // (16)
+    psi_ = Z1_.transpose();
+    est_.update(eps_, psi_);  // Psi = Z1^T, (20)
+    xhat1_ = K1_.cwiseProduct(eps_);
+    xhat1_ += xbar1_;                      // (17a)
+    xhat2_ = K2_.cwiseProduct(eps_);
+    xhat2_ += xbar2_;                      // (17b)
+  } else {
+    eps_ = *qd - xbar2_;                   // eps_2 only: eps_1 is insensitive (22)
+    psi_ = Z2_.transpose();
+    est_.update(eps_, psi_);  // (24)
+    xhat1_ = q;                            // (21a)
+    xhat2_ = *qd;                          // (21b)
+  }
+  // (18): u = qdd_r - G1 (q_r - xhat1) - G2 (qd_r - xhat2), G1 = -Kp, G2 = -Kd
+  u_ = q_ref - xhat1_;
+  u_.array() *= kp_.array();
+  tmp_ = qd_ref - xhat2_;
+  tmp_.array() *= kd_.array();
+  u_ += tmp_;
+  u_ += qdd_ref;
+  // (2) with the estimate: tau = RNEA(q, qd, u; theta_hat); one Cholesky of M_hat
+  reg_.torque_and_regressor(xhat1_, xhat2_, u_, est_.theta);
+  reg_.solve_mass(xhat1_, reg_.y_theta, A_);  // M_hat^-1 Y_theta
+  if (!pv_) {
+    z1_old_ = Z1_;
+    Z1_.array().colwise() *= a1_.array();  // (19a): Z1 <- (I - K1 - T K2) Z1 + T Z2
+    Z1_ += T * Z2_;
+    Z2_ -= (z1_old_.array().colwise() * K2_.array()).matrix();  // (19b): Z2 <- Z2 - K2 Z1_old - T M^-1 Y
+    Z2_ -= T * A_;
+    if (exact_) Z1_ -= (0.5 * T * T) * A_;
+    xbar1_ = xhat2_ * T;  // (14)
+    xbar1_ += xhat1_;
+    if (exact_) xbar1_ += (0.5 * T * T) * u_;
+  } else {
+    Z2_ = A_ * (-T);  // (23b) with the minus sign restored
+  }
+  xbar2_ = u_ * T;  // (14)
+  xbar2_ += xhat2_;
+  x_hat_.head(n) = xhat1_;
+  x_hat_.tail(n) = xhat2_;
+  P_diag_ = est_.P.diagonal();
+  return reg_.tau;
 }
 
 namespace {
@@ -263,9 +482,9 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
         detail = "max_speed";
       } else {
         for (const auto& s : sigs) {
-          const double x = s.second->squaredNorm();
+          const double x = Eigen::Map<const Vec>(s.data, s.size).squaredNorm();
           if (!finite(x) || x > kAbsurdSignalSq) {
-            bad = s.first.c_str();
+            bad = s.name.c_str();
             detail = "absurd";
             break;
           }
@@ -280,7 +499,9 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
       out.step_ns[k] = std::chrono::duration_cast<std::chrono::nanoseconds>(c1 - c0).count();
       out.plant_index[k] = static_cast<std::int64_t>(active);
       for (std::size_t s = 0; s < sigs.size() && s < out.signals.size(); ++s)
-        if (out.signals[s]) Eigen::Map<Vec>(out.signals[s] + lo, n) = *sigs[s].second;
+        if (out.signals[s])
+          Eigen::Map<Vec>(out.signals[s] + static_cast<std::ptrdiff_t>(k) * sigs[s].size, sigs[s].size) =
+              Eigen::Map<const Vec>(sigs[s].data, sigs[s].size);
     }
     if (bad) {
       out.diverged = true;

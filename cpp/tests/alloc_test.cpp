@@ -72,6 +72,29 @@ int main(int argc, char** argv) {
   const Vec kp = Vec::Constant(n, 400.0), kd = Vec::Constant(n, 40.0);
   adaptarm::ComputedTorque ct(model, kp, kd, 50.0);
   adaptarm::PDGravity pd(model, kp, kd, 50.0);
+  // Egeland: a payload on the last joint, p = 1 (point mass at the tool origin) and p = 10 (full).
+  auto egeland = [&](int p, bool pv) {
+    adaptarm::RegressorConfig rc;
+    rc.bare_model = ss.str();
+    rc.tool_joint = static_cast<int>(model.njoints) - 1;
+    rc.TS = p == 1 ? adaptarm::Mat(adaptarm::Mat::Identity(10, 1)) : adaptarm::Mat(adaptarm::Mat::Identity(10, 10));
+    rc.pi_link_fixed = model.inertias[static_cast<std::size_t>(rc.tool_joint)].toDynamicParameters();
+    rc.pi_all.setZero(10 * (model.njoints - 1));
+    for (int i = 1; i < model.njoints; ++i)
+      rc.pi_all.segment(10 * (i - 1), 10) = model.inertias[static_cast<std::size_t>(i)].toDynamicParameters();
+    adaptarm::RPEMConfig ec;
+    ec.theta0 = Vec::Zero(p);
+    ec.P0 = adaptarm::Mat::Identity(p, p);
+    ec.V = 1e-4 * adaptarm::Mat::Identity(p, p);
+    ec.W = 1e-2 * adaptarm::Mat::Identity(n, n);
+    ec.Winv = 1e2 * adaptarm::Mat::Identity(n, n);
+    ec.trace_limit = 1e3 * p;
+    ec.track_information = true;
+    ec.dead_zone = 1e-9;
+    return std::make_unique<adaptarm::EgelandAdaptiveCT>(rc, ec, pv, false, kp, kd, Vec::Constant(n, 1.0),
+                                                          Vec::Constant(n, 0.2), "egeland");
+  };
+  auto eg_pv1 = egeland(1, true), eg_pv10 = egeland(10, true), eg_p1 = egeland(1, false), eg_p10 = egeland(10, false);
   int failures = 0;
   struct Case {
     const char* name;
@@ -80,7 +103,12 @@ int main(int argc, char** argv) {
     bool plant;
   } cases[] = {{"computed_torque", &ct, true, false},     {"computed_torque (position only)", &ct, false, false},
                {"pd_gravity", &pd, true, false},          {"pd_gravity (position only)", &pd, false, false},
-               {"computed_torque + RK4 plant", &ct, true, true}};
+               {"computed_torque + RK4 plant", &ct, true, true},
+               {"egeland position_velocity p = 1", eg_pv1.get(), true, false},
+               {"egeland position_velocity p = 10", eg_pv10.get(), true, false},
+               {"egeland position p = 1", eg_p1.get(), true, false},
+               {"egeland position p = 10", eg_p10.get(), true, false},
+               {"egeland position p = 10 + RK4 plant", eg_p10.get(), true, true}};
   for (const Case& cs : cases) {
     const long a = count_steps(*cs.c, plant, cs.velocity, cs.plant);
     std::printf("%s: 1000 steps, %ld allocations\n", cs.name, a);

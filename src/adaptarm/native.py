@@ -21,6 +21,7 @@ import numpy as np
 
 from .controllers.base import Controller
 from .controllers.computed_torque import ComputedTorque
+from .controllers.egeland import EgelandAdaptiveCT
 from .controllers.pd_gravity import PDGravity
 from .errors import ConfigError, DivergenceError
 from .results import SimResult
@@ -31,7 +32,7 @@ from .trajectories import Reference
 BACKENDS = ("auto", "python", "native")
 _FRICTION_KIND = {"none": 0, "viscous_coulomb": 1, "sigmoid": 2}
 _LIMITS = {"clip": 0, "flag": 1, "off": 2}
-_TWINS = (ComputedTorque, PDGravity)
+_TWINS = (ComputedTorque, PDGravity, EgelandAdaptiveCT)
 
 try:  # the extension is optional: without it every scenario runs on python
     import adaptarm_native as _native
@@ -85,8 +86,45 @@ def plant_twin(robot: Robot):
     )
 
 
+def _egeland_twin(controller: EgelandAdaptiveCT, n: int):
+    """Egeland's controller: the regressor's parameters and the estimator's state after ``reset(n)``."""
+    from .regressor import PayloadRegressor
+
+    reg = PayloadRegressor(controller.robot, controller.parameter_map)
+    est = controller.estimator
+    est.reset(n)  # what the controller's reset does: W sized to the measurement, Winv
+    empty = np.zeros(0)
+    return _native.EgelandAdaptiveCT(
+        reg.model.saveToString(),
+        int(controller.robot.tool_joint_id),
+        np.asarray(reg.TS, dtype=float),
+        np.asarray(reg._pi_link_fixed, dtype=float),
+        np.asarray(reg.pi_all, dtype=float),
+        bool(reg._minv_upper_only),
+        est.theta0,
+        est.P0,
+        est.V,
+        est.W,
+        est.Winv,
+        float(est.trace_limit),
+        empty if est.theta_min is None else est.theta_min,
+        empty if est.theta_max is None else est.theta_max,
+        float(est.dead_zone),
+        bool(est.track_information),
+        controller.mode == "position_velocity",
+        controller.prediction == "exact",
+        controller.kp,
+        controller.kd,
+        controller.K1,
+        controller.K2T,
+        controller.name,
+    )
+
+
 def controller_twin(controller: Controller):
     """The C++ twin of a built-in Python controller, with the same gains and model."""
+    if type(controller) is EgelandAdaptiveCT:
+        return _egeland_twin(controller, controller.robot.n)
     model = controller.robot.model.saveToString()
     cutoff = controller._vel.cutoff_hz
     if type(controller) is ComputedTorque:
@@ -161,7 +199,19 @@ def simulate_native(
 
     plants = [plant_twin(plant)] + [plant_twin(plant.with_payload(e.payload)) for e in evs]
     switch_k = [int(np.ceil(e.t_s / T - 1e-9)) for e in evs]
+    if (
+        type(controller) is EgelandAdaptiveCT
+        and controller.mode == "position_velocity"
+        and not meas_model.has_velocity
+    ):
+        raise ConfigError("measurement.mode", "controller mode position_velocity needs velocity measurements")
     twin = controller_twin(controller)
+    pmap = getattr(controller, "parameter_map", None)
+    theta_states = (
+        [pmap.theta_of(r.payload) for r in [plant] + [plant.with_payload(e.payload) for e in evs]]
+        if pmap is not None
+        else None
+    )
 
     # Noise, drawn as simulate's measure() draws it: one call before reset, then one per sample;
     # per call n position draws then n velocity draws (a block draw equals the sequence of calls).
@@ -190,8 +240,8 @@ def simulate_native(
     c = np.ascontiguousarray
     wall0 = time.perf_counter()
     # Signal buffers are sized after reset inside run; the twin names them up front.
-    sig_names = _signal_names(twin, n, T)
-    log_sig = [np.full((n_log, n), np.nan) for _ in sig_names]
+    sig_names, sig_sizes = _signal_layout(twin, n, T)
+    log_sig = [np.full((n_log, size), np.nan) for size in sig_sizes]
     out = _native.run(
         plants,
         switch_k,
@@ -235,7 +285,14 @@ def simulate_native(
         message = str(DivergenceError(float(out["bad_t_s"]), sig, name, detail))
     check_limits = torque_limits != "off"
     sl = slice(0, k_end)
-    signals = {name: buf[sl] for name, buf in zip(sig_names, log_sig, strict=True)}
+    signals = {}
+    for name, buf in zip(sig_names, log_sig, strict=True):
+        if name == "information":  # (p, p), row-major
+            p = int(round(np.sqrt(buf.shape[1])))
+            buf = buf.reshape(n_log, p, p)
+        signals[name] = buf[sl]
+    if theta_states is not None:
+        signals["theta_true"] = np.array([theta_states[i] for i in log_plant[sl]])
     li = n_pre
     return SimResult(
         t=times[li : li + k_end],
@@ -250,7 +307,7 @@ def simulate_native(
         step_time_ns=log_step_ns[sl],
         robot=plant,
         controller_name=controller.name,
-        parameter_names=(),
+        parameter_names=tuple(pmap.names) if pmap is not None else (),
         meta={
             "robot": plant.name,
             "controller": controller.name,
@@ -274,7 +331,7 @@ def simulate_native(
     )
 
 
-def _signal_names(twin, n: int, T: float) -> list[str]:
-    """The twin's signal names (known after a reset; the loop resets it again)."""
+def _signal_layout(twin, n: int, T: float) -> tuple[list[str], list[int]]:
+    """The twin's signal names and sizes (known after a reset; the loop resets it again)."""
     twin.reset(0.0, np.zeros(n), np.zeros(n), T)
-    return list(twin.signal_names)
+    return list(twin.signal_names), list(twin.signal_sizes)

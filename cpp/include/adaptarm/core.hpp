@@ -11,7 +11,9 @@
 #include <utility>
 #include <vector>
 
+#include <Eigen/Cholesky>
 #include <Eigen/Core>
+#include <Eigen/LU>
 #include <pinocchio/multibody/data.hpp>
 #include <pinocchio/multibody/model.hpp>
 
@@ -77,11 +79,17 @@ class Controller {
   virtual void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) = 0;
   virtual const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref,
                           const Vec& qd_ref, const Vec& qdd_ref, const Vec& r) = 0;
-  /// Internal signals logged every sample (name, vector), valid after reset.
-  const std::vector<std::pair<std::string, const Vec*>>& signals() const { return signals_; }
+  /// An internal signal logged every sample: `size` doubles at `data` (row-major for matrices).
+  struct Signal {
+    std::string name;
+    const double* data;
+    Eigen::Index size;
+  };
+  /// The signals, valid after reset (their storage is not reallocated by step).
+  const std::vector<Signal>& signals() const { return signals_; }
 
  protected:
-  std::vector<std::pair<std::string, const Vec*>> signals_;
+  std::vector<Signal> signals_;
 };
 
 /// Computed torque on a fixed model (Egeland 1987, eq. 2):
@@ -121,6 +129,98 @@ class PDGravity : public Controller {
   std::string name_;
 };
 
+using Mat = Eigen::MatrixXd;
+using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+/// Recursive prediction error method in EKF form (Egeland 1987, sec. 3;
+/// src/adaptarm/estimators/rpem.py RPEMEstimator), eqs. (8)-(10), with the same safeguards.
+struct RPEMConfig {
+  Vec theta0;
+  Mat P0, V;
+  Mat W, Winv;  // m x m, as the Python estimator holds them after reset(m)
+  double trace_limit = 0.0;
+  Vec theta_min, theta_max;  // empty: no bound
+  double dead_zone = 0.0;
+  bool track_information = false;
+};
+
+class RPEMEstimator {
+ public:
+  explicit RPEMEstimator(RPEMConfig cfg) : cfg_(std::move(cfg)) {}
+  int p() const { return static_cast<int>(cfg_.theta0.size()); }
+  bool tracks_information() const { return cfg_.track_information; }
+  void reset();
+  /// One update with prediction error eps (m) and sensitivity psi = -d eps / d theta (p x m).
+  void update(const Vec& eps, const Eigen::Ref<const Mat>& psi);
+  Vec theta, innovation;
+  Mat P, K;
+  RowMat information;
+
+ private:
+  void bound();
+  RPEMConfig cfg_;
+  Mat ppsi_, s_, kt_, pt_, kppsi_;
+  Vec a_;
+  Eigen::LLT<Mat> llt_;
+  Eigen::PartialPivLU<Mat> lu_;
+};
+
+/// tau = RNEA(q, qd, qdd; theta) and Y_theta = d tau / d theta from Pinocchio's joint-torque
+/// regressor; M(q; theta)^-1 products (src/adaptarm/regressor.py PayloadRegressor).
+struct RegressorConfig {
+  std::string bare_model;  // text archive of the bare model
+  int tool_joint = 0;      // joint id j: columns 10 (j - 1) .. 10 j of the regressor
+  Mat TS;                  // 10 x p: payload transform times the parameter map's S
+  Vec pi_link_fixed;       // 10: tool link's parameters plus the transformed pi0
+  Vec pi_all;              // 10 (njoints - 1): every body's parameters
+  bool minv_upper_only = false;
+};
+
+class PayloadRegressor {
+ public:
+  explicit PayloadRegressor(const RegressorConfig& cfg);
+  void set_theta(const Vec& theta);
+  /// tau and Y_theta at (q, qd, qdd) with the payload theta, from one regressor call.
+  void torque_and_regressor(const Vec& q, const Vec& qd, const Vec& qdd, const Vec& theta);
+  /// out = M(q; theta)^-1 B, B (n x p).
+  void solve_mass(const Vec& q, const Mat& B, Mat& out);
+  Vec tau;
+  Mat y_theta;
+
+ private:
+  Model model_;
+  Data data_;
+  int j_;
+  Eigen::Index col0_;
+  Mat TS_, minv_;
+  Vec pi_link_fixed_, pi_all_, armature_, theta_, pi_tool_, col_;
+  bool minv_upper_only_;
+};
+
+/// Egeland (1987) adaptive computed torque with RPEM load estimation
+/// (src/adaptarm/controllers/egeland.py EgelandAdaptiveCT): eqs. (14)-(20) in position mode,
+/// (21)-(24) in position-velocity mode, any p.
+class EgelandAdaptiveCT : public Controller {
+ public:
+  EgelandAdaptiveCT(const RegressorConfig& reg, RPEMConfig est, bool position_velocity, bool exact_prediction,
+                    Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name);
+  std::string name() const override { return name_; }
+  void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
+                  const Vec& qdd_ref, const Vec& r) override;
+  const RPEMEstimator& estimator() const { return est_; }
+
+ private:
+  PayloadRegressor reg_;
+  RPEMEstimator est_;
+  bool pv_, exact_;
+  Vec kp_, kd_, K1_, K2T_, K2_, a1_;
+  std::string name_;
+  double T_ = 0.0;
+  Vec xbar1_, xbar2_, xhat1_, xhat2_, u_, eps_, x_hat_, P_diag_, tmp_;
+  Mat Z1_, Z2_, A_, z1_old_, psi_;
+};
+
 /// Inputs of the sampled-data loop (src/adaptarm/simulation.py simulate), everything precomputed:
 /// row-major (rows x n) arrays. Row i of the reference and time arrays is sample i of the loop
 /// (pre-roll first); noise rows: row 0 is the measurement before `reset`, row i + 1 sample i.
@@ -150,7 +250,7 @@ struct LoopOutput {
   double* q = nullptr;
   double* qd = nullptr;
   double* tau = nullptr;
-  std::vector<double*> signals;  // one (n_log, n) array per controller signal, or nullptr
+  std::vector<double*> signals;  // one (n_log, size) array per controller signal, or nullptr
   std::int64_t* step_ns = nullptr;
   std::int64_t* plant_index = nullptr;
   std::int64_t* saturated = nullptr;  // (n)

@@ -257,3 +257,23 @@ def test_allocation_counter_binary(tmp_path):
     lines = [ln for ln in out.stdout.splitlines() if "1000 steps" in ln]
     assert len(lines) >= 5 and all(ln.endswith(" 0 allocations") for ln in lines), out.stdout
     assert "counter probe: 0 " not in out.stdout  # the counter sees an allocation when there is one
+
+
+@pytest.mark.parametrize("name", ["egeland-load-change", "egeland-position"])
+def test_cpp_example_runs_the_egeland_scenario(tmp_path, name):
+    """cpp/examples/egeland_example.cpp runs the scenario with the C++ library alone (inputs from
+    adaptarm.native.write_case) and prints the same final estimate as the Python backend."""
+    import adaptarm_native
+
+    sc = scenarios.load(scenario_dir() / f"{name}.toml")
+    rp = build.build(sc.with_overrides({"simulation.backend": "python"})).run()
+    native.export_case(build.build(sc), tmp_path / "case")
+    exe = Path(adaptarm_native.__file__).parent / "bin" / "egeland_example"
+    out = subprocess.run([str(exe), str(tmp_path / "case")], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = dict(ln.split(" ", 1) for ln in out.stdout.splitlines())
+    theta = [float(x) for x in lines["theta_hat_final"].split()]
+    m = rp.metrics()
+    assert _close(theta, m["theta_hat_final"])
+    assert [float(x) for x in lines["theta_true_final"].split()] == m["theta_true"]
+    assert lines["status"] == f"ok samples {m['samples']}"

@@ -176,42 +176,50 @@ def _native_rows(result, name, robot, plant, ref, duration, number) -> None:
 
     raw = result["baseline"][name]
     raw["floor_4aba_1rnea_cpp"] = adaptarm_native.floor_step_us(robot.model.saveToString(), number)
-    for cname, ctrl in (
-        ("computed_torque", ComputedTorque(robot, kp_per_s2=400, kd_per_s=40)),
-        ("pd_gravity", PDGravity(robot, kp_Nm_per_rad=2000, kd_Nms_per_rad=100)),
-    ):
-        t0 = time.perf_counter()
-        res = simulate(plant, ctrl, ref, duration_s=duration, sample_period_s=1e-3, backend="native")
-        wall = time.perf_counter() - t0
-        step_us = float(np.median(res.step_time_ns) / 1e3)
-        result["controllers"].append(
-            {
-                "robot": name,
-                "n": robot.n,
-                "controller": cname,
-                "p": None,
-                "backend": "native",
-                "step_median_us": step_us,
-                "step_in_rnea": step_us / raw["rnea"],
-                "status": res.status,
-            }
-        )
-        loop_us = res.wall_time_s / len(res.t) * 1e6  # the C++ loop alone
-        per_step = wall / len(res.t) * 1e6  # with the Python set-up
-        result["simulations"].append(
-            {
-                "robot": name,
-                "controller": cname,
-                "p": None,
-                "backend": "native",
-                "wall_s": wall,
-                "per_control_step_us": per_step,
-                "per_control_step_in_rnea": per_step / raw["rnea"],
-                "loop_per_control_step_us": loop_us,
-                "loop_per_control_step_in_rnea": loop_us / raw["rnea"],
-                "wall_s_for_5s_at_1kHz": per_step * 5001 / 1e6,
-            }
-        )
+    seen = set()
+    for p_kind in ("mass", "full"):
+        for cname, p, ctrl in controllers_for(robot, p_kind):
+            if native.unsupported_reason(plant, ctrl) is not None or (cname, p) in seen:
+                continue
+            seen.add((cname, p))
+            _native_row(result, name, robot, plant, ref, duration, cname, p, ctrl)
+
+
+def _native_row(result, name, robot, plant, ref, duration, cname, p, ctrl) -> None:
+    """One native controller: its step row and its simulation row."""
+    raw = result["baseline"][name]
+    t0 = time.perf_counter()
+    res = simulate(plant, ctrl, ref, duration_s=duration, sample_period_s=1e-3, backend="native")
+    wall = time.perf_counter() - t0
+    step_us = float(np.median(res.step_time_ns) / 1e3)
+    result["controllers"].append(
+        {
+            "robot": name,
+            "n": robot.n,
+            "controller": cname,
+            "p": p,
+            "backend": "native",
+            "step_median_us": step_us,
+            "step_in_rnea": step_us / raw["rnea"],
+            "status": res.status,
+        }
+    )
+    loop_us = res.wall_time_s / len(res.t) * 1e6  # the C++ loop alone
+    per_step = wall / len(res.t) * 1e6  # with the Python set-up
+    result["simulations"].append(
+        {
+            "robot": name,
+            "controller": cname,
+            "p": p,
+            "backend": "native",
+            "wall_s": wall,
+            "per_control_step_us": per_step,
+            "per_control_step_in_rnea": per_step / raw["rnea"],
+            "loop_per_control_step_us": loop_us,
+            "loop_per_control_step_in_rnea": loop_us / raw["rnea"],
+            "wall_s_for_5s_at_1kHz": per_step * 5001 / 1e6,
+        }
+    )
 
 
 def runs_per_s_per_core(robot_name: str = "puma560", repeat: int = 3) -> dict[str, Any]:

@@ -151,11 +151,14 @@ def simulate_native(
     pre_roll_s: float = 0.0,
     max_speed_rad_s: float = 1e3,
     scenario: str = "",
+    export_dir=None,
 ) -> SimResult:
     """:func:`adaptarm.simulation.simulate` on the C++ core; same arguments, same result.
 
     The checks and the set-up (timing plan, reference sampling, initial state) are the Python
     ones; the loop (measurement, controller step, torque limits, divergence checks, RK4) is C++.
+    ``export_dir`` also writes every input of the loop there (:func:`write_case`), for C++
+    programs that run it without Python (``cpp/examples/egeland_example.cpp``).
     """
     from . import simulation as sim
 
@@ -238,6 +241,34 @@ def simulate_native(
     log_plant = np.zeros(n_log, dtype=np.int64)
     saturated = np.zeros(n, dtype=np.int64)
     c = np.ascontiguousarray
+    if export_dir is not None:
+        write_case(
+            export_dir,
+            [plant] + [plant.with_payload(e.payload) for e in evs],
+            controller,
+            {
+                "times": times,
+                "ref_q": ref_q,
+                "ref_qd": ref_qd,
+                "ref_qdd": ref_qdd,
+                "ref_r": ref_r,
+                "noise_q": noise_q,
+                "noise_qd": noise_qd,
+                "q0": q0,
+                "qd0": v0,
+                "tau_limits": tau_lim,
+                "switch_k": np.array(switch_k, dtype=float),
+                "n_pre": n_pre,
+                "sample_period_s": T,
+                "steps_per_sample": sub,
+                "plant_step_s": h,
+                "torque_limits": _LIMITS[torque_limits],
+                "max_speed_rad_s": max_speed_rad_s,
+                "has_velocity": int(meas_model.has_velocity),
+                "position_resolution_rad": res,
+                "theta_true": np.array(theta_states) if theta_states is not None else np.zeros((0, 0)),
+            },
+        )
     wall0 = time.perf_counter()
     # Signal buffers are sized after reset inside run; the twin names them up front.
     sig_names, sig_sizes = _signal_layout(twin, n, T)
@@ -335,3 +366,91 @@ def _signal_layout(twin, n: int, T: float) -> tuple[list[str], list[int]]:
     """The twin's signal names and sizes (known after a reset; the loop resets it again)."""
     twin.reset(0.0, np.zeros(n), np.zeros(n), T)
     return list(twin.signal_names), list(twin.signal_sizes)
+
+
+def write_case(folder, plants: list[Robot], controller: Controller, loop: dict) -> None:
+    """Write a native loop's inputs as text: ``plant_I.txt`` and ``controller_model.txt``
+    (Pinocchio text archives) and ``arrays.txt``, one ``NAME ROWS COLS VALUES...`` line per array
+    with the values as exact hexadecimal floats (read back by ``std::strtod``)."""
+    from pathlib import Path
+
+    from .regressor import PayloadRegressor
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    arrays = dict(loop)
+    for i, r in enumerate(plants):
+        (folder / f"plant_{i}.txt").write_text(r.model.saveToString())
+        fm = r.friction_model
+        arrays[f"plant_{i}_friction"] = np.stack(
+            [
+                fm.viscous_Nms_per_rad,
+                fm.coulomb_Nm,
+                fm.coulomb_smoothing_rad_s,
+                fm.sigmoid_a_Nm,
+                fm.sigmoid_b_s_per_rad,
+                fm.sigmoid_c_rad_s,
+            ]
+        )
+        arrays[f"plant_{i}_friction_kind"] = _FRICTION_KIND[fm.model] if r.friction else 0
+    arrays["n_plants"] = len(plants)
+    arrays["velocity_filter_cutoff_hz"] = getattr(getattr(controller, "_vel", None), "cutoff_hz", 50.0)
+    arrays["kp"], arrays["kd"] = controller.kp, controller.kd
+    kind = {ComputedTorque: 0, PDGravity: 1, EgelandAdaptiveCT: 2}[type(controller)]
+    arrays["controller_kind"] = kind
+    if kind == 2:
+        reg = PayloadRegressor(controller.robot, controller.parameter_map)
+        est = controller.estimator
+        est.reset(controller.robot.n)
+        (folder / "controller_model.txt").write_text(reg.model.saveToString())
+        arrays |= {
+            "tool_joint": controller.robot.tool_joint_id,
+            "TS": reg.TS,
+            "pi_link_fixed": reg._pi_link_fixed,
+            "pi_all": reg.pi_all,
+            "theta0": est.theta0,
+            "P0": est.P0,
+            "V": est.V,
+            "W": est.W,
+            "Winv": est.Winv,
+            "trace_limit": est.trace_limit,
+            "theta_min": np.zeros(0) if est.theta_min is None else est.theta_min,
+            "theta_max": np.zeros(0) if est.theta_max is None else est.theta_max,
+            "dead_zone": est.dead_zone,
+            "track_information": int(est.track_information),
+            "position_velocity": int(controller.mode == "position_velocity"),
+            "exact_prediction": int(controller.prediction == "exact"),
+            "K1": controller.K1,
+            "K2_times_T": controller.K2T,
+        }
+    else:
+        (folder / "controller_model.txt").write_text(controller.robot.model.saveToString())
+    lines = []
+    for name, value in arrays.items():
+        a = np.atleast_2d(np.asarray(value, dtype=float))
+        if a.size == 0:
+            a = a.reshape(0, 0)
+        vals = " ".join(float(x).hex() for x in a.ravel())
+        lines.append(f"{name} {a.shape[0]} {a.shape[1]} {vals}".rstrip())
+    (folder / "arrays.txt").write_text("\n".join(lines) + "\n")
+
+
+def export_case(setup, folder) -> SimResult:
+    """Run a built scenario (:class:`adaptarm.build.Setup`) natively and write its loop inputs to
+    ``folder`` (:func:`write_case`); returns the run's result."""
+    sim = setup.scenario.simulation
+    return simulate_native(
+        setup.plant,
+        setup.controller,
+        setup.reference,
+        duration_s=sim.duration_s,
+        sample_period_s=sim.sample_period_s,
+        plant_step_s=sim.plant_step_s,
+        measurement=setup.measurement,
+        torque_limits=sim.torque_limits,
+        events=setup.events,
+        rng=setup.rng,
+        pre_roll_s=sim.pre_roll_s,
+        scenario=setup.scenario.name,
+        export_dir=folder,
+    )

@@ -18,7 +18,7 @@ from adaptarm.paths import scenario_dir
 pytestmark = pytest.mark.skipif(not native.available(), reason=native.IMPORT_ERROR)
 
 REL_TOL = 1e-9
-NATIVE_CONTROLLERS = ("computed_torque", "computed_torque_oracle", "pd_gravity", "egeland")
+NATIVE_CONTROLLERS = ("computed_torque", "computed_torque_oracle", "pd_gravity", "egeland", "slotine_li")
 # Metrics that are measurements of the machine, not of the simulation.
 TIMING_KEYS = {"wall_time_s", "controller_step_median_us", "backend", "backend_reason"}
 
@@ -194,6 +194,20 @@ def test_egeland_native_equals_python(over):
     _assert_equivalent(rp, rn)
 
 
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"estimator.parameters": "mass"},
+        {"estimator.parameters": "full", "estimator.theta0": [0.0] * 10, "measurement.mode": "position"},
+    ],
+    ids=["p1", "p10_position_only"],
+)
+def test_slotine_li_native_equals_python(over):
+    rp, rn = _both(_custom(**{"controller.type": "slotine_li", **over}))
+    assert rp.status == "ok" and "theta_hat" in rn.signals
+    _assert_equivalent(rp, rn)
+
+
 def test_divergence_is_reported_identically():
     sc = _custom(
         **{"controller.kp_per_s2": 1e9, "controller.kd_per_s": 1e2, "simulation.torque_limits": "off"}
@@ -205,11 +219,13 @@ def test_divergence_is_reported_identically():
 
 def test_auto_falls_back_and_says_why(tmp_path):
     """A scenario whose controller has no native twin runs on python under auto; metrics say so."""
-    sc = _custom(**{"controller.type": "slotine_li", "simulation.duration_s": 0.05, "payload.pickup_s": 0.02})
+    sc = _custom(
+        **{"controller.type": "craig_hsu_sastry", "simulation.duration_s": 0.05, "payload.pickup_s": 0.02}
+    )
     assert sc.simulation.backend == "auto"
     m = build.run(sc).metrics()
     assert m["backend"] == "python"
-    assert "SlotineLi" in m["backend_reason"] and "no native twin" in m["backend_reason"]
+    assert "CraigHsuSastry" in m["backend_reason"] and "no native twin" in m["backend_reason"]
     with pytest.raises(ConfigError, match="simulation.backend"):
         build.run(sc.with_overrides({"simulation.backend": "native"}))
     m = build.run(_custom(**{"simulation.duration_s": 0.05, "payload.pickup_s": 0.02})).metrics()

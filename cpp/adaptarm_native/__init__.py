@@ -2,6 +2,24 @@
 
 import pinocchio  # noqa: F401  (loads libpinocchio_default before the extension)
 
-from ._core import ComputedTorque, Controller, EgelandAdaptiveCT, PDGravity, Plant, floor_step_us, run
+from ._core import (
+    ComputedTorque,
+    Controller,
+    EgelandAdaptiveCT,
+    PDGravity,
+    Plant,
+    SlotineLi,
+    floor_step_us,
+    run,
+)
 
-__all__ = ["ComputedTorque", "Controller", "EgelandAdaptiveCT", "PDGravity", "Plant", "floor_step_us", "run"]
+__all__ = [
+    "ComputedTorque",
+    "Controller",
+    "EgelandAdaptiveCT",
+    "PDGravity",
+    "Plant",
+    "SlotineLi",
+    "floor_step_us",
+    "run",
+]

@@ -200,6 +200,19 @@ NB_MODULE(_core, m) {
       .def_prop_ro("theta", [](const EgelandAdaptiveCT& c) -> Vec { return c.estimator().theta; })
       .def_prop_ro("P", [](const EgelandAdaptiveCT& c) -> Mat { return c.estimator().P; });
 
+  nb::class_<SlotineLi, Controller>(m, "SlotineLi")
+      .def(
+          "__init__",
+          [](SlotineLi* self, const std::string& bare_model, int tool_joint, const Mat& TS, const Vec& pi_link_fixed,
+             const Vec& pi_all, const Vec& theta0, const Mat& gamma, const Vec& lam, const Vec& kd, bool project,
+             std::vector<int> mask, double cutoff, const std::string& name) {
+            RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, false};
+            new (self) SlotineLi(rc, theta0, gamma, lam, kd, project, std::move(mask), cutoff, name);
+          },
+          nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
+          nb::arg("theta0"), nb::arg("gamma"), nb::arg("lambda_per_s"), nb::arg("kd_Nms_per_rad"), nb::arg("project"),
+          nb::arg("projection_mask"), nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"));
+
   m.def(
       "floor_step_us",
       [](const std::string& model, int number, int repeat) {

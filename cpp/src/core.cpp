@@ -314,6 +314,67 @@ void PayloadRegressor::solve_mass(const Vec& q, const Mat& B, Mat& out) {
   out.noalias() = minv_ * B;
 }
 
+const Mat& PayloadRegressor::joint_torque_regressor(const Vec& q, const Vec& v, const Vec& a) {
+  return pinocchio::computeJointTorqueRegressor(model_, data_, q, v, a);
+}
+
+// --------------------------------------------------------------------------- Slotine-Li
+SlotineLi::SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lam, Vec kd, bool project,
+                     std::vector<int> mask, double cutoff_hz, std::string name)
+    : reg_(reg), theta0_(std::move(theta0)), lam_(std::move(lam)), kd_(std::move(kd)), gamma_(std::move(gamma)),
+      project_(project), mask_(std::move(mask)), vel_(cutoff_hz), name_(std::move(name)) {
+  const Eigen::Index n = reg_.tau.size(), p = reg_.TS().cols();
+  if (lam_.size() != n || kd_.size() != n) throw std::invalid_argument("SlotineLi: expected one gain per joint");
+  if (theta0_.size() != p || gamma_.rows() != p || gamma_.cols() != p)
+    throw std::invalid_argument("SlotineLi: theta0 and gamma must match p");
+}
+
+void SlotineLi::reset(double, const Vec& q, const Vec*, double T) {
+  const Eigen::Index n = q.size(), p = theta0_.size();
+  T_ = T;
+  theta_ = theta0_;
+  reg_.set_theta(theta_);
+  vel_.reset(q, T);
+  for (Vec* v : {&s_, &qd_r_, &qdd_r_, &zero_, &va_, &vb_, &tau_, &tmp_}) v->setZero(n);
+  g1_.setZero(p);
+  g2_.setZero(p);
+  y_.setZero(n, reg_.pi_all().size());
+  y_theta_.setZero(n, p);
+  signals_ = {{"theta_hat", theta_.data(), p}, {"s", s_.data(), n}};
+}
+
+const Vec& SlotineLi::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
+                           const Vec& qdd_ref, const Vec&) {
+  const Vec& qd = qd_meas ? *qd_meas : vel_.update(q);
+  qd_r_ = q_ref - q;  // -e
+  qd_r_.array() *= lam_.array();
+  qd_r_ += qd_ref;  // qd_r = qd_d - Lambda e
+  qdd_r_ = qd_ref - qd;
+  qdd_r_.array() *= lam_.array();
+  qdd_r_ += qdd_ref;  // qdd_r = qdd_d - Lambda e'
+  s_ = qd - qd_r_;    // s = qd - qd_r
+  // Y = Y_rnea(q, 0, qdd_r) + [Y_rnea(q, qd + qd_r, 0) - Y_rnea(q, qd - qd_r, 0)] / 4
+  y_ = reg_.joint_torque_regressor(q, zero_, qdd_r_);
+  va_ = qd + qd_r_;
+  vb_ = qd - qd_r_;
+  y_ += 0.25 * reg_.joint_torque_regressor(q, va_, zero_);
+  y_ -= 0.25 * reg_.joint_torque_regressor(q, vb_, zero_);
+  // tau = Y pi_hat - K_D s
+  tau_.noalias() = y_ * reg_.pi_all();
+  tau_.array() += reg_.armature().array() * qdd_r_.array();
+  tmp_ = kd_.cwiseProduct(s_);
+  tau_ -= tmp_;
+  // Adaptation, after the torque: theta' = -Gamma Y_theta^T s
+  y_theta_.noalias() = y_.middleCols(reg_.tool_column(), 10) * reg_.TS();
+  g1_.noalias() = y_theta_.transpose() * s_;
+  g2_.noalias() = gamma_ * g1_;
+  theta_ -= T_ * g2_;
+  if (project_)
+    for (int i : mask_) theta_[i] = std::max(theta_[i], 0.0);
+  reg_.set_theta(theta_);
+  return tau_;
+}
+
 // ------------------------------------------------------------------------------ Egeland
 EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, RPEMConfig est, bool position_velocity,
                                      bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T, std::string name)

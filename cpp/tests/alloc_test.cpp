@@ -95,6 +95,20 @@ int main(int argc, char** argv) {
                                                           Vec::Constant(n, 0.2), "egeland");
   };
   auto eg_pv1 = egeland(1, true), eg_pv10 = egeland(10, true), eg_p1 = egeland(1, false), eg_p10 = egeland(10, false);
+  auto slotine = [&](int p) {
+    adaptarm::RegressorConfig rc;
+    rc.bare_model = ss.str();
+    rc.tool_joint = static_cast<int>(model.njoints) - 1;
+    rc.TS = adaptarm::Mat::Identity(10, p);
+    rc.pi_link_fixed = model.inertias[static_cast<std::size_t>(rc.tool_joint)].toDynamicParameters();
+    rc.pi_all.setZero(10 * (model.njoints - 1));
+    for (int i = 1; i < model.njoints; ++i)
+      rc.pi_all.segment(10 * (i - 1), 10) = model.inertias[static_cast<std::size_t>(i)].toDynamicParameters();
+    return std::make_unique<adaptarm::SlotineLi>(rc, Vec::Zero(p), adaptarm::Mat::Identity(p, p),
+                                                 Vec::Constant(n, 20.0), Vec::Constant(n, 10.0), true,
+                                                 std::vector<int>{0}, 50.0);
+  };
+  auto sl1 = slotine(1), sl10 = slotine(10);
   int failures = 0;
   struct Case {
     const char* name;
@@ -108,7 +122,10 @@ int main(int argc, char** argv) {
                {"egeland position_velocity p = 10", eg_pv10.get(), true, false},
                {"egeland position p = 1", eg_p1.get(), true, false},
                {"egeland position p = 10", eg_p10.get(), true, false},
-               {"egeland position p = 10 + RK4 plant", eg_p10.get(), true, true}};
+               {"egeland position p = 10 + RK4 plant", eg_p10.get(), true, true},
+               {"slotine_li p = 1", sl1.get(), true, false},
+               {"slotine_li p = 10", sl10.get(), true, false},
+               {"slotine_li p = 10 (position only) + RK4 plant", sl10.get(), false, true}};
   for (const Case& cs : cases) {
     const long a = count_steps(*cs.c, plant, cs.velocity, cs.plant);
     std::printf("%s: 1000 steps, %ld allocations\n", cs.name, a);

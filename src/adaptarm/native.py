@@ -20,6 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .controllers.base import Controller
+from .controllers.baselines import SlotineLi
 from .controllers.computed_torque import ComputedTorque
 from .controllers.egeland import EgelandAdaptiveCT
 from .controllers.pd_gravity import PDGravity
@@ -32,7 +33,7 @@ from .trajectories import Reference
 BACKENDS = ("auto", "python", "native")
 _FRICTION_KIND = {"none": 0, "viscous_coulomb": 1, "sigmoid": 2}
 _LIMITS = {"clip": 0, "flag": 1, "off": 2}
-_TWINS = (ComputedTorque, PDGravity, EgelandAdaptiveCT)
+_TWINS = (ComputedTorque, PDGravity, EgelandAdaptiveCT, SlotineLi)
 
 try:  # the extension is optional: without it every scenario runs on python
     import adaptarm_native as _native
@@ -121,10 +122,34 @@ def _egeland_twin(controller: EgelandAdaptiveCT, n: int):
     )
 
 
+def _slotine_twin(controller: SlotineLi):
+    """Slotine-Li: the regressor's parameters, the gains and the projection."""
+    from .regressor import PayloadRegressor
+
+    reg = PayloadRegressor(controller.robot, controller.parameter_map)
+    return _native.SlotineLi(
+        reg.model.saveToString(),
+        int(controller.robot.tool_joint_id),
+        np.asarray(reg.TS, dtype=float),
+        np.asarray(reg._pi_link_fixed, dtype=float),
+        np.asarray(reg.pi_all, dtype=float),
+        np.asarray(controller.theta0, dtype=float),
+        np.asarray(controller.gamma, dtype=float),
+        controller.lam,
+        controller.kd,
+        bool(controller.project),
+        [int(i) for i in controller._mask],
+        float(controller._vel.cutoff_hz),
+        controller.name,
+    )
+
+
 def controller_twin(controller: Controller):
     """The C++ twin of a built-in Python controller, with the same gains and model."""
     if type(controller) is EgelandAdaptiveCT:
         return _egeland_twin(controller, controller.robot.n)
+    if type(controller) is SlotineLi:
+        return _slotine_twin(controller)
     model = controller.robot.model.saveToString()
     cutoff = controller._vel.cutoff_hz
     if type(controller) is ComputedTorque:

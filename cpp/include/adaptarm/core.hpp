@@ -184,6 +184,12 @@ class PayloadRegressor {
   void torque_and_regressor(const Vec& q, const Vec& qd, const Vec& qdd, const Vec& theta);
   /// out = M(q; theta)^-1 B, B (n x p).
   void solve_mass(const Vec& q, const Mat& B, Mat& out);
+  /// Pinocchio's joint-torque regressor Y(q, v, a) (n x 10 (njoints - 1)), in the Data's buffer.
+  const Mat& joint_torque_regressor(const Vec& q, const Vec& v, const Vec& a);
+  const Vec& pi_all() const { return pi_all_; }
+  const Vec& armature() const { return armature_; }
+  const Mat& TS() const { return TS_; }
+  Eigen::Index tool_column() const { return col0_; }
   Vec tau;
   Mat y_theta;
 
@@ -219,6 +225,32 @@ class EgelandAdaptiveCT : public Controller {
   double T_ = 0.0;
   Vec xbar1_, xbar2_, xhat1_, xhat2_, u_, eps_, x_hat_, P_diag_, tmp_;
   Mat Z1_, Z2_, A_, z1_old_, psi_;
+};
+
+/// Slotine & Li (1987) adaptive control of the payload parameters
+/// (src/adaptarm/controllers/baselines.py SlotineLi):
+/// tau = Y(q, qd, qd_r, qdd_r) pi_hat - K_D s, theta_hat' = -Gamma Y_theta^T s (explicit Euler),
+/// Y from three regressor calls by polarisation of the Christoffel C.
+class SlotineLi : public Controller {
+ public:
+  SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lambda_per_s, Vec kd_Nms_per_rad, bool project,
+            std::vector<int> projection_mask, double velocity_filter_cutoff_hz = 50.0, std::string name = "slotine_li");
+  std::string name() const override { return name_; }
+  void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
+                  const Vec& qdd_ref, const Vec& r) override;
+
+ private:
+  PayloadRegressor reg_;
+  Vec theta0_, lam_, kd_;
+  Mat gamma_;
+  bool project_;
+  std::vector<int> mask_;
+  VelocityFromPosition vel_;
+  std::string name_;
+  double T_ = 0.0;
+  Vec theta_, s_, qd_r_, qdd_r_, zero_, va_, vb_, tau_, tmp_, g1_, g2_;
+  Mat y_, y_theta_;
 };
 
 /// Inputs of the sampled-data loop (src/adaptarm/simulation.py simulate), everything precomputed:

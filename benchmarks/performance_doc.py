@@ -31,7 +31,10 @@ def main() -> None:
         run("-m", "adaptarm.cli", "bench", "--json", str(js), "--markdown", str(md))
         prof = run(str(ROOT / "benchmarks" / "profile_egeland.py"))
         run(str(ROOT / "benchmarks" / "sweep_speedup.py"), "--json", str(sp))
+        cb = Path(tmp) / "compare_backends.json"
+        run(str(ROOT / "benchmarks" / "compare_backends.py"), "--json", str(cb))
         bench, result, speed = md.read_text().strip(), json.loads(js.read_text()), json.loads(sp.read_text())
+        cmpb = json.loads(cb.read_text())
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -41,7 +44,29 @@ def main() -> None:
     except OSError:
         pass
     m = result["machine"]
+    rps = result["runs_per_s_per_core"]
+    sim = next(
+        x
+        for x in result["simulations"]
+        if x["robot"] == "puma560" and x["controller"] == "computed_torque" and x.get("backend") == "native"
+    )
+    floor = result["baseline"]["puma560"]["floor_4aba_1rnea_cpp"]
+    run_ms = 1e3 / rps["native"]
+    loop_ms = sim["loop_per_control_step_us"] * 5001 / 1e3
     doc = TEMPLATE.format(
+        rps_native=rps["native"],
+        rps_python=rps["python"],
+        run_ms=run_ms,
+        loop_ms=loop_ms,
+        floor_ms=floor * 5001 / 1e3,
+        setup_ms=run_ms - loop_ms,
+        floor_rps=1e3 / (floor * 5001 / 1e3),
+        cruns=cmpb["runs"],
+        cworkers=cmpb["workers"],
+        cpy=cmpb["wall_s_python"],
+        cauto=cmpb["wall_s_auto"],
+        cratio=cmpb["wall_s_python"] / cmpb["wall_s_auto"],
+        cworst=cmpb["worst_relative_difference"],
         cpu=cpu,
         python=m["python"],
         pinocchio=m["pinocchio"],
@@ -104,9 +129,29 @@ matrices are tiny and BLAS threads only spin. On puma560 these took the Egeland 
 from 38 us to about 24 us and the simulator step (RK4 + computed torque) from 42 us to about
 30 us.
 
-What was left: reaching the targets needs the per-step arithmetic out of the interpreter
-(a compiled kernel per controller, or Pinocchio's code generation), which this project has
-not taken on.
+What was left in Python: reaching the targets needs the per-step arithmetic out of the
+interpreter. That is the native core (`cpp/`, next section); the Python controllers stay the
+readable reference.
+
+## The native core
+
+The native backend (`simulation.backend = "native"`, or `"auto"` where every part has a C++
+twin) runs the whole sampled-data loop in C++ on Pinocchio's C++ API. Its rows are in the
+tables above (`backend` = native). Each controller step is timed inside the C++ loop.
+
+Runs per second on one core, complete 5 s, 1 kHz computed-torque runs on puma560 (one
+`simulate` call each: set-up, reference sampling, loop, result): native **{rps_native:.1f}**,
+python {rps_python:.2f}. A native run takes {run_ms:.1f} ms: the C++ loop {loop_ms:.1f} ms and the
+Python set-up and result about {setup_ms:.1f} ms. The loop itself is bound by the dynamics: four ABA
+calls and one RNEA per step, timed in C++ in the same run, cost {floor_ms:.1f} ms over 5001 steps,
+so no implementation of this RK4 plant on this machine exceeds {floor_rps:.1f} runs/s; the issue's
+25 runs/s assumed the 7.4-8.1 us floor measured on a quieter machine.
+
+`benchmarks/compare_backends.py`: the full {cruns}-run `adaptarm compare` matrix with
+{cworkers} workers, in the same run: python backend **{cpy:.1f} s**, auto **{cauto:.1f} s**
+({cratio:.2f}x faster; native for computed torque, the oracle, PD + gravity, Egeland and
+Slotine-Li, python for Craig-Hsu-Sastry and Kim & Shin). The two leaderboards agree: the
+largest relative difference of their numeric columns is {cworst:.1e}.
 
 ## Sweeps: 2 local workers against 1
 

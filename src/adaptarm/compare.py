@@ -139,7 +139,7 @@ def cell_scenario(cell: Cell, controller: str) -> scenarios.Scenario:
     return scenarios.from_dict(raw, source=f"scenarios/compare/{controller}.toml")
 
 
-def run_one(args: tuple[Cell, str]) -> dict[str, Any]:
+def run_one(args: tuple) -> dict[str, Any]:
     """One controller in one cell -> one leaderboard row (never raises)."""
     import warnings
 
@@ -150,8 +150,9 @@ def run_one(args: tuple[Cell, str]) -> dict[str, Any]:
         return _run_one(args)
 
 
-def _run_one(args: tuple[Cell, str]) -> dict[str, Any]:
-    cell, controller = args
+def _run_one(args: tuple) -> dict[str, Any]:
+    cell, controller, *rest = args
+    backend = rest[0] if rest else "auto"
     row: dict[str, Any] = {
         "robot": cell.robot,
         "payload": cell.payload,
@@ -160,7 +161,8 @@ def _run_one(args: tuple[Cell, str]) -> dict[str, Any]:
         "controller": controller,
     }
     try:
-        res = build.run(cell_scenario(cell, controller))
+        sc = cell_scenario(cell, controller)
+        res = build.run(sc.with_overrides({"simulation.backend": backend}) if backend != "auto" else sc)
     except ConfigError as exc:  # a bad cell is a failure to see, never a silent "not applicable"
         return row | {"status": "failed", "note": str(exc)}
     m = res.metrics()
@@ -204,10 +206,18 @@ FIELDS = [
 
 
 def run_compare(
-    out_dir: Path, *, quick: bool = False, workers: int | None = None, progress: bool = False
+    out_dir: Path,
+    *,
+    quick: bool = False,
+    workers: int | None = None,
+    progress: bool = False,
+    backend: str = "auto",
 ) -> list[dict]:
-    """Run the matrix, write ``leaderboard.csv``, ``leaderboard.md`` and plots; return the rows."""
-    jobs = [(cell, c) for cell in matrix(quick) for c in CONTROLLERS]
+    """Run the matrix, write ``leaderboard.csv``, ``leaderboard.md`` and plots; return the rows.
+
+    ``backend`` is every run's ``simulation.backend`` (``auto``: native where a twin exists).
+    """
+    jobs = [(cell, c, backend) for cell in matrix(quick) for c in CONTROLLERS]
     workers = workers or min(2, os.cpu_count() or 1)
     rows: list[dict] = []
     with ProcessPoolExecutor(max_workers=workers) as pool:

@@ -293,3 +293,18 @@ def test_cpp_example_runs_the_egeland_scenario(tmp_path, name):
     assert _close(theta, m["theta_hat_final"])
     assert [float(x) for x in lines["theta_true_final"].split()] == m["theta_true"]
     assert lines["status"] == f"ok samples {m['samples']}"
+
+
+def test_information_tracking_native_equals_python():
+    """The identifiability experiment's accumulated information (p x p) on both backends."""
+    sc = scenarios.load(scenario_dir() / "egeland-puma560-p4.toml").with_overrides(
+        {"simulation.duration_s": 1.0}
+    )
+    out = {}
+    for backend in ("python", "native"):
+        setup = build.build(sc.with_overrides({"simulation.backend": backend}))
+        setup.controller.estimator.track_information = True
+        out[backend] = setup.run()
+    assert out["native"].meta["backend"] == "native"
+    assert out["native"].signals["information"].shape == (out["native"].t.size, 4, 4)
+    _assert_equivalent(out["python"], out["native"])

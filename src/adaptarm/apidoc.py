@@ -22,6 +22,7 @@ MODULES = (
     "adaptarm.controllers.baselines",
     "adaptarm.estimators.rpem",
     "adaptarm.simulation",
+    "adaptarm.native",
     "adaptarm.results",
     "adaptarm.scenarios",
     "adaptarm.build",

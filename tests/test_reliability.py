@@ -226,13 +226,12 @@ def test_killing_adaptarm_run_leaves_only_complete_files(tmp_path, delay_s):
             assert _complete(f), f
 
 
-def _start_sweep(out: Path, workers: str, **popen) -> subprocess.Popen:
-    """The installed console script, as a user runs it (``python -m`` may exit by the signal itself)."""
+def _start_sweep(out: Path, workers: str, *, sweep: Path | None = None, **popen) -> subprocess.Popen:
+    """The installed console script, as a user runs it."""
     exe = Path(sys.executable).parent / "adaptarm"
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "adaptarm.cli"]
-    return subprocess.Popen(
-        [*cmd, "sweep", str(ROOT / "sweeps/small.toml"), "--out", str(out), "--workers", workers], **popen
-    )
+    spec = sweep or ROOT / "sweeps/small.toml"
+    return subprocess.Popen([*cmd, "sweep", str(spec), "--out", str(out), "--workers", workers], **popen)
 
 
 def _integrity_ok(db: Path) -> bool:
@@ -392,15 +391,18 @@ def test_pinocchio_data_is_not_shared_between_plant_stages():
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_ctrl_c_stops_a_sweep_cleanly_and_keeps_results(tmp_path, workers):
     out = tmp_path / "sweep"
-    proc = _start_sweep(out, workers, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    long = tmp_path / "long.toml"  # runs long enough that the interrupt lands mid-sweep
+    text = (ROOT / "sweeps/small.toml").read_text().replace("../scenarios", str(ROOT / "scenarios"))
+    long.write_text(text.replace("[grid]\n", '[grid]\n"simulation.duration_s" = [30.0]\n'))
+    proc = _start_sweep(out, workers, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, sweep=long)
     db = out / "results.sqlite"
     deadline = time.time() + 60
     while time.time() < deadline and not (db.exists() and db.stat().st_size > 0):
         time.sleep(0.05)
     time.sleep(0.3)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    if proc.returncode == 0:
+    stdout, err = proc.communicate(timeout=60)
+    if proc.returncode == 0 or "runs:" in stdout:  # finished (an interrupt during exit kills it: -2)
         pytest.skip("the sweep finished before the interrupt arrived")
     assert proc.returncode == 130
     assert "interrupted; completed runs are kept" in err and "Traceback" not in err

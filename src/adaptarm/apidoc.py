@@ -30,6 +30,7 @@ MODULES = (
     "adaptarm.identification.excitation",
     "adaptarm.identification.estimate",
     "adaptarm.simulation",
+    "adaptarm.native",
     "adaptarm.results",
     "adaptarm.scenarios",
     "adaptarm.build",

@@ -542,16 +542,15 @@ def main(argv: list[str] | None = None) -> int:
     import threading
     import warnings
 
-    warnings.filterwarnings("ignore", message=r".*published value kept.*")
-    from threadpoolctl import threadpool_limits
-
-    parser = make_parser()
-    args = parser.parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     else:
         previous = None
-    try:
+    try:  # from the first import on, so that Ctrl-C or SIGTERM at start-up also ends in one line
+        warnings.filterwarnings("ignore", message=r".*published value kept.*")
+        from threadpoolctl import threadpool_limits
+
+        args = make_parser().parse_args(argv)
         # adaptarm's matrices are tiny: BLAS threads only spin and steal cores from workers.
         with threadpool_limits(limits=1):
             return int(args.func(args) or 0)

@@ -137,8 +137,8 @@ def cell_scenario(cell: Cell, controller: str) -> scenarios.Scenario:
     return scenarios.from_dict(raw, source=f"scenarios/compare/{controller}.toml")
 
 
-def run_batch(batch: list[tuple[Cell, str]]) -> list[dict[str, Any]]:
-    """Leaderboard rows of a batch of (cell, controller) jobs (never raises for one run)."""
+def run_batch(batch: list[tuple[int, tuple]]) -> list[dict[str, Any]]:
+    """Leaderboard rows of a batch of (index, (cell, controller, backend)) jobs (never raises for one run)."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
@@ -149,12 +149,13 @@ def _lost(batch: list, message: str) -> list[dict[str, Any]]:
     return [
         {"job": i, "robot": c.robot, "payload": c.payload, "command": c.command, "measurement": c.measurement}
         | {"controller": ctrl, "status": "failed", "note": message}
-        for i, (c, ctrl) in batch
+        for i, (c, ctrl, *_) in batch
     ]
 
 
-def _run_one(args: tuple[Cell, str]) -> dict[str, Any]:
-    cell, controller = args
+def _run_one(args: tuple) -> dict[str, Any]:
+    cell, controller, *rest = args
+    backend = rest[0] if rest else "auto"
     row: dict[str, Any] = {
         "robot": cell.robot,
         "payload": cell.payload,
@@ -163,7 +164,8 @@ def _run_one(args: tuple[Cell, str]) -> dict[str, Any]:
         "controller": controller,
     }
     try:
-        res = build.run(cell_scenario(cell, controller))
+        sc = cell_scenario(cell, controller)
+        res = build.run(sc.with_overrides({"simulation.backend": backend}) if backend != "auto" else sc)
     except ConfigError as exc:  # a bad cell is a failure to see, never a silent "not applicable"
         return row | {"status": "failed", "note": str(exc)}
     m = res.metrics()
@@ -212,8 +214,11 @@ def run_compare(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = False,
+    backend: str = "auto",
 ) -> list[dict]:
     """Run the matrix, write ``leaderboard.csv``, ``leaderboard.md`` and plots; return the rows.
+
+    ``backend`` is every run's ``simulation.backend`` (``auto``: native where a twin exists).
 
     The runs go through the sweep engine's executor (:mod:`adaptarm.sweep.executor`): local
     workers that survive a dead worker, SIGTERM handled like Ctrl-C, or a Dask cluster.
@@ -222,7 +227,7 @@ def run_compare(
 
     if scheduler:
         check_scheduler(scheduler)
-    jobs = list(enumerate((cell, c) for cell in matrix(quick) for c in CONTROLLERS))
+    jobs = list(enumerate((cell, c, backend) for cell in matrix(quick) for c in CONTROLLERS))
     batches = [jobs[i : i + 2] for i in range(0, len(jobs), 2)]
     n = worker_count(workers, len(batches))
     bar = None

@@ -1,0 +1,25 @@
+"""adaptarm's native core (C++ on Pinocchio); see cpp/include/adaptarm/core.hpp."""
+
+import pinocchio  # noqa: F401  (loads libpinocchio_default before the extension)
+
+from ._core import (
+    ComputedTorque,
+    Controller,
+    EgelandAdaptiveCT,
+    PDGravity,
+    Plant,
+    SlotineLi,
+    floor_step_us,
+    run,
+)
+
+__all__ = [
+    "ComputedTorque",
+    "Controller",
+    "EgelandAdaptiveCT",
+    "PDGravity",
+    "Plant",
+    "SlotineLi",
+    "floor_step_us",
+    "run",
+]

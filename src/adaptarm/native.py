@@ -1,0 +1,488 @@
+"""The native (C++) backend: builds the C++ twins of a Python plant and controller and runs the loop.
+
+The C++ core (``cpp/``, Python module ``adaptarm_native``) implements the plant and some of the
+built-in controllers with the same order of floating-point operations as their Python twins in
+:mod:`adaptarm.simulation` and :mod:`adaptarm.controllers`; Python stays the readable reference.
+This module reads the already-built Python objects (gains, models, filters) and builds the twins,
+so that the scenario machinery is unchanged. Measurement noise is drawn here, from the same seeded
+generator and in the same order as :func:`adaptarm.simulation.simulate`, and handed to the C++
+loop precomputed: both backends see identical inputs.
+
+Backends: ``"python"``, ``"native"`` (an error if the scenario has no native twin) and ``"auto"``
+(native when every part has a twin, else python; :func:`unsupported_reason` says why not).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from .controllers.base import Controller
+from .controllers.baselines import SlotineLi
+from .controllers.computed_torque import ComputedTorque
+from .controllers.egeland import EgelandAdaptiveCT
+from .controllers.pd_gravity import PDGravity
+from .errors import ConfigError, DivergenceError
+from .results import SimResult
+from .robots import Robot
+from .timing import plan as plan_timing
+from .trajectories import Reference
+
+BACKENDS = ("auto", "python", "native")
+_FRICTION_KIND = {"none": 0, "viscous_coulomb": 1, "sigmoid": 2}
+_LIMITS = {"clip": 0, "flag": 1, "off": 2}
+_TWINS = (ComputedTorque, PDGravity, EgelandAdaptiveCT, SlotineLi)
+
+try:  # the extension is optional: without it every scenario runs on python
+    import adaptarm_native as _native
+
+    IMPORT_ERROR = ""
+except ImportError as exc:  # pragma: no cover - exercised only without the extension
+    _native = None
+    IMPORT_ERROR = f"the native extension is not installed ({exc})"
+
+
+def available() -> bool:
+    """Whether the C++ extension ``adaptarm_native`` imports."""
+    return _native is not None
+
+
+def _robot_reason(robot: Robot, role: str) -> str | None:
+    if robot.has_mimic:
+        return f"the {role} has mimic joints (the native plant has no mimic forward dynamics)"
+    if robot.model.nq != robot.model.nv:
+        return f"the {role} has joints whose configuration is not one angle (nq != nv)"
+    if robot.friction and robot.friction_model.model not in _FRICTION_KIND:
+        return f"the {role}'s friction model {robot.friction_model.model!r} has no native twin"
+    return None
+
+
+def unsupported_reason(plant: Robot, controller: Controller) -> str | None:
+    """Why ``(plant, controller)`` cannot run natively, or ``None`` when it can."""
+    if _native is None:
+        return IMPORT_ERROR
+    if type(controller) not in _TWINS:
+        return (
+            f"controller {type(controller).__name__} ({controller.name!r}) has no native twin "
+            f"(native: {', '.join(c.__name__ for c in _TWINS)})"
+        )
+    if isinstance(controller, EgelandAdaptiveCT):
+        from .estimators import RPEMEstimator
+
+        if type(controller.estimator) is not RPEMEstimator:
+            return f"the native Egeland controller has RPEM only, not {type(controller.estimator).__name__}"
+    if isinstance(controller, SlotineLi) and controller.project and controller.parameter_map.kind == "full":
+        return "the native Slotine-Li projects the mass only; the 'full' map's inertia projection is Python's"
+    return _robot_reason(plant, "plant") or _robot_reason(controller.robot, "controller's model")
+
+
+def plant_twin(robot: Robot):
+    """The C++ plant of ``robot`` (its model and, when enabled, its friction)."""
+    fm = robot.friction_model
+    kind = _FRICTION_KIND[fm.model] if robot.friction else 0
+    return _native.Plant(
+        robot.model.saveToString(),
+        kind,
+        fm.viscous_Nms_per_rad,
+        fm.coulomb_Nm,
+        fm.coulomb_smoothing_rad_s,
+        fm.sigmoid_a_Nm,
+        fm.sigmoid_b_s_per_rad,
+        fm.sigmoid_c_rad_s,
+    )
+
+
+def _egeland_twin(controller: EgelandAdaptiveCT, n: int):
+    """Egeland's controller: the regressor's parameters and the estimator's state after ``reset(n)``."""
+    from .regressor import PayloadRegressor
+
+    reg = PayloadRegressor(controller.robot, controller.parameter_map)
+    est = controller.estimator
+    est.reset(n)  # what the controller's reset does: W sized to the measurement, Winv
+    empty = np.zeros(0)
+    return _native.EgelandAdaptiveCT(
+        reg.model.saveToString(),
+        int(controller.robot.tool_joint_id),
+        np.asarray(reg.TS, dtype=float),
+        np.asarray(reg._pi_link_fixed, dtype=float),
+        np.asarray(reg.pi_all, dtype=float),
+        bool(reg._minv_upper_only),
+        est.theta0,
+        est.P0,
+        est.V,
+        est.W,
+        est.Winv,
+        float(est.trace_limit),
+        empty if est.theta_min is None else est.theta_min,
+        empty if est.theta_max is None else est.theta_max,
+        float(est.dead_zone),
+        bool(est.track_information),
+        controller.mode == "position_velocity",
+        controller.prediction == "exact",
+        controller.kp,
+        controller.kd,
+        controller.K1,
+        controller.K2T,
+        controller.name,
+    )
+
+
+def _slotine_twin(controller: SlotineLi):
+    """Slotine-Li: the regressor's parameters, the gains and the projection."""
+    from .regressor import PayloadRegressor
+
+    reg = PayloadRegressor(controller.robot, controller.parameter_map)
+    return _native.SlotineLi(
+        reg.model.saveToString(),
+        int(controller.robot.tool_joint_id),
+        np.asarray(reg.TS, dtype=float),
+        np.asarray(reg._pi_link_fixed, dtype=float),
+        np.asarray(reg.pi_all, dtype=float),
+        np.asarray(controller.theta0, dtype=float),
+        np.asarray(controller.gamma, dtype=float),
+        controller.lam,
+        controller.kd,
+        bool(controller.project),
+        [0],  # PhysicalProjection for the mass maps: the mass stays >= 0
+        float(controller._vel.cutoff_hz),
+        controller.name,
+    )
+
+
+def controller_twin(controller: Controller):
+    """The C++ twin of a built-in Python controller, with the same gains and model."""
+    if type(controller) is EgelandAdaptiveCT:
+        return _egeland_twin(controller, controller.robot.n)
+    if type(controller) is SlotineLi:
+        return _slotine_twin(controller)
+    model = controller.robot.model.saveToString()
+    cutoff = controller._vel.cutoff_hz
+    if type(controller) is ComputedTorque:
+        return _native.ComputedTorque(model, controller.kp, controller.kd, cutoff, controller.name)
+    if type(controller) is PDGravity:
+        return _native.PDGravity(model, controller.kp, controller.kd, cutoff, controller.name)
+    raise ConfigError("simulation.backend", f"controller {controller.name!r} has no native twin")
+
+
+def simulate_native(
+    plant: Robot,
+    controller: Controller,
+    reference: Reference,
+    *,
+    duration_s: float,
+    sample_period_s: float,
+    plant_step_s: float | None = None,
+    measurement=None,
+    q0_rad: np.ndarray | None = None,
+    qd0_rad_s: np.ndarray | None = None,
+    torque_limits: str = "flag",
+    events: Sequence = (),
+    rng: np.random.Generator | None = None,
+    pre_roll_s: float = 0.0,
+    max_speed_rad_s: float = 1e3,
+    scenario: str = "",
+    export_dir=None,
+) -> SimResult:
+    """:func:`adaptarm.simulation.simulate` on the C++ core; same arguments, same result.
+
+    The checks and the set-up (timing plan, reference sampling, initial state) are the Python
+    ones; the loop (measurement, controller step, torque limits, divergence checks, RK4) is C++.
+    ``export_dir`` also writes every input of the loop there (:func:`write_case`), for C++
+    programs that run it without Python (``cpp/examples/egeland_example.cpp``).
+    """
+    from . import simulation as sim
+
+    if torque_limits not in sim.TORQUE_LIMIT_MODES:
+        raise ConfigError(
+            "simulation.torque_limits",
+            f"must be one of {', '.join(sim.TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
+        )
+    reason = unsupported_reason(plant, controller)
+    if reason is not None:
+        raise ConfigError("simulation.backend", f"native: {reason}")
+    evs = sorted(events, key=lambda e: e.t_s)
+    n = plant.n
+    timing = plan_timing(
+        duration_s=duration_s,
+        sample_period_s=sample_period_s,
+        plant_step_s=plant_step_s,
+        pre_roll_s=pre_roll_s,
+        n_joints=n,
+        event_times_s=[("payload event", e.t_s) for e in evs],
+    )
+    T, sub, h = timing.sample_period_s, timing.steps_per_sample, timing.plant_step_s
+    meas_model = measurement or sim.MeasurementModel()
+    rng = rng if rng is not None else np.random.default_rng(0)
+    if reference.n != n:
+        raise ConfigError("reference", f"has {reference.n} joints, the robot {n}")
+    if plant.friction:
+        sim._check_friction_step(plant, h)
+    n_pre, n_log = timing.n_pre, timing.n_log
+    k_all = np.arange(-n_pre, n_log)
+    times = k_all * T
+    with np.errstate(all="ignore"):
+        ref_q, ref_qd, ref_qdd, ref_r = reference.sample_many(times)
+    sim._check_reference(times, ref_q, ref_qd, ref_qdd, max_speed_rad_s, plant.position_limits_rad)
+    if q0_rad is None:
+        q0_rad = reference.sample_many(np.array([times[0] - 1e-9]))[0][0]
+    q0 = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
+    v0 = np.zeros(n) if qd0_rad_s is None else np.array(qd0_rad_s, dtype=float)
+    if v0.shape != (n,):
+        raise ConfigError("simulation.qd0_deg_s", f"expected {n} values")
+
+    plants = [plant_twin(plant)] + [plant_twin(plant.with_payload(e.payload)) for e in evs]
+    switch_k = [int(np.ceil(e.t_s / T - 1e-9)) for e in evs]
+    if (
+        type(controller) is EgelandAdaptiveCT
+        and controller.mode == "position_velocity"
+        and not meas_model.has_velocity
+    ):
+        raise ConfigError("measurement.mode", "controller mode position_velocity needs velocity measurements")
+    twin = controller_twin(controller)
+    pmap = getattr(controller, "parameter_map", None)
+    theta_states = (
+        [pmap.theta_of(r.payload) for r in [plant] + [plant.with_payload(e.payload) for e in evs]]
+        if pmap is not None
+        else None
+    )
+
+    # Noise, drawn as simulate's measure() draws it: one call before reset, then one per sample;
+    # per call n position draws then n velocity draws (a block draw equals the sequence of calls).
+    calls = len(k_all) + 1
+    sig_q, sig_v, res = (
+        meas_model.position_noise_std_rad,
+        meas_model.velocity_noise_std_rad_s,
+        meas_model.position_resolution_rad,
+    )
+    draw_q, draw_v = sig_q > 0, meas_model.has_velocity and sig_v > 0
+    noise_q = noise_qd = np.zeros((0, n))  # empty: no noise
+    if draw_q or draw_v:
+        z = rng.standard_normal((calls, int(draw_q) + int(draw_v), n))
+        if draw_q:
+            noise_q = np.ascontiguousarray(sig_q * z[:, 0])
+        if draw_v:
+            noise_qd = np.ascontiguousarray(sig_v * z[:, -1])
+
+    tau_lim = np.asarray(plant.torque_limits_Nm, dtype=float)
+    log_q = np.zeros((n_log, n))
+    log_qd = np.zeros((n_log, n))
+    log_tau = np.zeros((n_log, n))
+    log_step_ns = np.zeros(n_log, dtype=np.int64)
+    log_plant = np.zeros(n_log, dtype=np.int64)
+    saturated = np.zeros(n, dtype=np.int64)
+    c = np.ascontiguousarray
+    if export_dir is not None:
+        write_case(
+            export_dir,
+            [plant] + [plant.with_payload(e.payload) for e in evs],
+            controller,
+            {
+                "times": times,
+                "ref_q": ref_q,
+                "ref_qd": ref_qd,
+                "ref_qdd": ref_qdd,
+                "ref_r": ref_r,
+                "noise_q": noise_q,
+                "noise_qd": noise_qd,
+                "q0": q0,
+                "qd0": v0,
+                "tau_limits": tau_lim,
+                "switch_k": np.array(switch_k, dtype=float),
+                "n_pre": n_pre,
+                "sample_period_s": T,
+                "steps_per_sample": sub,
+                "plant_step_s": h,
+                "torque_limits": _LIMITS[torque_limits],
+                "max_speed_rad_s": max_speed_rad_s,
+                "has_velocity": int(meas_model.has_velocity),
+                "position_resolution_rad": res,
+                "theta_true": np.array(theta_states) if theta_states is not None else np.zeros((0, 0)),
+            },
+        )
+    wall0 = time.perf_counter()
+    # Signal buffers are sized after reset inside run; the twin names them up front.
+    sig_names, sig_sizes = _signal_layout(twin, n, T)
+    log_sig = [np.full((n_log, size), np.nan) for size in sig_sizes]
+    out = _native.run(
+        plants,
+        switch_k,
+        twin,
+        c(times, dtype=float),
+        c(ref_q),
+        c(ref_qd),
+        c(ref_qdd),
+        c(ref_r),
+        noise_q,
+        noise_qd,
+        meas_model.has_velocity,
+        float(res),
+        q0,
+        c(v0),
+        n_pre,
+        float(T),
+        int(sub),
+        float(h),
+        _LIMITS[torque_limits],
+        tau_lim.copy(),
+        float(max_speed_rad_s),
+        log_q,
+        log_qd,
+        log_tau,
+        log_sig,
+        log_step_ns,
+        log_plant,
+        saturated,
+    )
+    wall = time.perf_counter() - wall0
+    status, message = "ok", ""
+    k_end = int(out["k_end"])
+    if out["diverged"]:
+        status = "diverged"
+        name, sig = controller.name, out["bad_signal"]
+        detail = {
+            "max_speed": f"|qd| > {max_speed_rad_s:g} rad/s",
+            "absurd": "non-finite or larger than 1e12",
+        }.get(out["bad_detail"], "")
+        message = str(DivergenceError(float(out["bad_t_s"]), sig, name, detail))
+    check_limits = torque_limits != "off"
+    sl = slice(0, k_end)
+    signals = {}
+    for name, buf in zip(sig_names, log_sig, strict=True):
+        if name == "information":  # (p, p), row-major
+            p = int(round(np.sqrt(buf.shape[1])))
+            buf = buf.reshape(n_log, p, p)
+        signals[name] = buf[sl]
+    if theta_states is not None:
+        signals["theta_true"] = np.array([theta_states[i] for i in log_plant[sl]])
+    li = n_pre
+    return SimResult(
+        t=times[li : li + k_end],
+        q=log_q[sl],
+        qd=log_qd[sl],
+        q_ref=ref_q[li : li + k_end],
+        qd_ref=ref_qd[li : li + k_end],
+        qdd_ref=ref_qdd[li : li + k_end],
+        r=ref_r[li : li + k_end],
+        tau=log_tau[sl],
+        signals=signals,
+        step_time_ns=log_step_ns[sl],
+        robot=plant,
+        controller_name=controller.name,
+        parameter_names=tuple(pmap.names) if pmap is not None else (),
+        meta={
+            "robot": plant.name,
+            "controller": controller.name,
+            "scenario": scenario,
+            "sample_period_s": T,
+            "plant_step_s": h,
+            "duration_s": float(duration_s),
+            "pre_roll_s": n_pre * T,
+            "measurement": meas_model.mode,
+            "torque_limits": torque_limits,
+            "torque_limits_Nm": tau_lim.tolist(),
+            "saturated_samples": saturated.tolist() if check_limits else None,
+            "torque_limit_exceeded": bool(saturated.any()) if check_limits else None,
+            "payload_events": [(e.t_s, None if e.payload is None else e.payload.mass_kg) for e in evs],
+            "backend": "native",
+            "backend_reason": None,
+        },
+        status=status,
+        message=message,
+        wall_time_s=wall,
+    )
+
+
+def _signal_layout(twin, n: int, T: float) -> tuple[list[str], list[int]]:
+    """The twin's signal names and sizes (known after a reset; the loop resets it again)."""
+    twin.reset(0.0, np.zeros(n), np.zeros(n), T)
+    return list(twin.signal_names), list(twin.signal_sizes)
+
+
+def write_case(folder, plants: list[Robot], controller: Controller, loop: dict) -> None:
+    """Write a native loop's inputs as text: ``plant_I.txt`` and ``controller_model.txt``
+    (Pinocchio text archives) and ``arrays.txt``, one ``NAME ROWS COLS VALUES...`` line per array
+    with the values as exact hexadecimal floats (read back by ``std::strtod``)."""
+    from pathlib import Path
+
+    from .regressor import PayloadRegressor
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    arrays = dict(loop)
+    for i, r in enumerate(plants):
+        (folder / f"plant_{i}.txt").write_text(r.model.saveToString())
+        fm = r.friction_model
+        arrays[f"plant_{i}_friction"] = np.stack(
+            [
+                fm.viscous_Nms_per_rad,
+                fm.coulomb_Nm,
+                fm.coulomb_smoothing_rad_s,
+                fm.sigmoid_a_Nm,
+                fm.sigmoid_b_s_per_rad,
+                fm.sigmoid_c_rad_s,
+            ]
+        )
+        arrays[f"plant_{i}_friction_kind"] = _FRICTION_KIND[fm.model] if r.friction else 0
+    arrays["n_plants"] = len(plants)
+    arrays["velocity_filter_cutoff_hz"] = getattr(getattr(controller, "_vel", None), "cutoff_hz", 50.0)
+    arrays["kp"], arrays["kd"] = controller.kp, controller.kd
+    kind = {ComputedTorque: 0, PDGravity: 1, EgelandAdaptiveCT: 2}[type(controller)]
+    arrays["controller_kind"] = kind
+    if kind == 2:
+        reg = PayloadRegressor(controller.robot, controller.parameter_map)
+        est = controller.estimator
+        est.reset(controller.robot.n)
+        (folder / "controller_model.txt").write_text(reg.model.saveToString())
+        arrays |= {
+            "tool_joint": controller.robot.tool_joint_id,
+            "TS": reg.TS,
+            "pi_link_fixed": reg._pi_link_fixed,
+            "pi_all": reg.pi_all,
+            "theta0": est.theta0,
+            "P0": est.P0,
+            "V": est.V,
+            "W": est.W,
+            "Winv": est.Winv,
+            "trace_limit": est.trace_limit,
+            "theta_min": np.zeros(0) if est.theta_min is None else est.theta_min,
+            "theta_max": np.zeros(0) if est.theta_max is None else est.theta_max,
+            "dead_zone": est.dead_zone,
+            "track_information": int(est.track_information),
+            "position_velocity": int(controller.mode == "position_velocity"),
+            "exact_prediction": int(controller.prediction == "exact"),
+            "K1": controller.K1,
+            "K2_times_T": controller.K2T,
+        }
+    else:
+        (folder / "controller_model.txt").write_text(controller.robot.model.saveToString())
+    lines = []
+    for name, value in arrays.items():
+        a = np.atleast_2d(np.asarray(value, dtype=float))
+        if a.size == 0:
+            a = a.reshape(0, 0)
+        vals = " ".join(float(x).hex() for x in a.ravel())
+        lines.append(f"{name} {a.shape[0]} {a.shape[1]} {vals}".rstrip())
+    (folder / "arrays.txt").write_text("\n".join(lines) + "\n")
+
+
+def export_case(setup, folder) -> SimResult:
+    """Run a built scenario (:class:`adaptarm.build.Setup`) natively and write its loop inputs to
+    ``folder`` (:func:`write_case`); returns the run's result."""
+    sim = setup.scenario.simulation
+    return simulate_native(
+        setup.plant,
+        setup.controller,
+        setup.reference,
+        duration_s=sim.duration_s,
+        sample_period_s=sim.sample_period_s,
+        plant_step_s=sim.plant_step_s,
+        measurement=setup.measurement,
+        torque_limits=sim.torque_limits,
+        events=setup.events,
+        rng=setup.rng,
+        pre_roll_s=sim.pre_roll_s,
+        scenario=setup.scenario.name,
+        export_dir=folder,
+    )

@@ -1,0 +1,331 @@
+"""The native (C++) backend agrees with the Python reference, allocates nothing per step, and
+falls back to python under ``auto`` when a scenario has no native twin."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adaptarm import build, compare, native, scenarios
+from adaptarm.errors import ConfigError
+from adaptarm.paths import scenario_dir
+
+pytestmark = pytest.mark.skipif(not native.available(), reason=native.IMPORT_ERROR)
+
+REL_TOL = 1e-9
+NATIVE_CONTROLLERS = ("computed_torque", "computed_torque_oracle", "pd_gravity", "egeland", "slotine_li")
+# Metrics that are measurements of the machine, not of the simulation.
+TIMING_KEYS = {"wall_time_s", "controller_step_median_us", "backend", "backend_reason"}
+
+
+def _close(a, b, tol=REL_TOL) -> bool:
+    """``|a - b| <= tol * max |a|`` everywhere: relative to the trajectory's (or list's) scale,
+    so that entries that pass through zero are held to the same absolute bound."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        return False
+    nan_a, nan_b = np.isnan(a), np.isnan(b)
+    if not np.array_equal(nan_a, nan_b):
+        return False
+    if nan_a.all():
+        return True
+    scale = max(np.nanmax(np.abs(a)), np.nanmax(np.abs(b)))
+    return bool(np.all(np.abs(a[~nan_a] - b[~nan_b]) <= tol * scale))
+
+
+def _same_metrics(mp: dict, mn: dict) -> None:
+    assert mp.keys() == mn.keys()
+    for key in mp.keys() - TIMING_KEYS:
+        a, b = mp[key], mn[key]
+        if (
+            isinstance(a, (list, tuple))
+            and a
+            and isinstance(a[0], (int, float))
+            and not isinstance(a[0], bool)
+        ):
+            assert _close(a, b), key
+        elif isinstance(a, float) and not isinstance(a, bool):
+            assert math.isclose(a, b, rel_tol=REL_TOL) or (math.isnan(a) and math.isnan(b)), key
+        else:
+            assert a == b, key
+
+
+def _both(sc: scenarios.Scenario):
+    rp = build.build(sc.with_overrides({"simulation.backend": "python"})).run()
+    rn = build.build(sc.with_overrides({"simulation.backend": "native"})).run()
+    assert rp.meta["backend"] == "python" and rn.meta["backend"] == "native"
+    return rp, rn
+
+
+def _assert_equivalent(rp, rn) -> None:
+    assert rp.status == rn.status and rp.message == rn.message
+    for name in ("t", "q", "qd", "tau"):
+        assert _close(getattr(rp, name), getattr(rn, name)), name
+    assert rp.signals.keys() == rn.signals.keys()
+    for name in rp.signals:
+        assert _close(rp.signals[name], rn.signals[name]), name
+    _same_metrics(rp.metrics(), rn.metrics())
+
+
+# Every compare cell axis value appears with every native controller: each robot with each
+# payload, the commands and measurement modes rotating through them (12 cells of the 72).
+_CELLS = [
+    compare.Cell(robot, payload, compare.COMMANDS[(i + j) % 3], compare.MEASUREMENTS[(i + j) % 2])
+    for i, robot in enumerate(compare.ROBOT_MOVES)
+    for j, payload in enumerate(compare.PAYLOADS)
+]
+
+
+@pytest.mark.parametrize("controller", NATIVE_CONTROLLERS)
+def test_compare_scenarios_native_equals_python(controller):
+    """scenarios/compare/*: whole q, qd, tau and signal logs and every metric to 1e-9 relative."""
+    warnings.filterwarnings("ignore", message=r".*published value kept.*")
+    for cell in _CELLS:
+        sc = compare.cell_scenario(cell, controller)
+        rp, rn = _both(sc)
+        assert rp.status == "ok", cell
+        _assert_equivalent(rp, rn)
+
+
+def _custom(**over) -> scenarios.Scenario:
+    raw = {
+        "name": "native-check",
+        "robot": {"name": "puma560"},
+        "payload": {"mass_kg": 1.0, "pickup_s": 0.2},
+        "controller": {"type": "computed_torque"},
+        "reference": {
+            "type": "quintic",
+            "t_start_s": 0.0,
+            "move_time_s": 0.5,
+            "start_deg": compare.ROBOT_MOVES["puma560"][0],
+            "target_deg": compare.ROBOT_MOVES["puma560"][1],
+        },
+        "measurement": {"mode": "position_velocity"},
+        "simulation": {"duration_s": 0.6, "sample_period_s": 0.002, "plant_step_s": 0.0005},
+    }
+    for key, val in over.items():
+        sec, k = key.split(".", 1)
+        raw.setdefault(sec, {})[k] = val
+    return scenarios.from_dict(raw)
+
+
+@pytest.mark.parametrize(
+    "over",
+    [
+        {
+            "robot.friction": {
+                "model": "viscous_coulomb",
+                "viscous_Nms_per_rad": 2.0,
+                "coulomb_Nm": 1.0,
+                "coulomb_smoothing_rad_s": 0.05,
+            }
+        },
+        {
+            "robot.friction": {
+                "model": "sigmoid",
+                "sigmoid_a_Nm": 1.0,
+                "sigmoid_b_s_per_rad": 5.0,
+                "sigmoid_c_rad_s": 0.02,
+            }
+        },
+        {
+            "measurement.mode": "position",
+            "measurement.position_noise_std_rad": 1e-4,
+            "measurement.position_resolution_rad": 1e-4,
+            "controller.type": "pd_gravity",
+        },
+        {"simulation.torque_limits": "clip", "reference.type": "step", "reference.t_step_s": 0.05},
+        {
+            "simulation.torque_limits": "off",
+            "simulation.pre_roll_s": 0.1,
+            "controller.type": "computed_torque_oracle",
+        },
+    ],
+    ids=["viscous_coulomb", "sigmoid", "position_only_noise", "clip", "off_preroll"],
+)
+def test_plant_options_native_equals_python(over):
+    """Friction models, torque limits, position-only measurement with noise, pre-roll."""
+    rp, rn = _both(_custom(**over))
+    _assert_equivalent(rp, rn)
+    if over.get("simulation.torque_limits") == "clip":
+        assert rp.metrics()["torque_limit_exceeded"]  # the clip branch ran
+
+
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"controller.mode": "position", "estimator.parameters": "mass"},
+        {
+            "controller.mode": "position",
+            "controller.prediction": "exact",
+            "estimator.parameters": "full",
+            "estimator.theta0": [0.0] * 10,
+        },
+        {
+            "controller.mode": "position_velocity",
+            "estimator.parameters": "mass_first_moment",
+            "estimator.theta0": [0.0] * 4,
+            "estimator.dead_zone": 1e-3,
+            "estimator.theta_min": [0.0, -1.0, -1.0, -1.0],
+            "estimator.theta_max": [1.5, 1.0, 1.0, 1.0],
+            "estimator.trace_limit": 2.0,
+        },
+        {
+            "controller.mode": "position_velocity",
+            "estimator.parameters": "full",
+            "estimator.theta0": [0.0] * 10,
+            "measurement.position_noise_std_rad": 1e-5,
+            "estimator.P0": 1e-4,
+            "estimator.W": 1e-2,
+            "measurement.velocity_noise_std_rad_s": 1e-3,
+        },
+    ],
+    ids=["p_mass", "p_full_exact", "pv_p4_bounds_deadzone", "pv_full_noise"],
+)
+def test_egeland_native_equals_python(over):
+    """Egeland + RPEM: both modes, p = 1, 4, 10, both predictors, the estimator's safeguards."""
+    rp, rn = _both(_custom(**{"controller.type": "egeland", **over}))
+    assert rp.status == "ok" and "theta_hat" in rn.signals and "theta_true" in rn.signals
+    _assert_equivalent(rp, rn)
+
+
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"estimator.parameters": "mass"},
+        # The native twin projects the mass only: the 'full' map runs natively without projection
+        # (with it, auto falls back to Python: test_full_map_projection_falls_back_to_python).
+        {
+            "estimator.parameters": "full",
+            "estimator.theta0": [0.0] * 10,
+            "estimator.project": False,
+            "measurement.mode": "position",
+        },
+    ],
+    ids=["p1", "p10_position_only"],
+)
+def test_slotine_li_native_equals_python(over):
+    rp, rn = _both(_custom(**{"controller.type": "slotine_li", **over}))
+    assert rp.status == "ok" and "theta_hat" in rn.signals
+    _assert_equivalent(rp, rn)
+
+
+def test_divergence_is_reported_identically():
+    sc = _custom(
+        **{"controller.kp_per_s2": 1e9, "controller.kd_per_s": 1e2, "simulation.torque_limits": "off"}
+    )
+    rp, rn = _both(sc)
+    assert rp.status == "diverged"
+    _assert_equivalent(rp, rn)
+
+
+def test_auto_falls_back_and_says_why(tmp_path):
+    """A scenario whose controller has no native twin runs on python under auto; metrics say so."""
+    sc = _custom(
+        **{"controller.type": "craig_hsu_sastry", "simulation.duration_s": 0.05, "payload.pickup_s": 0.02}
+    )
+    assert sc.simulation.backend == "auto"
+    m = build.run(sc).metrics()
+    assert m["backend"] == "python"
+    assert "CraigHsuSastry" in m["backend_reason"] and "no native twin" in m["backend_reason"]
+    with pytest.raises(ConfigError, match="simulation.backend"):
+        build.run(sc.with_overrides({"simulation.backend": "native"}))
+    m = build.run(_custom(**{"simulation.duration_s": 0.05, "payload.pickup_s": 0.02})).metrics()
+    assert m["backend"] == "native" and m["backend_reason"] is None
+
+
+def test_paper_scenarios_say_which_backend_auto_picks():
+    """scenarios/*.toml: each one's auto choice; those with a twin are checked for equivalence."""
+    for path in sorted(scenario_dir().glob("*.toml")):
+        setup = build.build(scenarios.load(path))
+        reason = native.unsupported_reason(setup.plant, setup.controller)
+        if reason is None:
+            rp, rn = _both(scenarios.load(path))
+            _assert_equivalent(rp, rn)
+        else:
+            assert "no native twin" in reason or "mimic" in reason or "nq != nv" in reason, (path, reason)
+
+
+def test_cli_metrics_json_records_backend(tmp_path):
+    import json
+
+    from adaptarm.cli import main
+
+    path = tmp_path / "s.toml"
+    path.write_text(
+        'name = "b"\n[robot]\nname = "puma560"\n[controller]\ntype = "pd_gravity"\n'
+        "[simulation]\nduration_s = 0.05\n"
+    )
+    assert main(["run", str(path), "--out", str(tmp_path / "run")]) == 0
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert m["backend"] == "native" and m["backend_reason"] is None
+
+
+def test_allocation_counter_binary(tmp_path):
+    """cpp/tests/alloc_test.cpp: 1000 steps of each native controller (and RK4) allocate nothing."""
+    import adaptarm_native
+
+    from adaptarm import robots
+
+    exe = Path(adaptarm_native.__file__).parent / "bin" / "alloc_test"
+    model = tmp_path / "puma560.txt"
+    model.write_text(robots.get("puma560").model.saveToString())
+    out = subprocess.run([str(exe), str(model)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = [ln for ln in out.stdout.splitlines() if "1000 steps" in ln]
+    assert len(lines) >= 5 and all(ln.endswith(" 0 allocations") for ln in lines), out.stdout
+    assert "counter probe: 0 " not in out.stdout  # the counter sees an allocation when there is one
+
+
+@pytest.mark.parametrize("name", ["egeland-load-change", "egeland-position"])
+def test_cpp_example_runs_the_egeland_scenario(tmp_path, name):
+    """cpp/examples/egeland_example.cpp runs the scenario with the C++ library alone (inputs from
+    adaptarm.native.write_case) and prints the same final estimate as the Python backend."""
+    import adaptarm_native
+
+    sc = scenarios.load(scenario_dir() / f"{name}.toml")
+    rp = build.build(sc.with_overrides({"simulation.backend": "python"})).run()
+    native.export_case(build.build(sc), tmp_path / "case")
+    exe = Path(adaptarm_native.__file__).parent / "bin" / "egeland_example"
+    out = subprocess.run([str(exe), str(tmp_path / "case")], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = dict(ln.split(" ", 1) for ln in out.stdout.splitlines())
+    theta = [float(x) for x in lines["theta_hat_final"].split()]
+    m = rp.metrics()
+    assert _close(theta, m["theta_hat_final"])
+    assert [float(x) for x in lines["theta_true_final"].split()] == m["theta_true"]
+    assert lines["status"] == f"ok samples {m['samples']}"
+
+
+def test_information_tracking_native_equals_python():
+    """The identifiability experiment's accumulated information (p x p) on both backends."""
+    sc = scenarios.load(scenario_dir() / "egeland-puma560-p4.toml").with_overrides(
+        {"simulation.duration_s": 1.0}
+    )
+    out = {}
+    for backend in ("python", "native"):
+        setup = build.build(sc.with_overrides({"simulation.backend": backend}))
+        setup.controller.estimator.track_information = True
+        out[backend] = setup.run()
+    assert out["native"].meta["backend"] == "native"
+    assert out["native"].signals["information"].shape == (out["native"].t.size, 4, 4)
+    _assert_equivalent(out["python"], out["native"])
+
+
+def test_full_map_projection_falls_back_to_python():
+    sc = _custom(
+        **{"controller.type": "slotine_li", "estimator.parameters": "full", "estimator.theta0": [0.0] * 10}
+    ).with_overrides({"simulation.backend": "auto"})
+    m = build.run(sc).metrics()
+    assert m["backend"] == "python" and "inertia projection" in m["backend_reason"]
+
+
+def test_egeland_with_rls_falls_back_to_python():
+    sc = _custom(**{"controller.type": "egeland", "estimator.type": "rls", "estimator.forgetting": 0.95})
+    m = build.run(sc.with_overrides({"simulation.backend": "auto"})).metrics()
+    assert m["backend"] == "python" and "RPEM only" in m["backend_reason"]

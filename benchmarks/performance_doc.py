@@ -45,14 +45,9 @@ def main() -> None:
         pass
     m = result["machine"]
     rps = result["runs_per_s_per_core"]
-    sim = next(
-        x
-        for x in result["simulations"]
-        if x["robot"] == "puma560" and x["controller"] == "computed_torque" and x.get("backend") == "native"
-    )
     floor = result["baseline"]["puma560"]["floor_4aba_1rnea_cpp"]
-    run_ms = 1e3 / rps["native"]
-    loop_ms = sim["loop_per_control_step_us"] * 5001 / 1e3
+    run_ms = rps["native_run_s"] * 1e3
+    loop_ms = rps["native_loop_s"] * 1e3  # the same run's C++ loop
     doc = TEMPLATE.format(
         rps_native=rps["native"],
         rps_python=rps["python"],

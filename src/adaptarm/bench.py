@@ -240,13 +240,17 @@ def runs_per_s_per_core(robot_name: str = "puma560", repeat: int = 3) -> dict[st
     backends = ("python", "native") if native.available() else ("python",)
     with threadpool_limits(limits=1):
         for backend in backends:
-            best = float("inf")
+            best, loop = float("inf"), float("nan")
             for _ in range(repeat):
                 ctrl = ComputedTorque(robot, kp_per_s2=400, kd_per_s=40)
                 t0 = time.perf_counter()
-                simulate(plant, ctrl, ref, duration_s=5.0, sample_period_s=1e-3, backend=backend)
-                best = min(best, time.perf_counter() - t0)
+                res = simulate(plant, ctrl, ref, duration_s=5.0, sample_period_s=1e-3, backend=backend)
+                wall = time.perf_counter() - t0
+                if wall < best:
+                    best, loop = wall, res.wall_time_s
             out[backend] = 1.0 / best
+            out[f"{backend}_run_s"] = best
+            out[f"{backend}_loop_s"] = loop  # the loop alone, in the same (best) run
     return out
 
 

@@ -44,3 +44,25 @@ class ParameterEstimator(Protocol):
     def signals(self) -> dict[str, np.ndarray]:
         """Inspectable state, copied by the caller's logger."""
         ...
+
+
+class CovarianceEstimator:
+    """Shared read-outs of estimators that keep a covariance ``P`` (RPEM, RLS)."""
+
+    theta: np.ndarray
+    P: np.ndarray
+    innovation: np.ndarray
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """``P``: the estimate's covariance as the estimator models it (white residuals)."""
+        return self.P
+
+    @property
+    def signals(self) -> dict[str, np.ndarray]:
+        """Inspectable state: ``theta``, ``P_diag``, ``innovation`` (copies)."""
+        return {
+            "theta": self.theta.copy(),
+            "P_diag": np.diag(self.P).copy(),
+            "innovation": self.innovation.copy(),
+        }

@@ -20,10 +20,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigError, check_array
+from .base import CovarianceEstimator
 from .rpem import spd
 
 
-class RLSEstimator:
+class RLSEstimator(CovarianceEstimator):
     """Recursive least squares with forgetting.
 
     Parameters
@@ -101,17 +102,3 @@ class RLSEstimator:
     def update_regression(self, y: np.ndarray, phi: np.ndarray) -> np.ndarray:
         """One update with measurement ``y`` (m,) and regressor ``phi`` (m, p): ``eps = y - phi theta``."""
         return self.update(y - phi @ self.theta, phi.T)
-
-    @property
-    def covariance(self) -> np.ndarray:
-        """``P``: the estimate's covariance under white residuals of covariance ``W``."""
-        return self.P
-
-    @property
-    def signals(self) -> dict[str, np.ndarray]:
-        """Inspectable state: ``theta``, ``P_diag``, ``innovation`` (copies)."""
-        return {
-            "theta": self.theta.copy(),
-            "P_diag": np.diag(self.P).copy(),
-            "innovation": self.innovation.copy(),
-        }

@@ -21,6 +21,7 @@ import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
 from ..errors import ConfigError, check_array
+from .base import CovarianceEstimator
 
 
 def spd(field: str, value, size: int, *, semidefinite: bool = False) -> np.ndarray:
@@ -46,7 +47,7 @@ def spd(field: str, value, size: int, *, semidefinite: bool = False) -> np.ndarr
     return arr
 
 
-class RPEMEstimator:
+class RPEMEstimator(CovarianceEstimator):
     """The EKF-form RPEM update, eqs. (8)-(10), with the state kept explicit.
 
     Parameters
@@ -185,20 +186,6 @@ class RPEMEstimator:
             P += self.V
         self._bound()
         return self.theta
-
-    @property
-    def covariance(self) -> np.ndarray:
-        """``P``: the estimate's covariance as the EKF models it."""
-        return self.P
-
-    @property
-    def signals(self) -> dict[str, np.ndarray]:
-        """Inspectable state: ``theta``, ``P_diag``, ``innovation`` (copies)."""
-        return {
-            "theta": self.theta.copy(),
-            "P_diag": np.diag(self.P).copy(),
-            "innovation": self.innovation.copy(),
-        }
 
     def _bound(self) -> None:
         P = self.P

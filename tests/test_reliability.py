@@ -393,7 +393,8 @@ def test_ctrl_c_stops_a_sweep_cleanly_and_keeps_results(tmp_path, workers):
     out = tmp_path / "sweep"
     long = tmp_path / "long.toml"  # runs long enough that the interrupt lands mid-sweep
     text = (ROOT / "sweeps/small.toml").read_text().replace("../scenarios", str(ROOT / "scenarios"))
-    long.write_text(text.replace("[grid]\n", '[grid]\n"simulation.duration_s" = [30.0]\n'))
+    grid = '[grid]\n"simulation.duration_s" = [30.0]\n"simulation.backend" = ["python"]\n'
+    long.write_text(text.replace("[grid]\n", grid))
     proc = _start_sweep(out, workers, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, sweep=long)
     db = out / "results.sqlite"
     deadline = time.time() + 60

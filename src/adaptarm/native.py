@@ -354,26 +354,17 @@ def simulate_native(
             p = int(round(np.sqrt(buf.shape[1])))
             buf = buf.reshape(n_log, p, p)
         signals[name] = buf[sl]
-    if theta_states is not None:
-        signals["theta_true"] = np.array([theta_states[i] for i in log_plant[sl]])
-    li = n_pre
-    return SimResult(
-        t=times[li : li + k_end],
-        q=log_q[sl],
-        qd=log_qd[sl],
-        q_ref=ref_q[li : li + k_end],
-        qd_ref=ref_qd[li : li + k_end],
-        qdd_ref=ref_qdd[li : li + k_end],
-        r=ref_r[li : li + k_end],
-        tau=log_tau[sl],
+    return sim.build_result(
+        plant,
+        controller,
+        times=times,
+        n_pre=n_pre,
+        k_end=k_end,
+        refs=(ref_q, ref_qd, ref_qdd, ref_r),
+        logs=(log_q, log_qd, log_tau, log_step_ns, log_plant),
         signals=signals,
-        step_time_ns=log_step_ns[sl],
-        robot=plant,
-        controller_name=controller.name,
-        parameter_names=tuple(pmap.names) if pmap is not None else (),
+        theta_states=theta_states,
         meta={
-            "robot": plant.name,
-            "controller": controller.name,
             "scenario": scenario,
             "sample_period_s": T,
             "plant_step_s": h,

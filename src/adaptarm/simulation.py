@@ -379,27 +379,17 @@ def simulate(
     wall = time.perf_counter() - wall0
 
     sl = slice(0, k_end)
-    signals = {name: buf[sl] for name, buf in log_sig.items()}
-    if theta_states is not None:
-        signals["theta_true"] = np.array([theta_states[i] for i in log_plant[sl]])
-    li = n_pre  # index of t = 0 in the reference arrays
-    return SimResult(
-        t=times[li : li + k_end],
-        q=log_q[sl],
-        qd=log_qd[sl],
-        q_ref=ref_q[li : li + k_end],
-        qd_ref=ref_qd[li : li + k_end],
-        qdd_ref=ref_qdd[li : li + k_end],
-        r=ref_r[li : li + k_end],
-        tau=log_tau[sl],
-        signals=signals,
-        step_time_ns=log_step_ns[sl],
-        robot=plant,
-        controller_name=controller.name,
-        parameter_names=tuple(pmap.names) if pmap is not None else (),
+    return build_result(
+        plant,
+        controller,
+        times=times,
+        n_pre=n_pre,
+        k_end=k_end,
+        refs=(ref_q, ref_qd, ref_qdd, ref_r),
+        logs=(log_q, log_qd, log_tau, log_step_ns, log_plant),
+        signals={name: buf[sl] for name, buf in log_sig.items()},
+        theta_states=theta_states,
         meta={
-            "robot": plant.name,
-            "controller": controller.name,
             "scenario": scenario,
             "sample_period_s": T,
             "plant_step_s": h,
@@ -417,6 +407,55 @@ def simulate(
         status=status,
         message=message,
         wall_time_s=wall,
+    )
+
+
+def build_result(
+    plant: Robot,
+    controller: Controller,
+    *,
+    times: np.ndarray,
+    n_pre: int,
+    k_end: int,
+    refs: tuple,
+    logs: tuple,
+    signals: dict[str, np.ndarray],
+    theta_states,
+    meta: dict,
+    status: str,
+    message: str,
+    wall_time_s: float,
+) -> SimResult:
+    """The :class:`SimResult` of a loop (Python or native) from its logged arrays.
+
+    ``refs`` = (q, qd, qdd, r) over every instant including the pre-roll; ``logs`` = (q, qd,
+    tau, step_ns, plant index) over the logged instants; the first ``k_end`` logged rows are kept.
+    """
+    ref_q, ref_qd, ref_qdd, ref_r = refs
+    log_q, log_qd, log_tau, log_step_ns, log_plant = logs
+    sl = slice(0, k_end)
+    pmap = getattr(controller, "parameter_map", None)
+    if theta_states is not None:
+        signals["theta_true"] = np.array([theta_states[i] for i in log_plant[sl]])
+    li = n_pre  # index of t = 0 in the reference arrays
+    return SimResult(
+        t=times[li : li + k_end],
+        q=log_q[sl],
+        qd=log_qd[sl],
+        q_ref=ref_q[li : li + k_end],
+        qd_ref=ref_qd[li : li + k_end],
+        qdd_ref=ref_qdd[li : li + k_end],
+        r=ref_r[li : li + k_end],
+        tau=log_tau[sl],
+        signals=signals,
+        step_time_ns=log_step_ns[sl],
+        robot=plant,
+        controller_name=controller.name,
+        parameter_names=tuple(pmap.names) if pmap is not None else (),
+        meta={"robot": plant.name, "controller": controller.name, **meta},
+        status=status,
+        message=message,
+        wall_time_s=wall_time_s,
     )
 
 

@@ -44,7 +44,7 @@ def main(kind: str = "mass") -> None:
     u = np.full(6, 0.5)
     y_theta = reg.Y_theta(q, qd, u)
     A = np.zeros((6, pmap.p))
-    psi, eps = c.Z2.T.copy(), np.full(6, 1e-3)
+    psi, eps = c.predictor.Z2.T.copy(), np.full(6, 1e-3)
     m, d = r.model, r.model.createData()
     parts = {
         "pin.rnea (reference)": lambda: pin.rnea(m, d, q, qd, u),

@@ -70,7 +70,7 @@ def test_printed_sign_of_eq_23b_makes_the_estimate_run_away():
     class Printed(EgelandAdaptiveCT):
         def step(self, t_s, measurement, reference):
             tau = super().step(t_s, measurement, reference)
-            self.Z2 *= -1.0  # the printed (23b) without its minus sign
+            self.predictor.Z2 *= -1.0  # the printed (23b) without its minus sign
             return tau
 
     def run(cls):
@@ -176,3 +176,41 @@ def test_controller_rejects_unstable_estimator_gains_and_missing_velocity():
             sample_period_s=5e-3,
             measurement=MeasurementModel("position"),
         )
+
+
+@pytest.mark.parametrize("mode", ["position_velocity", "position"])
+def test_sensitivity_equations_are_the_derivative_of_the_prediction(mode):
+    """Z2's new term is d xbar2(k+1) / d theta of the closed loop (7b), by central differences.
+
+    Computed torque on theta_hat = 1 kg applies tau_hat = RNEA(q, qd, u; theta_hat); a plant
+    carrying theta accelerates by FD(q, qd, tau_hat; theta), so the Euler prediction is
+    xbar2(theta) = xhat2 + T FD(...). The predictor's (19b)/(23b) increment must equal its slope
+    (with the printed sign of (23b) it would be the negative).
+    """
+    from adaptarm.estimators.prediction import SensitivityPredictor
+    from adaptarm.regressor import PayloadRegressor
+
+    robot = robots.get("puma560")
+    point_m = [0.01, 0.0, 0.05]
+    pmap = ParameterMap.for_kind("mass", point_m=point_m)
+    rng = np.random.default_rng(3)
+    q, qd, u = robot.home_pose + rng.uniform(-0.3, 0.3, 6), rng.uniform(-1, 1, 6), rng.uniform(-2, 2, 6)
+    T, theta_hat = 1e-3, np.array([1.0])
+    reg = PayloadRegressor(robot, pmap)
+    reg.set_theta(theta_hat)
+    tau_hat, y_theta = reg.torque_and_regressor(q, qd, u, theta_hat)
+    pred = SensitivityPredictor(6, 1, mode=mode, K1=np.ones(6), K2_times_T=np.full(6, 0.2))
+    pred.reset(q, qd, T)
+    pred.xhat1[:], pred.xhat2[:] = q, qd
+    z2_before = pred.Z2.copy()
+    pred.propagate(u, reg.solve_mass(q, y_theta, np.zeros((6, 1))))
+
+    def xbar2(mass_kg: float) -> np.ndarray:
+        plant = robot.with_payload(Payload.point_mass(mass_kg, point_m))
+        return qd + T * plant.forward_dynamics(q, qd, tau_hat)
+
+    h = 1e-4
+    slope = (xbar2(1.0 + h) - xbar2(1.0 - h)) / (2 * h)
+    np.testing.assert_allclose(xbar2(1.0), pred.xbar2, rtol=0, atol=1e-12)  # at theta_hat, qdd = u
+    np.testing.assert_allclose(pred.Z2[:, 0] - z2_before[:, 0], slope, rtol=1e-6, atol=1e-12)
+    assert np.linalg.norm(slope) > 1e-6

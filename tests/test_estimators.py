@@ -91,7 +91,38 @@ def test_physical_projection_restores_a_consistent_full_payload():
     np.testing.assert_allclose(theta[:4], [2.0, 0.2, 0.0, 0.1])  # mass and first moment kept
 
 
-def test_an_estimator_a_controller_cannot_take_is_refused():
-    sc = scenarios.load(ROOT / "scenarios/egeland-velocity.toml", {"estimator.type": "gradient"})
+def test_an_estimator_a_controller_cannot_take_is_refused_when_parsed():
     with pytest.raises(ConfigError, match="estimator.type: 'gradient' cannot feed controller 'egeland'"):
-        build.build(sc)
+        scenarios.load(ROOT / "scenarios/egeland-velocity.toml", {"estimator.type": "gradient"})
+    with pytest.raises(ConfigError, match="'rpem' cannot feed controller 'kim_shin'; it takes no estimator"):
+        scenarios.from_dict({"controller": {"type": "kim_shin"}, "estimator": {"type": "rpem"}})
+
+
+@pytest.mark.parametrize(
+    "controller, estimator, key, owner",
+    [
+        ("egeland", {}, "gamma", "estimator type 'rpem'"),  # auto -> rpem has no Gamma
+        ("egeland", {"type": "rls"}, "V", "estimator type 'rls'"),
+        ("slotine_li", {}, "W", "estimator type 'gradient'"),
+        ("computed_torque", {}, "P0", "controller 'computed_torque'"),
+    ],
+)
+def test_estimator_keys_are_a_tagged_union_on_type(controller, estimator, key, owner):
+    """A key the chosen estimator type lacks is refused, naming the type and its keys."""
+    raw = {"controller": {"type": controller}, "estimator": {**estimator, key: 1.0}}
+    with pytest.raises(ConfigError, match=rf"estimator\.{key}: not a key of {owner}.*; its keys are"):
+        scenarios.from_dict(raw)
+
+
+def test_switching_types_keeps_only_the_shared_estimator_keys():
+    """A sweep over controller or estimator types shares one base file (P0 and W survive, V goes)."""
+    base = ROOT / "scenarios/egeland-velocity.toml"
+    rls = scenarios.load(base, {"estimator.type": "rls", "estimator.forgetting": 0.99})
+    assert type(rls.estimator).KIND == "rls" and rls.estimator.W == 0.01 and rls.estimator.forgetting == 0.99
+    assert not hasattr(rls.estimator, "V")
+    sl = scenarios.load(base, {"controller.type": "slotine_li"})
+    assert type(sl.estimator).KIND == "gradient" and sl.estimator.theta0 == [0.0]
+    ct = scenarios.load(base, {"controller.type": "computed_torque"})
+    assert type(ct.estimator).KIND == "none" and ct.estimator.parameters == "mass"
+    with pytest.raises(ConfigError, match="estimator.V: not a key of estimator type 'rls'"):
+        scenarios.load(base, {"estimator.type": "rls", "estimator.V": 0.1})

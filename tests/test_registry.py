@@ -58,6 +58,9 @@ def test_a_controller_registered_in_a_test_runs_through_adaptarm_run(toy, tmp_pa
     end = text.index("\n[", start + 1)
     body = text[:start] + '[controller]\ntype = "toy"\nstiffness_Nm_per_rad = 2000.0\n' + text[end:]
     body = body.replace('name = "egeland-velocity"', 'name = "toy-run"')
+    for line in ("P0 = 1.0\n", "V = 0.01\n"):  # the toy takes no estimator: RPEM's keys would be refused
+        body = body.replace(line, "")
+    body = "\n".join(ln for ln in body.splitlines() if not ln.startswith("W = "))
     (tmp_path / "toy.toml").write_text(body)
     assert (
         main(

@@ -12,7 +12,6 @@ import numpy as np
 
 from . import registry, robots, timing
 from .errors import ConfigError
-from .estimators.rpem import RPEMEstimator
 from .payload import ParameterMap, Payload
 from .results import SimResult
 from .robots import Robot
@@ -311,47 +310,19 @@ class BuildContext:
         """The initial estimate of ``[estimator]``."""
         return _theta0(self.scenario, pmap)
 
-    def estimator(
-        self, pmap: ParameterMap, *, default: str = "rpem", allowed: tuple[str, ...] = ("rpem", "rls")
-    ):
+    def estimator(self, pmap: ParameterMap):
         """The estimator of ``[estimator]`` (a :class:`~adaptarm.estimators.ParameterEstimator`)."""
-        return build_estimator(self.scenario, pmap, default=default, allowed=allowed)
+        return build_estimator(self.scenario, pmap)
 
 
-def build_estimator(
-    sc: Scenario,
-    pmap: ParameterMap,
-    *,
-    default: str = "rpem",
-    allowed: tuple[str, ...] = ("rpem", "rls", "gradient"),
-):
-    """The estimator ``[estimator] type`` names (``auto``: ``default``), if the controller takes it."""
-    from .estimators import GradientEstimator, PhysicalProjection, RLSEstimator
+def build_estimator(sc: Scenario, pmap: ParameterMap):
+    """The estimator of the scenario's ``[estimator]`` section (``None`` for type ``none``).
 
-    e = sc.estimator
-    kind = default if e.type == "auto" else e.type
-    if kind not in allowed:
-        raise ConfigError(
-            "estimator.type",
-            f"{kind!r} cannot feed controller {sc.controller.type!r}; it takes {', '.join(allowed)}",
-            sc.source or None,
-        )
-    if kind == "rls":
-        return RLSEstimator(_theta0(sc, pmap), e.P0, e.W, forgetting=e.forgetting)
-    if kind == "gradient":
-        projection = PhysicalProjection(pmap) if e.project else None
-        return GradientEstimator(
-            _theta0(sc, pmap), e.gamma, sc.simulation.sample_period_s, projection=projection
-        )
-    return RPEMEstimator(
-        _theta0(sc, pmap),
-        e.P0,
-        e.V,
-        e.W,
-        trace_limit=e.trace_limit,
-        theta_min=_bounds(sc, pmap, "theta_min"),
-        theta_max=_bounds(sc, pmap, "theta_max"),
-        dead_zone=e.dead_zone,
+    The section's class was picked from ``estimator.type`` and the controller when the
+    scenario was parsed (:func:`adaptarm.registry.estimator_config`); it builds the estimator.
+    """
+    return sc.estimator.build(
+        _theta0(sc, pmap), pmap, sc.simulation.sample_period_s, lambda key: _bounds(sc, pmap, key)
     )
 
 

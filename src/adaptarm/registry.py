@@ -5,6 +5,10 @@ A scenario's ``[controller]`` section is a tagged union on ``type``: the registe
 the rest of the table, so a key the type does not have is refused, naming the type and its
 keys. ``build``, ``compare``, sweeps and the scenario reference all go through here.
 
+The ``[estimator]`` section is a tagged union too (:mod:`adaptarm.estimators.config`):
+:func:`estimator_config` picks its ``Config`` class from ``estimator.type`` and the
+controller, which lists the estimators it takes in ``Config.ESTIMATORS`` (its default first).
+
 Adding a controller touches its own module (its ``Config`` and ``from_config``), one line of
 :data:`BUILTIN`, and its tests. A user can register one at run time::
 
@@ -45,6 +49,11 @@ class ControllerType:
     name: str
     config: type
     build: Callable[[Any, Any], Any]
+
+    @property
+    def estimators(self) -> tuple[str, ...]:
+        """The estimator types this controller takes, its default first (``()``: none)."""
+        return tuple(getattr(self.config, "ESTIMATORS", ()))
 
 
 _registry: dict[str, ControllerType] = {}
@@ -91,3 +100,34 @@ def controller_type(name: Any, source: str | None = None) -> ControllerType:
         extra = f" (did you mean {hint[0]!r}?)" if hint else ""
         raise ConfigError("controller.type", f"{name!r} is not one of {', '.join(_registry)}{extra}", source)
     return _registry[name]
+
+
+# estimator type -> Config class in adaptarm.estimators.config
+ESTIMATORS: dict[str, str] = {"rpem": "RPEMConfig", "rls": "RLSConfig", "gradient": "GradientConfig"}
+
+
+def estimator_config(name: Any, controller: ControllerType, source: str | None = None) -> type:
+    """The ``Config`` class of ``[estimator] type = name`` under ``controller``.
+
+    ``auto`` is the controller's own estimator (the first of its ``ESTIMATORS``), or the
+    shared keys only when it takes none. An estimator the controller cannot take is refused.
+    """
+    from .estimators import config
+
+    if not isinstance(name, str):
+        raise ConfigError("estimator.type", f"expected a string, got {name!r}", source)
+    takes = controller.estimators
+    if name == "auto":
+        return getattr(config, ESTIMATORS[takes[0]]) if takes else config.EstimatorConfig
+    if name not in ESTIMATORS:
+        hint = difflib.get_close_matches(name, list(ESTIMATORS), n=1)
+        extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+        raise ConfigError(
+            "estimator.type", f"{name!r} is not one of auto, {', '.join(ESTIMATORS)}{extra}", source
+        )
+    if name not in takes:
+        what = f"it takes {', '.join(takes)}" if takes else "it takes no estimator"
+        raise ConfigError(
+            "estimator.type", f"{name!r} cannot feed controller {controller.name!r}; {what}", source
+        )
+    return getattr(config, ESTIMATORS[name])

@@ -17,6 +17,7 @@ from typing import Any
 
 from . import loaders, registry
 from .errors import ConfigError
+from .estimators.config import EstimatorConfig
 from .outputs import check_name
 from .schema import KINDS, _err, coerce, markdown_rows, parse_section
 from .schema import key as _f
@@ -94,56 +95,6 @@ class PayloadSection:
         "changes",
         "s, kg",
         "Further changes: a list of tables {t_s = ..., mass_kg = ...} (point loads at com_m).",
-    )
-
-
-@dataclass(frozen=True)
-class EstimatorSection:
-    """The unknown payload parameters and how they are estimated."""
-
-    type: str = _f(
-        "auto",
-        "str",
-        "",
-        "Estimator (adaptarm.estimators): auto = the controller's own (egeland: rpem; slotine_li, "
-        "craig_hsu_sastry: gradient); egeland also takes rls.",
-        choices=("auto", "rpem", "rls", "gradient"),
-    )
-    parameters: str = _f(
-        "mass", "str", "", "Unknown parameters theta.", choices=("mass", "mass_first_moment", "full")
-    )
-    point_m: list = _f(
-        [0.0, 0.0, 0.0], "vector", "m", "For parameters = 'mass': where the point load sits (tool frame)."
-    )
-    nominal_inertia_kgm2: list = _f(
-        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        "vector",
-        "kg m^2",
-        "For 'mass_first_moment': the known inertia about the tool origin (Ixx, Iyy, Izz, Ixy, Ixz, Iyz).",
-    )
-    theta0: list = _f([], "vector", "SI", "Initial estimate (default: zeros).")
-    P0: float = _f(1.0, "matrix", "", "RPEM initial covariance P(0): number, diagonal or matrix.")
-    V: float = _f(0.01, "matrix", "", "RPEM parameter random-walk covariance per sample (eq. 11).")
-    W: float = _f(1e-6, "matrix", "", "RPEM measurement noise covariance (eq. 9).")
-    trace_limit: float = _f(
-        None, "float", "", "Cap on trace(P) (default 1000 trace(P0)).", optional=True, min_value=0.0
-    )
-    theta_min: list = _f([], "vector", "SI", "Lower bound the estimate is projected onto (empty: none).")
-    theta_max: list = _f([], "vector", "SI", "Upper bound the estimate is projected onto (empty: none).")
-    dead_zone: float = _f(
-        0.0, "float", "", "Skip updates with normalised innovation below this.", min_value=0.0
-    )
-    forgetting: float = _f(
-        1.0, "float", "", "RLS forgetting factor lambda in (0, 1].", min_value=1e-6, max_value=1.0
-    )
-    gamma: float = _f(
-        5.0,
-        "matrix",
-        "",
-        "Slotine-Li / Craig adaptation gain Gamma (default 5: within 2 % of a 2 kg load in 3 s on ur5 and panda).",
-    )
-    project: bool = _f(
-        True, "bool", "", "Slotine-Li / Craig: project theta onto the physical set (mass >= 0)."
     )
 
 
@@ -242,7 +193,7 @@ SECTIONS: dict[str, type] = {
     "robot": RobotSection,
     "payload": PayloadSection,
     "controller": None,  # a tagged union on controller.type: the registry's Config classes
-    "estimator": EstimatorSection,
+    "estimator": None,  # a tagged union on estimator.type: adaptarm.estimators.config
     "reference": ReferenceSection,
     "measurement": MeasurementSection,
     "simulation": SimulationSection,
@@ -258,7 +209,7 @@ class Scenario:
     robot: RobotSection = field(default_factory=RobotSection)
     payload: PayloadSection = field(default_factory=PayloadSection)
     controller: Any = field(default_factory=lambda: registry.controller_type(registry.DEFAULT_TYPE).config())
-    estimator: EstimatorSection = field(default_factory=EstimatorSection)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     reference: ReferenceSection = field(default_factory=ReferenceSection)
     measurement: MeasurementSection = field(default_factory=MeasurementSection)
     simulation: SimulationSection = field(default_factory=SimulationSection)
@@ -288,16 +239,20 @@ REPLACED_KEYS = {
 }
 
 
-def _section(name: str, cls: type | None, raw: Any, source: str):
-    if name == "controller":
+def _section(name: str, cls: type | None, raw: Any, source: str, controller: Any = None):
+    """Parse one section; ``controller`` (its parsed config) picks the estimator's keys."""
+    if name in ("controller", "estimator"):
         table = {} if raw is None else raw
         if not isinstance(table, dict):
             raise _err(name, "must be a table", source)
-        kind = registry.controller_type(table.get("type", registry.DEFAULT_TYPE), source or None)
-        table = {"type": kind.name, **table}
-        return parse_section(
-            name, kind.config, table, source, replaced=REPLACED_KEYS, owner=f"controller type {kind.name!r}"
-        )
+        if name == "controller":
+            kind = registry.controller_type(table.get("type", registry.DEFAULT_TYPE), source or None)
+            table, cls, owner = {"type": kind.name, **table}, kind.config, f"controller type {kind.name!r}"
+        else:
+            ctrl = registry.controller_type(controller.type, source or None)
+            cls = registry.estimator_config(table.get("type", "auto"), ctrl, source or None)
+            owner = f"estimator type {cls.KIND!r}" if cls.KIND != "none" else f"controller {ctrl.name!r}"
+        return parse_section(name, cls, table, source, replaced=REPLACED_KEYS, owner=owner)
     return parse_section(name, cls, raw, source, replaced=REPLACED_KEYS)
 
 
@@ -306,13 +261,18 @@ def from_dict(raw: dict[str, Any], *, source: str = "") -> Scenario:
     if not isinstance(raw, dict):
         raise _err("scenario", "must be a table", source)
     kwargs: dict[str, Any] = {"source": source}
+    # the controller first: its type decides which keys [estimator] may have (even when absent)
+    kwargs["controller"] = _section("controller", None, raw.get("controller"), source)
+    kwargs["estimator"] = _section("estimator", None, raw.get("estimator"), source, kwargs["controller"])
     for key, value in raw.items():
+        if key in ("controller", "estimator"):
+            continue
         if key in ("name", "description"):
             if not isinstance(value, str):
                 raise _err(key, "expected a string", source)
             kwargs[key] = check_name(key, value, source) if key == "name" else value
         elif key in SECTIONS:
-            kwargs[key] = _section(key, SECTIONS[key], value, source)
+            kwargs[key] = _section(key, SECTIONS[key], value, source, kwargs["controller"])
         else:
             hint = difflib.get_close_matches(key, [*SECTIONS, "name", "description"], n=1)
             extra = f" (did you mean {hint[0]}?)" if hint else ""
@@ -334,18 +294,35 @@ def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
 
 
 def _apply_overrides(raw: dict, overrides: dict[str, Any], source: str) -> None:
-    """Set dotted keys in ``raw``. Switching ``controller.type`` keeps only the controller keys
-    the new type also has (a sweep over types shares one base file); every key given
-    explicitly must still belong to the type."""
-    new_type = overrides.get("controller.type")
+    """Set dotted keys in ``raw``.
+
+    Switching ``controller.type`` keeps only the controller keys the new type also has (a
+    sweep over types shares one base file), and the ``[estimator]`` keys its estimator has;
+    an estimator type the new controller cannot take falls back to ``auto``. Switching
+    ``estimator.type`` likewise keeps the shared estimator keys. Every key given explicitly
+    must still belong to its type.
+    """
     table = raw.get("controller")
-    if (
-        new_type is not None
-        and isinstance(table, dict)
-        and table.get("type", registry.DEFAULT_TYPE) != new_type
-    ):
-        keep = {f.name for f in dataclasses.fields(registry.controller_type(new_type, source or None).config)}
+    old_ctrl = table.get("type", registry.DEFAULT_TYPE) if isinstance(table, dict) else registry.DEFAULT_TYPE
+    new_ctrl = overrides.get("controller.type", old_ctrl)
+    ctrl_changed = new_ctrl != old_ctrl
+    if ctrl_changed and isinstance(table, dict):
+        keep = {f.name for f in dataclasses.fields(registry.controller_type(new_ctrl, source or None).config)}
         raw["controller"] = {k: v for k, v in table.items() if k in keep}
+    est = raw.get("estimator")
+    if isinstance(est, dict) and isinstance(est.get("type", "auto"), str):
+        new_est = overrides.get("estimator.type", est.get("type", "auto"))
+        if ctrl_changed or new_est != est.get("type", "auto"):
+            ctrl = registry.controller_type(new_ctrl, source or None)
+            if "estimator.type" not in overrides and new_est not in ("auto", *ctrl.estimators):
+                est = {k: v for k, v in est.items() if k != "type"}
+                new_est = "auto"
+            if isinstance(new_est, str):
+                keep = {
+                    f.name
+                    for f in dataclasses.fields(registry.estimator_config(new_est, ctrl, source or None))
+                }
+                raw["estimator"] = {k: v for k, v in est.items() if k in keep}
     for key, value in overrides.items():
         _set_dotted(raw, key, value, source)
 
@@ -408,6 +385,35 @@ def _controller_markdown() -> list[str]:
     return lines
 
 
+def _estimator_markdown() -> list[str]:
+    from .estimators import config
+
+    header = ["| key | type | unit | default | meaning |", "|---|---|---|---|---|"]
+    takes = [
+        f"{name}: {', '.join(registry.controller_type(name).estimators)}"
+        for name in registry.BUILTIN
+        if registry.controller_type(name).estimators
+    ]
+    lines = [
+        "## [estimator]",
+        "",
+        "A tagged union on `type` (`adaptarm.estimators.config`). The keys below are shared by",
+        "every type; each type adds its own, and a key the chosen type lacks is an error.",
+        "`auto` (the default) is the controller's own estimator, the first it takes",
+        f"({'; '.join(takes)}); a controller that takes none accepts the shared keys only.",
+        "",
+        *header,
+        *markdown_rows(config.EstimatorConfig),
+        "",
+    ]
+    shared = {f.name for f in dataclasses.fields(config.EstimatorConfig)}
+    for name, cls_name in registry.ESTIMATORS.items():
+        cls = getattr(config, cls_name)
+        own = [r for r in markdown_rows(cls) if r.split("`")[1] not in shared]
+        lines += [f'### type = "{name}"', "", (cls.__doc__ or "").strip(), "", *header, *own, ""]
+    return lines
+
+
 def reference_markdown() -> str:
     """The scenario reference (``docs/scenarios.md``), generated from the declarations."""
     lines = [
@@ -423,7 +429,7 @@ def reference_markdown() -> str:
     header = ["| key | type | unit | default | meaning |", "|---|---|---|---|---|"]
     for name, cls in SECTIONS.items():
         if cls is None:
-            lines += _controller_markdown()
+            lines += _controller_markdown() if name == "controller" else _estimator_markdown()
             continue
         lines += [f"## [{name}]", "", (cls.__doc__ or "").strip(), "", *header]
         lines += markdown_rows(cls)

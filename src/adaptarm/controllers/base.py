@@ -17,7 +17,7 @@ so that the simulator can log the true parameters beside ``signals["theta_hat"]`
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -202,3 +202,59 @@ def loop_gains(robot, given: dict, bandwidth_rad_s, damping_ratio, q_design_rad)
         g = bandwidth_gains(robot, bandwidth_rad_s, damping_ratio, q_design_rad)
         given = {k: g[k] if v is None else v for k, v in given.items()}
     return {k: positive_gains(f"controller.{k}", v, robot.n) for k, v in given.items()}
+
+
+class FixedGainLaw:
+    """The construction shared by the fixed-gain joint-space laws (computed torque, PD + gravity).
+
+    A subclass names its position and velocity gains in ``GAIN_KEYS`` and its default ``name``
+    in ``DEFAULT_NAME``; the constructor takes those two gains as keywords.
+
+    Parameters
+    ----------
+    model_robot : Robot
+        The controller's model of the arm.
+    name : str, optional
+        Label in results and leaderboards (default ``DEFAULT_NAME``).
+    velocity_filter_cutoff_hz : float
+        Velocity from positions when velocities are not measured (:class:`VelocityFromPosition`).
+    bandwidth_rad_s, damping_ratio : float or (n,), optional
+        Loop-bandwidth form: a gain left as ``None`` follows from them
+        (:func:`bandwidth_gains`; defaults 20 rad/s and 1).
+    q_design_rad : (n,), optional
+        Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
+    **gains : float or (n,)
+        The two gains of ``GAIN_KEYS``, each > 0 (``None`` or absent: from the bandwidth).
+    """
+
+    GAIN_KEYS: ClassVar[tuple[str, str]]
+    DEFAULT_NAME: ClassVar[str]
+
+    def __init__(
+        self,
+        model_robot,
+        *,
+        name: str | None = None,
+        velocity_filter_cutoff_hz: float = 50.0,
+        bandwidth_rad_s=None,
+        damping_ratio=None,
+        q_design_rad=None,
+        **gains,
+    ) -> None:
+        unknown = sorted(set(gains) - set(self.GAIN_KEYS))
+        if unknown:
+            raise TypeError(f"{type(self).__name__}: unknown gains {unknown}; its gains are {self.GAIN_KEYS}")
+        self.robot = model_robot
+        self.name = name or self.DEFAULT_NAME
+        given = {k: gains.get(k) for k in self.GAIN_KEYS}
+        g = loop_gains(model_robot, given, bandwidth_rad_s, damping_ratio, q_design_rad)
+        self.kp, self.kd = (g[k] for k in self.GAIN_KEYS)
+        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
+        self.signals: dict[str, np.ndarray] = {}
+
+    def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
+        """Pinocchio data for the model, the velocity filter, and the output buffer ``tau``."""
+        self.model = self.robot.model
+        self.data = self.model.createData()
+        self.tau = np.zeros(self.robot.n)
+        self._vel.reset(measurement.q, sample_period_s)

@@ -35,6 +35,7 @@ mass >= 0, and for the "full" map a physically consistent inertia about the cent
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -296,6 +297,8 @@ LAMBDA_PER_S = dict(
 class SlotineLiConfig(LoopConfig):
     """``type = "slotine_li"``: Slotine & Li (1987) adaptive control; Gamma from ``[estimator]``."""
 
+    ESTIMATORS: ClassVar[tuple[str, ...]] = ("gradient",)  # [estimator] types it takes
+
     type: str = key("slotine_li", "str", "", "Controller type.")
     lambda_per_s: float = key(**LAMBDA_PER_S)
     kd_Nms_per_rad: float = key(
@@ -311,6 +314,8 @@ class SlotineLiConfig(LoopConfig):
 class CraigHsuSastryConfig(LoopConfig):
     """``type = "craig_hsu_sastry"``: Craig, Hsu & Sastry (1986) adaptive computed torque."""
 
+    ESTIMATORS: ClassVar[tuple[str, ...]] = ("gradient",)  # [estimator] types it takes
+
     type: str = key("craig_hsu_sastry", "str", "", "Controller type.")
     lambda_per_s: float = key(**LAMBDA_PER_S)
     kp_per_s2: float = key(**KP_PER_S2)
@@ -323,11 +328,7 @@ class CraigHsuSastryConfig(LoopConfig):
 def from_config(ctx, cfg: SlotineLiConfig | CraigHsuSastryConfig) -> SlotineLi | CraigHsuSastry:
     """Build from a scenario; Gamma, theta(0) and the projection come from ``[estimator]``."""
     pmap = ctx.parameter_map()
-    e = ctx.scenario.estimator
-    if e.type not in ("auto", "gradient"):
-        raise ConfigError(
-            "estimator.type", f"{e.type!r} cannot feed controller {cfg.type!r}; it takes gradient"
-        )
+    e = ctx.scenario.estimator  # a GradientConfig: the registry allows no other type here
     if isinstance(cfg, CraigHsuSastryConfig):
         cls, extra = (
             CraigHsuSastry,

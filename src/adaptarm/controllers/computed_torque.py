@@ -13,66 +13,25 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..robots import Robot
 from ..schema import key
-from .base import (
-    Measurement,
-    ReferenceSample,
-    VelocityFromPosition,
-    loop_gains,
-    velocity_source,
-)
+from .base import FixedGainLaw, Measurement, ReferenceSample, velocity_source
 from .config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
 
 
-class ComputedTorque:
+class ComputedTorque(FixedGainLaw):
     """Computed-torque control on a fixed model.
 
-    Parameters
-    ----------
-    model_robot : Robot
-        The controller's model of the arm (may carry a wrong payload).
-    kp_per_s2, kd_per_s : float or array_like (n,)
-        Position and velocity gains of the linearised loop, both > 0.
-    name : str
-        Label in results and leaderboards.
-    bandwidth_rad_s, damping_ratio : float or (n,), optional
-        Loop-bandwidth form: every gain left as ``None`` follows from them
-        (:func:`~adaptarm.controllers.base.bandwidth_gains`; defaults 20 rad/s and 1).
-    q_design_rad : (n,), optional
-        Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
+    Gains ``kp_per_s2``, ``kd_per_s`` (float or (n,), > 0) of the linearised loop; the other
+    arguments are :class:`~adaptarm.controllers.base.FixedGainLaw`'s. ``model_robot`` is the
+    controller's model of the arm (it may carry a wrong payload).
     """
 
-    def __init__(
-        self,
-        model_robot: Robot,
-        *,
-        kp_per_s2=None,
-        kd_per_s=None,
-        name: str = "computed_torque",
-        velocity_filter_cutoff_hz: float = 50.0,
-        bandwidth_rad_s=None,
-        damping_ratio=None,
-        q_design_rad=None,
-    ) -> None:
-        self.robot = model_robot
-        self.name = name
-        g = loop_gains(
-            model_robot,
-            {"kp_per_s2": kp_per_s2, "kd_per_s": kd_per_s},
-            bandwidth_rad_s,
-            damping_ratio,
-            q_design_rad,
-        )
-        self.kp, self.kd = g["kp_per_s2"], g["kd_per_s"]
-        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
-        self.signals: dict[str, np.ndarray] = {}
+    GAIN_KEYS = ("kp_per_s2", "kd_per_s")
+    DEFAULT_NAME = "computed_torque"
 
     def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
-        self.model = self.robot.model
-        self.data = self.model.createData()
+        super().reset(t_s, measurement, sample_period_s)
         self.u = np.zeros(self.robot.n)
-        self._vel.reset(measurement.q, sample_period_s)
         self.signals = {"u": self.u}
 
     def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:

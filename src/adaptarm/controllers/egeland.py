@@ -12,42 +12,28 @@ prediction with respect to the parameter. With ``Y_theta(q, qd, u) = d RNEA / d 
 
     d xbar2(k+1) / d theta = ... - T M_hat^-1 Y_theta(q, qd, u(k)).
 
-Position measured only (eqs. 14-20)::
-
-    eps(k)    = y(k) - xbar1(k)                                       (15)-(16)
-    theta(k)  = RPEM(eps, Psi = Z1(k)^T)                              (8)-(10), (20)
-    xhat      = xbar + [K1; K2] eps                                   (17)
-    u(k)      = qdd_r + Kp (q_r - xhat1) + Kd (qd_r - xhat2)          (18), G1 = -Kp, G2 = -Kd
-    Z1(k+1)   = (I - K1 - T K2) Z1(k) + T Z2(k)                       (19a)
-    Z2(k+1)   = -K2 Z1(k) + Z2(k) - T M_hat^-1 Y_theta                 (19b)
-    xbar1(k+1)= xhat1 + T xhat2,  xbar2(k+1) = xhat2 + T u            (14)
-
-Position and velocity measured (eqs. 21-24): ``xhat = y``, ``Z1 = 0`` and
-
-    Z2(k+1) = -T M_hat^-1 Y_theta                                     (23b, sign corrected)
-    Psi(k)  = Z2(k)^T,  eps = y2(k) - xbar2(k)                        (24)
-
-The printed (23b) lacks the minus sign; with it missing the estimate runs away.
-``prediction="exact"`` adds the ``T^2/2 u`` term of the exact double-integrator
-discretisation to ``xbar1`` and ``Z1`` (an option beyond the paper).
+The predictor and the sensitivity equations (14)-(24) are an object of their own,
+:class:`~adaptarm.estimators.prediction.SensitivityPredictor`; this module is the control law
+(18) around it, eq. (2) on the estimate, and the estimator it feeds (any
+:class:`~adaptarm.estimators.base.ParameterEstimator`: RPEM, eqs. 8-11, or RLS).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from ..errors import ConfigError
 from ..estimators.base import ParameterEstimator
+from ..estimators.prediction import SensitivityPredictor
 from ..payload import ParameterMap
 from ..regressor import PayloadRegressor
 from ..robots import Robot
 from ..schema import key
 from .base import Measurement, ReferenceSample, bandwidth_gains, positive_gains
 from .config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
-
-MODES = ("position", "position_velocity")
 
 
 class EgelandAdaptiveCT:
@@ -107,10 +93,6 @@ class EgelandAdaptiveCT:
             g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
             kp_per_s2 = g["kp_per_s2"] if kp_per_s2 is None else kp_per_s2
             kd_per_s = g["kd_per_s"] if kd_per_s is None else kd_per_s
-        if mode not in MODES:
-            raise ConfigError("controller.mode", f"must be one of {MODES}, got {mode!r}")
-        if prediction not in ("euler", "exact"):
-            raise ConfigError("controller.prediction", f"must be 'euler' or 'exact', got {prediction!r}")
         if estimator.p != parameter_map.p:
             raise ConfigError(
                 "estimator.theta0", f"has {estimator.p} entries, the parameterization {parameter_map.p}"
@@ -119,14 +101,18 @@ class EgelandAdaptiveCT:
         self.robot = model_robot
         self.parameter_map = parameter_map
         self.estimator = estimator
-        self.mode = mode
-        self.prediction = prediction
         self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)
         self.kd = positive_gains("controller.kd_per_s", kd_per_s, n)
-        self.K1 = positive_gains("controller.K1", K1, n)
-        self.K2T = positive_gains("controller.K2_times_T", K2_times_T, n)
-        if np.any(np.abs(1.0 - self.K1 - self.K2T) >= 1.0):
-            raise ConfigError("controller.K1", "the position estimator is unstable: need |1 - K1 - K2 T| < 1")
+        self.predictor = SensitivityPredictor(
+            n,
+            parameter_map.p,
+            mode=mode,
+            K1=positive_gains("controller.K1", K1, n),
+            K2_times_T=positive_gains("controller.K2_times_T", K2_times_T, n),
+            prediction=prediction,
+        )
+        self.mode, self.prediction = mode, prediction
+        self.K1, self.K2T = self.predictor.K1, self.predictor.K2T
         self.name = name or f"egeland_{'pv' if mode == 'position_velocity' else 'p'}"
         self.signals: dict[str, np.ndarray] = {}
 
@@ -138,20 +124,14 @@ class EgelandAdaptiveCT:
             raise ConfigError(
                 "measurement.mode", "controller mode position_velocity needs velocity measurements"
             )
-        self.T = T = float(sample_period_s)
+        self.T = float(sample_period_s)
         self.reg = PayloadRegressor(r, self.parameter_map)  # private model tracks theta_hat
-        self.K2 = self.K2T / T
-        self._a1 = 1.0 - self.K1 - self.K2T  # (I - K1 - T K2) in (19a)
         self.estimator.reset(n)
         q0 = np.array(measurement.q, dtype=float)
         qd0 = np.zeros(n) if measurement.qd is None else np.array(measurement.qd, dtype=float)
-        self.xbar1, self.xbar2 = q0.copy(), qd0.copy()
-        self.xhat1, self.xhat2 = q0.copy(), qd0.copy()
-        self.Z1 = np.zeros((n, p))
-        self.Z2 = np.zeros((n, p))
+        self.predictor.reset(q0, qd0, self.T)
         self.u = np.zeros(n)
         self._A = np.zeros((n, p))
-        self._eps = np.zeros(n)
         self._x_hat = np.zeros(2 * n)
         self._P_diag = np.zeros(p)
         self.reg.set_theta(self.estimator.theta)
@@ -168,23 +148,10 @@ class EgelandAdaptiveCT:
 
     # ------------------------------------------------------------------ one sample
     def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
-        est = self.estimator
-        T = self.T
-        eps = self._eps
-        if self.mode == "position":
-            np.subtract(measurement.q, self.xbar1, out=eps)  # (16)
-            est.update(eps, self.Z1.T)  # Psi = Z1^T, (20)
-            np.multiply(self.K1, eps, out=self.xhat1)
-            self.xhat1 += self.xbar1  # (17a)
-            np.multiply(self.K2, eps, out=self.xhat2)
-            self.xhat2 += self.xbar2  # (17b)
-        else:
-            np.subtract(measurement.qd, self.xbar2, out=eps)  # eps_2 only: eps_1 is insensitive (22)
-            est.update(eps, self.Z2.T)  # (24)
-            self.xhat1[:] = measurement.q  # (21a)
-            self.xhat2[:] = measurement.qd  # (21b)
-        theta = est.theta
-        x1, x2, u = self.xhat1, self.xhat2, self.u
+        est, pred = self.estimator, self.predictor
+        est.update(*pred.error(measurement))  # (16) and (20), or (22) and (24)
+        x1, x2 = pred.correct(measurement)  # (17) or (21)
+        theta, u = est.theta, self.u
         # (18): u = qdd_r - G1 (q_r - xhat1) ... with G1 = -Kp, G2 = -Kd
         np.subtract(reference.q, x1, out=u)
         u *= self.kp
@@ -194,27 +161,7 @@ class EgelandAdaptiveCT:
         # One regressor call gives both tau_hat = Y pi_hat and Y_theta; one Cholesky of M_hat.
         reg = self.reg
         tau, y_theta = reg.torque_and_regressor(x1, x2, u, theta)
-        A = reg.solve_mass(x1, y_theta, self._A)  # M_hat^-1 Y_theta
-
-        if self.mode == "position":
-            z1_old = self.Z1.copy()
-            # (19a): Z1 <- (I - K1 - T K2) Z1 + T Z2
-            self.Z1 *= self._a1[:, None]
-            self.Z1 += T * self.Z2
-            # (19b): Z2 <- Z2 - K2 Z1_old - T M^-1 Y_theta
-            self.Z2 -= self.K2[:, None] * z1_old
-            self.Z2 -= T * A
-            if self.prediction == "exact":
-                self.Z1 -= 0.5 * T * T * A
-            # (14): predictions for the next sample
-            np.multiply(x2, T, out=self.xbar1)
-            self.xbar1 += x1
-            if self.prediction == "exact":
-                self.xbar1 += 0.5 * T * T * u
-        else:
-            np.multiply(A, -T, out=self.Z2)  # (23b) with the minus sign restored
-        np.multiply(u, T, out=self.xbar2)
-        self.xbar2 += x2
+        pred.propagate(u, reg.solve_mass(x1, y_theta, self._A))  # (14), (19) or (23)
 
         self._x_hat[: len(x1)] = x1
         self._x_hat[len(x1) :] = x2
@@ -226,6 +173,8 @@ class EgelandAdaptiveCT:
 @dataclass(frozen=True)
 class EgelandConfig(LoopConfig):
     """``type = "egeland"``: adaptive computed torque with a recursive load estimate (Egeland 1987)."""
+
+    ESTIMATORS: ClassVar[tuple[str, ...]] = ("rpem", "rls")  # [estimator] types it takes, default first
 
     type: str = key("egeland", "str", "", "Controller type.")
     mode: str = key(

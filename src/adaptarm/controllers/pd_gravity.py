@@ -10,59 +10,21 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..robots import Robot
 from ..schema import key
-from .base import (
-    Measurement,
-    ReferenceSample,
-    VelocityFromPosition,
-    loop_gains,
-    velocity_source,
-)
+from .base import FixedGainLaw, Measurement, ReferenceSample, velocity_source
 from .config import LoopConfig, joint_space_gains
 
 
-class PDGravity:
+class PDGravity(FixedGainLaw):
     """PD plus gravity.
 
-    Parameters
-    ----------
-    model_robot : Robot
-        Supplies the gravity model (normally the bare robot).
-    kp_Nm_per_rad, kd_Nms_per_rad : float or array_like (n,)
-        Joint-space stiffness and damping, > 0.
-    bandwidth_rad_s, damping_ratio : float or (n,), optional
-        Loop-bandwidth form: every gain left as ``None`` follows from them
-        (:func:`~adaptarm.controllers.base.bandwidth_gains`; defaults 20 rad/s and 1).
-    q_design_rad : (n,), optional
-        Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
+    Gains ``kp_Nm_per_rad``, ``kd_Nms_per_rad`` (float or (n,), > 0): joint stiffness and
+    damping; the other arguments are :class:`~adaptarm.controllers.base.FixedGainLaw`'s.
+    ``model_robot`` supplies the gravity model (normally the bare robot).
     """
 
-    def __init__(
-        self,
-        model_robot: Robot,
-        *,
-        kp_Nm_per_rad=None,
-        kd_Nms_per_rad=None,
-        name: str = "pd_gravity",
-        velocity_filter_cutoff_hz: float = 50.0,
-        bandwidth_rad_s=None,
-        damping_ratio=None,
-        q_design_rad=None,
-    ) -> None:
-        self.robot = model_robot
-        self.name = name
-        given = {"kp_Nm_per_rad": kp_Nm_per_rad, "kd_Nms_per_rad": kd_Nms_per_rad}
-        g = loop_gains(model_robot, given, bandwidth_rad_s, damping_ratio, q_design_rad)
-        self.kp, self.kd = g["kp_Nm_per_rad"], g["kd_Nms_per_rad"]
-        self._vel = VelocityFromPosition(velocity_filter_cutoff_hz)
-        self.signals: dict[str, np.ndarray] = {}
-
-    def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
-        self.model = self.robot.model
-        self.data = self.model.createData()
-        self.tau = np.zeros(self.robot.n)
-        self._vel.reset(measurement.q, sample_period_s)
+    GAIN_KEYS = ("kp_Nm_per_rad", "kd_Nms_per_rad")
+    DEFAULT_NAME = "pd_gravity"
 
     def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
         q = measurement.q

@@ -21,6 +21,7 @@ the scenario reference ``type = "file"`` plays it.
 
 from __future__ import annotations
 
+import functools
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -140,6 +141,20 @@ def scaled_condition(Y: np.ndarray) -> float:
     return float(np.linalg.cond(Y / norms))
 
 
+def _one_thread(fn):
+    """Run ``fn`` with BLAS limited to one thread (many small solves; sweeps run in parallel)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+@_one_thread
 def design(
     robot: Robot,
     *,
@@ -162,39 +177,6 @@ def design(
         raise ConfigError("--duration-s", f"must be > 0, got {duration_s}")
     if harmonics < 2:
         raise ConfigError("--harmonics", f"must be >= 2, got {harmonics}")
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1):
-        return _design(
-            robot,
-            duration_s,
-            params,
-            offsets,
-            q0,
-            harmonics,
-            max_amplitude_rad,
-            max_velocity_rad_s,
-            max_acceleration_rad_s2,
-            samples,
-            iterations,
-            rng,
-        )
-
-
-def _design(
-    robot,
-    duration_s,
-    params,
-    offsets,
-    q0,
-    harmonics,
-    max_amplitude_rad,
-    max_velocity_rad_s,
-    max_acceleration_rad_s2,
-    samples,
-    iterations,
-    rng,
-) -> ExcitationResult:
     rng = rng if rng is not None else np.random.default_rng(0)
     q0 = robot.check_configuration("--start", np.zeros(robot.n) if q0 is None else q0)
     pos, vel, acc = limits_of(robot, max_velocity_rad_s, max_acceleration_rad_s2)

@@ -19,14 +19,12 @@ import numpy as np
 import pinocchio as pin
 
 
-@dataclass(frozen=True)
-class DHLink:
-    """One row of a standard DH table plus the link's inertial data.
+@dataclass(frozen=True, kw_only=True)
+class LinkBody:
+    """The joint offset and the inertial data of one link (either DH convention).
 
     Parameters
     ----------
-    a_m, alpha_rad, d_m : float
-        DH link length, twist and offset.
     offset_rad : float
         Added to the joint variable: ``theta = q + offset``.
     mass_kg : float
@@ -38,14 +36,34 @@ class DHLink:
         Reflected rotor inertia ``G^2 J_m``.
     """
 
-    a_m: float
-    alpha_rad: float
-    d_m: float
     offset_rad: float = 0.0
     mass_kg: float = 0.0
     com_m: Sequence[float] = (0.0, 0.0, 0.0)
     inertia_about_com_kgm2: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     armature_kgm2: float = 0.0
+
+    def inertia(self) -> pin.Inertia:
+        """The body's spatial inertia in link frame ``i``."""
+        return pin.Inertia(
+            float(self.mass_kg),
+            np.asarray(self.com_m, dtype=float),
+            np.asarray(self.inertia_about_com_kgm2, dtype=float),
+        )
+
+
+@dataclass(frozen=True)
+class DHLink(LinkBody):
+    """One row of a standard DH table plus the link's inertial data (:class:`LinkBody`, by keyword).
+
+    Parameters
+    ----------
+    a_m, alpha_rad, d_m : float
+        DH link length, twist and offset.
+    """
+
+    a_m: float
+    alpha_rad: float
+    d_m: float
 
     def transform(self, q: float = 0.0) -> np.ndarray:
         """Homogeneous 4x4 transform ``T_{i-1,i}`` for joint value ``q``."""
@@ -104,12 +122,7 @@ def build_dh_model(
         jp = placement * pin.SE3(pin.utils.rotate("z", link.offset_rad), np.zeros(3))
         jid = model.addJoint(parent, pin.JointModelRZ(), jp, names[i])
         x_i = _constant_part(link)
-        body = pin.Inertia(
-            float(link.mass_kg),
-            np.asarray(link.com_m, dtype=float),
-            np.asarray(link.inertia_about_com_kgm2, dtype=float),
-        )
-        model.appendBodyToJoint(jid, x_i.act(body), pin.SE3.Identity())
+        model.appendBodyToJoint(jid, x_i.act(link.inertia()), pin.SE3.Identity())
         model.addFrame(pin.Frame(f"link{i + 1}", jid, x_i, pin.FrameType.BODY))
         model.armature[jid - 1] = link.armature_kgm2
         parent, placement = jid, x_i
@@ -126,7 +139,7 @@ def dh_forward_kinematics(links: Sequence[DHLink], q: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- modified DH (Craig)
 @dataclass(frozen=True)
-class MDHLink:
+class MDHLink(LinkBody):
     """One row of a modified (Craig 1986) DH table plus the link's inertial data.
 
     In modified DH, link frame ``i`` sits on joint axis ``i`` and follows from frame ``i-1`` by
@@ -141,18 +154,13 @@ class MDHLink:
         Distance and twist from axis ``i-1`` to axis ``i``, along and about ``x_{i-1}``.
     d_m : float
         Offset along ``z_i``.
-    offset_rad, mass_kg, com_m, inertia_about_com_kgm2, armature_kgm2
-        As for :class:`DHLink`; centre of mass and inertia in frame ``i``.
+    **body
+        :class:`LinkBody`'s keys; centre of mass and inertia in frame ``i``.
     """
 
     a_prev_m: float
     alpha_prev_rad: float
     d_m: float
-    offset_rad: float = 0.0
-    mass_kg: float = 0.0
-    com_m: Sequence[float] = (0.0, 0.0, 0.0)
-    inertia_about_com_kgm2: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
-    armature_kgm2: float = 0.0
 
     def transform(self, q: float = 0.0) -> np.ndarray:
         """Homogeneous 4x4 transform ``T_{i-1,i}`` for joint value ``q``."""
@@ -205,12 +213,7 @@ def build_mdh_model(
         const = pin.SE3(pin.utils.rotate("x", link.alpha_prev_rad), np.array([link.a_prev_m, 0.0, 0.0]))
         const = const * pin.SE3(pin.utils.rotate("z", link.offset_rad), np.array([0.0, 0.0, link.d_m]))
         jid = model.addJoint(parent, pin.JointModelRZ(), prefix * const, names[i])
-        body = pin.Inertia(
-            float(link.mass_kg),
-            np.asarray(link.com_m, dtype=float),
-            np.asarray(link.inertia_about_com_kgm2, dtype=float),
-        )
-        model.appendBodyToJoint(jid, body, pin.SE3.Identity())
+        model.appendBodyToJoint(jid, link.inertia(), pin.SE3.Identity())
         model.addFrame(pin.Frame(f"link{i + 1}", jid, pin.SE3.Identity(), pin.FrameType.BODY))
         model.armature[jid - 1] = link.armature_kgm2
         parent, prefix = jid, pin.SE3.Identity()

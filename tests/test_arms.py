@@ -53,6 +53,27 @@ def test_ur5_and_panda_come_from_example_robot_data():
     assert np.linalg.norm(panda.tool_placement.translation) == pytest.approx(0.107 + 0.1034, abs=1e-9)
 
 
+def test_iiwa14_is_drakes_urdf_unchanged_with_its_published_limits():
+    import hashlib
+
+    from adaptarm.robots.arms import IIWA14_URDF
+
+    digest = hashlib.sha256(IIWA14_URDF.read_bytes()).hexdigest()
+    assert digest == "d80bd99580062f8230b551d54796dfe9cca7dec34d1321a3f6c93760220cb368"  # its README
+    r = robots.get("iiwa14")
+    assert r.n == 7 and r.joint_names == tuple(f"iiwa_joint_{i}" for i in range(1, 8))
+    np.testing.assert_allclose(r.torque_limits_Nm, [320, 320, 176, 176, 110, 40, 40])
+    # links 1-7 (5.76 + 6.35 + 3 x 3.5 + 1.8 + 1.2 kg) and link 0 (5 kg) on the fixed base
+    assert sum(i.mass for i in r.model.inertias) == pytest.approx(30.61, abs=1e-9)
+    assert r.rated_payload_kg == 14.0 and r.tool_joint_id == 7
+    # upright, iiwa_link_ee is 0.1575 + 0.2025 + 0.2045 + 0.2155 + 0.1845 + 0.2155 + 0.081 + 0.045 m up
+    np.testing.assert_allclose(r.tool_position(np.zeros(7)), [0.0, 0.0, 1.306], atol=1e-12)
+    # robot.friction = true applies the URDF's damping, 0.5 N m s/rad per joint
+    rf = robots.get("iiwa14", friction=True)
+    qd = np.linspace(-1.0, 1.0, 7)
+    np.testing.assert_allclose(rf.friction_torque(qd), -0.5 * qd, atol=1e-12)
+
+
 def test_gravity_setting_scales_gravity_torque():
     base, moon = robots.get("panda"), robots.get("panda", gravity_m_s2=1.62)
     q = base.poses["reach"]

@@ -27,7 +27,7 @@ __all__ = ["KINDS", "Scenario", "coerce", "from_dict", "load", "parse_override",
 # ---------------------------------------------------------------------------- declarations
 
 
-ROBOT_NAMES = ("puma600", "puma560", "puma560-3", "egeland3", "ur5", "panda")
+ROBOT_NAMES = ("puma600", "puma560", "puma560-3", "egeland3", "ur5", "panda", "iiwa14")
 CONTROLLERS = tuple(registry.BUILTIN)  # the built-in controller types; see adaptarm.registry
 REFERENCES = ("hold", "step", "ramp", "reference_model", "quintic", "cartesian_step", "sines", "file")
 

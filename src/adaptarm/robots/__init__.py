@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..errors import ConfigError
-from .arms import panda, ur5
+from .arms import iiwa14, panda, ur5
 from .builtin import egeland3, puma560, puma560_3, puma600
 from .dh import (
     DHLink,
@@ -26,6 +26,7 @@ _BUILTIN: dict[str, Callable[..., Robot]] = {
     "egeland3": egeland3,
     "ur5": ur5,
     "panda": panda,
+    "iiwa14": iiwa14,
 }
 
 
@@ -69,6 +70,7 @@ __all__ = [
     "egeland3",
     "from_urdf",
     "get",
+    "iiwa14",
     "mdh_forward_kinematics",
     "names",
     "panda",

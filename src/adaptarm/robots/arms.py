@@ -1,13 +1,15 @@
-"""Real arms as built-ins: ``ur5`` and ``panda`` from the ``example-robot-data`` package.
+"""Real arms as built-ins: ``ur5`` and ``panda`` from ``example-robot-data``, ``iiwa14`` from Drake.
 
-The URDFs come from the PyPI package ``example-robot-data`` (extra ``robots``; installed by
-``make install``); its files are located through the installed distribution's metadata
-(``importlib.metadata``), never by a fixed path. Sources, rated payloads and named poses are
-documented in docs/robots.md.
+The UR5 and Panda URDFs come from the PyPI package ``example-robot-data`` (extra ``robots``;
+installed by ``make install``); its files are located through the installed distribution's
+metadata (``importlib.metadata``), never by a fixed path.
 
-``iiwa14`` is *not* provided: no version of ``example-robot-data`` (4.1.0, 5.0.0, 6.0.0
-checked) nor any other PyPI package we checked ships a KUKA iiwa 14 URDF as package data, and
-adaptarm does not invent inertial parameters.
+No version of ``example-robot-data`` (4.1.0, 5.0.0, 6.0.0) ships a KUKA iiwa. ``iiwa14`` is
+Drake's ``iiwa14_no_collision.urdf``, copied unchanged (BSD-3-Clause, licences beside it) from
+the ``drake`` 1.20.0 wheel on PyPI into ``adaptarm/robots/models/iiwa14/`` (README there:
+origin and SHA-256). It is the iiwa 14 model the field simulates with most; Drake adjusted its
+masses and inertias from iiwa_stack's. Sources, rated payloads and named poses are documented
+in docs/robots.md.
 """
 
 from __future__ import annotations
@@ -55,6 +57,8 @@ def erd_urdf(relative: str) -> Path:
 
 
 H = np.pi / 2
+MODELS = Path(__file__).resolve().parent / "models"
+IIWA14_URDF = MODELS / "iiwa14" / "iiwa14_no_collision.urdf"
 
 UR5_URDF = "ur_description/urdf/ur5_robot.urdf"
 PANDA_URDF = "panda_description/urdf/panda.urdf"
@@ -107,4 +111,26 @@ def panda(*, friction: bool = False) -> Robot:
         },
         description="Franka Emika Panda arm, 7 joints, fingers locked; URDF of example-robot-data; tool at panda_hand_tcp",
         source=f"{_ERD} {example_robot_data_version()}: {PANDA_URDF} (fingers locked)",
+    )
+
+
+def iiwa14(*, friction: bool = False) -> Robot:
+    """KUKA LBR iiwa 14 R820 (Drake's ``iiwa14_no_collision.urdf``); payload at ``iiwa_link_ee``.
+
+    ``friction=True`` makes the plant apply the URDF's ``<dynamics damping="0.5">``, a viscous
+    0.5 N m s/rad on every joint (the only friction the model publishes).
+    """
+    return from_urdf(
+        IIWA14_URDF,
+        tool_frame="iiwa_link_ee",
+        name="iiwa14",
+        rated_payload_kg=14.0,  # KUKA LBR iiwa 14 R820 data sheet
+        friction=friction,
+        poses={
+            "home": np.zeros(7),  # upright
+            "ready": np.array([0.0, H / 3, 0.0, -H, 0.0, 2 * H / 3, 0.0]),  # elbow bent, tool down
+            "reach": np.array([H / 2, H / 2, 0.0, -H / 2, 0.0, H / 2, 0.0]),
+        },
+        description="KUKA LBR iiwa 14 R820, 7 joints; Drake's URDF; tool at iiwa_link_ee",
+        source="drake 1.20.0 (PyPI wheel): manipulation/models/iiwa_description/urdf/iiwa14_no_collision.urdf",
     )

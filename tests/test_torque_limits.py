@@ -70,3 +70,90 @@ def test_run_warns_once_when_a_torque_limit_is_exceeded(tmp_path, capsys):
     assert len(warnings) == 1 and "over the limit, applied unclipped" in warnings[0]
     counts = ", ".join(str(c) for c in m["saturated_samples"])
     assert f"in {counts} samples per joint" in warnings[0]
+
+
+# ---------------------------------------------------------------------------- estimators under clipping
+def _panda_overloaded(controller: str, freeze: bool, duration_s: float = 3.0):
+    """15 kg on the Panda (rated 3 kg): joints 2, 4 and 6 saturate for most of the move."""
+    raw = {
+        "robot": {"name": "panda"},
+        "payload": {"mass_kg": 15.0},
+        "controller": {"type": controller},
+        "estimator": {"freeze_while_clipped": freeze},
+        "reference": {"type": "quintic", "start_pose": "ready", "target_pose": "reach", "move_time_s": 2.0},
+        "simulation": {"duration_s": duration_s, "torque_limits": "clip"},
+    }
+    return build.run(scenarios.from_dict(raw))
+
+
+@pytest.mark.parametrize("controller", ["egeland", "slotine_li"])
+def test_an_estimate_that_runs_away_under_clipping_is_reported_and_freezing_prevents_it(controller):
+    learning = _panda_overloaded(controller, freeze=False)
+    th = learning.signals["theta_hat"][:, 0]
+    assert learning.status == "estimate_diverged"
+    assert abs(th[-1] - 15.0) > 15.0  # the runaway the status reports
+    assert "estimate_diverged: the mass estimate ended at" in learning.message
+    assert "the torque was clipped on" in learning.message
+    frozen = _panda_overloaded(controller, freeze=True)
+    m = frozen.metrics()
+    assert frozen.status == "ok" and m["torque_limited"] and frozen.meta["backend"] == "python"
+    th = frozen.signals["theta_hat"][:, 0]
+    assert np.all(np.isfinite(th)) and 0.0 <= th.min() and th.max() <= 2 * 15.0
+
+
+def test_the_cli_exits_1_with_one_line_when_the_estimate_runs_away(tmp_path, capsys):
+    text = (
+        'name = "overload"\n[robot]\nname = "panda"\n[payload]\nmass_kg = 15.0\n'
+        '[controller]\ntype = "egeland"\n[estimator]\nfreeze_while_clipped = false\n'
+        '[reference]\ntype = "quintic"\nstart_pose = "ready"\ntarget_pose = "reach"\nmove_time_s = 2.0\n'
+        '[simulation]\nduration_s = 3.0\ntorque_limits = "clip"\n'
+    )
+    (tmp_path / "s.toml").write_text(text)
+    assert main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "r")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("adaptarm: estimate_diverged: the mass estimate ended at")
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert m["status"] == "estimate_diverged" and m["torque_limited"] is False
+
+
+def test_the_controller_is_told_when_the_torque_it_held_was_clipped():
+    """Measurement.torque_clipped at sample k is whether tau(k-1) was clipped."""
+    robot = robots.get("puma600")
+
+    class Bang:
+        name, signals = "bang", {}
+
+        def reset(self, t_s, measurement, sample_period_s):
+            self.k, self.flags = 0, []
+
+        def step(self, t_s, measurement, reference):
+            self.flags.append(measurement.torque_clipped)
+            self.k += 1
+            big = 10.0 * np.asarray(robot.torque_limits_Nm)
+            return big if self.k % 3 == 0 else np.zeros(robot.n)  # every third command is clipped
+
+    c = Bang()
+    simulate(robot, c, Hold(robot.poses["flat"]), duration_s=0.02, sample_period_s=1e-3, torque_limits="clip")
+    expected = [False] + [(k % 3 == 0) for k in range(1, len(c.flags))]
+    assert c.flags == expected
+    c2 = Bang()
+    simulate(
+        robot, c2, Hold(robot.poses["flat"]), duration_s=0.02, sample_period_s=1e-3, torque_limits="flag"
+    )
+    assert not any(c2.flags)  # nothing is clipped under "flag"
+
+
+def test_estimate_runaway_closed_form():
+    from adaptarm.simulation import estimate_runaway
+
+    t = np.linspace(0.0, 1.0, 5)
+    true = np.full((5, 1), 2.0)
+    ok = np.array([[0.0], [1.0], [3.9], [2.5], [3.9]])  # 1.9 kg off < 2 kg: slow, not a runaway
+    assert estimate_runaway(t, ok, true, ("m_kg",), {}) is None
+    bad = np.array([[0.0], [4.5], [1.0], [4.2], [9.0]])  # off by > 2 kg from t = 0.75 s on
+    msg = estimate_runaway(t, bad, true, ("m_kg",), {})
+    assert msg.startswith("estimate_diverged: the mass estimate ended at 9 kg against 2 kg true")
+    assert "since t = 0.75 s" in msg
+    light = np.array([[0.0], [0.0], [0.0], [0.0], [-0.9]])  # a 0.1 kg load: the floor is 1 kg
+    assert estimate_runaway(t, light, np.full((5, 1), 0.1), ("m_kg",), {}) is None
+    assert estimate_runaway(t, bad, true, ("mcx_kgm",), {}) is None  # only a mass is judged

@@ -31,9 +31,9 @@ class SimResult:
         Controller signals per sample (``theta_hat``, ``P``, ...) and ``theta_true``.
     step_time_ns : ndarray (N,)
         Wall time of each controller step.
-    status : {"ok", "diverged"}
+    status : {"ok", "diverged", "estimate_diverged"}
     message : str
-        Why the run stopped early, if it did.
+        Why the run stopped early, or why its estimate ran away (``estimate_diverged``).
     """
 
     t: np.ndarray

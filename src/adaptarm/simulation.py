@@ -240,6 +240,17 @@ def simulate(
                 "simulation.backend", f"must be one of {', '.join(native.BACKENDS)}, got {backend!r}"
             )
         backend_reason = native.unsupported_reason(plant, controller)
+        if (
+            backend_reason is None
+            and torque_limits == "clip"
+            and getattr(controller, "freeze_while_clipped", False)
+        ):
+            backend_reason = (
+                "the native loop does not freeze the estimate while the torque is clipped "
+                "(estimator.freeze_while_clipped = true)"
+            )
+            if backend == "native":
+                raise ConfigError("simulation.backend", f"native: {backend_reason}")
         if backend_reason is None:
             return native.simulate_native(
                 plant,
@@ -307,6 +318,7 @@ def simulate(
     abs_tau = np.zeros(n)
     over = np.zeros(n, dtype=bool)
     saturated = np.zeros(n, dtype=np.int64)  # logged samples over a limit, per joint
+    clipped = False  # whether the torque now held was clipped
 
     sig_q = meas_model.position_noise_std_rad
     sig_v = meas_model.velocity_noise_std_rad_s
@@ -347,6 +359,7 @@ def simulate(
                 active += 1
             p = plants[active]
             measure()
+            meas.torque_clipped = clipped  # over the interval that ends now
             refs.q, refs.qd, refs.qdd, refs.r = ref_q[idx], ref_qd[idx], ref_qdd[idx], ref_r[idx]
             c0 = perf()
             tau = controller.step(t, meas, refs)
@@ -359,6 +372,7 @@ def simulate(
                     saturated += over
                 if clip_torque:
                     np.clip(tau_hold, neg_tau_lim, tau_lim, out=tau_hold)
+                    clipped = bool(over.any())
             bad = _first_bad(t, controller, tau_hold, q, v, max_speed_rad_s)
             if k >= 0:
                 log_q[k], log_qd[k], log_tau[k] = q, v, tau_hold
@@ -438,6 +452,12 @@ def build_result(
     if theta_states is not None:
         signals["theta_true"] = np.array([theta_states[i] for i in log_plant[sl]])
     li = n_pre  # index of t = 0 in the reference arrays
+    if status == "ok" and pmap is not None and "theta_hat" in signals and k_end > 0:
+        runaway = estimate_runaway(
+            times[li : li + k_end], signals["theta_hat"], signals["theta_true"], pmap.names, meta
+        )
+        if runaway:
+            status, message = "estimate_diverged", runaway
     return SimResult(
         t=times[li : li + k_end],
         q=log_q[sl],
@@ -456,6 +476,38 @@ def build_result(
         status=status,
         message=message,
         wall_time_s=wall_time_s,
+    )
+
+
+ESTIMATE_RUNAWAY_FLOOR_KG = 1.0
+
+
+def estimate_runaway(t_s, theta_hat, theta_true, names, meta: dict) -> str | None:
+    """Why the mass estimate ran away, or ``None``: status ``"estimate_diverged"``.
+
+    The estimate ran away when its final mass is off the true one by more than the true mass
+    itself (or :data:`ESTIMATE_RUNAWAY_FLOOR_KG`, whichever is larger): at least twice the
+    load, or a negative one. Slow convergence stays ``ok``; only such a gross error, which no
+    tuning of a converging estimator produces, is flagged. It is typical of an estimator that
+    learns while the torque is clipped (``estimator.freeze_while_clipped = false``).
+    """
+    if not names or names[0] != "m_kg" or not np.isfinite(theta_hat[-1, 0]):
+        return None
+    m_hat, m_true = float(theta_hat[-1, 0]), float(theta_true[-1, 0])
+    bound = max(abs(m_true), ESTIMATE_RUNAWAY_FLOOR_KG)
+    off = np.abs(theta_hat[:, 0] - theta_true[:, 0]) > bound
+    if not off[-1]:
+        return None
+    since = float(t_s[len(off) - int(np.argmin(off[::-1]))]) if not off.all() else float(t_s[0])
+    clipped = meta.get("torque_limits") == "clip" and meta.get("torque_limit_exceeded")
+    why = (
+        f"; the torque was clipped on {max(meta['saturated_samples'])} samples (worst joint)"
+        if clipped
+        else ""
+    )
+    return (
+        f"estimate_diverged: the mass estimate ended at {m_hat:.4g} kg against {m_true:.4g} kg true, "
+        f"off by more than {bound:.4g} kg since t = {since:.4g} s{why}"
     )
 
 

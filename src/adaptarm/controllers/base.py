@@ -34,10 +34,16 @@ class Measurement:
         Measured joint positions [rad].
     qd : ndarray, shape (n,) or None
         Measured joint velocities [rad/s], or ``None`` when only positions are measured.
+    torque_clipped : bool
+        Whether the torque held since the previous sample was clipped at a limit
+        (``simulation.torque_limits = "clip"``): the motion since then is not the one the
+        controller commanded, so an estimator may skip this sample
+        (``estimator.freeze_while_clipped``).
     """
 
     q: np.ndarray
     qd: np.ndarray | None = None
+    torque_clipped: bool = False
 
 
 @dataclass

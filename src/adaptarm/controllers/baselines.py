@@ -108,6 +108,9 @@ class SlotineLi(_PayloadAdaptive):
         K_D.
     project : bool
         Keep mass >= 0.
+    freeze_while_clipped : bool
+        Skip the adaptation on a sample after the torque was clipped
+        (:attr:`~adaptarm.controllers.base.Measurement.torque_clipped`).
     bandwidth_rad_s, damping_ratio : float or (n,), optional
         (``damping_ratio`` >= 1: the two error poles are real)
         Loop-bandwidth form: every gain left as ``None`` follows from them
@@ -127,6 +130,7 @@ class SlotineLi(_PayloadAdaptive):
         lambda_per_s=None,
         kd_Nms_per_rad=None,
         project: bool = True,
+        freeze_while_clipped: bool = True,
         velocity_filter_cutoff_hz: float = 50.0,
         name: str = "slotine_li",
         bandwidth_rad_s=None,
@@ -144,6 +148,7 @@ class SlotineLi(_PayloadAdaptive):
             lambda_per_s = g["slotine_lambda_per_s"] if lambda_per_s is None else lambda_per_s
             kd_Nms_per_rad = g["slotine_kd_Nms_per_rad"] if kd_Nms_per_rad is None else kd_Nms_per_rad
         self._setup(model_robot, parameter_map, theta0, gamma, project, velocity_filter_cutoff_hz, name)
+        self.freeze_while_clipped = bool(freeze_while_clipped)  # skip adaptation after a clipped torque
         self.lam = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kd = positive_gains("controller.kd_Nms_per_rad", kd_Nms_per_rad, n)
 
@@ -187,7 +192,8 @@ class SlotineLi(_PayloadAdaptive):
         tau -= self.kd * self.s
         # Adaptation, after the torque: theta' = -Gamma Y_theta^T s
         y_theta = y[:, reg.columns] @ reg.TS
-        self.estimator.update(self.s, -y_theta.T)  # eps = s, psi = -Y_theta^T
+        if not (measurement.torque_clipped and self.freeze_while_clipped):
+            self.estimator.update(self.s, -y_theta.T)  # eps = s, psi = -Y_theta^T
         reg.set_theta(self.theta)
         return tau
 
@@ -197,7 +203,7 @@ class CraigHsuSastry(_PayloadAdaptive):
 
     Parameters
     ----------
-    model_robot, parameter_map, theta0, gamma, project
+    model_robot, parameter_map, theta0, gamma, project, freeze_while_clipped
         As for :class:`SlotineLi`.
     kp_per_s2, kd_per_s : float or (n,)
         Computed-torque gains Kp, Kv.
@@ -223,6 +229,7 @@ class CraigHsuSastry(_PayloadAdaptive):
         kp_per_s2=None,
         kd_per_s=None,
         project: bool = True,
+        freeze_while_clipped: bool = True,
         acceleration_filter_cutoff_hz: float | None = 30.0,
         velocity_filter_cutoff_hz: float = 50.0,
         name: str = "craig_hsu_sastry",
@@ -237,6 +244,7 @@ class CraigHsuSastry(_PayloadAdaptive):
             kp_per_s2 = g["kp_per_s2"] if kp_per_s2 is None else kp_per_s2
             kd_per_s = g["kd_per_s"] if kd_per_s is None else kd_per_s
         self._setup(model_robot, parameter_map, theta0, gamma, project, velocity_filter_cutoff_hz, name)
+        self.freeze_while_clipped = bool(freeze_while_clipped)  # skip adaptation after a clipped torque
         self.psi = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)
         self.kv = positive_gains("controller.kd_per_s", kd_per_s, n)
@@ -270,7 +278,8 @@ class CraigHsuSastry(_PayloadAdaptive):
             y_theta = reg.Y_theta(q0, qd0, self.qdd_est)
             self._tmp[:, 0] = e1
             w = reg.solve_mass(q0, self._tmp, self._tmp.copy())[:, 0]
-            self.estimator.update(w, y_theta.T)  # eps = M_hat^-1 E1, psi = Y_theta^T
+            if not (measurement.torque_clipped and self.freeze_while_clipped):
+                self.estimator.update(w, y_theta.T)  # eps = M_hat^-1 E1, psi = Y_theta^T
         e = reference.q - q
         ed = reference.qd - qd
         u = self._u
@@ -347,6 +356,7 @@ def from_config(ctx, cfg: SlotineLiConfig | CraigHsuSastryConfig) -> SlotineLi |
         gamma=e.gamma,
         lambda_per_s=cfg.lambda_per_s,
         project=e.project,
+        freeze_while_clipped=e.freeze_while_clipped,
         velocity_filter_cutoff_hz=cfg.velocity_filter_cutoff_hz,
         **extra,
         **joint_space_gains(ctx, cfg),

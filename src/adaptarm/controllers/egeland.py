@@ -65,6 +65,10 @@ class EgelandAdaptiveCT:
         (:func:`~adaptarm.controllers.base.bandwidth_gains`; defaults 20 rad/s and 1).
     q_design_rad : (n,), optional
         Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
+    freeze_while_clipped : bool
+        Skip the estimator update on a sample whose measurement says the torque was clipped
+        since the previous one (:attr:`Measurement.torque_clipped`): the predictor (14) assumed
+        the commanded ``u``, so that prediction error says nothing about ``theta``.
 
     Attributes
     ----------
@@ -88,6 +92,7 @@ class EgelandAdaptiveCT:
         bandwidth_rad_s=None,
         damping_ratio=None,
         q_design_rad=None,
+        freeze_while_clipped: bool = True,
     ) -> None:
         if kp_per_s2 is None or kd_per_s is None:
             g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
@@ -112,6 +117,7 @@ class EgelandAdaptiveCT:
             prediction=prediction,
         )
         self.mode, self.prediction = mode, prediction
+        self.freeze_while_clipped = bool(freeze_while_clipped)
         self.K1, self.K2T = self.predictor.K1, self.predictor.K2T
         self.name = name or f"egeland_{'pv' if mode == 'position_velocity' else 'p'}"
         self.signals: dict[str, np.ndarray] = {}
@@ -149,7 +155,9 @@ class EgelandAdaptiveCT:
     # ------------------------------------------------------------------ one sample
     def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
         est, pred = self.estimator, self.predictor
-        est.update(*pred.error(measurement))  # (16) and (20), or (22) and (24)
+        eps, psi = pred.error(measurement)  # (16) and (20), or (22) and (24)
+        if not (measurement.torque_clipped and self.freeze_while_clipped):
+            est.update(eps, psi)
         x1, x2 = pred.correct(measurement)  # (17) or (21)
         theta, u = est.theta, self.u
         # (18): u = qdd_r - G1 (q_r - xhat1) ... with G1 = -Kp, G2 = -Kd
@@ -210,5 +218,6 @@ def from_config(ctx, cfg: EgelandConfig) -> EgelandAdaptiveCT:
         K1=cfg.K1,
         K2_times_T=cfg.K2_times_T,
         prediction=cfg.prediction,
+        freeze_while_clipped=ctx.scenario.estimator.freeze_while_clipped,
         **joint_space_gains(ctx, cfg),
     )

@@ -52,6 +52,13 @@ class EstimatorConfig:
         "For 'mass_first_moment': the known inertia about the tool origin (Ixx, Iyy, Izz, Ixy, Ixz, Iyz).",
     )
     theta0: list = key([], "vector", "SI", "Initial estimate (default: zeros).")
+    freeze_while_clipped: bool = key(
+        True,
+        "bool",
+        "",
+        "Skip the estimator update on a sample after the torque was clipped (simulation.torque_limits "
+        "= 'clip'): the motion then is not the commanded one, and learning from it runs the estimate away.",
+    )
 
     def build(self, theta0: np.ndarray, pmap, sample_period_s: float, bounds):
         """No estimator (a controller that does not estimate)."""

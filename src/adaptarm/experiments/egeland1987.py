@@ -91,6 +91,12 @@ def run_paper_cases() -> dict[str, SimResult]:
         "position+velocity (paper)": vel,
         "position (paper), torque clipped": pos.with_overrides({"simulation.torque_limits": "clip"}),
         "position+velocity (paper), torque clipped": vel.with_overrides({"simulation.torque_limits": "clip"}),
+        "position (paper), torque clipped, learning while clipped": pos.with_overrides(
+            {"simulation.torque_limits": "clip", "estimator.freeze_while_clipped": False}
+        ),
+        "position+velocity (paper), torque clipped, learning while clipped": vel.with_overrides(
+            {"simulation.torque_limits": "clip", "estimator.freeze_while_clipped": False}
+        ),
         "position, noise 1e-4 rad": pos.with_overrides(
             {"measurement.position_noise_std_rad": 1e-4, "simulation.seed": 1}
         ),
@@ -246,8 +252,11 @@ def run(out_dir: Path) -> Section:
         "published curves beside them.",
         "",
         "Torque limits: egeland3's (200, 400, 200) N m are ours (docs/robots.md); the paper gives none.",
-        "Every run applies the torque unclipped and counts the samples over a limit, except the two",
+        "Every run applies the torque unclipped and counts the samples over a limit, except the four",
         '"torque clipped" rows, which repeat the paper cases with the torque saturated at the limits.',
+        "By default the estimator skips the update on a sample after a clipped torque",
+        "(`estimator.freeze_while_clipped = true`: the motion then is not the commanded one); the",
+        '"learning while clipped" rows update on every sample, as the paper\'s loop would.',
         "",
         _table(rows, cols),
         "",

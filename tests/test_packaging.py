@@ -64,3 +64,10 @@ def test_installed_reproduce_finds_its_scenarios(installed, tmp_path):
     res = _adaptarm(installed, "reproduce", "--only", "egeland1987", "--out", "results", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "results" / "tables" / "egeland_table.csv").is_file()
+
+
+def test_the_installed_wheel_loads_the_vendored_iiwa14(installed, tmp_path):
+    res = _adaptarm(installed, "inspect", "iiwa14", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "robot iiwa14 (drake 1.20.0 (PyPI wheel)" in res.stdout  # adaptarm is imported from the wheel
+    assert "total mass: 30.61 kg" in res.stdout and "rated payload: 14 kg" in res.stdout

@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/compare_backends.py --json FILE [--workers 2]
 
-Runs the 504-run matrix twice, with simulation.backend = "python" and "auto" (native wherever
+Runs the full matrix (sweeps/compare.toml) twice, with simulation.backend = "python" and "auto" (native wherever
 the controller has a native twin), and checks that the two leaderboards agree.
 """
 
@@ -31,7 +31,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for backend in ("python", "auto"):
             t0 = time.perf_counter()
-            rows[backend] = compare.run_compare(Path(tmp) / backend, workers=args.workers, backend=backend)
+            board = compare.run_compare(Path(tmp) / backend, workers=args.workers, backend=backend)
+            rows[backend] = board.rows
             out[f"wall_s_{backend}"] = time.perf_counter() - t0
     out["runs"] = len(rows["auto"])
     worst = 0.0

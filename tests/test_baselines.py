@@ -74,14 +74,15 @@ def test_projection_keeps_the_mass_non_negative():
     assert res.signals["theta_hat"].min() >= 0.0
 
 
-def test_compare_quick_has_every_controller_and_the_verdicts(tmp_path):
-    from adaptarm.compare import CONTROLLERS, run_compare, verdicts
+def test_compare_quick_has_every_controller_and_the_verdicts(compare_quick):
+    from adaptarm.compare import CONTROLLERS, verdicts
 
-    rows = run_compare(tmp_path, quick=True, workers=2)
+    board, out = compare_quick
+    rows = board.rows
     assert {r["controller"] for r in rows} == set(CONTROLLERS)
     assert all(r["status"] == "ok" for r in rows)
-    for line in verdicts(rows):
+    for line in verdicts(board):
         assert "beats nominal computed torque" in line
-    text = (tmp_path / "leaderboard.md").read_text()
+    text = (out / "leaderboard.md").read_text()
     assert "| puma600/nominal/smooth/ideal | kim_shin | ok |" in text
-    assert (tmp_path / "leaderboard.csv").read_text().count("\n") == len(rows) + 1
+    assert (out / "leaderboard.csv").read_text().count("\n") == len(rows) + 1

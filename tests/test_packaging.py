@@ -45,14 +45,11 @@ def test_the_wheel_carries_the_shipped_scenarios_and_sweeps(installed):
     assert shipped == packaged
 
 
-def test_installed_compare_quick_equals_the_checkout(installed, tmp_path):
-    from adaptarm.compare import run_compare
-
+def test_installed_compare_quick_equals_the_checkout(installed, tmp_path, compare_quick):
     res = _adaptarm(installed, "compare", "--quick", "--workers", "1", "--out", "x", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
-    run_compare(tmp_path / "checkout", quick=True, workers=1)
     head, rows = read_csv(tmp_path / "x" / "leaderboard.csv")
-    head2, rows2 = read_csv(tmp_path / "checkout" / "leaderboard.csv")
+    head2, rows2 = read_csv(compare_quick[1] / "leaderboard.csv")
     timing = head.index("step_median_us")
     strip = [[c for i, c in enumerate(r) if i != timing] for r in rows]
     strip2 = [[c for i, c in enumerate(r) if i != timing] for r in rows2]

@@ -191,16 +191,33 @@ def cmd_compare(args) -> int:
     from .outputs import check_output_dir
 
     out = check_output_dir(args.out)
-    rows = run_compare(
-        out, quick=args.quick, workers=args.workers, scheduler=args.scheduler, progress=_progress_enabled()
+    try:
+        board = run_compare(
+            out,
+            quick=args.quick,
+            spec=args.spec,
+            subset=args.subset,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            retry_failed=not args.no_retry_failed,
+            progress=_progress_enabled(),
+        )
+    except KeyboardInterrupt as exc:
+        print(
+            f"adaptarm: interrupted; completed runs are kept in {out}/results.sqlite (run again to resume)",
+            file=sys.stderr,
+        )
+        return 143 if isinstance(exc, Terminated) else 130
+    print(
+        f"{board.total} runs: {board.new} new, {board.skipped} already done; results in {out}/results.sqlite; "
+        f"wrote {out}/leaderboard.csv, leaderboard.md, leaderboard.png"
     )
-    print(f"{len(rows)} runs; wrote {out}/leaderboard.csv, leaderboard.md, leaderboard.png")
-    for line in verdicts(rows):
+    for line in verdicts(board):
         print(line)
-    failed = [r for r in rows if r["status"] == "failed"]
+    failed = board.failed
     if failed:
         print(
-            f"adaptarm: error: {len(failed)} of {len(rows)} runs failed; first: {failed[0]['note']}",
+            f"adaptarm: error: {len(failed)} of {board.total} runs failed; first: {failed[0]['note']}",
             file=sys.stderr,
         )
         return 1
@@ -208,11 +225,18 @@ def cmd_compare(args) -> int:
 
 
 def _add_compare(sub) -> None:
-    s = sub.add_parser("compare", help="run every controller on the comparison matrix; write a leaderboard")
-    s.add_argument("--quick", action="store_true", help="a subset that finishes in well under 2 minutes")
+    s = sub.add_parser(
+        "compare", help="run the comparison matrix (a sweep spec, resumable) and write a leaderboard"
+    )
+    s.add_argument("--quick", action="store_true", help="the spec's [subsets.quick]: 24 runs")
+    s.add_argument("--spec", help="compare spec (default the shipped sweeps/compare.toml)")
+    s.add_argument("--subset", help="run only the cases of the spec's [subsets.NAME]")
     s.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
     s.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default 2)")
     s.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")
+    s.add_argument(
+        "--no-retry-failed", action="store_true", help="do not run again the runs recorded as failed"
+    )
     s.set_defaults(func=cmd_compare)
 
 
@@ -234,6 +258,7 @@ def cmd_sweep(args) -> int:
         info = run_sweep(
             args.file,
             out,
+            subset=args.subset,
             workers=args.workers,
             scheduler=args.scheduler,
             retry_failed=not args.no_retry_failed,
@@ -302,6 +327,7 @@ def _add_sweep(sub) -> None:
     s.add_argument("--workers", type=_positive_int, default=None, help="local worker processes (default 2)")
     s.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")
     s.add_argument("--out", help="output folder (default runs/<sweep file stem>)")
+    s.add_argument("--subset", help="run only the cases of the sweep file's [subsets.NAME]")
     s.add_argument(
         "--no-retry-failed", action="store_true", help="do not run again the runs recorded as failed"
     )

@@ -1,199 +1,44 @@
 """``adaptarm compare``: every controller on the same plants, payloads, commands and sensors.
 
-The matrix (``MATRIX``) crosses robots, payloads (none, the rated load, twice it, the rated
-load picked up mid-motion), commands (model-filtered step and saturated ramp as in Kim &
-Shin, a smooth quintic move) and measurements (ideal; encoder noise plus quantisation).
-Each controller's gains come from ``scenarios/compare/<controller>.toml``, tuned once on
-``scenarios/compare/tuning.toml`` (``docs/compare.md``). All runs share a pre-roll at the
+The matrix is a sweep spec, ``sweeps/compare.toml``: named cases crossing robots (start
+pose and target), payloads (none, the rated load, twice it, the rated load picked up
+mid-motion), commands (model-filtered step and saturated ramp as in Kim & Shin, a smooth
+quintic move), measurements (ideal; encoder noise plus quantisation) and controllers. Each
+controller case includes its tuned settings, ``scenarios/compare/<controller>.toml``, tuned
+once on ``scenarios/compare/tuning.toml`` (``docs/compare.md``); ``egeland+rls`` is Egeland's
+predictor with recursive least squares instead of RPEM. All runs share a pre-roll at the
 start pose: the arm has been holding its load before the move (this gives Kim & Shin's
 adaptive gains their equilibrium and the estimators the same head start).
+
+:func:`run_compare` runs the spec through the sweep engine (:func:`adaptarm.sweep.run_sweep`:
+validation of every run before the first, ``results.sqlite``, resume, local workers or Dask),
+then the leaderboard step reads the store and writes ``leaderboard.csv``, ``.md`` and
+``.png``. Every number is ``metrics.json``'s, summarised over joints.
 """
 
 from __future__ import annotations
 
-import itertools
-import tomllib
+import dataclasses
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import build, scenarios
+from . import scenarios
 from .errors import ConfigError
 from .io import atomic_write_text
 from .metrics import rms_over_columns
-from .paths import scenario_dir
+from .paths import sweep_dir
 from .tables import write_csv
 
-CONTROLLERS = (
-    "pd_gravity",
-    "computed_torque",
-    "computed_torque_oracle",
-    "craig_hsu_sastry",
-    "slotine_li",
-    "egeland",
-    "kim_shin",
-)
-ADAPTIVE = ("craig_hsu_sastry", "slotine_li", "egeland", "kim_shin")
-
-ROBOT_MOVES = {  # start pose and target (deg)
-    "egeland3": ([0.0, -90.0, 90.0], [30.0, -60.0, 60.0]),
-    "puma600": ([-60.0, -180.0, 90.0], [-120.0, -135.0, 135.0]),
-    "puma560": ([0.0, 45.0, -180.0, 0.0, 45.0, 0.0], [30.0, 20.0, -150.0, 20.0, 25.0, 30.0]),
-}
-PAYLOADS = ("none", "nominal", "twice_nominal", "pickup")
-COMMANDS = ("step", "ramp", "smooth")
-MEASUREMENTS = ("ideal", "encoder")
-QUICK = {
-    "robots": ("puma600",),
-    "payloads": ("none", "nominal", "twice_nominal"),
-    "commands": ("smooth",),
-    "measurements": ("ideal",),
-}
-
-
-@dataclass(frozen=True)
-class Cell:
-    robot: str
-    payload: str
-    command: str
-    measurement: str
-
-    @property
-    def label(self) -> str:
-        return f"{self.robot}/{self.payload}/{self.command}/{self.measurement}"
-
-
-def matrix(quick: bool = False) -> list[Cell]:
-    axes = (
-        QUICK
-        if quick
-        else {
-            "robots": tuple(ROBOT_MOVES),
-            "payloads": PAYLOADS,
-            "commands": COMMANDS,
-            "measurements": MEASUREMENTS,
-        }
-    )
-    return [
-        Cell(*c)
-        for c in itertools.product(axes["robots"], axes["payloads"], axes["commands"], axes["measurements"])
-    ]
-
-
-def controller_settings(name: str) -> dict[str, Any]:
-    path = scenario_dir() / "compare" / f"{name}.toml"
-    if not path.is_file():
-        raise ConfigError("compare", f"missing tuned settings {path}")
-    return tomllib.loads(path.read_text())
-
-
-def cell_scenario(cell: Cell, controller: str) -> scenarios.Scenario:
-    """The scenario of one controller in one cell."""
-    from . import robots
-
-    rated = robots.get(cell.robot).rated_payload_kg
-    start, target = ROBOT_MOVES[cell.robot]
-    raw: dict[str, Any] = {
-        "name": f"compare-{cell.label.replace('/', '-')}-{controller}",
-        "robot": {"name": cell.robot},
-        "payload": {
-            "mass_kg": {"none": 0.0, "nominal": rated, "twice_nominal": 2 * rated, "pickup": rated}[
-                cell.payload
-            ]
-        },
-        "reference": {"start_deg": start, "target_deg": target},
-        "measurement": {"mode": "position_velocity"},
-        "simulation": {"duration_s": 4.0, "sample_period_s": 0.001, "pre_roll_s": 2.0, "seed": 1},
-    }
-    if cell.payload == "pickup":
-        raw["payload"]["pickup_s"] = 1.0
-    omega = 3.0
-    if cell.command == "step":
-        raw["reference"] |= {"type": "reference_model", "command": "step", "natural_frequency_rad_s": 3.0}
-    elif cell.command == "ramp":
-        omega = 5.0
-        raw["reference"] |= {
-            "type": "reference_model",
-            "command": "ramp",
-            "ramp_time_s": 2.0,
-            "natural_frequency_rad_s": 5.0,
-        }
-    else:
-        omega = 5.0
-        raw["reference"] |= {"type": "quintic", "t_start_s": 0.0, "move_time_s": 2.0}
-    if cell.measurement == "encoder":
-        raw["measurement"] |= {
-            "position_noise_std_rad": 2e-5,
-            "position_resolution_rad": 1.5e-5,
-            "velocity_noise_std_rad_s": 2e-3,
-        }
-    settings = controller_settings(controller)
-    for sec, values in settings.items():
-        raw.setdefault(sec, {}).update(values)
-    if controller == "kim_shin":
-        raw["controller"]["natural_frequency_rad_s"] = omega
-    return scenarios.from_dict(raw, source=f"scenarios/compare/{controller}.toml")
-
-
-def run_batch(batch: list[tuple[int, tuple]]) -> list[dict[str, Any]]:
-    """Leaderboard rows of a batch of (index, (cell, controller, backend)) jobs (never raises for one run)."""
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1):
-        return [{"job": i, **_run_one(job)} for i, job in batch]
-
-
-def _lost(batch: list, message: str) -> list[dict[str, Any]]:
-    return [
-        {"job": i, "robot": c.robot, "payload": c.payload, "command": c.command, "measurement": c.measurement}
-        | {"controller": ctrl, "status": "failed", "note": message}
-        for i, (c, ctrl, *_) in batch
-    ]
-
-
-def _run_one(args: tuple) -> dict[str, Any]:
-    cell, controller, *rest = args
-    backend = rest[0] if rest else "auto"
-    row: dict[str, Any] = {
-        "robot": cell.robot,
-        "payload": cell.payload,
-        "command": cell.command,
-        "measurement": cell.measurement,
-        "controller": controller,
-    }
-    try:
-        sc = cell_scenario(cell, controller)
-        res = build.run(sc.with_overrides({"simulation.backend": backend}) if backend != "auto" else sc)
-    except ConfigError as exc:  # a bad cell is a failure to see, never a silent "not applicable"
-        return row | {"status": "failed", "note": str(exc)}
-    m = res.metrics()
-    row |= {"status": res.status, "note": res.message}
-    if m["max_abs_tracking_error_deg"]:  # every number is metrics.json's, summarised over joints
-        row |= {
-            "rms_error_deg": rms_over_columns(m["rms_tracking_error_deg"]),
-            "max_error_deg": max(m["max_abs_tracking_error_deg"]),
-            "settling_time_s": m["settling_time_2pct_s"],
-            "rms_torque_Nm": rms_over_columns(m["rms_torque_Nm"]),
-            "peak_torque_Nm": max(m["peak_abs_torque_Nm"]),
-            "step_median_us": m["controller_step_median_us"],
-        }
-    if m["theta_hat_final"] is not None:
-        row["param_error_final"] = float(abs(m["theta_hat_final"][0] - m["theta_true"][0]))
-        row["convergence_time_s"] = m["estimate_within_2pct_after_s"]
-    else:
-        row["param_error_final"] = "no estimate"
-        row["convergence_time_s"] = "no estimate"
-    return row
-
-
-FIELDS = [
-    "robot",
-    "payload",
-    "command",
-    "measurement",
-    "controller",
+SPEC = "compare.toml"  # in the shipped sweeps/ folder
+QUICK = "quick"  # the spec's [subsets.quick]: adaptarm compare --quick
+NOMINAL = "computed_torque"  # the controller case the adaptive ones are measured against
+UNLOADED = "none"  # the payload case without a load (not counted in the verdicts)
+ADAPTIVE_TYPES = ("craig_hsu_sastry", "slotine_li", "egeland", "kim_shin")
+METRIC_FIELDS = [
     "status",
     "rms_error_deg",
     "max_error_deg",
@@ -207,85 +52,250 @@ FIELDS = [
 ]
 
 
+def spec_path() -> Path:
+    """The shipped compare spec, ``sweeps/compare.toml``."""
+    return sweep_dir() / SPEC
+
+
+@functools.cache
+def _shipped():
+    from .sweep import parse_sweep
+
+    return parse_sweep(spec_path())
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One cell of the shipped matrix (a case of each axis but the controller)."""
+
+    robot: str
+    payload: str
+    command: str
+    measurement: str
+
+    @property
+    def label(self) -> str:
+        return f"{self.robot}/{self.payload}/{self.command}/{self.measurement}"
+
+
+def cell_scenario(cell: Cell, controller: str) -> scenarios.Scenario:
+    """The scenario of one controller case in one cell of the shipped spec (as compare runs it)."""
+    from .sweep.cases import resolve
+
+    sw = _shipped()
+    labels = {
+        "robot": cell.robot,
+        "payload": cell.payload,
+        "command": cell.command,
+        "measurement": cell.measurement,
+        "controller": controller,
+    }
+    for axis, name in labels.items():
+        if name not in sw.cases[axis]:
+            raise ConfigError(
+                f"cases.{axis}", f"{name!r} is not a case ({', '.join(sw.cases[axis])})", str(sw.path)
+            )
+    return scenarios.load(sw.bases[0], resolve(sw.cases, labels))
+
+
+def __getattr__(name: str) -> Any:
+    """The shipped spec's case names (``CONTROLLERS``, ``PAYLOADS``, ...) and robot moves."""
+    axes = {
+        "CONTROLLERS": "controller",
+        "PAYLOADS": "payload",
+        "COMMANDS": "command",
+        "MEASUREMENTS": "measurement",
+    }
+    if name in axes:
+        return tuple(_shipped().cases[axes[name]])
+    if name == "ROBOT_MOVES":  # start pose and target (deg)
+        robots = _shipped().cases["robot"]
+        return {r: (ov["reference.start_deg"], ov["reference.target_deg"]) for r, ov in robots.items()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+@dataclass(frozen=True)
+class Leaderboard:
+    """The rows of one compare spec's runs, read from the store, and what they were run on.
+
+    Attributes
+    ----------
+    axes : tuple of str
+        The spec's case axes, in order; each row holds its case name of each. ``controller``
+        is one of them; the others form the cell.
+    controllers, adaptive, payloads : tuple of str
+        The controller cases (all; those whose type adapts), the payload cases.
+    rows : list of dict
+        One per run, in the spec's order: the case names, then :data:`METRIC_FIELDS`.
+    total, new, skipped : int
+        Runs of the spec; run by this call; found done in the store.
+    """
+
+    axes: tuple[str, ...]
+    controllers: tuple[str, ...]
+    adaptive: tuple[str, ...]
+    payloads: tuple[str, ...]
+    rows: list[dict[str, Any]]
+    total: int = 0
+    new: int = 0
+    skipped: int = 0
+
+    @property
+    def fields(self) -> list[str]:
+        return [*self.axes, *METRIC_FIELDS]
+
+    def cell(self, row: dict[str, Any]) -> tuple[str, ...]:
+        return tuple(row[a] for a in self.axes if a != "controller")
+
+    def label(self, row: dict[str, Any]) -> str:
+        return "/".join(self.cell(row))
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        return [r for r in self.rows if r["status"] == "failed"]
+
+
 def run_compare(
     out_dir: Path,
     *,
     quick: bool = False,
+    spec: str | Path | None = None,
+    subset: str | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
+    retry_failed: bool = True,
     progress: bool = False,
     backend: str = "auto",
-) -> list[dict]:
-    """Run the matrix, write ``leaderboard.csv``, ``leaderboard.md`` and plots; return the rows.
+) -> Leaderboard:
+    """Run (or resume) the compare spec, then write ``leaderboard.csv``, ``.md`` and ``.png``.
 
-    ``backend`` is every run's ``simulation.backend`` (``auto``: native where a twin exists).
-
-    The runs go through the sweep engine's executor (:mod:`adaptarm.sweep.executor`): local
-    workers that survive a dead worker, SIGTERM handled like Ctrl-C, or a Dask cluster.
+    Parameters
+    ----------
+    out_dir : Path
+        The folder of ``results.sqlite`` and the leaderboard; running again into it skips the
+        runs already done (failed ones run again unless ``retry_failed=False``).
+    quick : bool
+        Run the spec's ``[subsets.quick]`` (same as ``subset="quick"``).
+    spec : path-like, optional
+        A compare spec (default the shipped ``sweeps/compare.toml``); it needs a
+        ``controller`` case axis.
+    subset : str, optional
+        Run only the cases of the spec's ``[subsets.NAME]``.
+    workers, scheduler, progress
+        As for :func:`adaptarm.sweep.run_sweep`: local workers, or a Dask scheduler address.
+    backend : str
+        Every run's ``simulation.backend`` (``auto``: native where a twin exists).
     """
-    from .sweep.executor import check_scheduler, execute, worker_count
+    from .sweep import load_sweep, run_sweep
 
-    if scheduler:
-        check_scheduler(scheduler)
-    jobs = list(enumerate((cell, c, backend) for cell in matrix(quick) for c in CONTROLLERS))
-    batches = [jobs[i : i + 2] for i in range(0, len(jobs), 2)]
-    n = worker_count(workers, len(batches))
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(jobs), desc="compare", unit="run")
-    found: dict[int, dict] = {}
-    stream = execute(batches, n, scheduler, fn=run_batch, lost=_lost)
-    try:
-        for rows in stream:
-            for r in rows:
-                found[r.pop("job")] = r
-            if bar is not None:
-                bar.update(len(rows))
-    finally:
-        stream.close()
-        if bar is not None:
-            bar.close()
-    rows = [found[i] for i in range(len(jobs))]
-    write_outputs(out_dir, rows)
-    return rows
+    sw = load_sweep(
+        spec or spec_path(),
+        subset=subset or (QUICK if quick else None),
+        overrides=None if backend == "auto" else {"simulation.backend": backend},
+    )
+    if "controller" not in sw.cases:
+        raise ConfigError("cases.controller", "a compare spec needs a controller case axis", str(sw.path))
+    info = run_sweep(
+        sw, out_dir, workers=workers, scheduler=scheduler, retry_failed=retry_failed, progress=progress
+    )
+    board = read_leaderboard(sw, Path(out_dir) / "results.sqlite")
+    board = dataclasses.replace(board, total=info["total"], new=info["new"], skipped=info["skipped"])
+    write_outputs(Path(out_dir), board)
+    return board
 
 
-def write_outputs(out_dir: Path, rows: list[dict]) -> None:
-    write_csv(out_dir / "leaderboard.csv", FIELDS, ([r.get(k) for k in FIELDS] for r in rows))
-    atomic_write_text(out_dir / "leaderboard.md", leaderboard_markdown(rows))
-    plot_leaderboard(out_dir, rows)
+def read_leaderboard(sw, db: Path) -> Leaderboard:
+    """The leaderboard of a compare spec's runs (a loaded :class:`~adaptarm.sweep.Sweep`) from its store."""
+    from .sweep import read_rows
+
+    stored = {r["run_id"]: r for r in read_rows(db, {r.run_id for r in sw.runs})}
+    missing = [r for r in sw.runs if r.run_id not in stored]
+    if missing:
+        raise ConfigError(str(db), f"{len(missing)} runs of {sw.path} are not in the store; run it first")
+    types: dict[str, str] = {}
+    for run in sw.runs:
+        if run.cases["controller"] not in types:
+            types[run.cases["controller"]] = scenarios.load(run.base, run.overrides).controller.type
+    controllers = tuple(sw.cases["controller"])
+    return Leaderboard(
+        axes=tuple(sw.cases),
+        controllers=controllers,
+        adaptive=tuple(c for c in controllers if types.get(c) in ADAPTIVE_TYPES),
+        payloads=tuple(sw.cases.get("payload", ())),
+        rows=[dict(run.cases) | cell_row(stored[run.run_id]) for run in sw.runs],
+    )
+
+
+def _max(v) -> float:
+    return float(np.max(np.asarray(v, dtype=float)))
+
+
+def cell_row(stored: dict[str, Any]) -> dict[str, Any]:
+    """A leaderboard row's numbers from a stored run: its ``metrics.json``, summarised over joints."""
+    m = stored["metrics"]
+    row: dict[str, Any] = {"status": stored["status"], "note": stored["error"] or ""}
+    if not m:  # it failed before it ran: a failure to see, never a silent "not applicable"
+        return row
+    if m["max_abs_tracking_error_deg"]:
+        row |= {
+            "rms_error_deg": rms_over_columns(m["rms_tracking_error_deg"]),
+            "max_error_deg": _max(m["max_abs_tracking_error_deg"]),
+            "settling_time_s": m["settling_time_2pct_s"],
+            "rms_torque_Nm": rms_over_columns(m["rms_torque_Nm"]),
+            "peak_torque_Nm": _max(m["peak_abs_torque_Nm"]),
+            "step_median_us": m["controller_step_median_us"],
+        }
+    if m["theta_hat_final"] is not None:
+        row["param_error_final"] = float(abs(m["theta_hat_final"][0] - m["theta_true"][0]))
+        row["convergence_time_s"] = m["estimate_within_2pct_after_s"]
+    else:
+        row["param_error_final"] = "no estimate"
+        row["convergence_time_s"] = "no estimate"
+    return row
+
+
+def write_outputs(out_dir: Path, board: Leaderboard) -> None:
+    fields = board.fields
+    write_csv(out_dir / "leaderboard.csv", fields, ([r.get(k) for k in fields] for r in board.rows))
+    atomic_write_text(out_dir / "leaderboard.md", leaderboard_markdown(board))
+    plot_leaderboard(out_dir, board)
 
 
 def _num(v) -> float | None:
     return float(v) if isinstance(v, (int, float)) and v is not None and np.isfinite(v) else None
 
 
-def verdicts(rows: list[dict]) -> list[str]:
-    """Does each adaptive controller beat nominal computed torque on every loaded cell?"""
-    out = []
-    key = lambda r: (r["robot"], r["payload"], r["command"], r["measurement"])  # noqa: E731
-    nominal = {key(r): _num(r.get("rms_error_deg")) for r in rows if r["controller"] == "computed_torque"}
-    for c in ADAPTIVE:
+def _loaded(r: dict[str, Any]) -> bool:
+    return r.get("payload") != UNLOADED
+
+
+def verdicts(board: Leaderboard) -> list[str]:
+    """Does each adaptive controller beat nominal computed torque on every loaded cell?
+
+    Empty when the spec has no ``computed_torque`` controller case to measure against.
+    """
+    out: list[str] = []
+    if NOMINAL not in board.controllers:
+        return out
+    rows = board.rows
+    nominal = {board.cell(r): _num(r.get("rms_error_deg")) for r in rows if r["controller"] == NOMINAL}
+    for c in board.adaptive:
         lost = [
             r
             for r in rows
             if r["controller"] == c
-            and r["payload"] != "none"
+            and _loaded(r)
             and not (
                 _num(r.get("rms_error_deg")) is not None
-                and nominal.get(key(r)) is not None
-                and r["rms_error_deg"] < nominal[key(r)]
+                and nominal.get(board.cell(r)) is not None
+                and r["rms_error_deg"] < nominal[board.cell(r)]
             )
         ]
-        n_loaded = sum(1 for r in rows if r["controller"] == c and r["payload"] != "none")
+        n_loaded = sum(1 for r in rows if r["controller"] == c and _loaded(r))
         if not lost:
             out.append(f"- {c}: beats nominal computed torque in RMS error on all {n_loaded} loaded cells.")
         else:
-            cells = ", ".join(
-                f"{r['robot']}/{r['payload']}/{r['command']}/{r['measurement']}" for r in lost[:6]
-            )
+            cells = ", ".join(board.label(r) for r in lost[:6])
             more = "" if len(lost) <= 6 else f" and {len(lost) - 6} more"
             out.append(
                 f"- {c}: does NOT beat nominal computed torque on {len(lost)} of {n_loaded} loaded cells "
@@ -294,7 +304,8 @@ def verdicts(rows: list[dict]) -> list[str]:
     return out
 
 
-def leaderboard_markdown(rows: list[dict]) -> str:
+def leaderboard_markdown(board: Leaderboard) -> str:
+    rows = board.rows
     lines = [
         "# Leaderboard",
         "",
@@ -305,7 +316,7 @@ def leaderboard_markdown(rows: list[dict]) -> str:
         "| controller | cells run | median RMS error [deg] | worst max error [deg] | median RMS torque [N m] | median step [us] |",
         "|---|---|---|---|---|---|",
     ]
-    for c in CONTROLLERS:
+    for c in board.controllers:
         rs = [r for r in rows if r["controller"] == c and _num(r.get("rms_error_deg")) is not None]
         if not rs:
             lines.append(f"| {c} | 0 | - | - | - | - |")
@@ -319,7 +330,7 @@ def leaderboard_markdown(rows: list[dict]) -> str:
         "",
         "## Adaptive controllers against nominal computed torque (loaded cells)",
         "",
-        *verdicts(rows),
+        *verdicts(board),
         "",
         "## Every cell",
         "",
@@ -334,7 +345,7 @@ def leaderboard_markdown(rows: list[dict]) -> str:
         return v if isinstance(v, str) else f"{v:.{nd}f}"
 
     for r in rows:
-        cell = f"{r['robot']}/{r['payload']}/{r['command']}/{r['measurement']}"
+        cell = board.label(r)
         if r["status"] != "ok" and "rms_error_deg" not in r:
             lines.append(
                 f"| {cell} | {r['controller']} | {r['status']}: {r.get('note', '')} | | | | | | | | |"
@@ -349,18 +360,19 @@ def leaderboard_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_leaderboard(out_dir: Path, rows: list[dict]) -> None:
+def plot_leaderboard(out_dir: Path, board: Leaderboard) -> None:
     from .plotting import figure, save
 
-    order = list(PAYLOADS)
+    rows = board.rows
+    order = list(board.payloads)
     fig, ax = figure(1, 2, width=10.0, height_per_row=3.6)
-    for c in CONTROLLERS:
+    for c in board.controllers:
         xs, ys = [], []
         for i, p in enumerate(order):
             vals = [
                 r["rms_error_deg"]
                 for r in rows
-                if r["controller"] == c and r["payload"] == p and _num(r.get("rms_error_deg")) is not None
+                if r["controller"] == c and r.get("payload") == p and _num(r.get("rms_error_deg")) is not None
             ]
             if vals:
                 xs.append(i)

@@ -18,7 +18,13 @@ A sweep file (TOML) holds::
     "measurement.position_noise_std_rad" = { loguniform = [1e-6, 1e-4] }
     "simulation.seed" = { integers = [0, 1000000] }
 
+    [cases.robot.puma600]                   # named cases: axes of named override sets
+    "robot.name" = "puma600"
+    [subsets.quick]                         # adaptarm sweep FILE --subset quick
+    robot = ["puma600"]
+
 The package is one concept per module: :mod:`.spec` (parse, validate, expand, run IDs),
+:mod:`.cases` (named cases, ``by`` values, included files, subsets),
 :mod:`.store` (the SQLite table), :mod:`.executor` (in-process, local workers, Dask) and
 :mod:`.report` (CSV export and plot). :func:`run_sweep` ties them: it validates every run
 before the first one starts, skips the runs already done (failed ones are retried unless
@@ -37,7 +43,7 @@ from typing import Any
 from .. import __version__
 from .executor import check_scheduler, execute, run_batch, worker_count
 from .report import sweep_report
-from .spec import RunSpec, Sweep, load_sweep
+from .spec import RunSpec, Sweep, load_sweep, parse_sweep
 from .store import done_ids, exclusive, open_db, read_rows, summarize, write_rows
 
 TIMING_METRICS = ("wall_time_s", "controller_step_median_us")
@@ -49,6 +55,7 @@ __all__ = [
     "batches",
     "code_version",
     "load_sweep",
+    "parse_sweep",
     "read_rows",
     "run_batch",
     "run_sweep",
@@ -83,9 +90,10 @@ def batches(runs: list[RunSpec], batch_size: int | None, workers: int) -> list[l
 
 
 def run_sweep(
-    sweep_path: str | Path,
+    sweep_path: str | Path | Sweep,
     out_dir: str | Path,
     *,
+    subset: str | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
     retry_failed: bool = True,
@@ -97,7 +105,9 @@ def run_sweep(
     Parameters
     ----------
     sweep_path, out_dir : path-like
-        The sweep file; the folder of ``results.sqlite``.
+        The sweep file (or a :class:`Sweep` already loaded); the folder of ``results.sqlite``.
+    subset : str, optional
+        Run only the cases of the sweep file's ``[subsets.NAME]`` table (with a path).
     workers : int, optional
         Local worker processes (default 2, capped by the CPUs and the number of batches).
     scheduler : str, optional
@@ -107,7 +117,7 @@ def run_sweep(
     """
     if scheduler:
         check_scheduler(scheduler)
-    sw = load_sweep(sweep_path)
+    sw = sweep_path if isinstance(sweep_path, Sweep) else load_sweep(sweep_path, subset=subset)
     out = Path(out_dir)
     con = open_db(out / "results.sqlite")
     try:

@@ -41,7 +41,7 @@ def _run_one(spec: RunSpec) -> dict[str, Any]:
     from .. import build, scenarios
 
     t0 = time.perf_counter()
-    row: dict[str, Any] = {"run_id": spec.run_id, "base": Path(spec.base).name, "params": spec.overrides}
+    row: dict[str, Any] = {"run_id": spec.run_id, "base": Path(spec.base).name, "params": spec.params}
     try:
         res = build.run(scenarios.load(spec.base, spec.overrides))
         row |= {"metrics": res.metrics(), "status": res.status, "error": res.message or None}
@@ -58,7 +58,7 @@ def _failed_rows(batch: list[RunSpec], message: str) -> list[dict[str, Any]]:
         {
             "run_id": s.run_id,
             "base": Path(s.base).name,
-            "params": s.overrides,
+            "params": s.params,
             "metrics": {},
             "status": "failed",
             "error": message,
@@ -152,12 +152,12 @@ def _local(jobs: list[list[Any]], workers: int, fn, lost) -> Iterator[list[dict[
         except BaseException:  # Ctrl-C, SIGTERM, or the consumer stopped: no worker outlives us
             _stop(pool)
             raise
-        lost = [i for i in group if i in pending]
-        if lost:
+        dead = [i for i in group if i in pending]
+        if dead:
             _stop(pool)
         else:
             pool.shutdown(wait=True)
-        for i in lost:
+        for i in dead:
             deaths[i] += 1
             if suspects and deaths[i] > MAX_SHARED_DEATHS:
                 yield lost(pending.pop(i), "the worker process died while running this batch, alone")

@@ -11,6 +11,7 @@ runs new.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -24,8 +25,9 @@ import numpy as np
 from ..errors import ConfigError
 from ..loaders import read_toml
 from ..outputs import check_name
+from .cases import Cases, combinations, parse_cases, parse_subsets, select
 
-KEYS = ("name", "description", "base", "metrics", "batch_size", "grid", "random")
+KEYS = ("name", "description", "base", "metrics", "batch_size", "grid", "random", "cases", "subsets")
 RANDOM_KEYS = ("samples", "seed", "axes")
 DISTRIBUTIONS = ("uniform", "loguniform", "integers", "choice")
 MAX_RUNS = 100_000  # runs in one sweep
@@ -34,11 +36,17 @@ MAX_AXIS_VALUES = 10_000  # values on one grid axis or in one choice
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One run: a base scenario file and the overrides applied to it."""
+    """One run: a base scenario file, the overrides applied to it, and its case names."""
 
     run_id: str
     base: str
     overrides: dict[str, Any]
+    cases: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """What the store records: the case names (as ``case.AXIS``), then the overrides."""
+        return {f"case.{a}": c for a, c in self.cases.items()} | self.overrides
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,9 @@ class Sweep:
     metrics: tuple[str, ...]
     batch_size: int | None = None
     runs: tuple[RunSpec, ...] = field(default=())
+    cases: Cases = field(default_factory=dict)  # the selected cases (see :mod:`.cases`)
+    subsets: dict[str, dict[str, list[str]]] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)  # overrides applied last, to every run
 
 
 def _err(key: str, problem: str, source: Path) -> ConfigError:
@@ -174,12 +185,31 @@ def _random(raw: dict, path: Path) -> tuple[dict[str, dict], int, int]:
     return axes, samples or 1, seed
 
 
-def load_sweep(path: str | Path) -> Sweep:
+def load_sweep(
+    path: str | Path, *, subset: str | None = None, overrides: dict[str, Any] | None = None
+) -> Sweep:
     """Read and validate a sweep file and expand it into its runs.
 
     Every expanded run's scenario is loaded and its timing checked, so a misspelled grid
     key or a refused value stops the sweep before the first run.
+
+    Parameters
+    ----------
+    path : path-like
+        The sweep file.
+    subset : str, optional
+        The name of a ``[subsets.NAME]`` table: run only its cases.
+    overrides : dict, optional
+        Dotted scenario keys set last in every run (part of the run IDs).
     """
+    sw = parse_sweep(path, subset=subset, overrides=overrides)
+    return dataclasses.replace(sw, runs=tuple(expand(sw)))
+
+
+def parse_sweep(
+    path: str | Path, *, subset: str | None = None, overrides: dict[str, Any] | None = None
+) -> Sweep:
+    """Read and validate a sweep file without expanding it (:func:`load_sweep` also expands)."""
     path = Path(path)
     raw = read_toml(path, "sweep")
     for k in raw:
@@ -196,12 +226,22 @@ def load_sweep(path: str | Path) -> Sweep:
     if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
         raise _err("metrics", "must be a non-empty list of metric names", path)
     batch = _positive_int(raw, "batch_size", "batch_size", path, None)
-    total = len(bases) * math.prod(len(v) for v in grid.values()) * (samples if axes else 1)
+    all_cases = parse_cases(raw.get("cases"), path)
+    subsets = parse_subsets(raw.get("subsets"), all_cases, path)
+    chosen = select(all_cases, subsets, subset, path)
+    total = (
+        len(bases)
+        * math.prod(len(v) for v in grid.values())
+        * math.prod(len(v) for v in chosen.values())
+        * (samples if axes else 1)
+    )
     if total > MAX_RUNS:
-        raise _err("grid" if grid else "random.samples", f"{total} runs; at most {MAX_RUNS} per sweep", path)
-    sw = Sweep(name, path, bases, grid, axes, samples, seed, tuple(metrics), batch)
-    runs = expand(sw)
-    return Sweep(name, path, bases, grid, axes, samples, seed, tuple(metrics), batch, tuple(runs))
+        where = "cases" if chosen else "grid" if grid else "random.samples"
+        raise _err(where, f"{total} runs; at most {MAX_RUNS} per sweep", path)
+    extra = dict(overrides or {})
+    return Sweep(
+        name, path, bases, grid, axes, samples, seed, tuple(metrics), batch, (), chosen, subsets, extra
+    )
 
 
 def _jsonable(v):
@@ -247,35 +287,48 @@ def _describe(ov: dict[str, Any]) -> str:
 
 
 def expand(sw: Sweep) -> list[RunSpec]:
-    """All runs of a sweep, in a deterministic order, each validated and hashed."""
-    from .. import scenarios
-    from ..build import check_timing, input_files
+    """All runs of a sweep, in a deterministic order, each validated and hashed.
 
+    The order is: base files, then the product of the case axes, then the grid, then the
+    random samples.
+    """
     random_sets = _samples(sw)
     keys = list(sw.grid)
     runs = []
     digests: dict[str, str] = {}
+    combos = list(combinations(sw.cases))
     for base in sw.bases:
         digests.setdefault(base, _file_digest(base))
-        for combo in itertools.product(*(sw.grid[k] for k in keys)) if keys else [()]:
-            for sample in random_sets:
-                ov = dict(zip(keys, combo, strict=True)) | sample
-                try:
-                    sc = scenarios.load(base, ov)
-                    check_timing(sc, 6)
-                    files = {}
-                    for key, p in input_files(sc).items():
-                        if not p.is_file():
-                            raise ConfigError(key, f"file not found: {p}")
-                        files[key] = digests.setdefault(str(p), _file_digest(p))
-                except ConfigError as exc:
-                    raise ConfigError(
-                        exc.field,
-                        f"{exc.problem} (in the run {_describe(ov) or 'with no overrides'})",
-                        str(sw.path),
-                    ) from None
-                ident = json.dumps(
-                    {"base": base, "content": digests[base], "overrides": ov, "inputs": files}, sort_keys=True
-                )
-                runs.append(RunSpec(hashlib.sha256(ident.encode()).hexdigest()[:16], base, ov))
+        for labels, case_ov in combos:
+            for combo in itertools.product(*(sw.grid[k] for k in keys)) if keys else [()]:
+                for sample in random_sets:
+                    own = dict(zip(keys, combo, strict=True)) | sample
+                    runs.append(_run(sw, base, labels, case_ov | own | sw.extra, own, digests))
+    ids = [r.run_id for r in runs]
+    if len(set(ids)) != len(ids):
+        raise _err("grid", "two runs are identical (the same base, cases and overrides)", sw.path)
     return runs
+
+
+def _run(sw: Sweep, base: str, labels: dict[str, str], ov: dict[str, Any], own: dict, digests) -> RunSpec:
+    """One validated, hashed run (``own``: its grid and random overrides, named in errors)."""
+    from .. import scenarios
+    from ..build import check_timing, input_files
+
+    try:
+        sc = scenarios.load(base, ov)
+        check_timing(sc, 6)
+        files = {}
+        for key, p in input_files(sc).items():
+            if not p.is_file():
+                raise ConfigError(key, f"file not found: {p}")
+            files[key] = digests.setdefault(str(p), _file_digest(p))
+    except ConfigError as exc:
+        where = " ".join(f"{a}={c}" for a, c in labels.items())
+        what = ", ".join(x for x in (where, _describe(own)) if x) or "with no overrides"
+        raise ConfigError(exc.field, f"{exc.problem} (in the run {what})", str(sw.path)) from None
+    ident = {"base": base, "content": digests[base], "overrides": ov, "inputs": files}
+    if labels:  # a sweep without cases keeps the run IDs it had before cases existed
+        ident["cases"] = labels
+    digest = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+    return RunSpec(digest, base, ov, labels)

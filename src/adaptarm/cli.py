@@ -192,22 +192,9 @@ def cmd_compare(args) -> int:
 
     out = check_output_dir(args.out)
     try:
-        board = run_compare(
-            out,
-            quick=args.quick,
-            spec=args.spec,
-            subset=args.subset,
-            workers=args.workers,
-            scheduler=args.scheduler,
-            retry_failed=not args.no_retry_failed,
-            progress=_progress_enabled(),
-        )
+        board = run_compare(out, quick=args.quick, spec=args.spec, **_engine_options(args))
     except KeyboardInterrupt as exc:
-        print(
-            f"adaptarm: interrupted; completed runs are kept in {out}/results.sqlite (run again to resume)",
-            file=sys.stderr,
-        )
-        return 143 if isinstance(exc, Terminated) else 130
+        return _interrupted(out, exc)
     print(
         f"{board.total} runs: {board.new} new, {board.skipped} already done; results in {out}/results.sqlite; "
         f"wrote {out}/leaderboard.csv, leaderboard.md, leaderboard.png"
@@ -215,13 +202,34 @@ def cmd_compare(args) -> int:
     for line in verdicts(board):
         print(line)
     failed = board.failed
-    if failed:
-        print(
-            f"adaptarm: error: {len(failed)} of {board.total} runs failed; first: {failed[0]['note']}",
-            file=sys.stderr,
-        )
-        return 1
-    return 0
+    return _failures(len(failed), board.total, failed[0]["note"] if failed else None)
+
+
+def _engine_options(args) -> dict:
+    """The sweep engine's options shared by ``adaptarm sweep`` and ``adaptarm compare``."""
+    return {
+        "subset": args.subset,
+        "workers": args.workers,
+        "scheduler": args.scheduler,
+        "retry_failed": not args.no_retry_failed,
+        "progress": _progress_enabled(),
+    }
+
+
+def _interrupted(out: Path, exc: KeyboardInterrupt) -> int:
+    print(
+        f"adaptarm: interrupted; completed runs are kept in {out}/results.sqlite (run again to resume)",
+        file=sys.stderr,
+    )
+    return 143 if isinstance(exc, Terminated) else 130
+
+
+def _failures(failed: int, total: int, first: str | None) -> int:
+    """Exit code 1 and one line naming the first failure when runs failed, else 0."""
+    if not failed:
+        return 0
+    print(f"adaptarm: error: {failed} of {total} runs failed; first: {first}", file=sys.stderr)
+    return 1
 
 
 def _add_compare(sub) -> None:
@@ -255,21 +263,9 @@ def cmd_sweep(args) -> int:
 
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
     try:
-        info = run_sweep(
-            args.file,
-            out,
-            subset=args.subset,
-            workers=args.workers,
-            scheduler=args.scheduler,
-            retry_failed=not args.no_retry_failed,
-            progress=_progress_enabled(),
-        )
+        info = run_sweep(args.file, out, **_engine_options(args))
     except KeyboardInterrupt as exc:
-        print(
-            f"adaptarm: interrupted; completed runs are kept in {out}/results.sqlite (run again to resume)",
-            file=sys.stderr,
-        )
-        return 143 if isinstance(exc, Terminated) else 130
+        return _interrupted(out, exc)
     summary = info["summary"]
     print(
         f"{info['total']} runs: {info['new']} new, {info['skipped']} already done; results in {out}/results.sqlite"
@@ -282,14 +278,7 @@ def cmd_sweep(args) -> int:
             print(
                 f"  {k} (max over entries): p5 {p['p5']:.4g}, median {p['p50']:.4g}, p95 {p['p95']:.4g} (n = {p['n']})"
             )
-    failed = summary["status"].get("failed", 0)
-    if failed:
-        print(
-            f"adaptarm: error: {failed} of {info['total']} runs failed; first: {summary['first_failure']}",
-            file=sys.stderr,
-        )
-        return 1
-    return 0
+    return _failures(summary["status"].get("failed", 0), info["total"], summary["first_failure"])
 
 
 def cmd_sweep_report(args) -> int:

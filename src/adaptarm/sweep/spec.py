@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..loaders import read_toml
 from ..outputs import check_name
-from .cases import Cases, combinations, parse_cases, parse_subsets, select
+from .cases import Cases, _err, _plain, combinations, parse_cases, parse_subsets, select
 
 KEYS = ("name", "description", "base", "metrics", "batch_size", "grid", "random", "cases", "subsets")
 RANDOM_KEYS = ("samples", "seed", "axes")
@@ -66,16 +66,6 @@ class Sweep:
     cases: Cases = field(default_factory=dict)  # the selected cases (see :mod:`.cases`)
     subsets: dict[str, dict[str, list[str]]] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)  # overrides applied last, to every run
-
-
-def _err(key: str, problem: str, source: Path) -> ConfigError:
-    return ConfigError(key, problem, str(source))
-
-
-def _plain(v) -> bool:
-    if isinstance(v, (bool, int, float, str)):
-        return True
-    return isinstance(v, list) and all(_plain(x) for x in v)
 
 
 def _number_or_numbers(v) -> bool:

@@ -20,6 +20,9 @@ FIXTURE = ROOT / "tests" / "fixtures" / "compare_quick_leaderboard.csv"
 BASE = ROOT / "scenarios" / "compare" / "base.toml"
 SETTINGS = ROOT / "scenarios" / "compare"
 TIMING = {"step_median_us"}
+# |theta_hat - theta_true| in kg: a difference of two numbers near the payload mass, so its
+# last bits are the mass's (the runs' floating point may differ there with the worker's history)
+DIFFERENCE_KG = {"param_error_final"}
 
 
 def _float(text: str) -> float | None:
@@ -44,6 +47,8 @@ def test_quick_leaderboard_equals_the_one_before_the_sweep_engine(compare_quick)
             x, y = _float(a), _float(b)
             if x is None:
                 assert a == b, (r0[:label], name)
+            elif name in DIFFERENCE_KG:
+                assert y == pytest.approx(x, rel=0.0, abs=1e-9), (r0[:label], name)
             else:
                 assert y == pytest.approx(x, rel=1e-9, abs=0.0), (r0[:label], name)
 

@@ -13,11 +13,8 @@ import timeit
 import numpy as np
 import pinocchio as pin
 
-from adaptarm import robots
+from adaptarm import build, scenarios
 from adaptarm.controllers.base import Measurement, ReferenceSample
-from adaptarm.controllers.egeland import EgelandAdaptiveCT
-from adaptarm.estimators.rpem import RPEMEstimator
-from adaptarm.payload import ParameterMap
 
 
 def med(fn, number=20000) -> float:
@@ -25,16 +22,24 @@ def med(fn, number=20000) -> float:
 
 
 def main(kind: str = "mass") -> None:
-    r = robots.get("puma560")
-    pmap = ParameterMap.for_kind(kind)
-    c = EgelandAdaptiveCT(
-        r,
-        pmap,
-        RPEMEstimator(np.zeros(pmap.p), 1.0, 1e-4, 0.01),
-        mode="position_velocity",
-        kp_per_s2=400,
-        kd_per_s=40,
+    # built like any scenario's controller: through the scenario loader and the registry
+    sc = scenarios.from_dict(
+        {
+            "robot": {"name": "puma560"},
+            "controller": {
+                "type": "egeland",
+                "mode": "position_velocity",
+                "kp_per_s2": 400.0,
+                "kd_per_s": 40.0,
+            },
+            "estimator": {"type": "rpem", "parameters": kind, "P0": 1.0, "V": 1e-4, "W": 0.01},
+            "measurement": {"mode": "position_velocity"},
+        },
+        source="profile_egeland",
     )
+    setup = build.build(sc)
+    r, c = setup.model_robot, setup.controller
+    pmap = c.parameter_map
     q, qd = np.array(r.poses["qn"]), np.full(6, 0.1)
     meas = Measurement(q.copy(), qd.copy())
     ref = ReferenceSample(q + 0.01, np.zeros(6), np.zeros(6), q + 0.01)

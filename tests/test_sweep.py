@@ -162,3 +162,17 @@ def test_run_ids_follow_the_base_file_path_and_contents(tmp_path):
     (a / "s.toml").write_text((a / "s.toml").read_text().replace("mass_kg = 1.0", "mass_kg = 4.0"))
     again = run_sweep(sw, tmp_path / "out", workers=1)
     assert again["new"] == 1 and again["skipped"] == 1  # the edited base is a new run
+
+
+def _die(batch):
+    os._exit(3)  # the worker process dies, as in a crash in native code
+
+
+def test_a_batch_whose_worker_dies_alone_again_is_recorded_as_failed():
+    from adaptarm.sweep.executor import MAX_SHARED_DEATHS, execute
+
+    lost = []
+    stream = execute([["a"], ["b"]], 2, None, fn=_die, lost=lambda b, msg: lost.append(b) or [{"msg": msg}])
+    rows = [r for batch in stream for r in batch]
+    assert sorted(lost) == [["a"], ["b"]] and MAX_SHARED_DEATHS == 2
+    assert all("died while running this batch, alone" in r["msg"] for r in rows)

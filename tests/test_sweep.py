@@ -176,3 +176,26 @@ def test_a_batch_whose_worker_dies_alone_again_is_recorded_as_failed():
     rows = [r for batch in stream for r in batch]
     assert sorted(lost) == [["a"], ["b"]] and MAX_SHARED_DEATHS == 2
     assert all("died while running this batch, alone" in r["msg"] for r in rows)
+
+
+def test_compare_on_dask_equals_compare_on_local_workers(tmp_path, cluster):
+    from adaptarm.compare import run_compare
+
+    settings = ROOT / "scenarios" / "compare"
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(
+        f'base = "{settings / "base.toml"}"\n'
+        '[cases.robot.egeland3]\n"robot.name" = "egeland3"\n"simulation.duration_s" = 0.2\n'
+        '"simulation.pre_roll_s" = 0.0\n"reference.start_deg" = [0.0, -90.0, 90.0]\n'
+        '"reference.target_deg" = [5.0, -85.0, 85.0]\n"reference.type" = "quintic"\n'
+        '"reference.move_time_s" = 0.2\n'
+        + "".join(
+            f'[cases.controller.{c}]\ninclude = "{settings / c}.toml"\n'
+            for c in ("pd_gravity", "computed_torque", "slotine_li")
+        )
+    )
+    local = run_compare(tmp_path / "local", spec=spec, workers=1)
+    dask = run_compare(tmp_path / "dask", spec=spec, scheduler=cluster.scheduler_address)
+    assert dask.new == 3 and [r["status"] for r in dask.rows] == ["ok"] * 3
+    strip = [{k: v for k, v in r.items() if k != "step_median_us"} for r in local.rows]
+    assert [{k: v for k, v in r.items() if k != "step_median_us"} for r in dask.rows] == strip

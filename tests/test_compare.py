@@ -1,7 +1,9 @@
 """adaptarm compare: a sweep spec (sweeps/compare.toml) run by the sweep engine, plus a leaderboard.
 
 The quick leaderboard is checked against tests/fixtures/compare_quick_leaderboard.csv, written
-by the code before compare became a sweep spec (commit a469ef1).
+by the code before compare became a sweep spec (commit a469ef1), on the python backend (the
+native extension was not built yet). On the same backend the new code gives it to the last
+digit; on the native backend (``auto``) it agrees to 1e-12 relative.
 """
 
 import math
@@ -20,8 +22,8 @@ FIXTURE = ROOT / "tests" / "fixtures" / "compare_quick_leaderboard.csv"
 BASE = ROOT / "scenarios" / "compare" / "base.toml"
 SETTINGS = ROOT / "scenarios" / "compare"
 TIMING = {"step_median_us"}
-# |theta_hat - theta_true| in kg: a difference of two numbers near the payload mass, so its
-# last bits are the mass's (the runs' floating point may differ there with the worker's history)
+# |theta_hat - theta_true| in kg: a difference of two numbers near the payload mass, compared
+# at the mass's precision (python and native backends differ by ~1e-16 kg there)
 DIFFERENCE_KG = {"param_error_final"}
 
 
@@ -196,3 +198,5 @@ def test_an_unknown_subset_is_refused(tmp_path, capsys):
     spec = _spec(tmp_path, "[cases.controller.c]\n")
     assert cli.main(["compare", "--spec", str(spec), "--subset", "fast", "--out", str(tmp_path / "o")]) == 2
     assert "no subset 'fast'" in capsys.readouterr().err
+    assert cli.main(["compare", "--quick", "--subset", "quick", "--out", str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o" / "results.sqlite").exists()

@@ -188,6 +188,8 @@ def run_compare(
     """
     from .sweep import load_sweep, run_sweep
 
+    if quick and subset:
+        raise ConfigError("--quick", f"is the subset {QUICK!r}; give --quick or --subset {subset}, not both")
     sw = load_sweep(
         spec or spec_path(),
         subset=subset or (QUICK if quick else None),

@@ -191,28 +191,60 @@ def cmd_compare(args) -> int:
     from .outputs import check_output_dir
 
     out = check_output_dir(args.out)
-    rows = run_compare(
-        out, quick=args.quick, workers=args.workers, scheduler=args.scheduler, progress=_progress_enabled()
+    try:
+        board = run_compare(out, quick=args.quick, spec=args.spec, **_engine_options(args))
+    except KeyboardInterrupt as exc:
+        return _interrupted(out, exc)
+    print(
+        f"{board.total} runs: {board.new} new, {board.skipped} already done; results in {out}/results.sqlite; "
+        f"wrote {out}/leaderboard.csv, leaderboard.md, leaderboard.png"
     )
-    print(f"{len(rows)} runs; wrote {out}/leaderboard.csv, leaderboard.md, leaderboard.png")
-    for line in verdicts(rows):
+    for line in verdicts(board):
         print(line)
-    failed = [r for r in rows if r["status"] == "failed"]
-    if failed:
-        print(
-            f"adaptarm: error: {len(failed)} of {len(rows)} runs failed; first: {failed[0]['note']}",
-            file=sys.stderr,
-        )
-        return 1
-    return 0
+    failed = board.failed
+    return _failures(len(failed), board.total, failed[0]["note"] if failed else None)
+
+
+def _engine_options(args) -> dict:
+    """The sweep engine's options shared by ``adaptarm sweep`` and ``adaptarm compare``."""
+    return {
+        "subset": args.subset,
+        "workers": args.workers,
+        "scheduler": args.scheduler,
+        "retry_failed": not args.no_retry_failed,
+        "progress": _progress_enabled(),
+    }
+
+
+def _interrupted(out: Path, exc: KeyboardInterrupt) -> int:
+    print(
+        f"adaptarm: interrupted; completed runs are kept in {out}/results.sqlite (run again to resume)",
+        file=sys.stderr,
+    )
+    return 143 if isinstance(exc, Terminated) else 130
+
+
+def _failures(failed: int, total: int, first: str | None) -> int:
+    """Exit code 1 and one line naming the first failure when runs failed, else 0."""
+    if not failed:
+        return 0
+    print(f"adaptarm: error: {failed} of {total} runs failed; first: {first}", file=sys.stderr)
+    return 1
 
 
 def _add_compare(sub) -> None:
-    s = sub.add_parser("compare", help="run every controller on the comparison matrix; write a leaderboard")
-    s.add_argument("--quick", action="store_true", help="a subset that finishes in well under 2 minutes")
+    s = sub.add_parser(
+        "compare", help="run the comparison matrix (a sweep spec, resumable) and write a leaderboard"
+    )
+    s.add_argument("--quick", action="store_true", help="the spec's [subsets.quick]: 24 runs")
+    s.add_argument("--spec", help="compare spec (default the shipped sweeps/compare.toml)")
+    s.add_argument("--subset", help="run only the cases of the spec's [subsets.NAME]")
     s.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
     s.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default 2)")
     s.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")
+    s.add_argument(
+        "--no-retry-failed", action="store_true", help="do not run again the runs recorded as failed"
+    )
     s.set_defaults(func=cmd_compare)
 
 
@@ -231,20 +263,9 @@ def cmd_sweep(args) -> int:
 
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
     try:
-        info = run_sweep(
-            args.file,
-            out,
-            workers=args.workers,
-            scheduler=args.scheduler,
-            retry_failed=not args.no_retry_failed,
-            progress=_progress_enabled(),
-        )
+        info = run_sweep(args.file, out, **_engine_options(args))
     except KeyboardInterrupt as exc:
-        print(
-            f"adaptarm: interrupted; completed runs are kept in {out}/results.sqlite (run again to resume)",
-            file=sys.stderr,
-        )
-        return 143 if isinstance(exc, Terminated) else 130
+        return _interrupted(out, exc)
     summary = info["summary"]
     print(
         f"{info['total']} runs: {info['new']} new, {info['skipped']} already done; results in {out}/results.sqlite"
@@ -257,14 +278,7 @@ def cmd_sweep(args) -> int:
             print(
                 f"  {k} (max over entries): p5 {p['p5']:.4g}, median {p['p50']:.4g}, p95 {p['p95']:.4g} (n = {p['n']})"
             )
-    failed = summary["status"].get("failed", 0)
-    if failed:
-        print(
-            f"adaptarm: error: {failed} of {info['total']} runs failed; first: {summary['first_failure']}",
-            file=sys.stderr,
-        )
-        return 1
-    return 0
+    return _failures(summary["status"].get("failed", 0), info["total"], summary["first_failure"])
 
 
 def cmd_sweep_report(args) -> int:
@@ -302,6 +316,7 @@ def _add_sweep(sub) -> None:
     s.add_argument("--workers", type=_positive_int, default=None, help="local worker processes (default 2)")
     s.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")
     s.add_argument("--out", help="output folder (default runs/<sweep file stem>)")
+    s.add_argument("--subset", help="run only the cases of the sweep file's [subsets.NAME]")
     s.add_argument(
         "--no-retry-failed", action="store_true", help="do not run again the runs recorded as failed"
     )

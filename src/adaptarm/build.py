@@ -35,11 +35,12 @@ class Setup:
     rng: np.random.Generator
 
     def run(self) -> SimResult:
-        sim = self.scenario.simulation
         with _named_source(self.scenario.source):
-            return self._simulate(sim)
+            return self.simulate()
 
-    def _simulate(self, sim) -> SimResult:
+    def simulate(self, *, backend: str | None = None, export_dir=None) -> SimResult:
+        """Run it; ``backend`` (default ``simulation.backend``) and ``export_dir`` as in :func:`simulate`."""
+        sim = self.scenario.simulation
         return simulate(
             self.plant,
             self.controller,
@@ -53,7 +54,8 @@ class Setup:
             rng=self.rng,
             pre_roll_s=sim.pre_roll_s,
             scenario=self.scenario.name,
-            backend=sim.backend,
+            backend=sim.backend if backend is None else backend,
+            export_dir=export_dir,
         )
 
 

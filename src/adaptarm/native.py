@@ -15,7 +15,6 @@ Backends: ``"python"``, ``"native"`` (an error if the scenario has no native twi
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -27,8 +26,6 @@ from .controllers.pd_gravity import PDGravity
 from .errors import ConfigError, DivergenceError
 from .results import SimResult
 from .robots import Robot
-from .timing import plan as plan_timing
-from .trajectories import Reference
 
 BACKENDS = ("auto", "python", "native")
 _FRICTION_KIND = {"none": 0, "viscous_coulomb": 1, "sigmoid": 2}
@@ -166,74 +163,25 @@ def controller_twin(controller: Controller):
     raise ConfigError("simulation.backend", f"controller {controller.name!r} has no native twin")
 
 
-def simulate_native(
-    plant: Robot,
-    controller: Controller,
-    reference: Reference,
-    *,
-    duration_s: float,
-    sample_period_s: float,
-    plant_step_s: float | None = None,
-    measurement=None,
-    q0_rad: np.ndarray | None = None,
-    qd0_rad_s: np.ndarray | None = None,
-    torque_limits: str = "flag",
-    events: Sequence = (),
-    rng: np.random.Generator | None = None,
-    pre_roll_s: float = 0.0,
-    max_speed_rad_s: float = 1e3,
-    scenario: str = "",
-    export_dir=None,
-) -> SimResult:
-    """:func:`adaptarm.simulation.simulate` on the C++ core; same arguments, same result.
+def run_plan(plan, *, export_dir=None) -> SimResult:
+    """Run a :class:`adaptarm.simulation.LoopPlan` on the C++ core; the same result as Python's loop.
 
     The checks and the set-up (timing plan, reference sampling, initial state) are the Python
-    ones; the loop (measurement, controller step, torque limits, divergence checks, RK4) is C++.
-    ``export_dir`` also writes every input of the loop there (:func:`write_case`), for C++
-    programs that run it without Python (``cpp/examples/egeland_example.cpp``).
+    ones (:func:`adaptarm.simulation.plan_loop`); the loop (measurement, controller step,
+    torque limits, divergence checks, RK4) is C++. ``export_dir`` also writes every input of
+    the loop there (:func:`write_case`), for C++ programs that run it without Python
+    (``cpp/examples/egeland_example.cpp``).
     """
-    from . import simulation as sim
-
-    if torque_limits not in sim.TORQUE_LIMIT_MODES:
-        raise ConfigError(
-            "simulation.torque_limits",
-            f"must be one of {', '.join(sim.TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
-        )
+    plant, controller, meas_model, rng = plan.plant, plan.controller, plan.meas_model, plan.rng
     reason = unsupported_reason(plant, controller)
     if reason is not None:
         raise ConfigError("simulation.backend", f"native: {reason}")
-    evs = sorted(events, key=lambda e: e.t_s)
-    n = plant.n
-    timing = plan_timing(
-        duration_s=duration_s,
-        sample_period_s=sample_period_s,
-        plant_step_s=plant_step_s,
-        pre_roll_s=pre_roll_s,
-        n_joints=n,
-        event_times_s=[("payload event", e.t_s) for e in evs],
-    )
-    T, sub, h = timing.sample_period_s, timing.steps_per_sample, timing.plant_step_s
-    meas_model = measurement or sim.MeasurementModel()
-    rng = rng if rng is not None else np.random.default_rng(0)
-    if reference.n != n:
-        raise ConfigError("reference", f"has {reference.n} joints, the robot {n}")
-    if plant.friction:
-        sim._check_friction_step(plant, h)
-    n_pre, n_log = timing.n_pre, timing.n_log
-    k_all = np.arange(-n_pre, n_log)
-    times = k_all * T
-    with np.errstate(all="ignore"):
-        ref_q, ref_qd, ref_qdd, ref_r = reference.sample_many(times)
-    sim._check_reference(times, ref_q, ref_qd, ref_qdd, max_speed_rad_s, plant.position_limits_rad)
-    if q0_rad is None:
-        q0_rad = reference.sample_many(np.array([times[0] - 1e-9]))[0][0]
-    q0 = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
-    v0 = np.zeros(n) if qd0_rad_s is None else np.array(qd0_rad_s, dtype=float)
-    if v0.shape != (n,):
-        raise ConfigError("simulation.qd0_deg_s", f"expected {n} values")
-
-    plants = [plant_twin(plant)] + [plant_twin(plant.with_payload(e.payload)) for e in evs]
-    switch_k = [int(np.ceil(e.t_s / T - 1e-9)) for e in evs]
+    n, T, sub, h = plant.n, plan.T, plan.sub, plan.h
+    n_pre, n_log, k_all, times, switch_k = plan.n_pre, plan.n_log, plan.k_all, plan.times, plan.switch_k
+    ref_q, ref_qd, ref_qdd, ref_r = plan.refs
+    q0, v0, theta_states = plan.q0.copy(), plan.qd0, plan.theta_states
+    torque_limits, max_speed_rad_s, tau_lim = plan.torque_limits, plan.max_speed_rad_s, plan.tau_lim
+    plants = [plant_twin(r) for r in plan.robots]
     if (
         type(controller) is EgelandAdaptiveCT
         and controller.mode == "position_velocity"
@@ -241,12 +189,6 @@ def simulate_native(
     ):
         raise ConfigError("measurement.mode", "controller mode position_velocity needs velocity measurements")
     twin = controller_twin(controller)
-    pmap = getattr(controller, "parameter_map", None)
-    theta_states = (
-        [pmap.theta_of(r.payload) for r in [plant] + [plant.with_payload(e.payload) for e in evs]]
-        if pmap is not None
-        else None
-    )
 
     # Noise, drawn as simulate's measure() draws it: one call before reset, then one per sample;
     # per call n position draws then n velocity draws (a block draw equals the sequence of calls).
@@ -265,7 +207,6 @@ def simulate_native(
         if draw_v:
             noise_qd = np.ascontiguousarray(sig_v * z[:, -1])
 
-    tau_lim = np.asarray(plant.torque_limits_Nm, dtype=float)
     log_q = np.zeros((n_log, n))
     log_qd = np.zeros((n_log, n))
     log_tau = np.zeros((n_log, n))
@@ -276,7 +217,7 @@ def simulate_native(
     if export_dir is not None:
         write_case(
             export_dir,
-            [plant] + [plant.with_payload(e.payload) for e in evs],
+            plan.robots,
             controller,
             {
                 "times": times,
@@ -346,7 +287,6 @@ def simulate_native(
             "absurd": "non-finite or larger than 1e12",
         }.get(out["bad_detail"], "")
         message = str(DivergenceError(float(out["bad_t_s"]), sig, name, detail))
-    check_limits = torque_limits != "off"
     sl = slice(0, k_end)
     signals = {}
     for name, buf in zip(sig_names, log_sig, strict=True):
@@ -354,34 +294,16 @@ def simulate_native(
             p = int(round(np.sqrt(buf.shape[1])))
             buf = buf.reshape(n_log, p, p)
         signals[name] = buf[sl]
-    return sim.build_result(
-        plant,
-        controller,
-        times=times,
-        n_pre=n_pre,
+    return plan.result(
         k_end=k_end,
-        refs=(ref_q, ref_qd, ref_qdd, ref_r),
         logs=(log_q, log_qd, log_tau, log_step_ns, log_plant),
         signals=signals,
-        theta_states=theta_states,
-        meta={
-            "scenario": scenario,
-            "sample_period_s": T,
-            "plant_step_s": h,
-            "duration_s": float(duration_s),
-            "pre_roll_s": n_pre * T,
-            "measurement": meas_model.mode,
-            "torque_limits": torque_limits,
-            "torque_limits_Nm": tau_lim.tolist(),
-            "saturated_samples": saturated.tolist() if check_limits else None,
-            "torque_limit_exceeded": bool(saturated.any()) if check_limits else None,
-            "payload_events": [(e.t_s, None if e.payload is None else e.payload.mass_kg) for e in evs],
-            "backend": "native",
-            "backend_reason": None,
-        },
+        saturated=saturated,
         status=status,
         message=message,
         wall_time_s=wall,
+        backend="native",
+        backend_reason=None,
     )
 
 
@@ -461,19 +383,4 @@ def write_case(folder, plants: list[Robot], controller: Controller, loop: dict) 
 def export_case(setup, folder) -> SimResult:
     """Run a built scenario (:class:`adaptarm.build.Setup`) natively and write its loop inputs to
     ``folder`` (:func:`write_case`); returns the run's result."""
-    sim = setup.scenario.simulation
-    return simulate_native(
-        setup.plant,
-        setup.controller,
-        setup.reference,
-        duration_s=sim.duration_s,
-        sample_period_s=sim.sample_period_s,
-        plant_step_s=sim.plant_step_s,
-        measurement=setup.measurement,
-        torque_limits=sim.torque_limits,
-        events=setup.events,
-        rng=setup.rng,
-        pre_roll_s=sim.pre_roll_s,
-        scenario=setup.scenario.name,
-        export_dir=folder,
-    )
+    return setup.simulate(backend="native", export_dir=folder)

@@ -180,6 +180,7 @@ def simulate(
     max_speed_rad_s: float = 1e3,
     scenario: str = "",
     backend: str = "python",
+    export_dir=None,
 ) -> SimResult:
     """Simulate ``plant`` under ``controller`` tracking ``reference``.
 
@@ -220,11 +221,15 @@ def simulate(
         ``"native"`` runs the loop on the C++ core (:mod:`adaptarm.native`; an error when the
         plant or controller has no native twin); ``"auto"`` does so when they all have one and
         runs python otherwise, with the reason in ``meta["backend_reason"]``.
+    export_dir : path, optional
+        Native loop only: also write every input of the loop there
+        (:func:`adaptarm.native.write_case`), for C++ programs that run it without Python.
 
     Returns
     -------
     SimResult
-        ``status`` is ``"ok"`` or ``"diverged"`` (the logs then stop at the offending sample).
+        ``status`` is ``"ok"``, ``"diverged"`` (the logs then stop at the offending sample) or
+        ``"estimate_diverged"`` (:func:`estimate_runaway`).
     """
     if torque_limits not in TORQUE_LIMIT_MODES:
         raise ConfigError(
@@ -249,69 +254,48 @@ def simulate(
                 "the native loop does not freeze the estimate while the torque is clipped "
                 "(estimator.freeze_while_clipped = true)"
             )
-            if backend == "native":
-                raise ConfigError("simulation.backend", f"native: {backend_reason}")
-        if backend_reason is None:
-            return native.simulate_native(
-                plant,
-                controller,
-                reference,
-                duration_s=duration_s,
-                sample_period_s=sample_period_s,
-                plant_step_s=plant_step_s,
-                measurement=measurement,
-                q0_rad=q0_rad,
-                qd0_rad_s=qd0_rad_s,
-                torque_limits=torque_limits,
-                events=events,
-                rng=rng,
-                pre_roll_s=pre_roll_s,
-                max_speed_rad_s=max_speed_rad_s,
-                scenario=scenario,
-            )
-        if backend == "native":
+        if backend == "native" and backend_reason is not None:
             raise ConfigError("simulation.backend", f"native: {backend_reason}")
-    evs = sorted(events, key=lambda e: e.t_s)
-    n = plant.n
-    timing = plan_timing(
+    plan = plan_loop(
+        plant,
+        controller,
+        reference,
         duration_s=duration_s,
         sample_period_s=sample_period_s,
         plant_step_s=plant_step_s,
+        measurement=measurement,
+        q0_rad=q0_rad,
+        qd0_rad_s=qd0_rad_s,
+        torque_limits=torque_limits,
+        events=events,
+        rng=rng,
         pre_roll_s=pre_roll_s,
-        n_joints=n,
-        event_times_s=[("payload event", e.t_s) for e in evs],
+        max_speed_rad_s=max_speed_rad_s,
+        scenario=scenario,
     )
-    T, sub, h = timing.sample_period_s, timing.steps_per_sample, timing.plant_step_s
-    meas_model = measurement or MeasurementModel()
-    rng = rng if rng is not None else np.random.default_rng(0)
-    if reference.n != n:
-        raise ConfigError("reference", f"has {reference.n} joints, the robot {n}")
+    if backend != "python" and backend_reason is None:
+        from . import native
 
-    if plant.friction:
-        _check_friction_step(plant, h)
-    n_pre, n_log = timing.n_pre, timing.n_log
-    k_all = np.arange(-n_pre, n_log)
-    times = k_all * T
-    with np.errstate(all="ignore"):  # a bad reference is refused just below, with its keys named
-        ref_q, ref_qd, ref_qdd, ref_r = reference.sample_many(times)
-    _check_reference(times, ref_q, ref_qd, ref_qdd, max_speed_rad_s, plant.position_limits_rad)
-    if q0_rad is None:  # at rest where the reference is just before the first instant
-        q0_rad = reference.sample_many(np.array([times[0] - 1e-9]))[0][0]
-    q = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
-    v = np.zeros(n) if qd0_rad_s is None else np.array(qd0_rad_s, dtype=float)
-    if v.shape != (n,):
-        raise ConfigError("simulation.qd0_deg_s", f"expected {n} values")
+        return native.run_plan(plan, export_dir=export_dir)
+    if export_dir is not None:
+        raise ConfigError("simulation.backend", "export_dir needs the native loop")
+    return _run_python(plan, backend_reason)
 
-    # Plants for each payload state, switched at sample instants.
-    plants = [Plant(plant)] + [Plant(plant.with_payload(e.payload)) for e in evs]
-    switch_k = [int(np.ceil(e.t_s / T - 1e-9)) for e in evs]
-    pmap = getattr(controller, "parameter_map", None)
-    theta_states = [pmap.theta_of(p.robot.payload) for p in plants] if pmap is not None else None
+
+def _run_python(plan: LoopPlan, backend_reason: str | None) -> SimResult:
+    """The Python reference loop over a :class:`LoopPlan`."""
+    controller, rng, meas_model = plan.controller, plan.rng, plan.meas_model
+    n, T, sub, h = plan.plant.n, plan.T, plan.sub, plan.h
+    n_log, k_all, times, switch_k = plan.n_log, plan.k_all, plan.times, plan.switch_k
+    ref_q, ref_qd, ref_qdd, ref_r = plan.refs
+    q, v = plan.q0.copy(), plan.qd0.copy()
+    plants = [Plant(r) for r in plan.robots]
+    torque_limits, max_speed_rad_s = plan.torque_limits, plan.max_speed_rad_s
 
     meas = Measurement(q=np.zeros(n), qd=np.zeros(n) if meas_model.has_velocity else None)
     refs = ReferenceSample(q=np.zeros(n), qd=np.zeros(n), qdd=np.zeros(n), r=np.zeros(n))
     tau_hold = np.zeros(n)
-    tau_lim = np.asarray(plant.torque_limits_Nm)
+    tau_lim = plan.tau_lim
     check_limits = torque_limits != "off"
     clip_torque = torque_limits == "clip"
     neg_tau_lim = -tau_lim
@@ -393,34 +377,171 @@ def simulate(
     wall = time.perf_counter() - wall0
 
     sl = slice(0, k_end)
-    return build_result(
-        plant,
-        controller,
-        times=times,
-        n_pre=n_pre,
+    return plan.result(
         k_end=k_end,
-        refs=(ref_q, ref_qd, ref_qdd, ref_r),
         logs=(log_q, log_qd, log_tau, log_step_ns, log_plant),
         signals={name: buf[sl] for name, buf in log_sig.items()},
-        theta_states=theta_states,
-        meta={
-            "scenario": scenario,
-            "sample_period_s": T,
-            "plant_step_s": h,
-            "duration_s": float(duration_s),
-            "pre_roll_s": n_pre * T,
-            "measurement": meas_model.mode,
-            "torque_limits": torque_limits,
-            "torque_limits_Nm": tau_lim.tolist(),
-            "saturated_samples": saturated.tolist() if check_limits else None,
-            "torque_limit_exceeded": bool(saturated.any()) if check_limits else None,
-            "payload_events": [(e.t_s, None if e.payload is None else e.payload.mass_kg) for e in evs],
-            "backend": "python",
-            "backend_reason": backend_reason,
-        },
+        saturated=saturated,
         status=status,
         message=message,
         wall_time_s=wall,
+        backend="python",
+        backend_reason=backend_reason,
+    )
+
+
+@dataclass
+class LoopPlan:
+    """The set-up both loops (Python and native) share, checked before the first sample.
+
+    Attributes
+    ----------
+    T, sub, h : float, int, float
+        Sample period, plant steps per sample, plant step (:mod:`adaptarm.timing`).
+    n_pre, n_log : int
+        Pre-roll and logged samples; ``k_all = -n_pre .. n_log - 1`` at ``times = k T``.
+    refs : tuple of ndarray
+        The reference (q, qd, qdd, r) at every instant, pre-roll included.
+    q0, qd0 : ndarray
+        The initial state.
+    robots : list of Robot
+        The plant in each payload state, entered at samples ``switch_k``.
+    theta_states : list or None
+        The true parameters of each state (estimating controllers).
+    """
+
+    plant: Robot
+    controller: Controller
+    evs: list
+    T: float
+    sub: int
+    h: float
+    n_pre: int
+    n_log: int
+    k_all: np.ndarray
+    times: np.ndarray
+    refs: tuple
+    q0: np.ndarray
+    qd0: np.ndarray
+    robots: list
+    switch_k: list
+    theta_states: list | None
+    meas_model: MeasurementModel
+    rng: np.random.Generator
+    torque_limits: str
+    tau_lim: np.ndarray
+    max_speed_rad_s: float
+    duration_s: float
+    scenario: str
+
+    def result(
+        self, *, k_end, logs, signals, saturated, status, message, wall_time_s, backend, backend_reason
+    ) -> SimResult:
+        """The run's :class:`SimResult` from the loop's logs (:func:`build_result`)."""
+        check_limits = self.torque_limits != "off"
+        meta = {
+            "scenario": self.scenario,
+            "sample_period_s": self.T,
+            "plant_step_s": self.h,
+            "duration_s": float(self.duration_s),
+            "pre_roll_s": self.n_pre * self.T,
+            "measurement": self.meas_model.mode,
+            "torque_limits": self.torque_limits,
+            "torque_limits_Nm": self.tau_lim.tolist(),
+            "saturated_samples": saturated.tolist() if check_limits else None,
+            "torque_limit_exceeded": bool(saturated.any()) if check_limits else None,
+            "payload_events": [(e.t_s, None if e.payload is None else e.payload.mass_kg) for e in self.evs],
+            "backend": backend,
+            "backend_reason": backend_reason,
+        }
+        return build_result(
+            self.plant,
+            self.controller,
+            times=self.times,
+            n_pre=self.n_pre,
+            k_end=k_end,
+            refs=self.refs,
+            logs=logs,
+            signals=signals,
+            theta_states=self.theta_states,
+            meta=meta,
+            status=status,
+            message=message,
+            wall_time_s=wall_time_s,
+        )
+
+
+def plan_loop(
+    plant: Robot,
+    controller: Controller,
+    reference: Reference,
+    *,
+    duration_s: float,
+    sample_period_s: float,
+    plant_step_s: float | None,
+    measurement: MeasurementModel | None,
+    q0_rad,
+    qd0_rad_s,
+    torque_limits: str,
+    events: Sequence[PayloadEvent],
+    rng: np.random.Generator | None,
+    pre_roll_s: float,
+    max_speed_rad_s: float,
+    scenario: str,
+) -> LoopPlan:
+    """Check the timing, sample the reference, fix the initial state and the payload states."""
+    evs = sorted(events, key=lambda e: e.t_s)
+    n = plant.n
+    timing = plan_timing(
+        duration_s=duration_s,
+        sample_period_s=sample_period_s,
+        plant_step_s=plant_step_s,
+        pre_roll_s=pre_roll_s,
+        n_joints=n,
+        event_times_s=[("payload event", e.t_s) for e in evs],
+    )
+    T, h = timing.sample_period_s, timing.plant_step_s
+    if reference.n != n:
+        raise ConfigError("reference", f"has {reference.n} joints, the robot {n}")
+    if plant.friction:
+        _check_friction_step(plant, h)
+    k_all = np.arange(-timing.n_pre, timing.n_log)
+    times = k_all * T
+    with np.errstate(all="ignore"):  # a bad reference is refused just below, with its keys named
+        refs = reference.sample_many(times)
+    _check_reference(times, *refs[:3], max_speed_rad_s, plant.position_limits_rad)
+    if q0_rad is None:  # at rest where the reference is just before the first instant
+        q0_rad = reference.sample_many(np.array([times[0] - 1e-9]))[0][0]
+    q0 = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
+    qd0 = np.zeros(n) if qd0_rad_s is None else np.array(qd0_rad_s, dtype=float)
+    if qd0.shape != (n,):
+        raise ConfigError("simulation.qd0_deg_s", f"expected {n} values")
+    robots = [plant] + [plant.with_payload(e.payload) for e in evs]
+    pmap = getattr(controller, "parameter_map", None)
+    return LoopPlan(
+        plant=plant,
+        controller=controller,
+        evs=evs,
+        T=T,
+        sub=timing.steps_per_sample,
+        h=h,
+        n_pre=timing.n_pre,
+        n_log=timing.n_log,
+        k_all=k_all,
+        times=times,
+        refs=refs,
+        q0=q0,
+        qd0=qd0,
+        robots=robots,
+        switch_k=[int(np.ceil(e.t_s / T - 1e-9)) for e in evs],
+        theta_states=[pmap.theta_of(r.payload) for r in robots] if pmap is not None else None,
+        meas_model=measurement or MeasurementModel(),
+        rng=rng if rng is not None else np.random.default_rng(0),
+        torque_limits=torque_limits,
+        tau_lim=np.asarray(plant.torque_limits_Nm, dtype=float),
+        max_speed_rad_s=float(max_speed_rad_s),
+        duration_s=float(duration_s),
+        scenario=scenario,
     )
 
 

@@ -18,7 +18,15 @@ from adaptarm.paths import scenario_dir
 pytestmark = pytest.mark.skipif(not native.available(), reason=native.IMPORT_ERROR)
 
 REL_TOL = 1e-9
-NATIVE_CONTROLLERS = ("computed_torque", "computed_torque_oracle", "pd_gravity", "egeland", "slotine_li")
+NATIVE_CONTROLLERS = (
+    "computed_torque",
+    "computed_torque_oracle",
+    "pd_gravity",
+    "egeland",
+    "slotine_li",
+    "kim_shin",
+    "craig_hsu_sastry",
+)
 # Metrics that are measurements of the machine, not of the simulation.
 TIMING_KEYS = {"wall_time_s", "controller_step_median_us", "backend", "backend_reason"}
 
@@ -198,8 +206,6 @@ def test_egeland_native_equals_python(over):
     "over",
     [
         {"estimator.parameters": "mass"},
-        # The native twin projects the mass only: the 'full' map runs natively without projection
-        # (with it, auto falls back to Python: test_full_map_projection_falls_back_to_python).
         {
             "estimator.parameters": "full",
             "estimator.theta0": [0.0] * 10,
@@ -207,7 +213,14 @@ def test_egeland_native_equals_python(over):
             "measurement.mode": "position",
         },
     ],
-    ids=["p1", "p10_position_only"],
+        # The full map with its inertia projection, from an infeasible theta0 (projected at reset).
+        {
+            "estimator.parameters": "full",
+            "estimator.theta0": [1.0, 0.0, 0.0, 0.0, -0.1, 0.0, 0.1, 0.0, 0.0, 0.5],
+            "estimator.gamma": 5.0,
+        },
+    ],
+    ids=["p1", "p10_position_only", "p10_projected"],
 )
 def test_slotine_li_native_equals_python(over):
     rp, rn = _both(_custom(**{"controller.type": "slotine_li", **over}))
@@ -225,16 +238,30 @@ def test_divergence_is_reported_identically():
 
 
 def test_auto_falls_back_and_says_why(tmp_path):
-    """A scenario whose controller has no native twin runs on python under auto; metrics say so."""
-    sc = _custom(
-        **{"controller.type": "craig_hsu_sastry", "simulation.duration_s": 0.05, "payload.pickup_s": 0.02}
-    )
-    assert sc.simulation.backend == "auto"
-    m = build.run(sc).metrics()
-    assert m["backend"] == "python"
-    assert "CraigHsuSastry" in m["backend_reason"] and "no native twin" in m["backend_reason"]
-    with pytest.raises(ConfigError, match="simulation.backend"):
-        build.run(sc.with_overrides({"simulation.backend": "native"}))
+    """A scenario whose controller has no native twin (here one registered by the user) runs on
+    python under auto; metrics say so, and backend = native refuses it."""
+    from adaptarm.controllers import computed_torque
+    from adaptarm.registry import register_controller, unregister_controller
+
+    class UserCT(computed_torque.ComputedTorque):
+        pass
+
+    def build_user(ctx, cfg):
+        return UserCT(ctx.robot, kp_per_s2=400.0, kd_per_s=40.0)
+
+    register_controller("user_ct", computed_torque.ComputedTorqueConfig, build_user)
+    try:
+        sc = _custom(
+            **{"controller.type": "user_ct", "simulation.duration_s": 0.05, "payload.pickup_s": 0.02}
+        )
+        assert sc.simulation.backend == "auto"
+        m = build.run(sc).metrics()
+        assert m["backend"] == "python"
+        assert "UserCT" in m["backend_reason"] and "no native twin" in m["backend_reason"]
+        with pytest.raises(ConfigError, match="simulation.backend"):
+            build.run(sc.with_overrides({"simulation.backend": "native"}))
+    finally:
+        unregister_controller("user_ct")
     m = build.run(_custom(**{"simulation.duration_s": 0.05, "payload.pickup_s": 0.02})).metrics()
     assert m["backend"] == "native" and m["backend_reason"] is None
 
@@ -317,15 +344,128 @@ def test_information_tracking_native_equals_python():
     _assert_equivalent(out["python"], out["native"])
 
 
-def test_full_map_projection_falls_back_to_python():
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"estimator.forgetting": 0.95},
+        {
+            "controller.mode": "position",
+            "estimator.parameters": "mass_first_moment",
+            "estimator.theta0": [0.0] * 4,
+            "estimator.forgetting": 0.99,
+            "measurement.position_noise_std_rad": 1e-5,
+        },
+        {
+            "controller.mode": "position_velocity",
+            "estimator.parameters": "full",
+            "estimator.theta0": [0.0] * 10,
+            "estimator.forgetting": 1.0,
+            "estimator.P0": 1e-3,
+        },
+    ],
+    ids=["pv_mass", "p_p4_noise", "pv_full_no_forgetting"],
+)
+def test_egeland_rls_native_equals_python(over):
+    """Egeland's predictor feeding recursive least squares (adaptarm.estimators.rls)."""
+    sc = _custom(**{"controller.type": "egeland", "estimator.type": "rls", **over})
+    rp, rn = _both(sc)
+    assert rp.status == "ok" and "P_diag" in rn.signals
+    _assert_equivalent(rp, rn)
+    assert build.run(sc).metrics()["backend"] == "native"  # auto picks the twin
+
+
+def _kim_shin(**over) -> scenarios.Scenario:
+    """A short Kim-Shin run on puma600 through the reference model (the paper's set-up)."""
+    base = scenarios.load(scenario_dir() / "kim-shin-step.toml")
+    return base.with_overrides(
+        {"simulation.duration_s": 0.6, "simulation.pre_roll_s": 0.3, "payload.mass_kg": 2.5, **over}
+    )
+
+
+@pytest.mark.parametrize(
+    "over",
+    [
+        {},
+        {"measurement.mode": "position", "measurement.position_noise_std_rad": 1e-5},
+        {"controller.F": [1000.0, 2000.0, 3000.0], "controller.N": [1.0, 2.0, 0.5], "controller.M_prime": 0.0},
+        {
+            "controller.decoupled": False,
+            "controller.F": [[2000.0, 10.0, 0.0], [10.0, 2000.0, 0.0], [0.0, 0.0, 1500.0]],
+            "controller.N": [[1.0, 0.1, 0.0], [0.1, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        },
+        {"simulation.torque_limits": "clip", "reference.command": "ramp", "reference.ramp_time_s": 0.3},
+    ],
+    ids=["step", "position_only_noise", "per_joint_gains", "full_matrices", "ramp_clip"],
+)
+def test_kim_shin_native_equals_python(over):
+    """Kim-Shin AMFC: decoupled and full-matrix adaptation, both measurement modes, per-joint gains."""
+    rp, rn = _both(_kim_shin(**over))
+    assert rp.status == "ok" and "dK_p" in rn.signals
+    _assert_equivalent(rp, rn)
+
+
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"estimator.parameters": "mass"},
+        {"estimator.parameters": "mass_first_moment", "estimator.theta0": [0.0] * 4, "measurement.mode": "position"},
+        # The full map with its inertia projection, from an infeasible theta0.
+        {
+            "estimator.parameters": "full",
+            "estimator.theta0": [1.0, 0.0, 0.0, 0.0, -0.1, 0.0, 0.1, 0.0, 0.0, 0.5],
+            "estimator.gamma": 20.0,
+            "measurement.position_noise_std_rad": 1e-5,
+        },
+        {"estimator.parameters": "full", "estimator.theta0": [0.0] * 10, "estimator.project": False},
+    ],
+    ids=["p1", "p4_position_only", "p10_projected_noise", "p10_unprojected"],
+)
+def test_craig_hsu_sastry_native_equals_python(over):
+    rp, rn = _both(_custom(**{"controller.type": "craig_hsu_sastry", **over}))
+    assert rp.status == "ok" and "qdd_est" in rn.signals
+    _assert_equivalent(rp, rn)
+
+
+def test_craig_hsu_sastry_raw_acceleration_native_equals_python():
+    """acceleration_filter_cutoff_hz = None (the raw backward difference), built directly."""
+    from adaptarm import robots, simulation
+    from adaptarm.controllers.baselines import CraigHsuSastry
+    from adaptarm.payload import ParameterMap, Payload
+    from adaptarm.trajectories import SumOfSines
+
+    robot = robots.get("puma560")
+    plant = robot.with_payload(Payload.point_mass(1.0))
+    ref = SumOfSines(np.zeros(6), np.full(6, 0.2), (0.3, 0.7))
+    out = {}
+    for backend in ("python", "native"):
+        ctrl = CraigHsuSastry(
+            robot, ParameterMap.for_kind("mass"), gamma=2.0, acceleration_filter_cutoff_hz=None
+        )
+        out[backend] = simulation.simulate(
+            plant, ctrl, ref, duration_s=0.3, sample_period_s=1e-3, backend=backend
+        )
+    assert out["native"].meta["backend"] == "native"
+    _assert_equivalent(out["python"], out["native"])
+
+
+def test_projection_native_equals_python():
+    """The full map's inertia projection moves an infeasible estimate the same way on both backends:
+    checked through Slotine-Li's reset (theta0 projected) on the first logged sample."""
+    from adaptarm.estimators import PhysicalProjection
+    from adaptarm.payload import ParameterMap
+
+    bad = np.array([1.0, 0.0, 0.0, 0.0, -0.1, 0.0, 0.1, 0.0, 0.0, 0.5])
+    projected = PhysicalProjection(ParameterMap.for_kind("full"))(bad.copy())
+    assert not np.allclose(projected, bad)  # the eigen-decomposition branch runs
     sc = _custom(
-        **{"controller.type": "slotine_li", "estimator.parameters": "full", "estimator.theta0": [0.0] * 10}
-    ).with_overrides({"simulation.backend": "auto"})
-    m = build.run(sc).metrics()
-    assert m["backend"] == "python" and "inertia projection" in m["backend_reason"]
-
-
-def test_egeland_with_rls_falls_back_to_python():
-    sc = _custom(**{"controller.type": "egeland", "estimator.type": "rls", "estimator.forgetting": 0.95})
-    m = build.run(sc.with_overrides({"simulation.backend": "auto"})).metrics()
-    assert m["backend"] == "python" and "RPEM only" in m["backend_reason"]
+        **{
+            "controller.type": "slotine_li",
+            "estimator.parameters": "full",
+            "estimator.theta0": bad.tolist(),
+            "estimator.gamma": 1e-12,
+            "simulation.duration_s": 0.01,
+        }
+    )
+    rp, rn = _both(sc)
+    assert _close(rn.signals["theta_hat"][0], projected, 1e-9)
+    _assert_equivalent(rp, rn)

@@ -197,6 +197,20 @@ NB_MODULE(_core, m) {
           nb::arg("trace_limit"), nb::arg("theta_min"), nb::arg("theta_max"), nb::arg("dead_zone"),
           nb::arg("track_information"), nb::arg("position_velocity"), nb::arg("exact_prediction"), nb::arg("kp"),
           nb::arg("kd"), nb::arg("K1"), nb::arg("K2_times_T"), nb::arg("name"))
+      .def(
+          "__init__",
+          [](EgelandAdaptiveCT* self, const std::string& bare_model, int tool_joint, const Mat& TS,
+             const Vec& pi_link_fixed, const Vec& pi_all, bool minv_upper_only, const Vec& theta0, const Mat& P0,
+             const Mat& W, double forgetting, bool position_velocity, bool exact_prediction, const Vec& kp,
+             const Vec& kd, const Vec& K1, const Vec& K2T, const std::string& name) {
+            RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
+            RLSConfig ec{theta0, P0, W, forgetting};
+            new (self) EgelandAdaptiveCT(rc, ec, position_velocity, exact_prediction, kp, kd, K1, K2T, name);
+          },
+          nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
+          nb::arg("minv_upper_only"), nb::arg("theta0"), nb::arg("P0"), nb::arg("W"), nb::arg("forgetting"),
+          nb::arg("position_velocity"), nb::arg("exact_prediction"), nb::arg("kp"), nb::arg("kd"), nb::arg("K1"),
+          nb::arg("K2_times_T"), nb::arg("name"), "The same predictor feeding recursive least squares.")
       .def_prop_ro("theta", [](const EgelandAdaptiveCT& c) -> Vec { return c.estimator().theta; })
       .def_prop_ro("P", [](const EgelandAdaptiveCT& c) -> Mat { return c.estimator().P; });
 
@@ -205,13 +219,46 @@ NB_MODULE(_core, m) {
           "__init__",
           [](SlotineLi* self, const std::string& bare_model, int tool_joint, const Mat& TS, const Vec& pi_link_fixed,
              const Vec& pi_all, const Vec& theta0, const Mat& gamma, const Vec& lam, const Vec& kd, bool project,
-             std::vector<int> mask, double cutoff, const std::string& name) {
+             bool project_inertia, double cutoff, const std::string& name) {
             RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, false};
-            new (self) SlotineLi(rc, theta0, gamma, lam, kd, project, std::move(mask), cutoff, name);
+            new (self) SlotineLi(rc, theta0, gamma, lam, kd, project, project_inertia, cutoff, name);
           },
           nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
           nb::arg("theta0"), nb::arg("gamma"), nb::arg("lambda_per_s"), nb::arg("kd_Nms_per_rad"), nb::arg("project"),
-          nb::arg("projection_mask"), nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"));
+          nb::arg("project_inertia"), nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"));
+
+  nb::class_<CraigHsuSastry, Controller>(m, "CraigHsuSastry")
+      .def(
+          "__init__",
+          [](CraigHsuSastry* self, const std::string& bare_model, int tool_joint, const Mat& TS,
+             const Vec& pi_link_fixed, const Vec& pi_all, bool minv_upper_only, const Vec& theta0, const Mat& gamma,
+             const Vec& psi, const Vec& kp, const Vec& kv, bool project, bool project_inertia, double acc_cutoff,
+             double cutoff, const std::string& name) {
+            RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
+            new (self) CraigHsuSastry(rc, theta0, gamma, psi, kp, kv, project, project_inertia, acc_cutoff, cutoff, name);
+          },
+          nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
+          nb::arg("minv_upper_only"), nb::arg("theta0"), nb::arg("gamma"), nb::arg("lambda_per_s"),
+          nb::arg("kp_per_s2"), nb::arg("kd_per_s"), nb::arg("project"), nb::arg("project_inertia"),
+          nb::arg("acceleration_filter_cutoff_hz"), nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"),
+          "acceleration_filter_cutoff_hz <= 0: the raw backward difference.");
+
+  nb::class_<KimShinAMFC, Controller>(m, "KimShinAMFC")
+      .def(
+          "__init__",
+          [](KimShinAMFC* self, bool decoupled, const Mat& H, const Mat& K_y, const Mat& K_r, const Vec& F,
+             const Vec& F_prime, const Vec& M, const Vec& M_prime, const Vec& N, const Vec& G_position,
+             const Vec& G_velocity, const Mat& F_mat, const Mat& F_prime_mat, const Mat& M_mat,
+             const Mat& M_prime_mat, const Mat& N_mat, const Mat& G_mat, double cutoff, const std::string& name) {
+            KimShinConfig c{decoupled, H,          K_y,        K_r,   F,           F_prime,     M,
+                            M_prime,   N,          G_position, G_velocity, F_mat, F_prime_mat, M_mat,
+                            M_prime_mat, N_mat,    G_mat};
+            new (self) KimShinAMFC(std::move(c), cutoff, name);
+          },
+          nb::arg("decoupled"), nb::arg("H"), nb::arg("K_y"), nb::arg("K_r"), nb::arg("F"), nb::arg("F_prime"),
+          nb::arg("M"), nb::arg("M_prime"), nb::arg("N"), nb::arg("G_position"), nb::arg("G_velocity"),
+          nb::arg("F_mat"), nb::arg("F_prime_mat"), nb::arg("M_mat"), nb::arg("M_prime_mat"), nb::arg("N_mat"),
+          nb::arg("G_mat"), nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"));
 
   m.def(
       "floor_step_us",

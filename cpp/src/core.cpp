@@ -10,6 +10,7 @@
 #include <limits>
 #include <stdexcept>
 
+#include <Eigen/Eigenvalues>
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/cholesky.hpp>
 #include <pinocchio/algorithm/crba.hpp>
@@ -261,6 +262,78 @@ void RPEMEstimator::bound() {
   if (cfg_.theta_max.size()) theta = theta.cwiseMin(cfg_.theta_max);
 }
 
+// ----------------------------------------------------------------------------------- RLS
+void RLSEstimator::reset() {
+  const Eigen::Index p = cfg_.theta0.size(), m = cfg_.W.rows();
+  theta = cfg_.theta0;
+  P = cfg_.P0;
+  K.setZero(p, m);
+  innovation.setZero(m);
+  information.resize(0, 0);
+  pphi_.setZero(p, m);
+  s_.setZero(m, m);
+  kt_.setZero(m, p);
+  kp_.setZero(p, p);
+  pt_.setZero(p, p);
+  lu_ = Eigen::PartialPivLU<Mat>(m);
+}
+
+void RLSEstimator::update(const Vec& eps, const Eigen::Ref<const Mat>& psi) {
+  const double lam = cfg_.forgetting;
+  innovation = eps;                         // eps(k)
+  pphi_.noalias() = P * psi;                // P(k-1) Phi^T, (p, m)
+  s_.noalias() = psi.transpose() * pphi_;   // Phi P Phi^T
+  s_ += lam * cfg_.W;                       // + lambda W
+  lu_.compute(s_);                          // K = P Phi^T S^-1 (a general solve, as numpy's)
+  kt_ = lu_.solve(pphi_.transpose());
+  K = kt_.transpose();
+  theta.noalias() += K * innovation;        // theta(k) = theta(k-1) + K eps
+  kp_.noalias() = K * pphi_.transpose();    // P(k) = [P - K Phi P] / lambda
+  P -= kp_;
+  if (lam != 1.0) P /= lam;
+  pt_ = P.transpose();                      // symmetrised
+  P += pt_;
+  P *= 0.5;
+}
+
+// --------------------------------------------------------------------------- projection
+void physical_projection(Vec& theta, bool full) {
+  if (theta[0] < 0.0) theta[0] = 0.0;
+  if (!full) return;
+  // pi = [m, mc, Ixx, Ixy, Iyy, Ixz, Iyz, Izz] about the tool origin (Pinocchio's order).
+  using M3 = Eigen::Matrix3d;
+  const double m = theta[0];
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  if (m > 1e-12) c = theta.segment<3>(1) / m;
+  M3 i_o;
+  i_o << theta[4], theta[5], theta[7], theta[5], theta[6], theta[8], theta[7], theta[8], theta[9];
+  M3 skew;
+  skew << 0.0, -c[2], c[1], c[2], 0.0, -c[0], -c[1], c[0], 0.0;
+  const M3 mskew = m * skew;
+  const M3 ss = mskew * skew;  // m [c]x [c]x, as numpy's (m * skew) @ skew
+  const M3 i_c = i_o + ss;     // parallel axis: I_o = I_c - m [c]x [c]x
+  // payload.py inertia_problem: symmetric (exactly, by construction), PSD, triangle inequality
+  constexpr double tol = 1e-9;  // payload._TRIANGLE_TOL
+  const double scale = std::max(1.0, i_c.cwiseAbs().maxCoeff());
+  Eigen::SelfAdjointEigenSolver<M3> es(i_c, Eigen::EigenvaluesOnly);
+  const Eigen::Vector3d eig = es.eigenvalues();
+  if (!(eig[0] < -tol * scale) && !(eig[0] + eig[1] < eig[2] - tol * scale)) return;
+  const M3 sym = 0.5 * (i_c + i_c.transpose());
+  Eigen::SelfAdjointEigenSolver<M3> ev(sym);
+  Eigen::Vector3d w = ev.eigenvalues().cwiseMax(0.0);
+  w[2] = std::min(w[2], w[0] + w[1]);
+  const M3& v = ev.eigenvectors();
+  const M3 vw = v * w.asDiagonal();
+  const M3 rec = vw * v.transpose();
+  const M3 io = rec - ss;
+  theta[4] = io(0, 0);
+  theta[5] = io(0, 1);
+  theta[6] = io(1, 1);
+  theta[7] = io(0, 2);
+  theta[8] = io(1, 2);
+  theta[9] = io(2, 2);
+}
+
 // ---------------------------------------------------------------------------- regressor
 PayloadRegressor::PayloadRegressor(const RegressorConfig& cfg)
     : model_(model_from_string(cfg.bare_model)), data_(model_), j_(cfg.tool_joint),
@@ -320,9 +393,9 @@ const Mat& PayloadRegressor::joint_torque_regressor(const Vec& q, const Vec& v, 
 
 // --------------------------------------------------------------------------- Slotine-Li
 SlotineLi::SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lam, Vec kd, bool project,
-                     std::vector<int> mask, double cutoff_hz, std::string name)
+                     bool project_inertia, double cutoff_hz, std::string name)
     : reg_(reg), theta0_(std::move(theta0)), lam_(std::move(lam)), kd_(std::move(kd)), gamma_(std::move(gamma)),
-      project_(project), mask_(std::move(mask)), vel_(cutoff_hz), name_(std::move(name)) {
+      project_(project), project_inertia_(project_inertia), vel_(cutoff_hz), name_(std::move(name)) {
   const Eigen::Index n = reg_.tau.size(), p = reg_.TS().cols();
   if (lam_.size() != n || kd_.size() != n) throw std::invalid_argument("SlotineLi: expected one gain per joint");
   if (theta0_.size() != p || gamma_.rows() != p || gamma_.cols() != p)
@@ -333,6 +406,7 @@ void SlotineLi::reset(double, const Vec& q, const Vec*, double T) {
   const Eigen::Index n = q.size(), p = theta0_.size();
   T_ = T;
   theta_ = theta0_;
+  if (project_) physical_projection(theta_, project_inertia_);  // GradientEstimator.reset
   reg_.set_theta(theta_);
   vel_.reset(q, T);
   for (Vec* v : {&s_, &qd_r_, &qdd_r_, &zero_, &va_, &vb_, &tau_, &tmp_}) v->setZero(n);
@@ -369,15 +443,224 @@ const Vec& SlotineLi::step(double, const Vec& q, const Vec* qd_meas, const Vec& 
   g1_.noalias() = y_theta_.transpose() * s_;
   g2_.noalias() = gamma_ * g1_;
   theta_ -= T_ * g2_;
-  if (project_)
-    for (int i : mask_) theta_[i] = std::max(theta_[i], 0.0);
+  if (project_) physical_projection(theta_, project_inertia_);
   reg_.set_theta(theta_);
   return tau_;
+}
+
+// ---------------------------------------------------------------------- Craig-Hsu-Sastry
+CraigHsuSastry::CraigHsuSastry(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec psi, Vec kp, Vec kv,
+                               bool project, bool project_inertia, double acc_cutoff_hz, double cutoff_hz,
+                               std::string name)
+    : reg_(reg), theta0_(std::move(theta0)), psi_(std::move(psi)), kp_(std::move(kp)), kv_(std::move(kv)),
+      gamma_(std::move(gamma)), project_(project), project_inertia_(project_inertia), acc_cutoff_hz_(acc_cutoff_hz),
+      vel_(cutoff_hz), name_(std::move(name)) {
+  const Eigen::Index n = reg_.tau.size(), p = reg_.TS().cols();
+  if (psi_.size() != n || kp_.size() != n || kv_.size() != n)
+    throw std::invalid_argument("CraigHsuSastry: expected one gain per joint");
+  if (theta0_.size() != p || gamma_.rows() != p || gamma_.cols() != p)
+    throw std::invalid_argument("CraigHsuSastry: theta0 and gamma must match p");
+}
+
+void CraigHsuSastry::reset(double, const Vec& q, const Vec*, double T) {
+  const Eigen::Index n = q.size(), p = theta0_.size();
+  T_ = T;
+  theta_ = theta0_;
+  if (project_) physical_projection(theta_, project_inertia_);  // GradientEstimator.reset
+  reg_.set_theta(theta_);
+  vel_.reset(q, T);
+  alpha_ = acc_cutoff_hz_ > 0 ? std::exp(-2.0 * M_PI * acc_cutoff_hz_ * T) : 0.0;
+  has_prev_ = false;
+  for (Vec* v : {&qdd_est_, &raw_, &e_, &ed_, &u_, &tmp_, &e1_, &q_prev_, &qd_prev_, &e1_prev_}) v->setZero(n);
+  g1_.setZero(p);
+  g2_.setZero(p);
+  y_theta_.setZero(n, p);
+  b_.setZero(n, 1);
+  w_.setZero(n, 1);
+  signals_ = {{"theta_hat", theta_.data(), p}, {"qdd_est", qdd_est_.data(), n}};
+}
+
+const Vec& CraigHsuSastry::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
+                                const Vec& qdd_ref, const Vec&) {
+  const Vec& qd = qd_meas ? *qd_meas : vel_.update(q);
+  if (has_prev_) {
+    // qdd estimate over the last sample: low-passed backward difference of the velocity
+    raw_ = qd - qd_prev_;
+    raw_ /= T_;
+    qdd_est_ *= alpha_;
+    qdd_est_ += (1.0 - alpha_) * raw_;
+    // theta' = Gamma Y_theta^T M_hat^-1 (e' + psi e), all at the previous sample
+    y_theta_.noalias() = reg_.joint_torque_regressor(q_prev_, qd_prev_, qdd_est_).middleCols(reg_.tool_column(), 10) *
+                         reg_.TS();
+    b_.col(0) = e1_prev_;
+    reg_.solve_mass(q_prev_, b_, w_);  // M_hat^-1 E1
+    // GradientEstimator: theta += T Gamma psi eps, eps = M_hat^-1 E1, psi = Y_theta^T
+    g1_.noalias() = y_theta_.transpose() * w_.col(0);
+    g2_.noalias() = gamma_ * g1_;
+    theta_ += T_ * g2_;
+    if (project_) physical_projection(theta_, project_inertia_);
+  }
+  e_ = q_ref - q;
+  ed_ = qd_ref - qd;
+  u_ = kp_.cwiseProduct(e_);  // u = qdd_d + Kv e' + Kp e
+  tmp_ = kv_.cwiseProduct(ed_);
+  u_ += tmp_;
+  u_ += qdd_ref;
+  reg_.torque_and_regressor(q, qd, u_, theta_);  // tau = RNEA(q, qd, u; theta_hat)
+  e1_ = psi_.cwiseProduct(e_);                   // E1 = e' + psi e
+  e1_ += ed_;
+  q_prev_ = q;
+  qd_prev_ = qd;
+  e1_prev_ = e1_;
+  has_prev_ = true;
+  return reg_.tau;
+}
+
+// --------------------------------------------------------------------------- Kim-Shin
+KimShinAMFC::KimShinAMFC(KimShinConfig cfg, double cutoff_hz, std::string name)
+    : cfg_(std::move(cfg)), n_(cfg_.H.rows()), vel_(cutoff_hz), name_(std::move(name)) {
+  const Eigen::Index n = n_;
+  if (cfg_.H.cols() != 2 * n || cfg_.K_y.rows() != n || cfg_.K_y.cols() != 2 * n || cfg_.K_r.rows() != n ||
+      cfg_.K_r.cols() != n)
+    throw std::invalid_argument("KimShinAMFC: H, K_y, K_r must be (n, 2n), (n, 2n), (n, n)");
+  if (cfg_.decoupled) {
+    for (const Vec* g : {&cfg_.F, &cfg_.F_prime, &cfg_.M, &cfg_.M_prime, &cfg_.N, &cfg_.G_position, &cfg_.G_velocity})
+      if (g->size() != n) throw std::invalid_argument("KimShinAMFC: expected one gain per joint");
+  } else {
+    for (const Mat* g : {&cfg_.F_mat, &cfg_.F_prime_mat, &cfg_.M_mat, &cfg_.M_prime_mat, &cfg_.N_mat})
+      if (g->rows() != n || g->cols() != n) throw std::invalid_argument("KimShinAMFC: gains must be (n, n)");
+    if (cfg_.G_mat.rows() != 2 * n || cfg_.G_mat.cols() != 2 * n)
+      throw std::invalid_argument("KimShinAMFC: G must be (2n, 2n)");
+  }
+}
+
+void KimShinAMFC::reset(double, const Vec& q, const Vec*, double T) {
+  const Eigen::Index n = n_;
+  T_ = T;
+  vel_.reset(q, T);
+  if (cfg_.decoupled) {
+    hp_ = cfg_.H.leftCols(n).diagonal();
+    hv_ = cfg_.H.rightCols(n).diagonal();
+    // Premultiplied integral (T F G, T M N) and proportional (F' G, M' N) coefficients
+    aip_ = cfg_.F.cwiseProduct(cfg_.G_position);
+    aip_ *= T;
+    aiv_ = cfg_.F.cwiseProduct(cfg_.G_velocity);
+    aiv_ *= T;
+    air_ = cfg_.M.cwiseProduct(cfg_.N);
+    air_ *= T;
+    app_ = cfg_.F_prime.cwiseProduct(cfg_.G_position);
+    apv_ = cfg_.F_prime.cwiseProduct(cfg_.G_velocity);
+    apr_ = cfg_.M_prime.cwiseProduct(cfg_.N);
+    // Integrator states with the linear gains folded in: I_p = -K_p, I_v = -K_v, I_r = K_r
+    kp_lin_ = cfg_.K_y.leftCols(n).diagonal();
+    kv_lin_ = cfg_.K_y.rightCols(n).diagonal();
+    kr_lin_ = cfg_.K_r.diagonal();
+    Ip_ = -kp_lin_;
+    Iv_ = -kv_lin_;
+    Ir_ = kr_lin_;
+  } else {
+    Iy_ = -cfg_.K_y;
+    Irf_ = cfg_.K_r;
+    y_.setZero(2 * n);
+    x_.setZero(2 * n);
+    gy_.setZero(2 * n);
+    fv_.setZero(n);
+    nr_.setZero(n);
+    outer_.setZero(n, 2 * n);
+    ky_.setZero(n, 2 * n);
+    kr_.setZero(n, n);
+  }
+  for (Vec* v : {&v_, &vq_, &vqd_, &vr_, &gp_, &gv_, &gr_, &u_, &tmp_, &dKp_, &dKv_, &dKr_}) v->setZero(n);
+  signals_ = {{"dK_p", dKp_.data(), n}, {"dK_v", dKv_.data(), n}, {"dK_r", dKr_.data(), n}, {"v", v_.data(), n}};
+}
+
+const Vec& KimShinAMFC::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
+                             const Vec&, const Vec& r) {
+  const Vec& qd = qd_meas ? *qd_meas : vel_.update(q);
+  if (!cfg_.decoupled) return step_full(q, qd, q_ref, qd_ref, r);
+  // (7): v = H e, e = x - y, per joint: v = h_p (x_p - q) + h_v (x_v - qd)
+  v_ = q_ref - q;
+  v_.array() *= hp_.array();
+  tmp_ = qd_ref - qd;
+  tmp_.array() *= hv_.array();
+  v_ += tmp_;
+  vq_ = v_.cwiseProduct(q);
+  vqd_ = v_.cwiseProduct(qd);
+  vr_ = v_.cwiseProduct(r);
+  // (10)-(11), integral parts: I += T F G v y, I_r += T M N v r
+  Ip_ += aip_.cwiseProduct(vq_);
+  Iv_ += aiv_.cwiseProduct(vqd_);
+  Ir_ += air_.cwiseProduct(vr_);
+  // total gains -K + dK: integral plus proportional parts
+  gp_ = Ip_ + app_.cwiseProduct(vq_);
+  gv_ = Iv_ + apv_.cwiseProduct(vqd_);
+  gr_ = Ir_ + apr_.cwiseProduct(vr_);
+  // (6): u = [-K_y + dK_y] y + [K_r + dK_r] r
+  u_ = gp_.cwiseProduct(q);
+  tmp_ = gv_.cwiseProduct(qd);
+  u_ += tmp_;
+  tmp_ = gr_.cwiseProduct(r);
+  u_ += tmp_;
+  // logged adaptive parts: total gain minus the linear one
+  dKp_ = gp_ + kp_lin_;
+  dKv_ = gv_ + kv_lin_;
+  dKr_ = gr_ - kr_lin_;
+  return u_;
+}
+
+const Vec& KimShinAMFC::step_full(const Vec& q, const Vec& qd, const Vec& q_ref, const Vec& qd_ref, const Vec& r) {
+  const Eigen::Index n = n_;
+  y_.head(n) = q;
+  y_.tail(n) = qd;
+  x_.head(n) = q_ref;
+  x_.tail(n) = qd_ref;
+  x_ -= y_;
+  v_.noalias() = cfg_.H * x_;  // (7): v = H (x - y)
+  gy_.noalias() = cfg_.G_mat * y_;
+  nr_.noalias() = cfg_.N_mat * r;
+  // (10): dK_y integral part += T (F v) (G y)^T
+  fv_.noalias() = cfg_.F_mat * v_;
+  outer_.noalias() = fv_ * gy_.transpose();
+  outer_ *= T_;
+  Iy_ += outer_;
+  // (11): dK_r integral part += T (M v) (N r)^T
+  fv_.noalias() = cfg_.M_mat * v_;
+  kr_.noalias() = fv_ * nr_.transpose();
+  kr_ *= T_;
+  Irf_ += kr_;
+  // proportional parts
+  fv_.noalias() = cfg_.F_prime_mat * v_;
+  ky_.noalias() = fv_ * gy_.transpose();
+  ky_ += Iy_;
+  fv_.noalias() = cfg_.M_prime_mat * v_;
+  kr_.noalias() = fv_ * nr_.transpose();
+  kr_ += Irf_;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    dKp_[i] = ky_(i, i) + cfg_.K_y(i, i);
+    dKv_[i] = ky_(i, n + i) + cfg_.K_y(i, n + i);
+    dKr_[i] = kr_(i, i) - cfg_.K_r(i, i);
+  }
+  // (6): u = K_y' y + K_r' r
+  u_.noalias() = ky_ * y_;
+  tmp_.noalias() = kr_ * r;
+  u_ += tmp_;
+  return u_;
 }
 
 // ------------------------------------------------------------------------------ Egeland
 EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, RPEMConfig est, bool position_velocity,
                                      bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T, std::string name)
+    : EgelandAdaptiveCT(reg, std::make_unique<RPEMEstimator>(std::move(est)), position_velocity, exact_prediction,
+                        std::move(kp), std::move(kd), std::move(K1), std::move(K2T), std::move(name)) {}
+
+EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, RLSConfig est, bool position_velocity,
+                                     bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T, std::string name)
+    : EgelandAdaptiveCT(reg, std::make_unique<RLSEstimator>(std::move(est)), position_velocity, exact_prediction,
+                        std::move(kp), std::move(kd), std::move(K1), std::move(K2T), std::move(name)) {}
+
+EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, std::unique_ptr<ParameterEstimator> est,
+                                     bool position_velocity, bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T,
+                                     std::string name)
     : reg_(reg), est_(std::move(est)), pv_(position_velocity), exact_(exact_prediction), kp_(std::move(kp)),
       kd_(std::move(kd)), K1_(std::move(K1)), K2T_(std::move(K2T)), name_(std::move(name)) {
   const Eigen::Index n = reg_.tau.size();
@@ -386,12 +669,12 @@ EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, RPEMConfig est,
 }
 
 void EgelandAdaptiveCT::reset(double, const Vec& q, const Vec* qd, double T) {
-  const Eigen::Index n = q.size(), p = est_.p();
+  const Eigen::Index n = q.size(), p = est_->p();
   if (pv_ && !qd) throw std::invalid_argument("measurement.mode: position_velocity needs velocity measurements");
   T_ = T;
   K2_ = K2T_ / T;
   a1_ = (1.0 - K1_.array()) - K2T_.array();  // (I - K1 - T K2) in (19a)
-  est_.reset();
+  est_->reset();
   xbar1_ = q;
   xbar2_ = qd ? *qd : Vec::Zero(n);
   xhat1_ = xbar1_;
@@ -406,12 +689,12 @@ void EgelandAdaptiveCT::reset(double, const Vec& q, const Vec* qd, double T) {
   tmp_.setZero(n);
   x_hat_.setZero(2 * n);
   P_diag_.setZero(p);
-  reg_.set_theta(est_.theta);
-  signals_ = {{"theta_hat", est_.theta.data(), p},
+  reg_.set_theta(est_->theta);
+  signals_ = {{"theta_hat", est_->theta.data(), p},
               {"P_diag", P_diag_.data(), p},
-              {"innovation", est_.innovation.data(), est_.innovation.size()},
+              {"innovation", est_->innovation.data(), est_->innovation.size()},
               {"x_hat", x_hat_.data(), 2 * n}};
-  if (est_.tracks_information()) signals_.push_back({"information", est_.information.data(), p * p});
+  if (est_->tracks_information()) signals_.push_back({"information", est_->information.data(), p * p});
 }
 
 const Vec& EgelandAdaptiveCT::step(double, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
@@ -421,7 +704,7 @@ const Vec& EgelandAdaptiveCT::step(double, const Vec& q, const Vec* qd, const Ve
   if (!pv_) {
     eps_ = q - xbar1_;                     // (16)
     psi_ = Z1_.transpose();
-    est_.update(eps_, psi_);  // Psi = Z1^T, (20)
+    est_->update(eps_, psi_);  // Psi = Z1^T, (20)
     xhat1_ = K1_.cwiseProduct(eps_);
     xhat1_ += xbar1_;                      // (17a)
     xhat2_ = K2_.cwiseProduct(eps_);
@@ -429,7 +712,7 @@ const Vec& EgelandAdaptiveCT::step(double, const Vec& q, const Vec* qd, const Ve
   } else {
     eps_ = *qd - xbar2_;                   // eps_2 only: eps_1 is insensitive (22)
     psi_ = Z2_.transpose();
-    est_.update(eps_, psi_);  // (24)
+    est_->update(eps_, psi_);  // (24)
     xhat1_ = q;                            // (21a)
     xhat2_ = *qd;                          // (21b)
   }
@@ -441,7 +724,7 @@ const Vec& EgelandAdaptiveCT::step(double, const Vec& q, const Vec* qd, const Ve
   u_ += tmp_;
   u_ += qdd_ref;
   // (2) with the estimate: tau = RNEA(q, qd, u; theta_hat); one Cholesky of M_hat
-  reg_.torque_and_regressor(xhat1_, xhat2_, u_, est_.theta);
+  reg_.torque_and_regressor(xhat1_, xhat2_, u_, est_->theta);
   reg_.solve_mass(xhat1_, reg_.y_theta, A_);  // M_hat^-1 Y_theta
   if (!pv_) {
     z1_old_ = Z1_;
@@ -460,7 +743,7 @@ const Vec& EgelandAdaptiveCT::step(double, const Vec& q, const Vec* qd, const Ve
   xbar2_ += xhat2_;
   x_hat_.head(n) = xhat1_;
   x_hat_.tail(n) = xhat2_;
-  P_diag_ = est_.P.diagonal();
+  P_diag_ = est_->P.diagonal();
   return reg_.tau;
 }
 

@@ -105,10 +105,55 @@ int main(int argc, char** argv) {
     for (int i = 1; i < model.njoints; ++i)
       rc.pi_all.segment(10 * (i - 1), 10) = model.inertias[static_cast<std::size_t>(i)].toDynamicParameters();
     return std::make_unique<adaptarm::SlotineLi>(rc, Vec::Zero(p), adaptarm::Mat::Identity(p, p),
-                                                 Vec::Constant(n, 20.0), Vec::Constant(n, 10.0), true,
-                                                 std::vector<int>{0}, 50.0);
+                                                 Vec::Constant(n, 20.0), Vec::Constant(n, 10.0), true, p == 10, 50.0);
   };
   auto sl1 = slotine(1), sl10 = slotine(10);
+  auto regressor = [&](int p) {
+    adaptarm::RegressorConfig rc;
+    rc.bare_model = ss.str();
+    rc.tool_joint = static_cast<int>(model.njoints) - 1;
+    rc.TS = adaptarm::Mat::Identity(10, p);
+    rc.pi_link_fixed = model.inertias[static_cast<std::size_t>(rc.tool_joint)].toDynamicParameters();
+    rc.pi_all.setZero(10 * (model.njoints - 1));
+    for (int i = 1; i < model.njoints; ++i)
+      rc.pi_all.segment(10 * (i - 1), 10) = model.inertias[static_cast<std::size_t>(i)].toDynamicParameters();
+    return rc;
+  };
+  // Craig-Hsu-Sastry: p = 1 and p = 10 with the full map's inertia projection.
+  auto chs = [&](int p) {
+    Vec theta0 = Vec::Zero(p);
+    theta0[0] = 1.0;
+    return std::make_unique<adaptarm::CraigHsuSastry>(regressor(p), theta0, 50.0 * adaptarm::Mat::Identity(p, p),
+                                                      Vec::Constant(n, 10.0), kp, kd, true, p == 10, 30.0, 50.0);
+  };
+  auto chs1 = chs(1), chs10 = chs(10);
+  // Egeland with recursive least squares (forgetting 0.99).
+  auto egeland_rls = [&](int p, bool pv) {
+    adaptarm::RLSConfig ec;
+    ec.theta0 = Vec::Zero(p);
+    ec.P0 = adaptarm::Mat::Identity(p, p);
+    ec.W = 1e-2 * adaptarm::Mat::Identity(n, n);
+    ec.forgetting = 0.99;
+    return std::make_unique<adaptarm::EgelandAdaptiveCT>(regressor(p), ec, pv, false, kp, kd, Vec::Constant(n, 1.0),
+                                                          Vec::Constant(n, 0.2), "egeland_rls");
+  };
+  auto rls_pv1 = egeland_rls(1, true), rls_p10 = egeland_rls(10, false);
+  // Kim-Shin AMFC: decoupled and full matrices.
+  auto kim_shin = [&](bool decoupled) {
+    adaptarm::KimShinConfig c;
+    const adaptarm::Mat I = adaptarm::Mat::Identity(n, n);
+    c.decoupled = decoupled;
+    c.H.setZero(n, 2 * n);
+    c.H << 0.5 * I, 0.1 * I;
+    c.K_y.setZero(n, 2 * n);
+    c.K_y << 9.0 * I, 6.0 * I;
+    c.K_r = 9.0 * I;
+    for (Vec* g : {&c.F, &c.M, &c.F_prime, &c.M_prime, &c.N, &c.G_position, &c.G_velocity}) *g = Vec::Constant(n, 1.0);
+    for (adaptarm::Mat* g : {&c.F_mat, &c.F_prime_mat, &c.M_mat, &c.M_prime_mat, &c.N_mat}) *g = I;
+    c.G_mat = adaptarm::Mat::Identity(2 * n, 2 * n);
+    return std::make_unique<adaptarm::KimShinAMFC>(c, 50.0);
+  };
+  auto ks = kim_shin(true), ks_full = kim_shin(false);
   int failures = 0;
   struct Case {
     const char* name;
@@ -125,11 +170,36 @@ int main(int argc, char** argv) {
                {"egeland position p = 10 + RK4 plant", eg_p10.get(), true, true},
                {"slotine_li p = 1", sl1.get(), true, false},
                {"slotine_li p = 10", sl10.get(), true, false},
-               {"slotine_li p = 10 (position only) + RK4 plant", sl10.get(), false, true}};
+               {"slotine_li p = 10 (position only) + RK4 plant", sl10.get(), false, true},
+               {"kim_shin_amfc decoupled", ks.get(), true, false},
+               {"kim_shin_amfc decoupled (position only) + RK4 plant", ks.get(), false, true},
+               {"kim_shin_amfc full matrices", ks_full.get(), true, false},
+               {"craig_hsu_sastry p = 1", chs1.get(), true, false},
+               {"craig_hsu_sastry p = 10 (full projection)", chs10.get(), true, false},
+               {"craig_hsu_sastry p = 10 (position only) + RK4 plant", chs10.get(), false, true},
+               {"egeland + rls position_velocity p = 1", rls_pv1.get(), true, false},
+               {"egeland + rls position p = 10 + RK4 plant", rls_p10.get(), true, true}};
   for (const Case& cs : cases) {
     const long a = count_steps(*cs.c, plant, cs.velocity, cs.plant);
     std::printf("%s: 1000 steps, %ld allocations\n", cs.name, a);
     failures += a != 0;
+  }
+  {  // the full map's inertia projection on an infeasible inertia (the eigen-decomposition branch)
+    Vec theta(10), bad(10);
+    bad << 1.0, 0.0, 0.0, 0.0, -0.1, 0.0, 0.1, 0.0, 0.0, 0.5;
+    g_allocations = 0;
+    g_counting = true;
+    for (int k = 0; k < 1000; ++k) {
+      theta = bad;
+      adaptarm::physical_projection(theta, true);
+    }
+    g_counting = false;
+    std::printf("physical_projection (full, infeasible inertia): 1000 steps, %ld allocations\n", g_allocations.load());
+    failures += g_allocations.load() != 0;
+    if (theta[4] == bad[4]) {
+      std::printf("physical_projection did not change an infeasible inertia\n");
+      ++failures;
+    }
   }
   // The counter itself works: an allocation while counting is seen.
   g_allocations = 0;

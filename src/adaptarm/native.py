@@ -20,9 +20,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from .controllers.base import Controller
-from .controllers.baselines import SlotineLi
+from .controllers.baselines import CraigHsuSastry, SlotineLi
 from .controllers.computed_torque import ComputedTorque
 from .controllers.egeland import EgelandAdaptiveCT
+from .controllers.kim_shin import KimShinAMFC
 from .controllers.pd_gravity import PDGravity
 from .errors import ConfigError, DivergenceError
 from .results import SimResult
@@ -33,7 +34,7 @@ from .trajectories import Reference
 BACKENDS = ("auto", "python", "native")
 _FRICTION_KIND = {"none": 0, "viscous_coulomb": 1, "sigmoid": 2}
 _LIMITS = {"clip": 0, "flag": 1, "off": 2}
-_TWINS = (ComputedTorque, PDGravity, EgelandAdaptiveCT, SlotineLi)
+_TWINS = (ComputedTorque, PDGravity, EgelandAdaptiveCT, SlotineLi, CraigHsuSastry, KimShinAMFC)
 
 try:  # the extension is optional: without it every scenario runs on python
     import adaptarm_native as _native
@@ -69,12 +70,12 @@ def unsupported_reason(plant: Robot, controller: Controller) -> str | None:
             f"(native: {', '.join(c.__name__ for c in _TWINS)})"
         )
     if isinstance(controller, EgelandAdaptiveCT):
-        from .estimators import RPEMEstimator
+        from .estimators import RLSEstimator, RPEMEstimator
 
-        if type(controller.estimator) is not RPEMEstimator:
-            return f"the native Egeland controller has RPEM only, not {type(controller.estimator).__name__}"
-    if isinstance(controller, SlotineLi) and controller.project and controller.parameter_map.kind == "full":
-        return "the native Slotine-Li projects the mass only; the 'full' map's inertia projection is Python's"
+        if type(controller.estimator) not in (RPEMEstimator, RLSEstimator):
+            return (
+                f"the native Egeland controller has RPEM and RLS only, not {type(controller.estimator).__name__}"
+            )
     return _robot_reason(plant, "plant") or _robot_reason(controller.robot, "controller's model")
 
 
@@ -129,6 +130,86 @@ def _egeland_twin(controller: EgelandAdaptiveCT, n: int):
     )
 
 
+def _rls_twin(controller: EgelandAdaptiveCT, n: int):
+    """Egeland's predictor feeding recursive least squares: the estimator's state after ``reset(n)``."""
+    from .regressor import PayloadRegressor
+
+    reg = PayloadRegressor(controller.robot, controller.parameter_map)
+    est = controller.estimator
+    est.reset(n)  # what the controller's reset does: W sized to the measurement
+    return _native.EgelandAdaptiveCT(
+        bare_model=reg.model.saveToString(),
+        tool_joint=int(controller.robot.tool_joint_id),
+        TS=np.asarray(reg.TS, dtype=float),
+        pi_link_fixed=np.asarray(reg._pi_link_fixed, dtype=float),
+        pi_all=np.asarray(reg.pi_all, dtype=float),
+        minv_upper_only=bool(reg._minv_upper_only),
+        theta0=est.theta0,
+        P0=est.P0,
+        W=est.W,
+        forgetting=float(est.forgetting),
+        position_velocity=controller.mode == "position_velocity",
+        exact_prediction=controller.prediction == "exact",
+        kp=controller.kp,
+        kd=controller.kd,
+        K1=controller.K1,
+        K2_times_T=controller.K2T,
+        name=controller.name,
+    )
+
+
+def _craig_twin(controller: CraigHsuSastry):
+    """Craig-Hsu-Sastry: the regressor's parameters, the gains, the filters and the projection."""
+    from .regressor import PayloadRegressor
+
+    reg = PayloadRegressor(controller.robot, controller.parameter_map)
+    return _native.CraigHsuSastry(
+        bare_model=reg.model.saveToString(),
+        tool_joint=int(controller.robot.tool_joint_id),
+        TS=np.asarray(reg.TS, dtype=float),
+        pi_link_fixed=np.asarray(reg._pi_link_fixed, dtype=float),
+        pi_all=np.asarray(reg.pi_all, dtype=float),
+        minv_upper_only=bool(reg._minv_upper_only),
+        theta0=np.asarray(controller.theta0, dtype=float),
+        gamma=np.asarray(controller.gamma, dtype=float),
+        lambda_per_s=controller.psi,
+        kp_per_s2=controller.kp,
+        kd_per_s=controller.kv,
+        project=bool(controller.project),
+        project_inertia=controller.parameter_map.kind == "full",
+        acceleration_filter_cutoff_hz=0.0 if controller.acc_cutoff is None else float(controller.acc_cutoff),
+        velocity_filter_cutoff_hz=float(controller._vel.cutoff_hz),
+        name=controller.name,
+    )
+
+
+def _kim_shin_twin(controller: KimShinAMFC):
+    """Kim-Shin AMFC: the Lyapunov design (H), the linear gains and the adaptation gains."""
+    g = controller.gain_matrices
+    f = np.asarray
+    return _native.KimShinAMFC(
+        decoupled=bool(controller.decoupled),
+        H=f(controller.H, dtype=float),
+        K_y=f(controller.K_y, dtype=float),
+        K_r=f(controller.K_r, dtype=float),
+        F=controller.F,
+        F_prime=controller.F_prime,
+        M=controller.M,
+        M_prime=controller.M_prime,
+        N=controller.N,
+        G_position=controller.G_position,
+        G_velocity=controller.G_velocity,
+        F_mat=f(g["F"], dtype=float),
+        F_prime_mat=f(g["F_prime"], dtype=float),
+        M_mat=f(g["M"], dtype=float),
+        M_prime_mat=f(g["M_prime"], dtype=float),
+        N_mat=f(g["N"], dtype=float),
+        G_mat=f(g["G"], dtype=float),
+        velocity_filter_cutoff_hz=float(controller._vel.cutoff_hz),
+        name=controller.name,
+    )
+
+
 def _slotine_twin(controller: SlotineLi):
     """Slotine-Li: the regressor's parameters, the gains and the projection."""
     from .regressor import PayloadRegressor
@@ -145,7 +226,7 @@ def _slotine_twin(controller: SlotineLi):
         controller.lam,
         controller.kd,
         bool(controller.project),
-        [0],  # PhysicalProjection for the mass maps: the mass stays >= 0
+        controller.parameter_map.kind == "full",  # PhysicalProjection: mass >= 0, and the full map's inertia
         float(controller._vel.cutoff_hz),
         controller.name,
     )
@@ -154,9 +235,17 @@ def _slotine_twin(controller: SlotineLi):
 def controller_twin(controller: Controller):
     """The C++ twin of a built-in Python controller, with the same gains and model."""
     if type(controller) is EgelandAdaptiveCT:
+        from .estimators import RLSEstimator
+
+        if type(controller.estimator) is RLSEstimator:
+            return _rls_twin(controller, controller.robot.n)
         return _egeland_twin(controller, controller.robot.n)
     if type(controller) is SlotineLi:
         return _slotine_twin(controller)
+    if type(controller) is CraigHsuSastry:
+        return _craig_twin(controller)
+    if type(controller) is KimShinAMFC:
+        return _kim_shin_twin(controller)
     model = controller.robot.model.saveToString()
     cutoff = controller._vel.cutoff_hz
     if type(controller) is ComputedTorque:

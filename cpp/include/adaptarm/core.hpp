@@ -7,6 +7,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -132,6 +133,22 @@ class PDGravity : public Controller {
 using Mat = Eigen::MatrixXd;
 using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
+/// What Egeland's predictor needs from an estimator (src/adaptarm/estimators/base.py
+/// ParameterEstimator): theta, the last innovation and gain, the covariance P.
+class ParameterEstimator {
+ public:
+  virtual ~ParameterEstimator() = default;
+  virtual int p() const = 0;
+  virtual bool tracks_information() const { return false; }
+  /// Back to the initial estimate; sizes every buffer.
+  virtual void reset() = 0;
+  /// One update with prediction error eps (m) and sensitivity psi = -d eps / d theta (p x m).
+  virtual void update(const Vec& eps, const Eigen::Ref<const Mat>& psi) = 0;
+  Vec theta, innovation;
+  Mat P, K;
+  RowMat information;  // p x p when tracked, else 0 x 0
+};
+
 /// Recursive prediction error method in EKF form (Egeland 1987, sec. 3;
 /// src/adaptarm/estimators/rpem.py RPEMEstimator), eqs. (8)-(10), with the same safeguards.
 struct RPEMConfig {
@@ -144,17 +161,13 @@ struct RPEMConfig {
   bool track_information = false;
 };
 
-class RPEMEstimator {
+class RPEMEstimator : public ParameterEstimator {
  public:
   explicit RPEMEstimator(RPEMConfig cfg) : cfg_(std::move(cfg)) {}
-  int p() const { return static_cast<int>(cfg_.theta0.size()); }
-  bool tracks_information() const { return cfg_.track_information; }
-  void reset();
-  /// One update with prediction error eps (m) and sensitivity psi = -d eps / d theta (p x m).
-  void update(const Vec& eps, const Eigen::Ref<const Mat>& psi);
-  Vec theta, innovation;
-  Mat P, K;
-  RowMat information;
+  int p() const override { return static_cast<int>(cfg_.theta0.size()); }
+  bool tracks_information() const override { return cfg_.track_information; }
+  void reset() override;
+  void update(const Vec& eps, const Eigen::Ref<const Mat>& psi) override;
 
  private:
   void bound();
@@ -164,6 +177,33 @@ class RPEMEstimator {
   Eigen::LLT<Mat> llt_;
   Eigen::PartialPivLU<Mat> lu_;
 };
+
+/// Recursive least squares with forgetting (src/adaptarm/estimators/rls.py RLSEstimator;
+/// Ljung & Soederstroem 1983, eqs. 2.18 and 2.116).
+struct RLSConfig {
+  Vec theta0;
+  Mat P0;
+  Mat W;  // m x m, as the Python estimator holds it after reset(m)
+  double forgetting = 1.0;
+};
+
+class RLSEstimator : public ParameterEstimator {
+ public:
+  explicit RLSEstimator(RLSConfig cfg) : cfg_(std::move(cfg)) {}
+  int p() const override { return static_cast<int>(cfg_.theta0.size()); }
+  void reset() override;
+  void update(const Vec& eps, const Eigen::Ref<const Mat>& psi) override;
+
+ private:
+  RLSConfig cfg_;
+  Mat pphi_, s_, kt_, kp_, pt_;
+  Eigen::PartialPivLU<Mat> lu_;
+};
+
+/// src/adaptarm/estimators/projection.py PhysicalProjection, in place: the mass theta[0] >= 0;
+/// with `full` (p = 10) also a physically consistent inertia about the centre of mass
+/// (eigenvalues clipped at 0, the largest lowered to the sum of the other two). No allocation.
+void physical_projection(Vec& theta, bool full);
 
 /// tau = RNEA(q, qd, qdd; theta) and Y_theta = d tau / d theta from Pinocchio's joint-torque
 /// regressor; M(q; theta)^-1 products (src/adaptarm/regressor.py PayloadRegressor).
@@ -210,15 +250,20 @@ class EgelandAdaptiveCT : public Controller {
  public:
   EgelandAdaptiveCT(const RegressorConfig& reg, RPEMConfig est, bool position_velocity, bool exact_prediction,
                     Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name);
+  /// The same predictor feeding recursive least squares (any ParameterEstimator fits).
+  EgelandAdaptiveCT(const RegressorConfig& reg, RLSConfig est, bool position_velocity, bool exact_prediction,
+                    Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name);
   std::string name() const override { return name_; }
   void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
   const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                   const Vec& qdd_ref, const Vec& r) override;
-  const RPEMEstimator& estimator() const { return est_; }
+  const ParameterEstimator& estimator() const { return *est_; }
 
  private:
+  EgelandAdaptiveCT(const RegressorConfig& reg, std::unique_ptr<ParameterEstimator> est, bool position_velocity,
+                    bool exact_prediction, Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name);
   PayloadRegressor reg_;
-  RPEMEstimator est_;
+  std::unique_ptr<ParameterEstimator> est_;
   bool pv_, exact_;
   Vec kp_, kd_, K1_, K2T_, K2_, a1_;
   std::string name_;
@@ -233,8 +278,10 @@ class EgelandAdaptiveCT : public Controller {
 /// Y from three regressor calls by polarisation of the Christoffel C.
 class SlotineLi : public Controller {
  public:
+  /// `project`: PhysicalProjection after every update (and of theta0 at reset); `project_inertia`:
+  /// with the 'full' map's inertia projection.
   SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lambda_per_s, Vec kd_Nms_per_rad, bool project,
-            std::vector<int> projection_mask, double velocity_filter_cutoff_hz = 50.0, std::string name = "slotine_li");
+            bool project_inertia, double velocity_filter_cutoff_hz = 50.0, std::string name = "slotine_li");
   std::string name() const override { return name_; }
   void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
   const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
@@ -244,13 +291,78 @@ class SlotineLi : public Controller {
   PayloadRegressor reg_;
   Vec theta0_, lam_, kd_;
   Mat gamma_;
-  bool project_;
-  std::vector<int> mask_;
+  bool project_, project_inertia_;
   VelocityFromPosition vel_;
   std::string name_;
   double T_ = 0.0;
   Vec theta_, s_, qd_r_, qdd_r_, zero_, va_, vb_, tau_, tmp_, g1_, g2_;
   Mat y_, y_theta_;
+};
+
+/// Craig, Hsu & Sastry (1986) adaptive computed torque
+/// (src/adaptarm/controllers/baselines.py CraigHsuSastry):
+/// tau = RNEA(q, qd, qdd_d + Kv e' + Kp e; theta_hat), e = q_d - q;
+/// theta_hat' = Gamma Y_theta^T M_hat^-1 (e' + psi e) (explicit Euler), evaluated at the previous
+/// sample with the low-passed backward difference of the velocity as the acceleration.
+class CraigHsuSastry : public Controller {
+ public:
+  /// `acceleration_cutoff_hz` <= 0: the raw backward difference (Python's None).
+  CraigHsuSastry(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec psi_per_s, Vec kp_per_s2, Vec kd_per_s,
+                 bool project, bool project_inertia, double acceleration_cutoff_hz,
+                 double velocity_filter_cutoff_hz = 50.0, std::string name = "craig_hsu_sastry");
+  std::string name() const override { return name_; }
+  void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
+                  const Vec& qdd_ref, const Vec& r) override;
+
+ private:
+  PayloadRegressor reg_;
+  Vec theta0_, psi_, kp_, kv_;
+  Mat gamma_;
+  bool project_, project_inertia_;
+  double acc_cutoff_hz_;
+  VelocityFromPosition vel_;
+  std::string name_;
+  double T_ = 0.0, alpha_ = 0.0;
+  bool has_prev_ = false;
+  Vec theta_, qdd_est_, raw_, e_, ed_, u_, tmp_, e1_, q_prev_, qd_prev_, e1_prev_, g1_, g2_;
+  Mat y_theta_, b_, w_;
+};
+
+/// Kim & Shin (1983) adaptive model following control
+/// (src/adaptarm/controllers/kim_shin.py KimShinAMFC): v = H e (7),
+/// u = [-K_y + dK_y] y + [K_r + dK_r] r (6), dK_y and dK_r by the integral-plus-proportional
+/// laws (10)-(11) discretised with T. Decoupled (one loop per joint) or full matrices.
+struct KimShinConfig {
+  bool decoupled = true;
+  Mat H;                       // (n, 2n) = B_m^T P, eqs. (12)-(13)
+  Mat K_y, K_r;                // (n, 2n), (n, n): linear model-following gains from D(q_design)
+  Vec F, F_prime, M, M_prime;  // (n): diagonals (decoupled)
+  Vec N, G_position, G_velocity;
+  Mat F_mat, F_prime_mat, M_mat, M_prime_mat, N_mat, G_mat;  // full matrices (not decoupled)
+};
+
+class KimShinAMFC : public Controller {
+ public:
+  KimShinAMFC(KimShinConfig cfg, double velocity_filter_cutoff_hz = 50.0, std::string name = "kim_shin_amfc");
+  std::string name() const override { return name_; }
+  void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
+                  const Vec& qdd_ref, const Vec& r) override;
+
+ private:
+  const Vec& step_full(const Vec& q, const Vec& qd, const Vec& q_ref, const Vec& qd_ref, const Vec& r);
+  KimShinConfig cfg_;
+  Eigen::Index n_;
+  VelocityFromPosition vel_;
+  std::string name_;
+  double T_ = 0.0;
+  // decoupled: per-joint coefficients and integrator states (linear gains folded in)
+  Vec hp_, hv_, aip_, aiv_, air_, app_, apv_, apr_, Ip_, Iv_, Ir_, kp_lin_, kv_lin_, kr_lin_;
+  Vec v_, vq_, vqd_, vr_, gp_, gv_, gr_, u_, tmp_, dKp_, dKv_, dKr_;
+  // full
+  Vec y_, x_, fv_, gy_, nr_;
+  Mat Iy_, Irf_, outer_, ky_, kr_;
 };
 
 /// Inputs of the sampled-data loop (src/adaptarm/simulation.py simulate), everything precomputed:

@@ -18,6 +18,10 @@ from adaptarm.paths import scenario_dir
 pytestmark = pytest.mark.skipif(not native.available(), reason=native.IMPORT_ERROR)
 
 REL_TOL = 1e-9
+# An array whose every entry stays below this (SI units) is a quantity that is exactly zero in
+# exact arithmetic, carried as rounding noise (e.g. Craig-Hsu-Sastry's mass estimate on a cell with
+# no payload and a perfect model, ~1e-35 kg): it is compared against this scale, not its own.
+ZERO_SCALE = 1e-12
 NATIVE_CONTROLLERS = (
     "computed_torque",
     "computed_torque_oracle",
@@ -33,7 +37,8 @@ TIMING_KEYS = {"wall_time_s", "controller_step_median_us", "backend", "backend_r
 
 def _close(a, b, tol=REL_TOL) -> bool:
     """``|a - b| <= tol * max |a|`` everywhere: relative to the trajectory's (or list's) scale,
-    so that entries that pass through zero are held to the same absolute bound."""
+    so that entries that pass through zero are held to the same absolute bound; the scale is at
+    least :data:`ZERO_SCALE`."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.shape != b.shape:
         return False
@@ -42,7 +47,7 @@ def _close(a, b, tol=REL_TOL) -> bool:
         return False
     if nan_a.all():
         return True
-    scale = max(np.nanmax(np.abs(a)), np.nanmax(np.abs(b)))
+    scale = max(np.nanmax(np.abs(a)), np.nanmax(np.abs(b)), ZERO_SCALE)
     return bool(np.all(np.abs(a[~nan_a] - b[~nan_b]) <= tol * scale))
 
 
@@ -212,7 +217,6 @@ def test_egeland_native_equals_python(over):
             "estimator.project": False,
             "measurement.mode": "position",
         },
-    ],
         # The full map with its inertia projection, from an infeasible theta0 (projected at reset).
         {
             "estimator.parameters": "full",
@@ -387,11 +391,19 @@ def _kim_shin(**over) -> scenarios.Scenario:
     [
         {},
         {"measurement.mode": "position", "measurement.position_noise_std_rad": 1e-5},
-        {"controller.F": [1000.0, 2000.0, 3000.0], "controller.N": [1.0, 2.0, 0.5], "controller.M_prime": 0.0},
+        {
+            "controller.F": [1000.0, 2000.0, 3000.0],
+            "controller.N": [1.0, 2.0, 0.5],
+            "controller.M_prime": 0.0,
+        },
+        # Full matrices (with the paper's gains this diverges in the pre-roll on both backends).
         {
             "controller.decoupled": False,
-            "controller.F": [[2000.0, 10.0, 0.0], [10.0, 2000.0, 0.0], [0.0, 0.0, 1500.0]],
+            "controller.F": [[200.0, 10.0, 0.0], [10.0, 200.0, 0.0], [0.0, 0.0, 150.0]],
             "controller.N": [[1.0, 0.1, 0.0], [0.1, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            "controller.M": 200.0,
+            "controller.F_prime": 1.0,
+            "controller.M_prime": 1.0,
         },
         {"simulation.torque_limits": "clip", "reference.command": "ramp", "reference.ramp_time_s": 0.3},
     ],
@@ -408,20 +420,32 @@ def test_kim_shin_native_equals_python(over):
     "over",
     [
         {"estimator.parameters": "mass"},
-        {"estimator.parameters": "mass_first_moment", "estimator.theta0": [0.0] * 4, "measurement.mode": "position"},
+        {
+            "estimator.parameters": "mass_first_moment",
+            "estimator.theta0": [0.0] * 4,
+            "estimator.gamma": 0.2,
+            "measurement.mode": "position",
+        },
         # The full map with its inertia projection, from an infeasible theta0.
         {
             "estimator.parameters": "full",
             "estimator.theta0": [1.0, 0.0, 0.0, 0.0, -0.1, 0.0, 0.1, 0.0, 0.0, 0.5],
-            "estimator.gamma": 20.0,
+            "estimator.gamma": 5.0,
             "measurement.position_noise_std_rad": 1e-5,
         },
-        {"estimator.parameters": "full", "estimator.theta0": [0.0] * 10, "estimator.project": False},
+        # (From theta0 = 0 the full map diverges on both backends: no mass, a free first moment.)
+        {
+            "estimator.parameters": "full",
+            "estimator.theta0": [1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.01, 0.0, 0.0, 0.01],
+            "estimator.gamma": 0.05,
+            "estimator.project": False,
+        },
     ],
     ids=["p1", "p4_position_only", "p10_projected_noise", "p10_unprojected"],
 )
 def test_craig_hsu_sastry_native_equals_python(over):
-    rp, rn = _both(_custom(**{"controller.type": "craig_hsu_sastry", **over}))
+    gains = {"controller.kp_per_s2": 400.0, "controller.kd_per_s": 40.0, "controller.lambda_per_s": 10.0}
+    rp, rn = _both(_custom(**{"controller.type": "craig_hsu_sastry", **gains, **over}))
     assert rp.status == "ok" and "qdd_est" in rn.signals
     _assert_equivalent(rp, rn)
 
@@ -464,6 +488,7 @@ def test_projection_native_equals_python():
             "estimator.theta0": bad.tolist(),
             "estimator.gamma": 1e-12,
             "simulation.duration_s": 0.01,
+            "payload.pickup_s": 0.005,
         }
     )
     rp, rn = _both(sc)

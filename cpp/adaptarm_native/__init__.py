@@ -5,7 +5,9 @@ import pinocchio  # noqa: F401  (loads libpinocchio_default before the extension
 from ._core import (
     ComputedTorque,
     Controller,
+    CraigHsuSastry,
     EgelandAdaptiveCT,
+    KimShinAMFC,
     PDGravity,
     Plant,
     SlotineLi,
@@ -16,7 +18,9 @@ from ._core import (
 __all__ = [
     "ComputedTorque",
     "Controller",
+    "CraigHsuSastry",
     "EgelandAdaptiveCT",
+    "KimShinAMFC",
     "PDGravity",
     "Plant",
     "SlotineLi",

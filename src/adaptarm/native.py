@@ -73,9 +73,7 @@ def unsupported_reason(plant: Robot, controller: Controller) -> str | None:
         from .estimators import RLSEstimator, RPEMEstimator
 
         if type(controller.estimator) not in (RPEMEstimator, RLSEstimator):
-            return (
-                f"the native Egeland controller has RPEM and RLS only, not {type(controller.estimator).__name__}"
-            )
+            return f"the native Egeland controller has RPEM and RLS only, not {type(controller.estimator).__name__}"
     return _robot_reason(plant, "plant") or _robot_reason(controller.robot, "controller's model")
 
 

@@ -144,8 +144,8 @@ so no implementation of this RK4 plant on this machine exceeds {floor_rps:.1f} r
 
 `benchmarks/compare_backends.py`: the full {cruns}-run `adaptarm compare` matrix with
 {cworkers} workers, in the same run: python backend **{cpy:.1f} s**, auto **{cauto:.1f} s**
-({cratio:.2f}x faster; native for computed torque, the oracle, PD + gravity, Egeland and
-Slotine-Li, python for Craig-Hsu-Sastry and Kim & Shin). The two leaderboards agree: the
+({cratio:.2f}x faster; every built-in controller has a native twin, so auto runs all of them
+natively). The two leaderboards agree: the
 largest relative difference of their numeric columns is {cworst:.1e}.
 
 ## Sweeps: 2 local workers against 1

@@ -339,6 +339,7 @@ PayloadRegressor::PayloadRegressor(const RegressorConfig& cfg)
     : model_(model_from_string(cfg.bare_model)), data_(model_), j_(cfg.tool_joint),
       col0_(10 * (cfg.tool_joint - 1)), TS_(cfg.TS), pi_link_fixed_(cfg.pi_link_fixed), pi_all_(cfg.pi_all),
       armature_(model_.armature), minv_upper_only_(cfg.minv_upper_only) {
+  gravity_ = model_.gravity;
   const Eigen::Index n = model_.nv, p = TS_.cols();
   if (TS_.rows() != 10 || pi_link_fixed_.size() != 10 || pi_all_.size() != 10 * (model_.njoints - 1) || j_ < 1 ||
       j_ >= model_.njoints)
@@ -391,6 +392,13 @@ const Mat& PayloadRegressor::joint_torque_regressor(const Vec& q, const Vec& v, 
   return pinocchio::computeJointTorqueRegressor(model_, data_, q, v, a);
 }
 
+const Mat& PayloadRegressor::joint_torque_regressor(const Vec& q, const Vec& v, const Vec& a, double gravity_scale) {
+  model_.gravity = gravity_ * gravity_scale;
+  const Mat& Y = pinocchio::computeJointTorqueRegressor(model_, data_, q, v, a);
+  model_.gravity = gravity_;
+  return Y;
+}
+
 // --------------------------------------------------------------------------- Slotine-Li
 SlotineLi::SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lam, Vec kd, bool project,
                      bool project_inertia, double cutoff_hz, std::string name)
@@ -409,7 +417,7 @@ void SlotineLi::reset(double, const Vec& q, const Vec*, double T) {
   if (project_) physical_projection(theta_, project_inertia_);  // GradientEstimator.reset
   reg_.set_theta(theta_);
   vel_.reset(q, T);
-  for (Vec* v : {&s_, &qd_r_, &qdd_r_, &zero_, &va_, &vb_, &tau_, &tmp_}) v->setZero(n);
+  for (Vec* v : {&s_, &qd_r_, &qdd_r_, &a2_, &va_, &vb_, &tau_, &tmp_}) v->setZero(n);
   g1_.setZero(p);
   g2_.setZero(p);
   y_.setZero(n, reg_.pi_all().size());
@@ -427,12 +435,16 @@ const Vec& SlotineLi::step(double, const Vec& q, const Vec* qd_meas, const Vec& 
   qdd_r_.array() *= lam_.array();
   qdd_r_ += qdd_ref;  // qdd_r = qdd_d - Lambda e'
   s_ = qd - qd_r_;    // s = qd - qd_r
-  // Y = Y_rnea(q, 0, qdd_r) + [Y_rnea(q, qd + qd_r, 0) - Y_rnea(q, qd - qd_r, 0)] / 4
-  y_ = reg_.joint_torque_regressor(q, zero_, qdd_r_);
+  // Y = Y_rnea(q, 0, qdd_r) + [Y_rnea(q, qd + qd_r, 0) - Y_rnea(q, qd - qd_r, 0)] / 4 (Python's three
+  // calls). Y_rnea(q, v, a; gravity g) = Y_M(q) a + Y_h(q, v) + Y_g(q) g is linear in (a, g) jointly, so two
+  // calls give the same Y: [Y(q, qd + qd_r, 2 qdd_r; 2 g) - Y(q, qd - qd_r, -2 qdd_r; -2 g)] / 4.
   va_ = qd + qd_r_;
   vb_ = qd - qd_r_;
-  y_ += 0.25 * reg_.joint_torque_regressor(q, va_, zero_);
-  y_ -= 0.25 * reg_.joint_torque_regressor(q, vb_, zero_);
+  a2_ = 2.0 * qdd_r_;
+  y_ = reg_.joint_torque_regressor(q, va_, a2_, 2.0);
+  a2_ = -a2_;
+  y_ -= reg_.joint_torque_regressor(q, vb_, a2_, -2.0);
+  y_ *= 0.25;
   // tau = Y pi_hat - K_D s
   tau_.noalias() = y_ * reg_.pi_all();
   tau_.array() += reg_.armature().array() * qdd_r_.array();

@@ -226,6 +226,8 @@ class PayloadRegressor {
   void solve_mass(const Vec& q, const Mat& B, Mat& out);
   /// Pinocchio's joint-torque regressor Y(q, v, a) (n x 10 (njoints - 1)), in the Data's buffer.
   const Mat& joint_torque_regressor(const Vec& q, const Vec& v, const Vec& a);
+  /// The same with the model's gravity scaled by `gravity_scale` (restored afterwards).
+  const Mat& joint_torque_regressor(const Vec& q, const Vec& v, const Vec& a, double gravity_scale);
   const Vec& pi_all() const { return pi_all_; }
   const Vec& armature() const { return armature_; }
   const Mat& TS() const { return TS_; }
@@ -239,6 +241,7 @@ class PayloadRegressor {
   int j_;
   Eigen::Index col0_;
   Mat TS_, minv_;
+  pinocchio::Motion gravity_;
   Vec pi_link_fixed_, pi_all_, armature_, theta_, pi_tool_, col_;
   bool minv_upper_only_;
 };
@@ -275,7 +278,8 @@ class EgelandAdaptiveCT : public Controller {
 /// Slotine & Li (1987) adaptive control of the payload parameters
 /// (src/adaptarm/controllers/baselines.py SlotineLi):
 /// tau = Y(q, qd, qd_r, qdd_r) pi_hat - K_D s, theta_hat' = -Gamma Y_theta^T s (explicit Euler),
-/// Y from three regressor calls by polarisation of the Christoffel C.
+/// Y from two regressor calls: polarisation of the Christoffel C, with the acceleration and
+/// gravity terms split between the two calls (Y is linear in them jointly).
 class SlotineLi : public Controller {
  public:
   /// `project`: PhysicalProjection after every update (and of theta0 at reset); `project_inertia`:
@@ -295,7 +299,7 @@ class SlotineLi : public Controller {
   VelocityFromPosition vel_;
   std::string name_;
   double T_ = 0.0;
-  Vec theta_, s_, qd_r_, qdd_r_, zero_, va_, vb_, tau_, tmp_, g1_, g2_;
+  Vec theta_, s_, qd_r_, qdd_r_, a2_, va_, vb_, tau_, tmp_, g1_, g2_;
   Mat y_, y_theta_;
 };
 

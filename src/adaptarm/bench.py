@@ -97,8 +97,12 @@ def controllers_for(robot, p_kind: str):
             kd_per_s=40,
         ),
     )
-    yield "slotine_li", p, SlotineLi(robot, pmap, gamma=1.0)
-    yield "craig_hsu_sastry", p, CraigHsuSastry(robot, pmap, gamma=1.0)
+    # Start from a wrong but physical payload (0.5 kg at the tool origin; the plant carries 1 kg):
+    # from theta0 = 0 the full map (no mass, a free first moment) diverges within 50 ms on both
+    # backends, and a step median over a few samples of a diverging run measures little.
+    theta0 = pmap.theta_of(Payload.point_mass(0.5))
+    yield "slotine_li", p, SlotineLi(robot, pmap, gamma=1.0, theta0=theta0)
+    yield "craig_hsu_sastry", p, CraigHsuSastry(robot, pmap, gamma=1.0, theta0=theta0)
 
 
 def run_bench(*, quick: bool = False) -> dict[str, Any]:

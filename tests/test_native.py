@@ -494,3 +494,11 @@ def test_projection_native_equals_python():
     rp, rn = _both(sc)
     assert _close(rn.signals["theta_hat"][0], projected, 1e-9)
     _assert_equivalent(rp, rn)
+
+
+def test_export_case_refuses_what_the_example_cannot_run(tmp_path):
+    """The C++ example reads computed torque, PD + gravity and Egeland + RPEM: anything else is a
+    clear error before a file is written."""
+    with pytest.raises(ConfigError, match="export_case"):
+        native.export_case(build.build(_kim_shin()), tmp_path / "case")
+    assert not (tmp_path / "case").exists()

@@ -484,8 +484,16 @@ def write_case(folder, plants: list[Robot], controller: Controller, loop: dict) 
     with the values as exact hexadecimal floats (read back by ``std::strtod``)."""
     from pathlib import Path
 
+    from .estimators import RPEMEstimator
     from .regressor import PayloadRegressor
 
+    kind = {ComputedTorque: 0, PDGravity: 1, EgelandAdaptiveCT: 2}.get(type(controller))
+    if kind is None or (kind == 2 and type(controller.estimator) is not RPEMEstimator):
+        raise ConfigError(
+            "controller.type",
+            "export_case writes computed torque, PD + gravity and Egeland with RPEM only "
+            f"(the C++ example's inputs), not {type(controller).__name__}",
+        )
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     arrays = dict(loop)
@@ -506,7 +514,6 @@ def write_case(folder, plants: list[Robot], controller: Controller, loop: dict) 
     arrays["n_plants"] = len(plants)
     arrays["velocity_filter_cutoff_hz"] = getattr(getattr(controller, "_vel", None), "cutoff_hz", 50.0)
     arrays["kp"], arrays["kd"] = controller.kp, controller.kd
-    kind = {ComputedTorque: 0, PDGravity: 1, EgelandAdaptiveCT: 2}[type(controller)]
     arrays["controller_kind"] = kind
     if kind == 2:
         reg = PayloadRegressor(controller.robot, controller.parameter_map)

@@ -315,12 +315,13 @@ void physical_projection(Vec& theta, bool full) {
   // payload.py inertia_problem: symmetric (exactly, by construction), PSD, triangle inequality
   constexpr double tol = 1e-9;  // payload._TRIANGLE_TOL
   const double scale = std::max(1.0, i_c.cwiseAbs().maxCoeff());
-  Eigen::SelfAdjointEigenSolver<M3> es(i_c, Eigen::EigenvaluesOnly);
-  const Eigen::Vector3d eig = es.eigenvalues();
+  // One decomposition serves the check and the projection: i_c is exactly symmetric, so it
+  // equals Python's 0.5 (i_c + i_c^T), and Eigen's eigenvalues do not depend on whether the
+  // eigenvectors are accumulated.
+  Eigen::SelfAdjointEigenSolver<M3> ev(i_c);
+  const Eigen::Vector3d& eig = ev.eigenvalues();
   if (!(eig[0] < -tol * scale) && !(eig[0] + eig[1] < eig[2] - tol * scale)) return;
-  const M3 sym = 0.5 * (i_c + i_c.transpose());
-  Eigen::SelfAdjointEigenSolver<M3> ev(sym);
-  Eigen::Vector3d w = ev.eigenvalues().cwiseMax(0.0);
+  Eigen::Vector3d w = eig.cwiseMax(0.0);
   w[2] = std::min(w[2], w[0] + w[1]);
   const M3& v = ev.eigenvectors();
   const M3 vw = v * w.asDiagonal();

@@ -20,6 +20,7 @@ from adaptarm.controllers.computed_torque import ComputedTorque
 from adaptarm.controllers.egeland import EgelandAdaptiveCT
 from adaptarm.errors import ConfigError
 from adaptarm.estimators.rpem import RPEMEstimator
+from adaptarm.outputs import MARKER
 from adaptarm.payload import ParameterMap, Payload
 from adaptarm.regressor import PayloadRegressor
 from adaptarm.reliability import counts_markdown, run_campaign
@@ -211,6 +212,8 @@ def test_killing_adaptarm_run_leaves_only_complete_files(tmp_path, delay_s):
             str(out),
             "--set",
             "simulation.duration_s=20",
+            "--set",  # the Python loop: natively the 20 s run ends before the first kill
+            "simulation.backend=python",
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -220,6 +223,8 @@ def test_killing_adaptarm_run_leaves_only_complete_files(tmp_path, delay_s):
     proc.wait()
     if out.exists():
         for f in out.iterdir():
+            if f.name == MARKER:  # a complete folder, renamed into place before the kill
+                continue
             if f.name.startswith("."):  # an abandoned temporary, never a target name
                 assert f.name.endswith(".tmp")
                 continue

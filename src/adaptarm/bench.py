@@ -16,12 +16,6 @@ import numpy as np
 import pinocchio as pin
 
 from . import robots
-from .controllers.baselines import CraigHsuSastry, SlotineLi
-from .controllers.computed_torque import ComputedTorque
-from .controllers.egeland import EgelandAdaptiveCT
-from .controllers.kim_shin import KimShinAMFC
-from .controllers.pd_gravity import PDGravity
-from .estimators.rpem import RPEMEstimator
 from .io import atomic_write_json
 from .opcount import count_amfc_step
 from .payload import ParameterMap, Payload
@@ -66,43 +60,88 @@ def raw_calls_us(robot, number: int) -> dict[str, float]:
     return out
 
 
-def controllers_for(robot, p_kind: str):
-    pmap = ParameterMap.for_kind(p_kind)
-    p = pmap.p
-    q0 = _start(robot)
-    yield "computed_torque", None, ComputedTorque(robot, kp_per_s2=400, kd_per_s=40)
-    yield "pd_gravity", None, PDGravity(robot, kp_Nm_per_rad=2000, kd_Nms_per_rad=100)
-    yield "kim_shin_amfc", None, KimShinAMFC(robot, q_design_rad=q0)
-    yield (
+# (label, parameters estimated?, [controller] table, [estimator] table): built through the registry.
+_GAINS = {"kp_per_s2": 400.0, "kd_per_s": 40.0}
+BENCH_CONTROLLERS = (
+    ("computed_torque", False, {"type": "computed_torque", **_GAINS}, {}),
+    ("pd_gravity", False, {"type": "pd_gravity", "kp_Nm_per_rad": 2000.0, "kd_Nms_per_rad": 100.0}, {}),
+    ("kim_shin_amfc", False, {"type": "kim_shin"}, {}),
+    (
         "egeland_pv",
-        p,
-        EgelandAdaptiveCT(
-            robot,
-            pmap,
-            RPEMEstimator(np.zeros(p), 1.0, 1e-4, 0.01),
-            mode="position_velocity",
-            kp_per_s2=400,
-            kd_per_s=40,
-        ),
+        True,
+        {"type": "egeland", "mode": "position_velocity", **_GAINS},
+        {"type": "rpem", "P0": 1.0, "V": 1e-4, "W": 0.01},
+    ),
+    ("egeland_p", True, {"type": "egeland", "mode": "position", **_GAINS}, {"type": "rpem", "V": 1e-4}),
+    ("slotine_li", True, {"type": "slotine_li"}, {"type": "gradient", "gamma": 1.0}),
+    ("craig_hsu_sastry", True, {"type": "craig_hsu_sastry"}, {"type": "gradient", "gamma": 1.0}),
+)
+
+
+def controllers_for(robot_name: str, p_kind: str):
+    """``(label, p or None, controller)`` of each benched controller, built from a scenario.
+
+    Every controller goes through the registry (:func:`adaptarm.build.build`) with a hold at the
+    bench's start pose (its design pose). The estimating ones estimate ``p_kind``; the
+    gradient laws start from a wrong but physical payload (0.5 kg at the tool origin, the
+    plant carries 1 kg): from ``theta0 = 0`` the full map (no mass, a free first moment)
+    diverges within 50 ms on both backends, and a step median over a diverging run measures little.
+    """
+    from . import build, scenarios
+    from .units import DEG_PER_RAD
+
+    robot = robots.get(robot_name)
+    pmap = ParameterMap.for_kind(p_kind)
+    start_deg = (_start(robot) * DEG_PER_RAD).tolist()
+    for label, estimates, ctrl, est in BENCH_CONTROLLERS:
+        estimator = {}
+        if estimates:
+            payload = Payload.point_mass(0.5) if est["type"] == "gradient" else None
+            estimator = {"parameters": p_kind, "theta0": pmap.theta_of(payload).tolist(), **est}
+        sc = scenarios.from_dict(
+            {
+                "robot": {"name": robot_name},
+                "controller": {**ctrl, "q_design_deg": start_deg},
+                "estimator": estimator,
+                "reference": {"type": "hold", "start_deg": start_deg},
+                "measurement": {"mode": "position_velocity"},
+                "simulation": {"sample_period_s": 1e-3},
+            }
+        )
+        yield label, pmap.p if estimates else None, build.build(sc).controller
+
+
+def _rows(result, name, robot, cname, p, res, wall, backend) -> None:
+    """A controller's step row and its simulation row (per control step, in rnea calls)."""
+    rnea = result["baseline"][name]["rnea"]
+    step_us = float(np.median(res.step_time_ns) / 1e3)
+    result["controllers"].append(
+        {
+            "robot": name,
+            "n": robot.n,
+            "controller": cname,
+            "p": p,
+            "backend": backend,
+            "step_median_us": step_us,
+            "step_in_rnea": step_us / rnea,
+            "status": res.status,
+        }
     )
-    yield (
-        "egeland_p",
-        p,
-        EgelandAdaptiveCT(
-            robot,
-            pmap,
-            RPEMEstimator(np.zeros(p), 1.0, 1e-4, 1e-6),
-            mode="position",
-            kp_per_s2=400,
-            kd_per_s=40,
-        ),
-    )
-    # Start from a wrong but physical payload (0.5 kg at the tool origin; the plant carries 1 kg):
-    # from theta0 = 0 the full map (no mass, a free first moment) diverges within 50 ms on both
-    # backends, and a step median over a few samples of a diverging run measures little.
-    theta0 = pmap.theta_of(Payload.point_mass(0.5))
-    yield "slotine_li", p, SlotineLi(robot, pmap, gamma=1.0, theta0=theta0)
-    yield "craig_hsu_sastry", p, CraigHsuSastry(robot, pmap, gamma=1.0, theta0=theta0)
+    per_step = wall / len(res.t) * 1e6  # with the Python set-up
+    row = {
+        "robot": name,
+        "controller": cname,
+        "p": p,
+        "backend": backend,
+        "wall_s": wall,
+        "per_control_step_us": per_step,
+        "per_control_step_in_rnea": per_step / rnea,
+        "wall_s_for_5s_at_1kHz": per_step * 5001 / 1e6,
+    }
+    if backend == "native":
+        loop_us = res.wall_time_s / len(res.t) * 1e6  # the C++ loop alone
+        row |= {"loop_per_control_step_us": loop_us, "loop_per_control_step_in_rnea": loop_us / rnea}
+    result["simulations"].append(row)
 
 
 def run_bench(*, quick: bool = False) -> dict[str, Any]:
@@ -129,40 +168,15 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         ref = SumOfSines(q0, np.full(robot.n, 0.2), (0.3, 0.7))
         seen = set()
         for p_kind in ("mass", "full"):
-            for cname, p, ctrl in controllers_for(robot, p_kind):
+            for cname, p, ctrl in controllers_for(name, p_kind):
                 if p is None and cname in seen:
                     continue
                 seen.add(cname)
                 t0 = time.perf_counter()
                 res = simulate(plant, ctrl, ref, duration_s=duration, sample_period_s=1e-3)
                 wall = time.perf_counter() - t0
-                step_us = float(np.median(res.step_time_ns) / 1e3)
-                result["controllers"].append(
-                    {
-                        "robot": name,
-                        "n": robot.n,
-                        "controller": cname,
-                        "p": p,
-                        "backend": "python",
-                        "step_median_us": step_us,
-                        "step_in_rnea": step_us / raw["rnea"],
-                        "status": res.status,
-                    }
-                )
                 if p_kind == "mass" or p is not None:
-                    per_step = wall / len(res.t) * 1e6
-                    result["simulations"].append(
-                        {
-                            "robot": name,
-                            "controller": cname,
-                            "p": p,
-                            "backend": "python",
-                            "wall_s": wall,
-                            "per_control_step_us": per_step,
-                            "per_control_step_in_rnea": per_step / raw["rnea"],
-                            "wall_s_for_5s_at_1kHz": per_step * 5001 / 1e6,
-                        }
-                    )
+                    _rows(result, name, robot, cname, p, res, wall, "python")
         _native_rows(result, name, robot, plant, ref, duration, number)
     result["runs_per_s_per_core"] = runs_per_s_per_core()
     result["table4"] = table4()
@@ -182,7 +196,7 @@ def _native_rows(result, name, robot, plant, ref, duration, number) -> None:
     raw["floor_4aba_1rnea_cpp"] = adaptarm_native.floor_step_us(robot.model.saveToString(), number)
     seen = set()
     for p_kind in ("mass", "full"):
-        for cname, p, ctrl in controllers_for(robot, p_kind):
+        for cname, p, ctrl in controllers_for(name, p_kind):
             if native.unsupported_reason(plant, ctrl) is not None or (cname, p) in seen:
                 continue
             seen.add((cname, p))
@@ -191,39 +205,9 @@ def _native_rows(result, name, robot, plant, ref, duration, number) -> None:
 
 def _native_row(result, name, robot, plant, ref, duration, cname, p, ctrl) -> None:
     """One native controller: its step row and its simulation row."""
-    raw = result["baseline"][name]
     t0 = time.perf_counter()
     res = simulate(plant, ctrl, ref, duration_s=duration, sample_period_s=1e-3, backend="native")
-    wall = time.perf_counter() - t0
-    step_us = float(np.median(res.step_time_ns) / 1e3)
-    result["controllers"].append(
-        {
-            "robot": name,
-            "n": robot.n,
-            "controller": cname,
-            "p": p,
-            "backend": "native",
-            "step_median_us": step_us,
-            "step_in_rnea": step_us / raw["rnea"],
-            "status": res.status,
-        }
-    )
-    loop_us = res.wall_time_s / len(res.t) * 1e6  # the C++ loop alone
-    per_step = wall / len(res.t) * 1e6  # with the Python set-up
-    result["simulations"].append(
-        {
-            "robot": name,
-            "controller": cname,
-            "p": p,
-            "backend": "native",
-            "wall_s": wall,
-            "per_control_step_us": per_step,
-            "per_control_step_in_rnea": per_step / raw["rnea"],
-            "loop_per_control_step_us": loop_us,
-            "loop_per_control_step_in_rnea": loop_us / raw["rnea"],
-            "wall_s_for_5s_at_1kHz": per_step * 5001 / 1e6,
-        }
-    )
+    _rows(result, name, robot, cname, p, res, time.perf_counter() - t0, "native")
 
 
 def runs_per_s_per_core(robot_name: str = "puma560", repeat: int = 3) -> dict[str, Any]:
@@ -246,7 +230,7 @@ def runs_per_s_per_core(robot_name: str = "puma560", repeat: int = 3) -> dict[st
         for backend in backends:
             best, loop = float("inf"), float("nan")
             for _ in range(repeat):
-                ctrl = ComputedTorque(robot, kp_per_s2=400, kd_per_s=40)
+                _, _, ctrl = next(controllers_for(robot_name, "mass"))  # computed torque
                 t0 = time.perf_counter()
                 res = simulate(plant, ctrl, ref, duration_s=5.0, sample_period_s=1e-3, backend=backend)
                 wall = time.perf_counter() - t0

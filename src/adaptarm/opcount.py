@@ -60,20 +60,26 @@ class Counted:
 
 def count_amfc_step(robot_name: str = "puma600") -> dict[str, int]:
     """Multiplications and additions of one decoupled AMFC step (``KimShinAMFC.adapt``)."""
-    from . import robots
+    from . import build, robots, scenarios
     from .controllers.base import Measurement
-    from .controllers.kim_shin import KimShinAMFC
+    from .units import DEG_PER_RAD
 
     robot = robots.get(robot_name)
     n = robot.n
-    c = KimShinAMFC(
-        robot,
-        F=2000.0,
-        F_prime=10.0,
-        M=2000.0,
-        M_prime=10.0,
-        q_design_rad=np.array(robot.poses.get("flat", robot.poses.get("qn", np.zeros(n)))),
+    q_design = np.array(robot.poses.get("flat", robot.poses.get("qn", np.zeros(n)))) * DEG_PER_RAD
+    sc = scenarios.from_dict(  # the paper's gains (the scenario defaults), through the registry
+        {
+            "robot": {"name": robot_name},
+            "controller": {
+                "type": "kim_shin",
+                "q_design_deg": q_design.tolist(),
+                "F_prime": 10.0,
+                "M_prime": 10.0,
+            },
+            "reference": {"type": "hold", "start_deg": q_design.tolist()},
+        }
     )
+    c = build.build(sc).controller
     c.reset(0.0, Measurement(np.zeros(n), np.zeros(n)), 1e-3, dtype=object)
     tally = Tally()
     rng = np.random.default_rng(0)

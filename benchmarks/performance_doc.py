@@ -154,8 +154,8 @@ largest relative difference of their numeric columns is {cworst:.1e}.
 3 runs per task), run five times back to back with 1 and with 2 worker processes. Median of
 the five paired speed-ups: **{speedup:.2f}x** (target 1.7x); all five: {paired}. Best times
 {best1:.1f} s and {best2:.1f} s (ratio {best_ratio:.2f}x). Wall times: 1 worker {all1} s;
-2 workers {all2} s. Before BLAS was limited to one thread per worker the same benchmark gave
-1.50x to 1.65x.
+2 workers {all2} s. Each worker limits BLAS to one thread (`threadpoolctl`); with the native
+backend the runs are short, so process start-up weighs more in these wall times.
 """
 
 

@@ -167,9 +167,10 @@ def test_property_controllers_never_return_nan_silently(robot, payload, gain, ki
         c = SlotineLi(robot, ParameterMap.for_kind("mass"), gamma=gain / 100)
     ref = SumOfSines(np.zeros(robot.n), np.full(robot.n, 0.3), (0.5,))
     res = simulate(plant, c, ref, duration_s=0.3, sample_period_s=2e-3)
-    if res.status == "ok":
+    if res.status in ("ok", "estimate_diverged"):  # the run finished: every logged value is finite
         for arr in (res.q, res.qd, res.tau, *res.signals.values()):
             assert np.all(np.isfinite(arr))
+        assert res.status == "ok" or res.message.startswith("estimate_diverged: the mass estimate ended at")
     else:
         assert res.status == "diverged" and "diverged at t =" in res.message
 

@@ -1,5 +1,7 @@
 """The estimator protocol: one predictor, several estimators; one estimator, several callers."""
 
+import dataclasses
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -126,3 +128,80 @@ def test_switching_types_keeps_only_the_shared_estimator_keys():
     assert type(ct.estimator).KIND == "none" and ct.estimator.parameters == "mass"
     with pytest.raises(ConfigError, match="estimator.V: not a key of estimator type 'rls'"):
         scenarios.load(base, {"estimator.type": "rls", "estimator.V": 0.1})
+
+
+def test_a_record_written_before_the_tagged_union_still_loads(tmp_path):
+    """Old scenario.json files hold every estimator key for every controller; they are migrated."""
+    import json
+
+    from adaptarm.record import load_record, scenario_record
+
+    for base, extra in (("egeland-velocity", {"forgetting": 1.0, "gamma": 5.0, "project": True}),
+                        ("kim-shin-step", {"P0": 1.0, "V": 0.01, "W": 1e-6, "gamma": 5.0})):  # fmt: skip
+        sc = scenarios.load(ROOT / f"scenarios/{base}.toml")
+        rec = scenario_record(sc)
+        rec["estimator"] |= extra  # what the flat [estimator] section wrote
+        run = tmp_path / base
+        run.mkdir()
+        (run / "scenario.json").write_text(json.dumps(rec))
+        (run / ".adaptarm-run").write_text("")
+        assert load_record(run).estimator == sc.estimator
+    rec["estimator"]["P00"] = 1.0  # a key of no estimator is still refused
+    (run / "scenario.json").write_text(json.dumps(rec))
+    with pytest.raises(ConfigError, match="estimator.P00"):
+        load_record(run)
+
+
+def test_a_scenario_built_in_code_gets_its_controllers_estimator():
+    from adaptarm.controllers.baselines import SlotineLiConfig
+    from adaptarm.controllers.egeland import EgelandConfig
+
+    assert type(scenarios.Scenario(controller=EgelandConfig()).estimator).KIND == "rpem"
+    assert type(scenarios.Scenario(controller=SlotineLiConfig()).estimator).KIND == "gradient"
+    sc = scenarios.load(ROOT / "scenarios/egeland-velocity.toml")
+    swapped = dataclasses.replace(sc, controller=SlotineLiConfig())
+    assert type(swapped.estimator).KIND == "gradient" and swapped.estimator.theta0 == [0.0]
+
+
+def test_a_typo_survives_a_type_switch_and_is_refused(tmp_path):
+    text = (ROOT / "scenarios/egeland-velocity.toml").read_text().replace("P0 = 1.0", "P00 = 1.0")
+    (tmp_path / "typo.toml").write_text(text)
+    with pytest.raises(ConfigError, match=r"estimator.P00: not a key of estimator type 'rls' \(did you mean"):
+        scenarios.load(tmp_path / "typo.toml", {"estimator.type": "rls"})
+    bad_type = text.replace("P00 = 1.0", 'type = "rpme"')  # an unknown type is not dropped by a switch
+    (tmp_path / "type.toml").write_text(bad_type)
+    with pytest.raises(ConfigError, match="estimator.type: 'rpme' is not one of"):
+        scenarios.load(tmp_path / "type.toml", {"controller.type": "slotine_li"})
+
+
+def test_a_plugin_listing_an_unknown_estimator_gets_a_config_error():
+    from adaptarm import registry
+    from adaptarm.schema import key
+
+    @dataclasses.dataclass(frozen=True)
+    class OddConfig:
+        ESTIMATORS: typing.ClassVar[tuple[str, ...]] = ("ekf",)
+        type: str = key("odd", "str", "", "Controller type.")
+
+    registry.register_controller("odd", OddConfig, lambda ctx, cfg: None)
+    try:
+        with pytest.raises(ConfigError, match=r"lists unknown estimator types \['ekf'\]"):
+            scenarios.from_dict({"controller": {"type": "odd"}})
+    finally:
+        registry.unregister_controller("odd")
+
+
+def test_a_sweep_case_may_include_an_estimator_only_fragment(tmp_path):
+    from adaptarm.sweep.spec import load_sweep
+
+    (tmp_path / "tight.toml").write_text("[estimator]\nV = 1e-4\n")
+    (tmp_path / "rls.toml").write_text('[estimator]\ntype = "rls"\nforgetting = 0.99\n')
+    (tmp_path / "s.toml").write_text(
+        f'name = "est"\nbase = "{ROOT / "scenarios/egeland-velocity.toml"}"\n'
+        '[cases.estimator.tight]\ninclude = "tight.toml"\n[cases.estimator.rls]\ninclude = "rls.toml"\n'
+    )
+    sweep = load_sweep(tmp_path / "s.toml")
+    assert len(sweep.runs) == 2
+    (tmp_path / "tight.toml").write_text("[estimator]\nVV = 1e-4\n")  # checked per run, with its controller
+    with pytest.raises(ConfigError, match="estimator.VV"):
+        load_sweep(tmp_path / "s.toml")

@@ -113,7 +113,7 @@ def test_the_cli_exits_1_with_one_line_when_the_estimate_runs_away(tmp_path, cap
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("adaptarm: estimate_diverged: the mass estimate ended at")
     m = json.loads((tmp_path / "r" / "metrics.json").read_text())
-    assert m["status"] == "estimate_diverged" and m["torque_limited"] is False
+    assert m["status"] == "estimate_diverged" and m["torque_limited"] is True  # it was clipped
 
 
 def test_the_controller_is_told_when_the_torque_it_held_was_clipped():

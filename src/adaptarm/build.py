@@ -313,8 +313,19 @@ class BuildContext:
         return _theta0(self.scenario, pmap)
 
     def estimator(self, pmap: ParameterMap):
-        """The estimator of ``[estimator]`` (a :class:`~adaptarm.estimators.ParameterEstimator`)."""
-        return build_estimator(self.scenario, pmap)
+        """The estimator of ``[estimator]`` (a :class:`~adaptarm.estimators.ParameterEstimator`).
+
+        The controller's ``Config.ESTIMATORS`` names the types it takes (default first).
+        """
+        est = build_estimator(self.scenario, pmap)
+        if est is None:
+            c = self.scenario.controller.type
+            raise ConfigError(
+                "estimator.type",
+                f"controller {c!r} takes no estimator: list the types it takes in its Config.ESTIMATORS",
+                self.scenario.source or None,
+            )
+        return est
 
 
 def build_estimator(sc: Scenario, pmap: ParameterMap):

@@ -261,6 +261,8 @@ def run_plan(plan, *, export_dir=None) -> SimResult:
     """
     plant, controller, meas_model, rng = plan.plant, plan.controller, plan.meas_model, plan.rng
     reason = unsupported_reason(plant, controller)
+    if reason is None and plan.torque_limits == "clip" and getattr(controller, "freeze_while_clipped", False):
+        reason = "the native loop does not freeze the estimate while the torque is clipped"
     if reason is not None:
         raise ConfigError("simulation.backend", f"native: {reason}")
     n, T, sub, h = plant.n, plan.T, plan.sub, plan.h

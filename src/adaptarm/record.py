@@ -13,7 +13,7 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
-from . import scenarios
+from . import registry, scenarios
 from .build import input_files
 from .errors import ConfigError
 from .loaders import read_json
@@ -67,6 +67,12 @@ def load_record(run_dir: str | Path) -> scenarios.Scenario:
     inputs = raw.pop("inputs", {})
     if not isinstance(source, str) or not isinstance(inputs, dict):
         raise ConfigError("scenario.json", "source must be a string and inputs an object", str(path))
+    est, ctrl = raw.get("estimator"), raw.get("controller")
+    if isinstance(est, dict) and isinstance(ctrl, dict) and isinstance(est.get("type", "auto"), str):
+        # Records written before [estimator] became a tagged union hold every estimator key;
+        # those of other estimator types were ignored by that run, so they are dropped here.
+        kind = registry.controller_type(ctrl.get("type", registry.DEFAULT_TYPE), str(path))
+        raw["estimator"] = scenarios.estimator_keys_for(est, est.get("type", "auto"), kind, str(path))
     sc = scenarios.from_dict(raw, source=str(path))
     sc = dataclasses.replace(sc, source=source or str(path))
     for key, ref in inputs.items():

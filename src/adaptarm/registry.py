@@ -117,6 +117,14 @@ def estimator_config(name: Any, controller: ControllerType, source: str | None =
     if not isinstance(name, str):
         raise ConfigError("estimator.type", f"expected a string, got {name!r}", source)
     takes = controller.estimators
+    unknown = [t for t in takes if t not in ESTIMATORS]
+    if unknown:
+        raise ConfigError(
+            "estimator.type",
+            f"controller {controller.name!r} lists unknown estimator types {unknown} in its "
+            f"Config.ESTIMATORS (known: {', '.join(ESTIMATORS)})",
+            source,
+        )
     if name == "auto":
         return getattr(config, ESTIMATORS[takes[0]]) if takes else config.EstimatorConfig
     if name not in ESTIMATORS:

@@ -109,7 +109,7 @@ class SimResult:
         )
         # "torque_limited": the run finished but asked for more torque than the robot has on
         # some samples (applied unclipped under torque_limits = "flag", clipped under "clip").
-        m["torque_limited"] = bool(self.status == "ok" and m.get("torque_limit_exceeded"))
+        m["torque_limited"] = bool(self.status != "diverged" and m.get("torque_limit_exceeded"))
         if "theta_hat" in self.signals and len(e):
             m["theta_true"] = self.signals["theta_true"][-1].tolist()
             m["theta_hat_final"] = self.signals["theta_hat"][-1].tolist()

@@ -215,6 +215,16 @@ class Scenario:
     simulation: SimulationSection = field(default_factory=SimulationSection)
     source: str = ""  # the file it came from, for error messages and relative paths
 
+    def __post_init__(self) -> None:
+        # Built in code (Scenario(controller=EgelandConfig())): the estimator section follows
+        # the controller, as it does when parsed (auto -> the controller's own estimator).
+        ctrl = registry.controller_type(self.controller.type, self.source or None)
+        cls = registry.estimator_config(self.estimator.type, ctrl, self.source or None)
+        if type(self.estimator) is not cls:
+            names = {f.name for f in dataclasses.fields(cls)}
+            shared = {f.name: getattr(self.estimator, f.name) for f in dataclasses.fields(self.estimator)}
+            object.__setattr__(self, "estimator", cls(**{k: v for k, v in shared.items() if k in names}))
+
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (what a TOML file would hold)."""
         out: dict[str, Any] = {"name": self.name, "description": self.description}
@@ -314,17 +324,28 @@ def _apply_overrides(raw: dict, overrides: dict[str, Any], source: str) -> None:
         new_est = overrides.get("estimator.type", est.get("type", "auto"))
         if ctrl_changed or new_est != est.get("type", "auto"):
             ctrl = registry.controller_type(new_ctrl, source or None)
-            if "estimator.type" not in overrides and new_est not in ("auto", *ctrl.estimators):
+            known = est.get("type", "auto") in ("auto", *registry.ESTIMATORS)
+            if "estimator.type" not in overrides and known and new_est not in ("auto", *ctrl.estimators):
                 est = {k: v for k, v in est.items() if k != "type"}
                 new_est = "auto"
             if isinstance(new_est, str):
-                keep = {
-                    f.name
-                    for f in dataclasses.fields(registry.estimator_config(new_est, ctrl, source or None))
-                }
-                raw["estimator"] = {k: v for k, v in est.items() if k in keep}
+                raw["estimator"] = estimator_keys_for(est, new_est, ctrl, source)
     for key, value in overrides.items():
         _set_dotted(raw, key, value, source)
+
+
+def estimator_keys_for(table: dict, estimator_type: str, controller, source: str = "") -> dict:
+    """``table`` without the keys that belong to other estimator types only.
+
+    A key of another type is dropped (a sweep switching types shares one base file); any
+    other key, a typo included, stays and is refused by the parser.
+    """
+    from .estimators import config
+
+    chosen = registry.estimator_config(estimator_type, controller, source or None)
+    keep = {f.name for f in dataclasses.fields(chosen)}
+    other = {f.name for c in registry.ESTIMATORS.values() for f in dataclasses.fields(getattr(config, c))}
+    return {k: v for k, v in table.items() if k in keep or k not in other}
 
 
 def _set_dotted(raw: dict, key: str, value: Any, source: str) -> None:

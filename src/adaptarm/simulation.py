@@ -278,7 +278,8 @@ def simulate(
 
         return native.run_plan(plan, export_dir=export_dir)
     if export_dir is not None:
-        raise ConfigError("simulation.backend", "export_dir needs the native loop")
+        why = f": {backend_reason}" if backend_reason else ""
+        raise ConfigError("simulation.backend", f"export_dir needs the native loop{why}")
     return _run_python(plan, backend_reason)
 
 

@@ -92,7 +92,10 @@ def _includes(spec: Any, where: str, path: Path) -> dict[str, Any]:
     from .. import scenarios
 
     try:  # each include must be a valid scenario fragment on its own
-        scenarios.from_dict(merged, source=str(p))
+        fragment = dict(merged)
+        if "controller" not in fragment and isinstance(fragment.get("estimator"), dict):
+            fragment.pop("estimator")  # its keys depend on the run's controller: checked per run
+        scenarios.from_dict(fragment, source=str(p))
     except ConfigError as exc:
         raise _err(where, f"{exc.field}: {exc.problem}", path) from None
     return flatten(merged)

@@ -197,6 +197,41 @@ def test_unsupported_joint_lower_above_upper_and_prismatic_without_limits_are_re
         robots.from_urdf(slider)
 
 
+def test_a_prismatic_arm_moves_between_positions_given_in_metres(tmp_path):
+    """reference.start_joints / target_joints: SI values by joint name (m for the slider)."""
+    path = _two_link(
+        tmp_path,
+        joint2='<joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/><axis xyz="1 0 0"/>'
+        '<limit lower="0.1" upper="0.3" effort="30" velocity="1"/></joint>',
+    )
+    raw = {
+        "robot": {"urdf": str(path), "tool_frame": "tool"},
+        "controller": {"type": "computed_torque"},
+        "reference": {
+            "type": "quintic",
+            "start_joints": {"j2": 0.15},
+            "target_joints": {"j1": 0.3, "j2": 0.25},
+            "move_time_s": 0.5,
+        },
+        "simulation": {"duration_s": 1.0},
+    }
+    res = build.run(scenarios.from_dict(raw))
+    assert res.status == "ok"
+    np.testing.assert_allclose(res.q_ref[0], [0.0, 0.15], atol=1e-12)  # j1 keeps the default start (home)
+    np.testing.assert_allclose(res.q[-1], [0.3, 0.25], atol=1e-3)  # 0.25 m, not 0.25 deg
+    raw["reference"]["start_joints"] = {"j3": 0.2}
+    with pytest.raises(
+        ConfigError, match=r"reference.start_joints.j3: t has no joint 'j3'; its joints are j1, j2"
+    ):
+        build.build(scenarios.from_dict(raw))
+    raw["reference"]["start_joints"] = {"j2": 0.5}
+    with pytest.raises(ConfigError, match=r"reference.start_joints: joint 2 \(j2\) at 0.5 m is outside"):
+        build.build(scenarios.from_dict(raw))
+    raw["reference"] |= {"start_joints": {}, "start_deg": [0.0, 10.0]}
+    with pytest.raises(ConfigError, match="reference.start_joints = {NAME = VALUE}"):
+        build.build(scenarios.from_dict(raw))
+
+
 def test_prismatic_joint_keeps_metres_and_refuses_degrees(tmp_path):
     path = _two_link(
         tmp_path,

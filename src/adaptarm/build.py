@@ -114,6 +114,26 @@ def build_robot(sc: Scenario) -> Robot:
     return robot
 
 
+def _with_joints(
+    robot: Robot, key: str, q: np.ndarray | None, joints: dict, source: str
+) -> np.ndarray | None:
+    """``q`` with the named joints set to SI values (``reference.start_joints`` / ``target_joints``)."""
+    if not joints:
+        return q
+    if q is None:
+        raise ConfigError(key, "names some joints only: give the rest by a pose too", source or None)
+    q = np.array(q, dtype=float)
+    for name, value in joints.items():
+        if name not in robot.joint_names:
+            raise ConfigError(
+                f"{key}.{name}",
+                f"{robot.name} has no joint {name!r}; its joints are {', '.join(robot.joint_names)}",
+                source or None,
+            )
+        q[robot.joint_names.index(name)] = value
+    return robot.check_configuration(key, q)
+
+
 def _joint_vector(
     robot: Robot, key: str, deg: list, pose: str, default: np.ndarray | None, source: str
 ) -> np.ndarray:
@@ -125,8 +145,8 @@ def _joint_vector(
             raise ConfigError(
                 key,
                 f"{robot.name} has prismatic joints ({', '.join(prismatic)}) whose values are metres, not "
-                f"degrees: use {key.replace('_deg', '_pose')} with a named pose, or lock them with "
-                "robot.locked_joints",
+                f"degrees: use {key.replace('_deg', '_joints')} = {{NAME = VALUE}} (rad or m), "
+                f"{key.replace('_deg', '_pose')} with a named pose, or lock them with robot.locked_joints",
                 source or None,
             )
         v = np.asarray(deg, dtype=float) * RAD_PER_DEG
@@ -166,7 +186,10 @@ def build_reference(sc: Scenario, robot: Robot):
     r = sc.reference
     src = sc.source
     default_start = np.array(robot.poses["start"]) if "start" in robot.poses else robot.home_pose
+    if r.start_deg and r.start_joints:
+        raise ConfigError("reference.start_joints", "give start_deg or start_joints, not both", src or None)
     start = _joint_vector(robot, "reference.start_deg", r.start_deg, r.start_pose, default_start, src)
+    start = _with_joints(robot, "reference.start_joints", start, r.start_joints, src)
     if r.type == "hold":
         return Hold(start)
     if r.type == "file":
@@ -191,7 +214,17 @@ def build_reference(sc: Scenario, robot: Robot):
             raise ConfigError("reference.tool_target_m", "expected [x, y, z]", src or None)
         target = solve_ik(robot, np.asarray(r.tool_target_m, float), start)
     else:
-        target = _joint_vector(robot, "reference.target_deg", r.target_deg, r.target_pose, None, src)
+        if r.target_deg and r.target_joints:
+            raise ConfigError(
+                "reference.target_joints", "give target_deg or target_joints, not both", src or None
+            )
+        base = start if r.target_joints and not (r.target_deg or r.target_pose) else None
+        target = (
+            base
+            if base is not None
+            else _joint_vector(robot, "reference.target_deg", r.target_deg, r.target_pose, None, src)
+        )
+        target = _with_joints(robot, "reference.target_joints", target, r.target_joints, src)
     if r.type in ("step", "cartesian_step"):
         return Step(start, target, r.t_step_s)
     if r.type == "ramp":

@@ -105,8 +105,22 @@ class ReferenceSection:
     type: str = _f("hold", "str", "", "Reference kind.", choices=REFERENCES)
     start_pose: str = _f("", "str", "", "Named robot pose to start from (see `adaptarm robots`).")
     start_deg: list = _f([], "vector", "deg", "Start configuration (overrides start_pose).")
+    start_joints: dict = _f(
+        {},
+        "joint_values",
+        "rad, m",
+        "Start values of named joints, in SI units (rad; m for prismatic joints); the others keep "
+        "start_pose's (or the default start's). The way to give a prismatic joint's position.",
+    )
     target_pose: str = _f("", "str", "", "Named robot pose to go to.")
     target_deg: list = _f([], "vector", "deg", "Target configuration (overrides target_pose).")
+    target_joints: dict = _f(
+        {},
+        "joint_values",
+        "rad, m",
+        "Target values of named joints (rad; m for prismatic joints); the others keep target_pose's "
+        "(or the start's).",
+    )
     tool_target_m: list = _f(
         [], "vector", "m", "cartesian_step: tool target in the world frame, solved by IK."
     )

@@ -90,81 +90,71 @@ def plant_twin(robot: Robot):
     )
 
 
+def _regressor_args(controller, *, minv_upper_only: bool = True) -> dict:
+    """The C++ payload regressor's inputs: the bare model, the tool joint and the map's arrays."""
+    from .regressor import PayloadRegressor
+
+    reg = PayloadRegressor(controller.robot, controller.parameter_map)
+    args = {
+        "bare_model": reg.model.saveToString(),
+        "tool_joint": int(controller.robot.tool_joint_id),
+        "TS": np.asarray(reg.TS, dtype=float),
+        "pi_link_fixed": np.asarray(reg._pi_link_fixed, dtype=float),
+        "pi_all": np.asarray(reg.pi_all, dtype=float),
+    }
+    if minv_upper_only:
+        args["minv_upper_only"] = bool(reg._minv_upper_only)
+    return args
+
+
 def _egeland_twin(controller: EgelandAdaptiveCT, n: int):
-    """Egeland's controller: the regressor's parameters and the estimator's state after ``reset(n)``."""
-    from .regressor import PayloadRegressor
+    """Egeland's controller: the regressor, the estimator's state after ``reset(n)`` and the gains."""
+    from .estimators import RLSEstimator
 
-    reg = PayloadRegressor(controller.robot, controller.parameter_map)
     est = controller.estimator
-    est.reset(n)  # what the controller's reset does: W sized to the measurement, Winv
+    est.reset(n)  # what the controller's reset does: W sized to the measurement (RPEM: and Winv)
+    if type(est) is RLSEstimator:
+        estimator = {"theta0": est.theta0, "P0": est.P0, "W": est.W, "forgetting": float(est.forgetting)}
+    else:
+        estimator = _rpem_args(est)
+    return _native.EgelandAdaptiveCT(
+        **_regressor_args(controller), **estimator, **_egeland_gains(controller), name=controller.name
+    )
+
+
+def _rpem_args(est) -> dict:
+    """RPEM's state after ``reset``: what the C++ estimator (and the exported case) needs."""
     empty = np.zeros(0)
-    return _native.EgelandAdaptiveCT(
-        reg.model.saveToString(),
-        int(controller.robot.tool_joint_id),
-        np.asarray(reg.TS, dtype=float),
-        np.asarray(reg._pi_link_fixed, dtype=float),
-        np.asarray(reg.pi_all, dtype=float),
-        bool(reg._minv_upper_only),
-        est.theta0,
-        est.P0,
-        est.V,
-        est.W,
-        est.Winv,
-        float(est.trace_limit),
-        empty if est.theta_min is None else est.theta_min,
-        empty if est.theta_max is None else est.theta_max,
-        float(est.dead_zone),
-        bool(est.track_information),
-        controller.mode == "position_velocity",
-        controller.prediction == "exact",
-        controller.kp,
-        controller.kd,
-        controller.K1,
-        controller.K2T,
-        controller.name,
-    )
+    return {
+        "theta0": est.theta0,
+        "P0": est.P0,
+        "V": est.V,
+        "W": est.W,
+        "Winv": est.Winv,
+        "trace_limit": float(est.trace_limit),
+        "theta_min": empty if est.theta_min is None else est.theta_min,
+        "theta_max": empty if est.theta_max is None else est.theta_max,
+        "dead_zone": float(est.dead_zone),
+        "track_information": bool(est.track_information),
+    }
 
 
-def _rls_twin(controller: EgelandAdaptiveCT, n: int):
-    """Egeland's predictor feeding recursive least squares: the estimator's state after ``reset(n)``."""
-    from .regressor import PayloadRegressor
-
-    reg = PayloadRegressor(controller.robot, controller.parameter_map)
-    est = controller.estimator
-    est.reset(n)  # what the controller's reset does: W sized to the measurement
-    return _native.EgelandAdaptiveCT(
-        bare_model=reg.model.saveToString(),
-        tool_joint=int(controller.robot.tool_joint_id),
-        TS=np.asarray(reg.TS, dtype=float),
-        pi_link_fixed=np.asarray(reg._pi_link_fixed, dtype=float),
-        pi_all=np.asarray(reg.pi_all, dtype=float),
-        minv_upper_only=bool(reg._minv_upper_only),
-        theta0=est.theta0,
-        P0=est.P0,
-        W=est.W,
-        forgetting=float(est.forgetting),
-        position_velocity=controller.mode == "position_velocity",
-        exact_prediction=controller.prediction == "exact",
-        kp=controller.kp,
-        kd=controller.kd,
-        K1=controller.K1,
-        K2_times_T=controller.K2T,
-        name=controller.name,
-    )
+def _egeland_gains(controller: EgelandAdaptiveCT) -> dict:
+    """The mode, the predictor's discretisation and the gains of Egeland's controller."""
+    return {
+        "position_velocity": controller.mode == "position_velocity",
+        "exact_prediction": controller.prediction == "exact",
+        "kp": controller.kp,
+        "kd": controller.kd,
+        "K1": controller.K1,
+        "K2_times_T": controller.K2T,
+    }
 
 
 def _craig_twin(controller: CraigHsuSastry):
     """Craig-Hsu-Sastry: the regressor's parameters, the gains, the filters and the projection."""
-    from .regressor import PayloadRegressor
-
-    reg = PayloadRegressor(controller.robot, controller.parameter_map)
     return _native.CraigHsuSastry(
-        bare_model=reg.model.saveToString(),
-        tool_joint=int(controller.robot.tool_joint_id),
-        TS=np.asarray(reg.TS, dtype=float),
-        pi_link_fixed=np.asarray(reg._pi_link_fixed, dtype=float),
-        pi_all=np.asarray(reg.pi_all, dtype=float),
-        minv_upper_only=bool(reg._minv_upper_only),
+        **_regressor_args(controller),
         theta0=np.asarray(controller.theta0, dtype=float),
         gamma=np.asarray(controller.gamma, dtype=float),
         lambda_per_s=controller.psi,
@@ -207,33 +197,22 @@ def _kim_shin_twin(controller: KimShinAMFC):
 
 def _slotine_twin(controller: SlotineLi):
     """Slotine-Li: the regressor's parameters, the gains and the projection."""
-    from .regressor import PayloadRegressor
-
-    reg = PayloadRegressor(controller.robot, controller.parameter_map)
     return _native.SlotineLi(
-        reg.model.saveToString(),
-        int(controller.robot.tool_joint_id),
-        np.asarray(reg.TS, dtype=float),
-        np.asarray(reg._pi_link_fixed, dtype=float),
-        np.asarray(reg.pi_all, dtype=float),
-        np.asarray(controller.theta0, dtype=float),
-        np.asarray(controller.gamma, dtype=float),
-        controller.lam,
-        controller.kd,
-        bool(controller.project),
-        controller.parameter_map.kind == "full",  # PhysicalProjection: mass >= 0, and the full map's inertia
-        float(controller._vel.cutoff_hz),
-        controller.name,
+        **_regressor_args(controller, minv_upper_only=False),
+        theta0=np.asarray(controller.theta0, dtype=float),
+        gamma=np.asarray(controller.gamma, dtype=float),
+        lambda_per_s=controller.lam,
+        kd_Nms_per_rad=controller.kd,
+        project=bool(controller.project),
+        project_inertia=controller.parameter_map.kind == "full",  # mass >= 0, and the full map's inertia
+        velocity_filter_cutoff_hz=float(controller._vel.cutoff_hz),
+        name=controller.name,
     )
 
 
 def controller_twin(controller: Controller):
     """The C++ twin of a built-in Python controller, with the same gains and model."""
     if type(controller) is EgelandAdaptiveCT:
-        from .estimators import RLSEstimator
-
-        if type(controller.estimator) is RLSEstimator:
-            return _rls_twin(controller, controller.robot.n)
         return _egeland_twin(controller, controller.robot.n)
     if type(controller) is SlotineLi:
         return _slotine_twin(controller)
@@ -409,7 +388,6 @@ def write_case(folder, plants: list[Robot], controller: Controller, loop: dict) 
     from pathlib import Path
 
     from .estimators import RPEMEstimator
-    from .regressor import PayloadRegressor
 
     kind = {ComputedTorque: 0, PDGravity: 1, EgelandAdaptiveCT: 2}.get(type(controller))
     if kind is None or (kind == 2 and type(controller.estimator) is not RPEMEstimator):
@@ -440,30 +418,10 @@ def write_case(folder, plants: list[Robot], controller: Controller, loop: dict) 
     arrays["kp"], arrays["kd"] = controller.kp, controller.kd
     arrays["controller_kind"] = kind
     if kind == 2:
-        reg = PayloadRegressor(controller.robot, controller.parameter_map)
-        est = controller.estimator
-        est.reset(controller.robot.n)
-        (folder / "controller_model.txt").write_text(reg.model.saveToString())
-        arrays |= {
-            "tool_joint": controller.robot.tool_joint_id,
-            "TS": reg.TS,
-            "pi_link_fixed": reg._pi_link_fixed,
-            "pi_all": reg.pi_all,
-            "theta0": est.theta0,
-            "P0": est.P0,
-            "V": est.V,
-            "W": est.W,
-            "Winv": est.Winv,
-            "trace_limit": est.trace_limit,
-            "theta_min": np.zeros(0) if est.theta_min is None else est.theta_min,
-            "theta_max": np.zeros(0) if est.theta_max is None else est.theta_max,
-            "dead_zone": est.dead_zone,
-            "track_information": int(est.track_information),
-            "position_velocity": int(controller.mode == "position_velocity"),
-            "exact_prediction": int(controller.prediction == "exact"),
-            "K1": controller.K1,
-            "K2_times_T": controller.K2T,
-        }
+        controller.estimator.reset(controller.robot.n)
+        reg = _regressor_args(controller, minv_upper_only=False)
+        (folder / "controller_model.txt").write_text(reg.pop("bare_model"))
+        arrays |= reg | _rpem_args(controller.estimator) | _egeland_gains(controller)
     else:
         (folder / "controller_model.txt").write_text(controller.robot.model.saveToString())
     lines = []

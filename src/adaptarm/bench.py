@@ -288,6 +288,21 @@ TARGETS = [  # (label, controller, p, limit in rnea calls), puma560
 ]
 
 
+def _puma560_row(result: dict[str, Any], table: str, controller: str, p, backend: str) -> dict | None:
+    """The puma560 row of ``result[table]`` for one controller, p and backend (``None``: not run)."""
+    return next(
+        (
+            x
+            for x in result[table]
+            if x["robot"] == "puma560"
+            and x["controller"] == controller
+            and x["p"] == p
+            and x.get("backend", "python") == backend
+        ),
+        None,
+    )
+
+
 def targets_markdown(result: dict[str, Any]) -> str:
     """The issue's targets on puma560 against this run."""
     lines = [
@@ -295,23 +310,10 @@ def targets_markdown(result: dict[str, Any]) -> str:
         "|---|---|---|---|---|",
     ]
     for label, ctrl, p, limit in TARGETS:
-        r = next(
-            x
-            for x in result["controllers"]
-            if x["robot"] == "puma560"
-            and x["controller"] == ctrl
-            and x["p"] == p
-            and x.get("backend", "python") == "python"
-        )
+        r = _puma560_row(result, "controllers", ctrl, p, "python")
         ok = "yes" if r["step_in_rnea"] <= limit else f"no ({r['step_in_rnea'] / limit:.1f}x over)"
         lines.append(f"| {label} | {limit:g} | {r['step_in_rnea']:.1f} | {r['step_median_us']:.2f} | {ok} |")
-    sim = next(
-        x
-        for x in result["simulations"]
-        if x["robot"] == "puma560"
-        and x["controller"] == "computed_torque"
-        and x.get("backend", "python") == "python"
-    )
+    sim = _puma560_row(result, "simulations", "computed_torque", None, "python")
     ok = (
         "yes"
         if sim["per_control_step_in_rnea"] <= 15
@@ -350,17 +352,7 @@ def native_targets_markdown(result: dict[str, Any]) -> str:
         "|---|---|---|---|",
     ]
     for label, ctrl, p, limit in NATIVE_TARGETS:
-        r = next(
-            (
-                x
-                for x in result["controllers"]
-                if x["robot"] == "puma560"
-                and x["controller"] == ctrl
-                and x["p"] == p
-                and x["backend"] == "native"
-            ),
-            None,
-        )
+        r = _puma560_row(result, "controllers", ctrl, p, "native")
         if r is None:
             lines.append(f"| {label} | <= {limit:g} rnea | no native twin yet | not built |")
             continue
@@ -368,11 +360,7 @@ def native_targets_markdown(result: dict[str, Any]) -> str:
         lines.append(
             f"| {label} | <= {limit:g} rnea | {r['step_in_rnea']:.2f} rnea ({r['step_median_us']:.2f} us) | {ok} |"
         )
-    sim = next(
-        x
-        for x in result["simulations"]
-        if x["robot"] == "puma560" and x["controller"] == "computed_torque" and x["backend"] == "native"
-    )
+    sim = _puma560_row(result, "simulations", "computed_torque", None, "native")
     floor = result["baseline"]["puma560"]["floor_4aba_1rnea_cpp"]
     step = sim["loop_per_control_step_us"]
     ok = step / rnea <= 10 and step <= 2 * floor

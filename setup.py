@@ -1,7 +1,7 @@
 """Packaging hook: ship the top-level ``scenarios/`` and ``sweeps/`` folders inside the wheel.
 
 They stay at the top of the repository (users copy them, the docs name them) and are copied
-to ``adaptarm/data/`` at build time, where :mod:`adaptarm.paths` finds them through
+to ``adaptarm/output/data/`` at build time, where :mod:`adaptarm.output.paths` finds them through
 ``importlib.resources`` when adaptarm is installed from a wheel outside the checkout.
 """
 
@@ -21,7 +21,7 @@ class BuildPyWithData(build_py):
         super().run()
         for folder in SHIPPED:
             src = ROOT / folder
-            dst = Path(self.build_lib) / "adaptarm" / "data" / folder
+            dst = Path(self.build_lib) / "adaptarm" / "output" / "data" / folder
             if dst.exists():
                 shutil.rmtree(dst)
             for pattern in PATTERNS:

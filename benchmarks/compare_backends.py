@@ -15,7 +15,7 @@ import time
 import warnings
 from pathlib import Path
 
-from adaptarm import compare
+from adaptarm.studies import compare
 
 NUMERIC = ("rms_error_deg", "max_error_deg", "rms_torque_Nm", "peak_torque_Nm")
 

@@ -15,7 +15,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from adaptarm import hostile, reliability
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from support import hostile, reliability  # noqa: E402
 
 BAD = ("traceback", "nan", "wrong exit", "not one line", "wrote outside", "worker survived", "lost a run")
 

@@ -33,7 +33,7 @@ import sys
 import time
 from pathlib import Path
 
-from adaptarm.experiments import kim_shin1983 as ks
+from adaptarm.studies.experiments import kim_shin1983 as ks
 
 OUT = Path(__file__).resolve().parent / "output"
 DOC = Path(__file__).resolve().parents[1] / "docs" / "kim_shin1983.md"

@@ -13,8 +13,8 @@ import timeit
 import numpy as np
 import pinocchio as pin
 
-from adaptarm import build, scenarios
-from adaptarm.controllers.base import Measurement, ReferenceSample
+from adaptarm.control.controllers.base import Measurement, ReferenceSample
+from adaptarm.scenario import build, scenarios
 
 
 def med(fn, number=20000) -> float:

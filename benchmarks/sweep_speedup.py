@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from adaptarm.sweep import run_sweep
+from adaptarm.studies.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 REPEATS = 5

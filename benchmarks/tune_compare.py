@@ -16,10 +16,10 @@ import sys
 
 import numpy as np
 
-from adaptarm import build, scenarios
-from adaptarm.metrics import rms_over_columns
-from adaptarm.paths import scenario_dir, sweep_dir
-from adaptarm.sweep import parse_sweep
+from adaptarm.output.paths import scenario_dir, sweep_dir
+from adaptarm.scenario import build, scenarios
+from adaptarm.sim.metrics import rms_over_columns
+from adaptarm.studies.sweep import parse_sweep
 
 # controller case -> (key, candidates, derived key: value from the candidate)
 GRID = {

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from adaptarm import build, scenarios
-from adaptarm.experiments.kim_shin1983 import PAPER_TABLE2, PAPER_TABLE3
-from adaptarm.paths import scenario_path
+from adaptarm.output.paths import scenario_path
+from adaptarm.scenario import build, scenarios
+from adaptarm.studies.experiments.kim_shin1983 import PAPER_TABLE2, PAPER_TABLE3
 
 CANDIDATES = [
     {"controller.F": 100.0, "controller.M": 100.0, "controller.F_prime": 0.0, "controller.M_prime": 0.0},

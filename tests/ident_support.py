@@ -22,12 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from adaptarm import robots, scenarios
 from adaptarm.cli import main
 from adaptarm.identification.logs import Degradation, degrade, read_log, write_log
-from adaptarm.payload import ParameterMap, Payload
-from adaptarm.robots.friction import FrictionModel
-from adaptarm.tables import read_csv
+from adaptarm.model import robots
+from adaptarm.model.payload import ParameterMap, Payload
+from adaptarm.model.robots.friction import FrictionModel
+from adaptarm.output.tables import read_csv
+from adaptarm.scenario import scenarios
 
 UR5_URDF_SUFFIX = "ur_description/urdf/ur5_robot.urdf"
 PLANT_SIGMOID = {  # tau_f = a / (1 + exp(-b (qd + c))) - a / (1 + exp(-b c)), per joint

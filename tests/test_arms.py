@@ -6,13 +6,15 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from support import arm_acceptance
 
-from adaptarm import arm_acceptance, build, robots, scenarios
+from adaptarm.base.errors import ConfigError
 from adaptarm.cli import main
-from adaptarm.errors import ConfigError
-from adaptarm.robots.arms import PANDA_URDF, UR5_URDF, erd_urdf
-from adaptarm.robots.dh import MDHLink, build_mdh_model, mdh_forward_kinematics
-from adaptarm.robots.friction import GAZ2019_PANDA, FrictionModel
+from adaptarm.model import robots
+from adaptarm.model.robots.arms import PANDA_URDF, UR5_URDF, erd_urdf
+from adaptarm.model.robots.dh import MDHLink, build_mdh_model, mdh_forward_kinematics
+from adaptarm.model.robots.friction import GAZ2019_PANDA, FrictionModel
+from adaptarm.scenario import build, scenarios
 
 ROOT = Path(__file__).resolve().parents[1]
 H = np.pi / 2
@@ -56,7 +58,7 @@ def test_ur5_and_panda_come_from_example_robot_data():
 def test_iiwa14_is_drakes_urdf_unchanged_with_its_published_limits():
     import hashlib
 
-    from adaptarm.robots.arms import IIWA14_URDF
+    from adaptarm.model.robots.arms import IIWA14_URDF
 
     digest = hashlib.sha256(IIWA14_URDF.read_bytes()).hexdigest()
     assert digest == "d80bd99580062f8230b551d54796dfe9cca7dec34d1321a3f6c93760220cb368"  # its README
@@ -300,7 +302,7 @@ def test_sigmoid_friction_matches_the_closed_form_and_the_plant_applies_it():
     tau = r.inverse_dynamics(q, qd, qdd, friction=True)
     np.testing.assert_allclose(tau - r.inverse_dynamics(q, qd, qdd), fm.torque(qd), atol=1e-12)
     np.testing.assert_allclose(r.forward_dynamics(q, qd, tau), qdd, atol=1e-9)  # the plant's law
-    from adaptarm.simulation import Plant
+    from adaptarm.sim.plant import Plant
 
     np.testing.assert_allclose(Plant(r).acceleration(q, qd, tau), qdd, atol=1e-9)
 
@@ -382,8 +384,8 @@ def test_panda_from_its_modified_dh_table_matches_the_urdf_flange():
 
 # ---------------------------------------------------------------------------- gains
 def test_bandwidth_form_gives_per_joint_physical_gains_and_explicit_gains_still_win():
-    from adaptarm.controllers.base import design_inertia
-    from adaptarm.controllers.pd_gravity import PDGravity
+    from adaptarm.control.controllers.base import design_inertia
+    from adaptarm.control.controllers.pd_gravity import PDGravity
 
     r = robots.get("panda")
     q = r.poses["ready"]
@@ -409,7 +411,7 @@ def test_acceptance_table_all_controllers_on_the_real_arms_and_docs_in_sync():
             assert abs(row.estimate_kg - arm_acceptance.MASS_KG) <= 0.02 * arm_acceptance.MASS_KG, row
     doc = (ROOT / "docs" / "robots.md").read_text()
     assert arm_acceptance.replace_in(doc, arm_acceptance.markdown(table)) == doc, (
-        "docs/robots.md is stale: python -c 'from adaptarm.arm_acceptance import write_docs; write_docs()'"
+        "docs/robots.md is stale: python -c 'from support.arm_acceptance import write_docs; write_docs()'"
     )
 
 

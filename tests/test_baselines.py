@@ -4,12 +4,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from adaptarm import robots
-from adaptarm.controllers.base import Measurement
-from adaptarm.controllers.baselines import CraigHsuSastry, SlotineLi
-from adaptarm.payload import ParameterMap, Payload
-from adaptarm.simulation import simulate
-from adaptarm.trajectories import SumOfSines
+from adaptarm.control.controllers.base import Measurement
+from adaptarm.control.controllers.baselines import CraigHsuSastry, SlotineLi
+from adaptarm.model import robots
+from adaptarm.model.payload import ParameterMap, Payload
+from adaptarm.model.trajectories import SumOfSines
+from adaptarm.sim.loop import simulate
 
 
 def test_slotine_li_regressor_equals_M_qddr_plus_C_qdr_plus_g(rng):
@@ -75,7 +75,7 @@ def test_projection_keeps_the_mass_non_negative():
 
 
 def test_compare_quick_has_every_controller_and_the_verdicts(compare_quick):
-    from adaptarm.compare import CONTROLLERS, verdicts
+    from adaptarm.studies.compare import CONTROLLERS, verdicts
 
     board, out = compare_quick
     rows = board.rows

@@ -98,6 +98,12 @@ def test_readme_example_runs_exactly_as_written(tmp_path, monkeypatch):
     exec(compile(_readme_python_example(), "README.md", "exec"), {})
 
 
+def test_readme_example_needs_only_import_adaptarm():
+    imports = re.findall(r"(?m)^(?:from \S+ import .+|import .+)$", _readme_python_example())
+    assert [i for i in imports if "adaptarm" in i] == ["import adaptarm"], imports
+    assert all(i in ("import adaptarm", "import numpy as np") for i in imports), imports
+
+
 def test_reproduce_only_egeland_writes_report(tmp_path):
     assert main(["reproduce", "--out", str(tmp_path), "--only", "egeland1987"]) == 0
     md = (tmp_path / "report.md").read_text()

@@ -11,11 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from adaptarm import cli, compare, robots
-from adaptarm.errors import ConfigError
-from adaptarm.sweep import load_sweep, parse_sweep
-from adaptarm.sweep.cases import By
-from adaptarm.tables import read_csv
+from adaptarm import cli
+from adaptarm.base.errors import ConfigError
+from adaptarm.model import robots
+from adaptarm.output.tables import read_csv
+from adaptarm.studies import compare
+from adaptarm.studies.sweep import load_sweep, parse_sweep
+from adaptarm.studies.sweep.cases import By
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "fixtures" / "compare_quick_leaderboard.csv"
@@ -65,8 +67,8 @@ def test_a_second_compare_into_the_same_folder_skips_every_run(compare_quick, ca
 
 
 def test_leaderboard_numbers_are_the_stored_metrics_json(compare_quick):
-    from adaptarm.metrics import rms_over_columns
-    from adaptarm.sweep import read_rows
+    from adaptarm.sim.metrics import rms_over_columns
+    from adaptarm.studies.sweep import read_rows
 
     board, out = compare_quick
     stored = read_rows(out / "results.sqlite")

@@ -3,15 +3,17 @@
 import numpy as np
 import pytest
 
-from adaptarm import build, robots, scenarios
-from adaptarm.controllers.egeland import EgelandAdaptiveCT
-from adaptarm.errors import ConfigError
-from adaptarm.estimators.rpem import RPEMEstimator
-from adaptarm.experiments.egeland1987 import mass_error_after, tip_metrics
-from adaptarm.paths import scenario_path
-from adaptarm.payload import ParameterMap, Payload
-from adaptarm.simulation import MeasurementModel, simulate
-from adaptarm.trajectories import Quintic, SumOfSines
+from adaptarm.base.errors import ConfigError
+from adaptarm.control.controllers.egeland import EgelandAdaptiveCT
+from adaptarm.control.estimators.rpem import RPEMEstimator
+from adaptarm.model import robots
+from adaptarm.model.payload import ParameterMap, Payload
+from adaptarm.model.trajectories import Quintic, SumOfSines
+from adaptarm.output.paths import scenario_path
+from adaptarm.scenario import build, scenarios
+from adaptarm.sim.loop import simulate
+from adaptarm.sim.measurement import MeasurementModel
+from adaptarm.studies.experiments.egeland1987 import mass_error_after, tip_metrics
 
 
 def paper(mode: str, **overrides):
@@ -187,8 +189,8 @@ def test_sensitivity_equations_are_the_derivative_of_the_prediction(mode):
     xbar2(theta) = xhat2 + T FD(...). The predictor's (19b)/(23b) increment must equal its slope
     (with the printed sign of (23b) it would be the negative).
     """
-    from adaptarm.estimators.prediction import SensitivityPredictor
-    from adaptarm.regressor import PayloadRegressor
+    from adaptarm.control.estimators.prediction import SensitivityPredictor
+    from adaptarm.model.regressor import PayloadRegressor
 
     robot = robots.get("puma560")
     point_m = [0.01, 0.0, 0.05]

@@ -7,16 +7,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from adaptarm import build, scenarios
-from adaptarm.errors import ConfigError
-from adaptarm.estimators import (
+from adaptarm.base.errors import ConfigError
+from adaptarm.control.estimators import (
     GradientEstimator,
     ParameterEstimator,
     PhysicalProjection,
     RLSEstimator,
     RPEMEstimator,
 )
-from adaptarm.payload import ParameterMap, inertia_problem
+from adaptarm.model.payload import ParameterMap, inertia_problem
+from adaptarm.scenario import build, scenarios
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -134,7 +134,7 @@ def test_a_record_written_before_the_tagged_union_still_loads(tmp_path):
     """Old scenario.json files hold every estimator key for every controller; they are migrated."""
     import json
 
-    from adaptarm.record import load_record, scenario_record
+    from adaptarm.scenario.record import load_record, scenario_record
 
     for base, extra in (("egeland-velocity", {"forgetting": 1.0, "gamma": 5.0, "project": True}),
                         ("kim-shin-step", {"P0": 1.0, "V": 0.01, "W": 1e-6, "gamma": 5.0})):  # fmt: skip
@@ -153,8 +153,8 @@ def test_a_record_written_before_the_tagged_union_still_loads(tmp_path):
 
 
 def test_a_scenario_built_in_code_gets_its_controllers_estimator():
-    from adaptarm.controllers.baselines import SlotineLiConfig
-    from adaptarm.controllers.egeland import EgelandConfig
+    from adaptarm.control.controllers.baselines import SlotineLiConfig
+    from adaptarm.control.controllers.egeland import EgelandConfig
 
     assert type(scenarios.Scenario(controller=EgelandConfig()).estimator).KIND == "rpem"
     assert type(scenarios.Scenario(controller=SlotineLiConfig()).estimator).KIND == "gradient"
@@ -175,8 +175,8 @@ def test_a_typo_survives_a_type_switch_and_is_refused(tmp_path):
 
 
 def test_a_plugin_listing_an_unknown_estimator_gets_a_config_error():
-    from adaptarm import registry
-    from adaptarm.schema import key
+    from adaptarm.base.schema import key
+    from adaptarm.scenario import registry
 
     @dataclasses.dataclass(frozen=True)
     class OddConfig:
@@ -192,7 +192,7 @@ def test_a_plugin_listing_an_unknown_estimator_gets_a_config_error():
 
 
 def test_a_sweep_case_may_include_an_estimator_only_fragment(tmp_path):
-    from adaptarm.sweep.spec import load_sweep
+    from adaptarm.studies.sweep.spec import load_sweep
 
     (tmp_path / "tight.toml").write_text("[estimator]\nV = 1e-4\n")
     (tmp_path / "rls.toml").write_text('[estimator]\ntype = "rls"\nforgetting = 0.99\n')

@@ -1,6 +1,6 @@
 """Hostile input, family by family: parser limits, timing, outputs, sweeps, databases, run folders, signals.
 
-Each attack of :mod:`adaptarm.hostile` must exit 2 with one line on stderr, no traceback,
+Each attack of :mod:`support.hostile` must exit 2 with one line on stderr, no traceback,
 and nothing written outside its output folder. The sweep tests below check the engine's
 promises under worker loss, SIGTERM, edited inputs and fixed failures.
 """
@@ -18,11 +18,13 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from support import hostile
 
-from adaptarm import hostile, loaders, timing
-from adaptarm.errors import ConfigError
-from adaptarm.outputs import MARKER, StagedDir
-from adaptarm.sweep import load_sweep, read_rows, run_sweep
+from adaptarm.base.errors import ConfigError
+from adaptarm.output.outputs import MARKER, StagedDir
+from adaptarm.scenario import loaders
+from adaptarm.sim import timing
+from adaptarm.studies.sweep import load_sweep, read_rows, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 MOUNT_OK = hostile.can_mount()
@@ -262,9 +264,9 @@ def test_editing_the_urdf_reruns_exactly_the_runs_that_read_it(tmp_path):
 
 
 def test_fixing_a_failing_runs_cause_reruns_it_on_resume(tmp_path, monkeypatch):
-    import adaptarm.build
+    import adaptarm.scenario.build
 
-    real_run = adaptarm.build.run
+    real_run = adaptarm.scenario.build.run
 
     def flaky(sc):
         if sc.payload.mass_kg == 2.0:
@@ -276,25 +278,25 @@ def test_fixing_a_failing_runs_cause_reruns_it_on_resume(tmp_path, monkeypatch):
         f'base = "{ROOT}/scenarios/egeland-velocity.toml"\n[grid]\n"payload.mass_kg" = [1.0, 2.0]\n'
         '"simulation.duration_s" = [0.1]\n',
     )
-    monkeypatch.setattr(adaptarm.build, "run", flaky)
+    monkeypatch.setattr(adaptarm.scenario.build, "run", flaky)
     first = run_sweep(sw, tmp_path / "out", workers=1)
     assert first["summary"]["status"] == {"ok": 1, "failed": 1}
     assert "injected failure" in first["summary"]["first_failure"]
     assert run_sweep(sw, tmp_path / "out", workers=1, retry_failed=False)["new"] == 0
-    monkeypatch.setattr(adaptarm.build, "run", real_run)
+    monkeypatch.setattr(adaptarm.scenario.build, "run", real_run)
     fixed = run_sweep(sw, tmp_path / "out", workers=1)
     assert (fixed["new"], fixed["skipped"]) == (1, 1)
     assert fixed["summary"]["status"] == {"ok": 2}
 
 
 def test_a_sweep_with_failed_runs_exits_non_zero_with_the_first_message(tmp_path, monkeypatch, capsys):
-    import adaptarm.build
+    import adaptarm.scenario.build
     from adaptarm.cli import main
 
     def broken(sc):
         raise RuntimeError("injected failure")
 
-    monkeypatch.setattr(adaptarm.build, "run", broken)
+    monkeypatch.setattr(adaptarm.scenario.build, "run", broken)
     sw = _sweep_file(tmp_path, f'base = "{ROOT}/scenarios/egeland-velocity.toml"\n')
     assert main(["sweep", str(sw), "--out", str(tmp_path / "out"), "--workers", "1"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
@@ -302,7 +304,7 @@ def test_a_sweep_with_failed_runs_exits_non_zero_with_the_first_message(tmp_path
 
 
 def test_two_sweeps_on_one_folder_do_not_run_at_once(tmp_path):
-    from adaptarm.sweep.store import exclusive
+    from adaptarm.studies.sweep.store import exclusive
 
     (tmp_path / "out").mkdir()
     sw = _sweep_file(tmp_path, f'base = "{ROOT}/scenarios/egeland-velocity.toml"\n')
@@ -322,7 +324,7 @@ def test_worker_count_is_capped_by_batches_and_cpus(tmp_path):
 
 
 def test_a_database_from_an_older_adaptarm_is_adopted(tmp_path):
-    from adaptarm.sweep.store import APPLICATION_ID, SCHEMA
+    from adaptarm.studies.sweep.store import APPLICATION_ID, SCHEMA
 
     (tmp_path / "out").mkdir()
     con = sqlite3.connect(tmp_path / "out/results.sqlite")

@@ -27,12 +27,12 @@ from ident_support import (
 )
 
 from adaptarm.cli import main
-from adaptarm.estimators import RLSEstimator
+from adaptarm.control.estimators import RLSEstimator
 from adaptarm.identification.estimate import EstimateOptions, estimate
-from adaptarm.identification.excitation import read_trajectory
 from adaptarm.identification.logs import JointLog, write_log
 from adaptarm.identification.preprocess import PreprocessOptions, drop_repeats, prepare, uniform_clock
 from adaptarm.identification.uncertainty import hac_covariance
+from adaptarm.model.trajectories import read_trajectory
 
 COM = (0.0, 0.0, 0.1)  # 0.1 m from the flange along its axis
 OPTS = EstimateOptions(params="mass_com", offsets=True, methods=("wls", "rls", "rpem"))
@@ -235,7 +235,7 @@ def test_estimate_cli_writes_json_png_and_summary(sims, tmp_path, capsys):
 
 
 def test_full_parameters_are_physically_consistent(sims, model, tmp_path):
-    from adaptarm.payload import Payload
+    from adaptarm.model.payload import Payload
 
     (res, sc), *_ = sims["0.3"]
     log = tmp_path / "log.csv"
@@ -389,7 +389,7 @@ def test_robot_argument_forms(tmp_path):
 
 
 def test_spreadsheet_exports_are_read_or_refused(tmp_path):
-    from adaptarm.errors import ConfigError
+    from adaptarm.base.errors import ConfigError
     from adaptarm.identification.logs import read_log
 
     t = np.arange(50) * 1e-3

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from adaptarm import robots
-from adaptarm.controllers.base import Measurement, ReferenceSample
-from adaptarm.controllers.kim_shin import KimShinAMFC, lyapunov_P
-from adaptarm.errors import ConfigError
-from adaptarm.experiments.kim_shin1983 import COMMANDS, run_table, table_rows
-from adaptarm.trajectories import ReferenceModel, SaturatedRamp, Step
+from adaptarm.base.errors import ConfigError
+from adaptarm.control.controllers.base import Measurement, ReferenceSample
+from adaptarm.control.controllers.kim_shin import KimShinAMFC, lyapunov_P
+from adaptarm.model import robots
+from adaptarm.model.trajectories import ReferenceModel, SaturatedRamp, Step
+from adaptarm.studies.experiments.kim_shin1983 import COMMANDS, run_table, table_rows
 
 DEG = np.pi / 180
 

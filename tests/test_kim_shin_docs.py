@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from adaptarm import build, scenarios
-from adaptarm.experiments import kim_shin1983 as ks
-from adaptarm.paths import scenario_path
+from adaptarm.output.paths import scenario_path
+from adaptarm.scenario import build, scenarios
+from adaptarm.studies.experiments import kim_shin1983 as ks
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "output"

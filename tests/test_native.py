@@ -11,9 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from adaptarm import build, compare, native, scenarios
-from adaptarm.errors import ConfigError
-from adaptarm.paths import scenario_dir
+from adaptarm.base.errors import ConfigError
+from adaptarm.output.paths import scenario_dir
+from adaptarm.scenario import build, scenarios
+from adaptarm.sim import native
+from adaptarm.studies import compare
 
 pytestmark = pytest.mark.skipif(not native.available(), reason=native.IMPORT_ERROR)
 
@@ -244,8 +246,8 @@ def test_divergence_is_reported_identically():
 def test_auto_falls_back_and_says_why(tmp_path):
     """A scenario whose controller has no native twin (here one registered by the user) runs on
     python under auto; metrics say so, and backend = native refuses it."""
-    from adaptarm.controllers import computed_torque
-    from adaptarm.registry import register_controller, unregister_controller
+    from adaptarm.control.controllers import computed_torque
+    from adaptarm.scenario.registry import register_controller, unregister_controller
 
     class UserCT(computed_torque.ComputedTorque):
         pass
@@ -301,7 +303,7 @@ def test_allocation_counter_binary(tmp_path):
     """cpp/tests/alloc_test.cpp: 1000 steps of each native controller (and RK4) allocate nothing."""
     import adaptarm_native
 
-    from adaptarm import robots
+    from adaptarm.model import robots
 
     exe = Path(adaptarm_native.__file__).parent / "bin" / "alloc_test"
     model = tmp_path / "puma560.txt"
@@ -316,7 +318,7 @@ def test_allocation_counter_binary(tmp_path):
 @pytest.mark.parametrize("name", ["egeland-load-change", "egeland-position"])
 def test_cpp_example_runs_the_egeland_scenario(tmp_path, name):
     """cpp/examples/egeland_example.cpp runs the scenario with the C++ library alone (inputs from
-    adaptarm.native.write_case) and prints the same final estimate as the Python backend."""
+    adaptarm.sim.native.write_case) and prints the same final estimate as the Python backend."""
     import adaptarm_native
 
     sc = scenarios.load(scenario_dir() / f"{name}.toml")
@@ -370,7 +372,7 @@ def test_information_tracking_native_equals_python():
     ids=["pv_mass", "p_p4_noise", "pv_full_no_forgetting"],
 )
 def test_egeland_rls_native_equals_python(over):
-    """Egeland's predictor feeding recursive least squares (adaptarm.estimators.rls)."""
+    """Egeland's predictor feeding recursive least squares (adaptarm.control.estimators.rls)."""
     sc = _custom(**{"controller.type": "egeland", "estimator.type": "rls", **over})
     rp, rn = _both(sc)
     assert rp.status == "ok" and "P_diag" in rn.signals
@@ -452,10 +454,11 @@ def test_craig_hsu_sastry_native_equals_python(over):
 
 def test_craig_hsu_sastry_raw_acceleration_native_equals_python():
     """acceleration_filter_cutoff_hz = None (the raw backward difference), built directly."""
-    from adaptarm import robots, simulation
-    from adaptarm.controllers.baselines import CraigHsuSastry
-    from adaptarm.payload import ParameterMap, Payload
-    from adaptarm.trajectories import SumOfSines
+    from adaptarm.control.controllers.baselines import CraigHsuSastry
+    from adaptarm.model import robots
+    from adaptarm.model.payload import ParameterMap, Payload
+    from adaptarm.model.trajectories import SumOfSines
+    from adaptarm.sim import loop
 
     robot = robots.get("puma560")
     plant = robot.with_payload(Payload.point_mass(1.0))
@@ -465,9 +468,7 @@ def test_craig_hsu_sastry_raw_acceleration_native_equals_python():
         ctrl = CraigHsuSastry(
             robot, ParameterMap.for_kind("mass"), gamma=2.0, acceleration_filter_cutoff_hz=None
         )
-        out[backend] = simulation.simulate(
-            plant, ctrl, ref, duration_s=0.3, sample_period_s=1e-3, backend=backend
-        )
+        out[backend] = loop.simulate(plant, ctrl, ref, duration_s=0.3, sample_period_s=1e-3, backend=backend)
     assert out["native"].meta["backend"] == "native"
     _assert_equivalent(out["python"], out["native"])
 
@@ -475,8 +476,8 @@ def test_craig_hsu_sastry_raw_acceleration_native_equals_python():
 def test_projection_native_equals_python():
     """The full map's inertia projection moves an infeasible estimate the same way on both backends:
     checked through Slotine-Li's reset (theta0 projected) on the first logged sample."""
-    from adaptarm.estimators import PhysicalProjection
-    from adaptarm.payload import ParameterMap
+    from adaptarm.control.estimators import PhysicalProjection
+    from adaptarm.model.payload import ParameterMap
 
     bad = np.array([1.0, 0.0, 0.0, 0.0, -0.1, 0.0, 0.1, 0.0, 0.0, 0.5])
     projected = PhysicalProjection(ParameterMap.for_kind("full"))(bad.copy())

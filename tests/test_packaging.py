@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from adaptarm.tables import read_csv
+from adaptarm.output.tables import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,7 +34,7 @@ def _adaptarm(site: Path, *args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 
 def test_the_wheel_carries_the_shipped_scenarios_and_sweeps(installed):
-    data = installed / "adaptarm" / "data"
+    data = installed / "adaptarm" / "output" / "data"
     shipped = {
         p.relative_to(ROOT)
         for d in ("scenarios", "sweeps")
@@ -68,3 +68,18 @@ def test_the_installed_wheel_loads_the_vendored_iiwa14(installed, tmp_path):
     assert res.returncode == 0, res.stderr
     assert "robot iiwa14 (drake 1.20.0 (PyPI wheel)" in res.stdout  # adaptarm is imported from the wheel
     assert "total mass: 30.61 kg" in res.stdout and "rated payload: 14 kg" in res.stdout
+
+
+TEST_TOOLING = ("hostile", "reliability", "arm_acceptance", "apidoc")
+
+
+def test_the_wheel_ships_no_test_tooling_and_a_layered_root(installed):
+    pkg = installed / "adaptarm"
+    stems = {p.stem for p in pkg.rglob("*.py")}
+    assert not stems & set(TEST_TOOLING), stems & set(TEST_TOOLING)
+    assert (pkg / "py.typed").is_file()
+    root_modules = {p.name for p in pkg.glob("*.py")}
+    assert root_modules <= {"__init__.py", "__main__.py", "cli.py"}, root_modules
+    folders = {p.name for p in pkg.iterdir() if p.is_dir() and p.name != "__pycache__"}
+    layers = {"base", "output", "model", "control", "sim", "scenario", "identification", "studies", "tools"}
+    assert folders == layers, folders ^ layers

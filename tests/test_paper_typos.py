@@ -11,8 +11,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from adaptarm import robots
-from adaptarm.payload import Payload
+from adaptarm.model import robots
+from adaptarm.model.payload import Payload
 
 # ---------------------------------------------------------------- Kim & Shin (1983), d11
 # Paul's pseudo-inertia J_i of link i about its frame origin: J_i11..J_i33 are Table I's

@@ -4,10 +4,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from adaptarm import robots
-from adaptarm.errors import ConfigError
-from adaptarm.payload import ParameterMap, Payload, transform_matrix
-from adaptarm.regressor import PayloadRegressor
+from adaptarm.base.errors import ConfigError
+from adaptarm.model import robots
+from adaptarm.model.payload import ParameterMap, Payload, transform_matrix
+from adaptarm.model.regressor import PayloadRegressor
 
 ROBOTS = ["puma600", "puma560", "puma560-3", "egeland3"]
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from adaptarm.cli import main
-from adaptarm.tables import read_csv
+from adaptarm.output.tables import read_csv
 
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "published_tables"
 TIMING_COLUMNS = {"step_median_us"}

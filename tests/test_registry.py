@@ -6,10 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from adaptarm import registry, scenarios
+from adaptarm.base.errors import ConfigError
+from adaptarm.base.schema import key
 from adaptarm.cli import main
-from adaptarm.errors import ConfigError
-from adaptarm.schema import key
+from adaptarm.scenario import registry, scenarios
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -104,7 +104,7 @@ def test_cli_refuses_a_controller_key_of_another_type_before_running(tmp_path, c
 
 
 def test_defaults_live_in_the_config_only():
-    from adaptarm.controllers.kim_shin import KimShinConfig
+    from adaptarm.control.controllers.kim_shin import KimShinConfig
 
     sc = scenarios.from_dict({"controller": {"type": "kim_shin"}})
     assert sc.controller == KimShinConfig()

@@ -13,21 +13,22 @@ import pinocchio as pin
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support.reliability import counts_markdown, run_campaign
 
-from adaptarm import robots
-from adaptarm.controllers.baselines import SlotineLi
-from adaptarm.controllers.computed_torque import ComputedTorque
-from adaptarm.controllers.egeland import EgelandAdaptiveCT
-from adaptarm.errors import ConfigError
-from adaptarm.estimators.rpem import RPEMEstimator
-from adaptarm.outputs import MARKER
-from adaptarm.payload import ParameterMap, Payload
-from adaptarm.regressor import PayloadRegressor
-from adaptarm.reliability import counts_markdown, run_campaign
-from adaptarm.robots.dh import DHLink, build_dh_model
-from adaptarm.robots.robot import Robot
-from adaptarm.simulation import PayloadEvent, simulate
-from adaptarm.trajectories import Hold, Quintic, SumOfSines
+from adaptarm.base.errors import ConfigError
+from adaptarm.control.controllers.baselines import SlotineLi
+from adaptarm.control.controllers.computed_torque import ComputedTorque
+from adaptarm.control.controllers.egeland import EgelandAdaptiveCT
+from adaptarm.control.estimators.rpem import RPEMEstimator
+from adaptarm.model import robots
+from adaptarm.model.payload import ParameterMap, Payload
+from adaptarm.model.regressor import PayloadRegressor
+from adaptarm.model.robots.dh import DHLink, build_dh_model
+from adaptarm.model.robots.robot import Robot
+from adaptarm.model.trajectories import Hold, Quintic, SumOfSines
+from adaptarm.output.outputs import MARKER
+from adaptarm.sim.loop import simulate
+from adaptarm.sim.measurement import PayloadEvent
 
 ROOT = Path(__file__).resolve().parents[1]
 DEG = np.pi / 180
@@ -387,7 +388,7 @@ def test_long_run_slotine_li():
 
 
 def test_pinocchio_data_is_not_shared_between_plant_stages():
-    from adaptarm.simulation import Plant
+    from adaptarm.sim.plant import Plant
 
     p = Plant(robots.get("puma600"))
     assert len({id(d) for d in p._datas}) == 4

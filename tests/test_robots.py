@@ -4,10 +4,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from adaptarm import robots
-from adaptarm.errors import ConfigError
-from adaptarm.payload import Payload
-from adaptarm.robots.dh import DHLink, build_dh_model, dh_forward_kinematics
+from adaptarm.base.errors import ConfigError
+from adaptarm.model import robots
+from adaptarm.model.payload import Payload
+from adaptarm.model.robots.dh import DHLink, build_dh_model, dh_forward_kinematics
 
 DEG = np.pi / 180
 

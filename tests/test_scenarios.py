@@ -4,9 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from adaptarm import build, scenarios
-from adaptarm.errors import ConfigError
-from adaptarm.paths import scenario_dir
+from adaptarm.base.errors import ConfigError
+from adaptarm.output.paths import scenario_dir
+from adaptarm.scenario import build, scenarios
 
 SHIPPED = sorted(scenario_dir().glob("*.toml"))
 
@@ -104,7 +104,7 @@ def test_scenario_reference_doc_is_generated_and_up_to_date():
 def test_every_schema_key_is_documented():
     import dataclasses
 
-    from adaptarm import registry
+    from adaptarm.scenario import registry
 
     text = scenarios.reference_markdown()
     classes = [(n, c) for n, c in scenarios.SECTIONS.items() if c is not None]
@@ -116,10 +116,16 @@ def test_every_schema_key_is_documented():
 
 
 def test_api_reference_is_generated_and_up_to_date():
-    from adaptarm.apidoc import api_markdown
+    import importlib.util
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("apidoc", root / "scripts" / "apidoc.py")
+    apidoc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(apidoc)
+    api_markdown = apidoc.api_markdown
 
     doc = Path(__file__).resolve().parents[1] / "docs" / "api.md"
-    assert doc.read_text() == api_markdown(), "run `adaptarm api-doc --out docs/api.md`"
+    assert doc.read_text() == api_markdown(), "run `python scripts/apidoc.py docs/api.md`"
 
 
 def test_kim_shin_design_must_match_the_reference_model():

@@ -3,12 +3,14 @@
 import numpy as np
 import pytest
 
-from adaptarm import robots
-from adaptarm.controllers.computed_torque import ComputedTorque
-from adaptarm.errors import ConfigError
-from adaptarm.payload import Payload
-from adaptarm.simulation import MeasurementModel, PayloadEvent, Plant, simulate
-from adaptarm.trajectories import Hold, Quintic
+from adaptarm.base.errors import ConfigError
+from adaptarm.control.controllers.computed_torque import ComputedTorque
+from adaptarm.model import robots
+from adaptarm.model.payload import Payload
+from adaptarm.model.trajectories import Hold, Quintic
+from adaptarm.sim.loop import simulate
+from adaptarm.sim.measurement import MeasurementModel, PayloadEvent
+from adaptarm.sim.plant import Plant
 
 DEG = np.pi / 180
 
@@ -63,7 +65,7 @@ def test_unforced_plant_conserves_energy(name):
 
 def test_plant_agrees_with_mujoco():
     mujoco = pytest.importorskip("mujoco")
-    from adaptarm.mujoco_export import to_mjcf
+    from adaptarm.tools.mujoco_export import to_mjcf
 
     robot = robots.get("puma600").with_payload(Payload.point_mass(2.5))
     h = 1e-3

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from adaptarm.sweep import TIMING_METRICS, load_sweep, read_rows, run_sweep
+from adaptarm.studies.sweep import TIMING_METRICS, load_sweep, read_rows, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ROOT / "sweeps" / "small.toml"
@@ -91,7 +91,7 @@ def test_losing_a_worker_still_completes_every_run_exactly_once(tmp_path, cluste
 
 
 def test_a_refused_value_stops_the_sweep_before_any_run(tmp_path):
-    from adaptarm.errors import ConfigError
+    from adaptarm.base.errors import ConfigError
 
     sw = tmp_path / "bad.toml"
     sw.write_text(
@@ -106,13 +106,13 @@ def test_an_exception_inside_a_run_is_recorded(tmp_path, monkeypatch):
     def boom(sc):
         if sc.payload.mass_kg == 2.0:
             raise RuntimeError("injected failure")
-        from adaptarm.build import build
+        from adaptarm.scenario.build import build
 
         return build(sc).run()
 
-    import adaptarm.build
+    import adaptarm.scenario.build
 
-    monkeypatch.setattr(adaptarm.build, "run", boom)
+    monkeypatch.setattr(adaptarm.scenario.build, "run", boom)
     sw = tmp_path / "s.toml"
     sw.write_text(
         f'base = "{ROOT}/scenarios/egeland-velocity.toml"\n[grid]\n"payload.mass_kg" = [1.0, 2.0]\n'
@@ -137,7 +137,7 @@ def test_rows_record_the_code_version(local_rows):
     ],
 )
 def test_bad_sweep_files_get_clear_errors(tmp_path, text, message):
-    from adaptarm.errors import ConfigError
+    from adaptarm.base.errors import ConfigError
 
     p = tmp_path / "s.toml"
     p.write_text(text.replace("BASE", str(ROOT / "scenarios" / "egeland-velocity.toml")))
@@ -169,7 +169,7 @@ def _die(batch):
 
 
 def test_a_batch_whose_worker_dies_alone_again_is_recorded_as_failed():
-    from adaptarm.sweep.executor import MAX_SHARED_DEATHS, execute
+    from adaptarm.studies.sweep.executor import MAX_SHARED_DEATHS, execute
 
     lost = []
     stream = execute([["a"], ["b"]], 2, None, fn=_die, lost=lambda b, msg: lost.append(b) or [{"msg": msg}])
@@ -179,7 +179,7 @@ def test_a_batch_whose_worker_dies_alone_again_is_recorded_as_failed():
 
 
 def test_compare_on_dask_equals_compare_on_local_workers(tmp_path, cluster):
-    from adaptarm.compare import run_compare
+    from adaptarm.studies.compare import run_compare
 
     settings = ROOT / "scenarios" / "compare"
     spec = tmp_path / "tiny.toml"

@@ -6,12 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from adaptarm import build, robots, scenarios
+from adaptarm.base.errors import ConfigError
 from adaptarm.cli import main
-from adaptarm.errors import ConfigError
-from adaptarm.paths import scenario_path
-from adaptarm.simulation import simulate
-from adaptarm.trajectories import Hold
+from adaptarm.model import robots
+from adaptarm.model.trajectories import Hold
+from adaptarm.output.paths import scenario_path
+from adaptarm.scenario import build, scenarios
+from adaptarm.sim.loop import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -144,7 +145,7 @@ def test_the_controller_is_told_when_the_torque_it_held_was_clipped():
 
 
 def test_estimate_runaway_closed_form():
-    from adaptarm.simulation import estimate_runaway
+    from adaptarm.sim.loop import estimate_runaway
 
     t = np.linspace(0.0, 1.0, 5)
     true = np.full((5, 1), 2.0)

@@ -1,5 +1,5 @@
 // Runs a scenario's sampled-data loop with the native core alone (no Python), from the inputs
-// that adaptarm.native.write_case exported, and prints the final payload estimate.
+// that adaptarm.sim.native.write_case exported, and prints the final payload estimate.
 //
 //   adaptarm run-free usage:  egeland_example CASE_DIR
 //

@@ -269,5 +269,5 @@ NB_MODULE(_core, m) {
       },
       nb::arg("model"), nb::arg("number"), nb::arg("repeat") = 7,
       "Time of four ABA calls plus one RNEA call [us], timed in C++ (best of repeat batches).");
-  m.def("run", &run, "The sampled-data loop of adaptarm.simulation.simulate, written into the log arrays.");
+  m.def("run", &run, "The sampled-data loop of adaptarm.sim.loop.simulate, written into the log arrays.");
 }

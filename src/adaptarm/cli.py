@@ -11,7 +11,24 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import AdaptarmError, ConfigError, Terminated
+from adaptarm.base.errors import AdaptarmError, ConfigError, Terminated
+
+__all__ = [
+    "cmd_animate",
+    "cmd_bench",
+    "cmd_compare",
+    "cmd_estimate",
+    "cmd_excite",
+    "cmd_inspect",
+    "cmd_reproduce",
+    "cmd_robots",
+    "cmd_run",
+    "cmd_scenario_doc",
+    "cmd_sweep",
+    "cmd_sweep_report",
+    "main",
+    "make_parser",
+]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -26,7 +43,7 @@ def _progress_enabled() -> bool:
 def cmd_robots(args) -> int:
     import numpy as np
 
-    from . import robots
+    from adaptarm.model import robots
 
     fmt = lambda v: ", ".join(f"{x:g}" for x in np.round(np.degrees(v), 2))  # noqa: E731
     for name in robots.names():
@@ -46,10 +63,10 @@ def cmd_robots(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from . import build, scenarios
-    from .io import atomic_write_json
-    from .outputs import StagedDir, check_output_file
-    from .record import load_record, scenario_record
+    from adaptarm.output.io import atomic_write_json
+    from adaptarm.output.outputs import StagedDir, check_output_file
+    from adaptarm.scenario import build, scenarios
+    from adaptarm.scenario.record import load_record, scenario_record
 
     if (args.file is None) == (args.from_dir is None):
         raise ConfigError("run", "give a scenario file or --from RUN_DIR (exactly one)")
@@ -104,8 +121,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .outputs import check_output_dir
-    from .report import reproduce
+    from adaptarm.output.outputs import check_output_dir
+    from adaptarm.studies.report import reproduce
 
     check_output_dir(args.out)
     names = args.only or None
@@ -113,7 +130,7 @@ def cmd_reproduce(args) -> int:
     if _progress_enabled():
         from tqdm import tqdm
 
-        from .report import EXPERIMENTS
+        from adaptarm.studies.report import EXPERIMENTS
 
         bar = tqdm(total=len(names or EXPERIMENTS), desc="reproduce", unit="paper")
 
@@ -132,8 +149,8 @@ def cmd_reproduce(args) -> int:
 
 
 def _write_or_print(text: str, out: str | None) -> int:
-    from .io import atomic_write_text
-    from .outputs import check_output_file
+    from adaptarm.output.io import atomic_write_text
+    from adaptarm.output.outputs import check_output_file
 
     if out:
         check_output_file(out)
@@ -144,7 +161,7 @@ def _write_or_print(text: str, out: str | None) -> int:
 
 
 def cmd_scenario_doc(args) -> int:
-    from .scenarios import reference_markdown
+    from adaptarm.scenario.scenarios import reference_markdown
 
     return _write_or_print(reference_markdown(), args.out)
 
@@ -187,8 +204,8 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def cmd_compare(args) -> int:
-    from .compare import run_compare, verdicts
-    from .outputs import check_output_dir
+    from adaptarm.output.outputs import check_output_dir
+    from adaptarm.studies.compare import run_compare, verdicts
 
     out = check_output_dir(args.out)
     try:
@@ -259,7 +276,7 @@ def _positive_int(text: str) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import run_sweep
+    from adaptarm.studies.sweep import run_sweep
 
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
     try:
@@ -282,7 +299,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_sweep_report(args) -> int:
-    from .sweep import sweep_report
+    from adaptarm.studies.sweep import sweep_report
 
     paths = sweep_report(args.dir, metric=args.metric, x_key=args.x, sweep_file=args.sweep)
     print("wrote " + ", ".join(str(p) for p in paths))
@@ -290,8 +307,8 @@ def cmd_sweep_report(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import run_bench, summary, write_json
-    from .outputs import check_output_file
+    from adaptarm.output.outputs import check_output_file
+    from adaptarm.studies.bench import run_bench, summary, write_json
 
     for out in (args.json, args.markdown):
         if out:
@@ -299,8 +316,8 @@ def cmd_bench(args) -> int:
     result = run_bench(quick=args.quick)
     print(summary(result))
     if args.markdown:
-        from .bench import full_markdown
-        from .io import atomic_write_text
+        from adaptarm.output.io import atomic_write_text
+        from adaptarm.studies.bench import full_markdown
 
         atomic_write_text(Path(args.markdown), full_markdown(result) + "\n")
         print(f"wrote {args.markdown}")
@@ -335,7 +352,7 @@ def _add_sweep(sub) -> None:
 
 
 def cmd_animate(args) -> int:
-    from .animate import animate
+    from adaptarm.tools.animate import animate
 
     path = animate(args.run_dir, args.out, max_frames=args.frames)
     print(f"wrote {path}")
@@ -350,21 +367,9 @@ def _add_animate(sub) -> None:
     s.set_defaults(func=cmd_animate)
 
 
-def cmd_api_doc(args) -> int:
-    from .apidoc import api_markdown
-
-    return _write_or_print(api_markdown(), args.out)
-
-
-def _add_api_doc(sub) -> None:
-    s = sub.add_parser("api-doc", help="print (or write) the API reference generated from the docstrings")
-    s.add_argument("--out", help="file to write (default stdout)")
-    s.set_defaults(func=cmd_api_doc)
-
-
 def cmd_inspect(args) -> int:
-    from .inspection import inspect, starter_scenario
-    from .io import atomic_write_text
+    from adaptarm.output.io import atomic_write_text
+    from adaptarm.tools.inspection import inspect, starter_scenario
 
     ins = inspect(args.robot)
     sys.stdout.write(ins.text())
@@ -388,7 +393,7 @@ def _write_run_log(path: str, res, sc) -> None:
     """``run --log``: the simulated measurement in the log format (noise seeded from simulation.seed)."""
     import numpy as np
 
-    from .identification.logs import log_from_result, write_log
+    from adaptarm.identification.logs import log_from_result, write_log
 
     m = sc.measurement
     rng = np.random.default_rng([sc.simulation.seed, 15])  # a stream apart from the controller's noise
@@ -408,9 +413,9 @@ def _window(text: str) -> tuple[float, float]:
 
 
 def cmd_estimate(args) -> int:
-    from .identification.estimate import EstimateOptions, estimate, load_robot, write_outputs
-    from .identification.preprocess import PreprocessOptions
-    from .outputs import StagedDir
+    from adaptarm.identification.estimate import EstimateOptions, estimate, load_robot, write_outputs
+    from adaptarm.identification.preprocess import PreprocessOptions
+    from adaptarm.output.outputs import StagedDir
 
     StagedDir(args.out)  # refuses an unusable --out before the work
     robot = load_robot(args.robot, args.tool_frame)
@@ -479,9 +484,9 @@ def _add_estimate(sub) -> None:
 def cmd_excite(args) -> int:
     import numpy as np
 
-    from .identification.estimate import load_robot
-    from .identification.excitation import design, write_trajectory
-    from .outputs import check_output_file
+    from adaptarm.identification.estimate import load_robot
+    from adaptarm.identification.excitation import design, write_trajectory
+    from adaptarm.output.outputs import check_output_file
 
     check_output_file(args.out)
     robot = load_robot(args.robot, args.tool_frame)
@@ -541,7 +546,6 @@ _EXTRA_COMMANDS: list = [
     _add_compare,
     _add_sweep,
     _add_animate,
-    _add_api_doc,
     _add_inspect,
     _add_estimate,
     _add_excite,

@@ -13,3 +13,5 @@ One concept per module:
 * :mod:`~adaptarm.identification.excitation` -- optimised finite Fourier series trajectories;
 * :mod:`~adaptarm.identification.estimate` -- the ``adaptarm estimate`` pipeline and its outputs.
 """
+
+__all__ = []

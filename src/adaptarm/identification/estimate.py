@@ -17,14 +17,30 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..payload import ParameterMap
-from ..robots import Robot
-from . import methods as M
-from .logs import JointLog, read_log
-from .preprocess import PreprocessOptions, options_record, prepare
-from .regression import Regression, build_regression
-from .uncertainty import hac_covariance
+from adaptarm.base.errors import ConfigError
+from adaptarm.identification import methods as M
+from adaptarm.identification.logs import JointLog, read_log
+from adaptarm.identification.preprocess import PreprocessOptions, options_record, prepare
+from adaptarm.identification.regression import Regression, build_regression
+from adaptarm.identification.uncertainty import hac_covariance
+from adaptarm.model.payload import ParameterMap
+from adaptarm.model.robots import Robot
+
+__all__ = [
+    "check_motion_plausible",
+    "check_torque_plausible",
+    "Estimate",
+    "estimate",
+    "EstimateOptions",
+    "LIMIT_MARGIN_RAD",
+    "load_robot",
+    "MAX_SPEED_RAD_S",
+    "PARAMS",
+    "plot_estimate",
+    "VIF_WARN",
+    "with_tool_frame",
+    "write_outputs",
+]
 
 PARAMS = {"mass": "mass", "mass_com": "mass_first_moment", "full": "full"}
 VIF_WARN = 100.0
@@ -89,14 +105,14 @@ def with_tool_frame(robot: Robot, frame: str) -> Robot:
 
 def load_robot(spec: str, tool_frame: str | None = None) -> Robot:
     """A built-in name, a URDF file or a robot TOML (a ``[robot]`` table as in a scenario)."""
-    from .. import robots
+    from adaptarm.model import robots
 
     path = Path(spec)
     if spec.endswith(".urdf"):
         return robots.from_urdf(path, tool_frame=tool_frame)
     if spec.endswith(".toml"):
-        from ..build import build_robot
-        from ..scenarios import from_dict, read_toml
+        from adaptarm.scenario.build import build_robot
+        from adaptarm.scenario.scenarios import from_dict, read_toml
 
         raw = read_toml(path, "robot")
         if "robot" not in raw:
@@ -343,8 +359,8 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Esti
 # ---------------------------------------------------------------------------- outputs
 def write_outputs(est: Estimate, out: str | Path) -> tuple[Path, Path]:
     """Write ``estimate.json`` and ``estimate.png`` into ``out``, replaced as one unit."""
-    from ..io import atomic_write_json
-    from ..outputs import StagedDir
+    from adaptarm.output.io import atomic_write_json
+    from adaptarm.output.outputs import StagedDir
 
     out = Path(out)
     with StagedDir(out) as staged:
@@ -355,7 +371,7 @@ def write_outputs(est: Estimate, out: str | Path) -> tuple[Path, Path]:
 
 def plot_estimate(est: Estimate, path: Path) -> None:
     """Residual per joint, and the running RLS estimate with its (HAC-inflated) 2-sigma band."""
-    from ..plotting import figure, save
+    from adaptarm.output.plotting import figure, save
 
     r = est.record
     p = len(r["parameter_names"])

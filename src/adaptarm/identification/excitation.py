@@ -29,10 +29,22 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
-from ..errors import ConfigError
-from ..payload import ParameterMap
-from ..regressor import PayloadRegressor
-from ..robots import Robot
+from adaptarm.base.errors import ConfigError
+from adaptarm.model.payload import ParameterMap
+from adaptarm.model.regressor import PayloadRegressor
+from adaptarm.model.robots import Robot
+
+__all__ = [
+    "design",
+    "ExcitationResult",
+    "feasible_scale",
+    "FourierTrajectory",
+    "limits_of",
+    "PARAM_KINDS",
+    "scaled_condition",
+    "stacked_regressor",
+    "write_trajectory",
+]
 
 PARAM_KINDS = {"mass": "mass", "mass_com": "mass_first_moment", "full": "full"}
 
@@ -222,40 +234,7 @@ def write_trajectory(path: str | Path | None, traj, sample_period_s: float = 1e-
     np.savetxt(buf, np.hstack([t[:, None], q, qd, qdd]), fmt="%.12g", delimiter=",")
     text = buf.getvalue()
     if path is not None:
-        from ..io import atomic_write_text
+        from adaptarm.output.io import atomic_write_text
 
         atomic_write_text(Path(path), text)
     return text
-
-
-def read_trajectory(path: str | Path, n: int, source: str | None = None):
-    """Read a trajectory CSV (``time_s, q*_rad`` and optionally ``qd*_rad_s, qdd*_rad_s2``)."""
-    from ..trajectories import Sampled
-
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError("reference.file", f"file not found: {path}", source)
-    with open(path, encoding="utf-8") as f:
-        header = [h.strip() for h in f.readline().split(",")]
-    want_q = [f"q{i + 1}_rad" for i in range(n)]
-    for c in ["time_s"] + want_q:
-        if c not in header:
-            raise ConfigError("reference.file", f"{path.name}: column {c} missing", source)
-    try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as exc:
-        raise ConfigError("reference.file", f"{path.name}: {str(exc).splitlines()[0]}", source) from None
-    if not np.all(np.isfinite(data)):
-        row = int(np.argwhere(~np.isfinite(data))[0][0]) + 2
-        raise ConfigError("reference.file", f"{path.name}: line {row} has a non-finite value", source)
-    col = {c: data[:, header.index(c)] for c in header if c}
-    t = col["time_s"]
-    if len(t) < 2 or np.any(np.diff(t) <= 0):
-        raise ConfigError("reference.file", f"{path.name}: time_s must increase strictly", source)
-    q = np.column_stack([col[c] for c in want_q])
-    qd = qdd = None
-    if all(f"qd{i + 1}_rad_s" in col for i in range(n)):
-        qd = np.column_stack([col[f"qd{i + 1}_rad_s"] for i in range(n)])
-    if all(f"qdd{i + 1}_rad_s2" in col for i in range(n)):
-        qdd = np.column_stack([col[f"qdd{i + 1}_rad_s2"] for i in range(n)])
-    return Sampled(t, q, qd, qdd)

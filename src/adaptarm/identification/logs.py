@@ -6,7 +6,7 @@ A log is a CSV file with a header row and one row per sample (``docs/logs.md``):
 
 Joint order is the robot model's. ``tau`` is the measured joint torque, gravity included.
 Columns may come in any order; other columns are ignored. Every problem is a one-line
-:class:`~adaptarm.errors.ConfigError` naming the file, the line and the column.
+:class:`~adaptarm.base.errors.ConfigError` naming the file, the line and the column.
 """
 
 from __future__ import annotations
@@ -20,7 +20,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from adaptarm.base.errors import ConfigError
+
+__all__ = [
+    "column_names",
+    "Degradation",
+    "degrade",
+    "JointLog",
+    "log_from_result",
+    "MAX_LOG_BYTES",
+    "read_log",
+    "write_log",
+]
 
 _JOINT_COL = re.compile(r"^(q|qd|tau)(\d+)_(rad|rad_s|Nm)$")
 _UNITS = {"q": "rad", "qd": "rad_s", "tau": "Nm"}
@@ -229,7 +240,7 @@ def write_log(
     np.savetxt(buf, table, fmt="%.10g", delimiter=",")
     text = buf.getvalue()
     if path is not None:
-        from ..io import atomic_write_text
+        from adaptarm.output.io import atomic_write_text
 
         atomic_write_text(Path(path), text)
     return text

@@ -1,16 +1,16 @@
 """Identification methods on a filtered regression: WLS, RLS, RPEM, physically consistent full inertia.
 
 The unknowns are ``x = [theta, o, df]``: the payload parameters of a
-:class:`~adaptarm.payload.ParameterMap`, with ``offsets`` one torque offset per joint, and
+:class:`~adaptarm.model.payload.ParameterMap`, with ``offsets`` one torque offset per joint, and
 with ``friction`` per-joint corrections to the model's viscous and Coulomb coefficients.
 The design is ``A[k, j] = [Y10[k, j] S, e_j]`` and the data ``b[k, j] = r[k, j] - Y10[k, j] pi0``.
 
 * ``wls``: weighted batch least squares; the weight of joint ``j`` is ``1 / sigma_j^2`` with
   ``sigma_j^2`` the variance of joint ``j``'s residual, re-estimated over three passes
   (iteratively reweighted LS; Gautier & Khalil 1990 use the same per-joint weighting).
-* ``rls``: :class:`~adaptarm.estimators.RLSEstimator` over the samples, with the WLS noise
+* ``rls``: :class:`~adaptarm.control.estimators.RLSEstimator` over the samples, with the WLS noise
   levels as ``W`` and forgetting.
-* ``rpem``: :class:`~adaptarm.estimators.RPEMEstimator` (Egeland 1987, eqs. 8-10) driven
+* ``rpem``: :class:`~adaptarm.control.estimators.RPEMEstimator` (Egeland 1987, eqs. 8-10) driven
   offline, prediction error ``b - A x``, sensitivity ``A^T``, ``V = 0``.
 * ``full`` parameters are made physically consistent with Pinocchio's log-Cholesky
   parameterisation (``pin.LogCholeskyParameters``; Rucker & Wensing 2022): WLS over the 10
@@ -31,10 +31,22 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import least_squares
 
-from ..estimators.rls import RLSEstimator
-from ..estimators.rpem import RPEMEstimator
-from ..payload import ParameterMap
-from .regression import Regression
+from adaptarm.control.estimators.rls import RLSEstimator
+from adaptarm.control.estimators.rpem import RPEMEstimator
+from adaptarm.identification.regression import Regression
+from adaptarm.model.payload import ParameterMap
+
+__all__ = [
+    "design",
+    "Fit",
+    "fit_recursive",
+    "fit_wls",
+    "METHODS",
+    "point_mass_inertia",
+    "variance_inflation",
+    "weighted_condition_number",
+    "wls",
+]
 
 METHODS = ("wls", "rls", "rpem")
 
@@ -155,7 +167,7 @@ def _lc_jac(z: np.ndarray) -> np.ndarray:
 
 def _make_consistent(fit: Fit, A: np.ndarray, b: np.ndarray, p: int) -> Fit:
     """Refit ``full`` over log-Cholesky coordinates (positive mass, PD inertia, triangle inequality)."""
-    from ..payload import inertia_problem
+    from adaptarm.model.payload import inertia_problem
 
     x_ls = fit.x
     m_ls = float(x_ls[0])

@@ -38,8 +38,23 @@ import numpy as np
 from scipy import signal
 from scipy.interpolate import make_interp_spline
 
-from ..errors import ConfigError
-from .logs import JointLog
+from adaptarm.base.errors import ConfigError
+from adaptarm.identification.logs import JointLog
+
+__all__ = [
+    "check_order",
+    "CLOCKS",
+    "cutoff_from_data",
+    "DIFFERENTIATORS",
+    "drop_repeats",
+    "options_record",
+    "prepare",
+    "Prepared",
+    "PreprocessOptions",
+    "savgol_window_for",
+    "uniform_clock",
+    "ZeroPhaseFilter",
+]
 
 CLOCKS = ("auto", "index", "stamps")
 DIFFERENTIATORS = ("butter", "savgol")

@@ -2,8 +2,8 @@
 
 Nominal torque = the model's inverse dynamics with its friction, no payload:
 ``tau_nom = RNEA(q, qd, qdd) + armature * qdd - f(qd)`` (``f`` is
-:meth:`~adaptarm.robots.Robot.friction_torque`, the torque friction exerts on the joints).
-The payload enters linearly (``docs/egeland1987.md``; :class:`~adaptarm.regressor.PayloadRegressor`):
+:meth:`~adaptarm.model.robots.Robot.friction_torque`, the torque friction exerts on the joints).
+The payload enters linearly (``docs/egeland1987.md``; :class:`~adaptarm.model.regressor.PayloadRegressor`):
 
     tau_meas - tau_nom = Y10(q, qd, qdd) pi + o + e
 
@@ -18,11 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..payload import ParameterMap
-from ..regressor import PayloadRegressor
-from ..robots import Robot
-from ..simulation import COULOMB_SMOOTHING_RAD_S
-from .preprocess import Prepared
+from adaptarm.identification.preprocess import Prepared
+from adaptarm.model.payload import ParameterMap
+from adaptarm.model.regressor import PayloadRegressor
+from adaptarm.model.robots import Robot
+from adaptarm.model.robots.friction import DEFAULT_COULOMB_SMOOTHING_RAD_S as COULOMB_SMOOTHING_RAD_S
+
+__all__ = ["build_regression", "nominal_and_regressor", "Regression"]
 
 
 @dataclass

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ["andrews_bandwidth", "hac_covariance"]
+
 
 def andrews_bandwidth(scores: np.ndarray) -> float:
     """Andrews (1991) AR(1) plug-in bandwidth for the Bartlett kernel; ``scores`` is (M, p)."""

@@ -1,0 +1,3 @@
+"""adaptarm.base."""
+
+__all__ = []

@@ -1,0 +1,3 @@
+"""adaptarm.control."""
+
+__all__ = []

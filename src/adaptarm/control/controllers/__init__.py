@@ -1,0 +1,3 @@
+"""Controllers."""
+
+__all__ = []

@@ -1,0 +1,282 @@
+"""The controller protocol and the small buffers it exchanges with the simulator.
+
+Argument order is the same everywhere: ``(t, measurement, reference)``; joint vectors are 1-D
+arrays of length n. A controller is a small object with explicit state:
+
+* ``reset(t_s, measurement, sample_period_s)`` allocates its buffers and sets its state;
+* ``step(t_s, measurement, reference) -> tau`` runs one sample and returns the torque (n,)
+  that the simulator holds until the next sample (zero-order hold);
+* ``signals`` maps names to arrays holding its current internal signals (adaptive gains,
+  estimates, innovations). The simulator copies them every sample; the controller may
+  overwrite them in place.
+
+Estimating controllers also expose ``parameter_map`` (a :class:`~adaptarm.model.payload.ParameterMap`)
+so that the simulator can log the true parameters beside ``signals["theta_hat"]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from adaptarm.base.errors import ConfigError
+
+__all__ = [
+    "bandwidth_gains",
+    "Controller",
+    "DEFAULT_BANDWIDTH_RAD_S",
+    "DEFAULT_DAMPING_RATIO",
+    "design_inertia",
+    "FixedGainLaw",
+    "gain_vector",
+    "loop_gains",
+    "Measurement",
+    "positive_gains",
+    "ReferenceSample",
+    "velocity_source",
+    "VelocityFromPosition",
+]
+
+
+@dataclass
+class Measurement:
+    """What the controller sees at one sample.
+
+    Attributes
+    ----------
+    q : ndarray, shape (n,)
+        Measured joint positions [rad].
+    qd : ndarray, shape (n,) or None
+        Measured joint velocities [rad/s], or ``None`` when only positions are measured.
+    torque_clipped : bool
+        Whether the torque held since the previous sample was clipped at a limit
+        (``simulation.torque_limits = "clip"``): the motion since then is not the one the
+        controller commanded, so an estimator may skip this sample
+        (``estimator.freeze_while_clipped``).
+    """
+
+    q: np.ndarray
+    qd: np.ndarray | None = None
+    torque_clipped: bool = False
+
+
+@dataclass
+class ReferenceSample:
+    """The reference at one sample: position, velocity, acceleration and command ``r``."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    r: np.ndarray
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the simulator needs from a controller."""
+
+    name: str
+    signals: dict[str, np.ndarray]
+
+    def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None: ...
+
+    def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray: ...
+
+
+class VelocityFromPosition:
+    """Velocity from sampled positions: backward difference through a first-order low-pass.
+
+    Used by controllers that need ``qd`` when only positions are measured. The filter is
+    ``v_k = a v_{k-1} + (1 - a) (q_k - q_{k-1}) / T`` with ``a = exp(-2 pi f_c T)``.
+
+    Parameters
+    ----------
+    cutoff_hz : float
+        Low-pass cut-off frequency.
+    """
+
+    def __init__(self, cutoff_hz: float = 50.0) -> None:
+        if not cutoff_hz > 0:
+            raise ConfigError("controller.velocity_filter_cutoff_hz", f"must be > 0, got {cutoff_hz}")
+        self.cutoff_hz = float(cutoff_hz)
+
+    def reset(self, q: np.ndarray, sample_period_s: float) -> None:
+        self.T = sample_period_s
+        self.alpha = float(np.exp(-2 * np.pi * self.cutoff_hz * sample_period_s))
+        self.q_prev = np.array(q, dtype=float)
+        self.v = np.zeros_like(self.q_prev)
+
+    def update(self, q: np.ndarray) -> np.ndarray:
+        a = self.alpha
+        self.v *= a
+        self.v += (1.0 - a) / self.T * (q - self.q_prev)
+        self.q_prev[:] = q
+        return self.v
+
+
+def velocity_source(measurement: Measurement, estimator: VelocityFromPosition) -> np.ndarray:
+    """Measured velocity if present, else the filtered difference of positions."""
+    if measurement.qd is not None:
+        return measurement.qd
+    return estimator.update(measurement.q)
+
+
+def gain_vector(
+    field: str, value, n: int, *, strict: bool = True, max_value: float = float("inf")
+) -> np.ndarray:
+    """Gains as a length-n array: > 0 (``strict``) or >= 0, finite, at most ``max_value``; else a clear error."""
+    arr = np.array(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ConfigError(field, f"expected a number or {n} numbers, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(field, "contains a non-finite value")
+    if strict and np.any(arr <= 0):
+        raise ConfigError(
+            field, f"must be > 0 (a non-positive gain makes the loop unstable), got {arr.tolist()}"
+        )
+    if not strict and np.any(arr < 0):
+        raise ConfigError(field, f"must be >= 0, got {arr.tolist()}")
+    if np.any(arr > max_value):
+        raise ConfigError(field, f"must be <= {max_value:g}, got {arr.tolist()}")
+    return arr
+
+
+def positive_gains(field: str, value, n: int) -> np.ndarray:
+    """Gains as a length-n array of positive numbers, or a clear error."""
+    return gain_vector(field, value, n)
+
+
+# ---------------------------------------------------------------------------- loop-bandwidth gains
+DEFAULT_BANDWIDTH_RAD_S = 20.0
+DEFAULT_DAMPING_RATIO = 1.0
+
+
+def design_inertia(robot, q_design_rad=None) -> np.ndarray:
+    """``diag M(q_design)`` of the bare robot (rotor inertia included), shape (n,) [kg m^2 or kg].
+
+    Default design pose: ``robot.poses["design"]`` if present, else the robot's home pose.
+    """
+    if q_design_rad is None:
+        q_design_rad = robot.poses.get("design", robot.home_pose)
+    q = robot.check_configuration("controller.q_design_deg", q_design_rad)
+    return np.diag(robot.with_payload(None).mass_matrix(q)).copy()
+
+
+def bandwidth_gains(
+    robot, bandwidth_rad_s=None, damping_ratio=None, q_design_rad=None
+) -> dict[str, np.ndarray]:
+    """Physical gains of every controller from a loop bandwidth ``w`` and damping ratio ``zeta``.
+
+    Per joint ``i``, with ``m_i = M_ii(q_design)``:
+
+    * normalised loops (computed torque, Egeland, Craig-Hsu-Sastry, whose ``u`` is an
+      acceleration): ``kp = w^2`` [1/s^2], ``kd = 2 zeta w`` [1/s];
+    * PD + gravity (a torque): ``Kp_i = w^2 m_i`` [N m/rad], ``Kd_i = 2 zeta w m_i`` [N m s/rad];
+    * Slotine-Li, whose ideal error dynamics ``(m_i s + K_D,i)(s + Lambda_i) e = 0`` have two real
+      poles: ``Lambda_i = w (zeta - sqrt(zeta^2 - 1))``, ``K_D,i = w (zeta + sqrt(zeta^2 - 1)) m_i``,
+      so that the product of the poles is ``w^2`` and their sum ``2 zeta w`` (needs ``zeta >= 1``;
+      ``zeta = 1`` gives ``Lambda = w`` and ``K_D = w m_i``);
+    * Craig-Hsu-Sastry's filtered-error weight ``psi = w``.
+
+    Returns
+    -------
+    dict
+        ``kp_per_s2``, ``kd_per_s``, ``kp_Nm_per_rad``, ``kd_Nms_per_rad``, ``lambda_per_s``,
+        ``slotine_kd_Nms_per_rad``, ``slotine_lambda_per_s`` and ``inertia`` (all shape (n,)).
+    """
+    n = robot.n
+    w = gain_vector(
+        "controller.bandwidth_rad_s",
+        DEFAULT_BANDWIDTH_RAD_S if bandwidth_rad_s is None else bandwidth_rad_s,
+        n,
+        max_value=1e4,
+    )
+    z = gain_vector(
+        "controller.damping_ratio",
+        DEFAULT_DAMPING_RATIO if damping_ratio is None else damping_ratio,
+        n,
+        max_value=1e3,
+    )
+    m = design_inertia(robot, q_design_rad)
+    root = np.sqrt(np.maximum(z * z - 1.0, 0.0))
+    return {
+        "kp_per_s2": w * w,
+        "kd_per_s": 2.0 * z * w,
+        "kp_Nm_per_rad": w * w * m,
+        "kd_Nms_per_rad": 2.0 * z * w * m,
+        "lambda_per_s": w.copy(),
+        "slotine_lambda_per_s": w * (z - root),
+        "slotine_kd_Nms_per_rad": w * (z + root) * m,
+        "inertia": m,
+        "damping_ratio": z,
+    }
+
+
+def loop_gains(robot, given: dict, bandwidth_rad_s, damping_ratio, q_design_rad) -> dict[str, np.ndarray]:
+    """Each gain of ``given`` (name -> value or ``None``) as a positive length-n vector.
+
+    Gains left ``None`` follow from the loop bandwidth (:func:`bandwidth_gains`).
+    """
+    if any(v is None for v in given.values()):
+        g = bandwidth_gains(robot, bandwidth_rad_s, damping_ratio, q_design_rad)
+        given = {k: g[k] if v is None else v for k, v in given.items()}
+    return {k: positive_gains(f"controller.{k}", v, robot.n) for k, v in given.items()}
+
+
+class FixedGainLaw:
+    """The construction shared by the fixed-gain joint-space laws (computed torque, PD + gravity).
+
+    A subclass names its position and velocity gains in ``GAIN_KEYS`` and its default ``name``
+    in ``DEFAULT_NAME``; the constructor takes those two gains as keywords.
+
+    Parameters
+    ----------
+    model_robot : Robot
+        The controller's model of the arm.
+    name : str, optional
+        Label in results and leaderboards (default ``DEFAULT_NAME``).
+    velocity_filter_cutoff_hz : float
+        Velocity from positions when velocities are not measured (:class:`VelocityFromPosition`).
+    bandwidth_rad_s, damping_ratio : float or (n,), optional
+        Loop-bandwidth form: a gain left as ``None`` follows from them
+        (:func:`bandwidth_gains`; defaults 20 rad/s and 1).
+    q_design_rad : (n,), optional
+        Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
+    **gains : float or (n,)
+        The two gains of ``GAIN_KEYS``, each > 0 (``None`` or absent: from the bandwidth).
+    """
+
+    GAIN_KEYS: ClassVar[tuple[str, str]]
+    DEFAULT_NAME: ClassVar[str]
+
+    def __init__(
+        self,
+        model_robot,
+        *,
+        name: str | None = None,
+        velocity_filter_cutoff_hz: float = 50.0,
+        bandwidth_rad_s=None,
+        damping_ratio=None,
+        q_design_rad=None,
+        **gains,
+    ) -> None:
+        unknown = sorted(set(gains) - set(self.GAIN_KEYS))
+        if unknown:
+            raise TypeError(f"{type(self).__name__}: unknown gains {unknown}; its gains are {self.GAIN_KEYS}")
+        self.robot = model_robot
+        self.name = name or self.DEFAULT_NAME
+        given = {k: gains.get(k) for k in self.GAIN_KEYS}
+        g = loop_gains(model_robot, given, bandwidth_rad_s, damping_ratio, q_design_rad)
+        self.kp, self.kd = (g[k] for k in self.GAIN_KEYS)
+        self.velocity_filter = VelocityFromPosition(velocity_filter_cutoff_hz)
+        self.signals: dict[str, np.ndarray] = {}
+
+    def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
+        """Pinocchio data for the model, the velocity filter, and the output buffer ``tau``."""
+        self.model = self.robot.model
+        self.data = self.model.createData()
+        self.tau = np.zeros(self.robot.n)
+        self.velocity_filter.reset(measurement.q, sample_period_s)

@@ -1,0 +1,3 @@
+"""adaptarm.model."""
+
+__all__ = []

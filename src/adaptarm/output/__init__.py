@@ -1,0 +1,3 @@
+"""adaptarm.output."""
+
+__all__ = []

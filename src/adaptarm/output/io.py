@@ -1,0 +1,76 @@
+"""Atomic file output: write to a temporary file in the same folder, then rename into place.
+
+A crash or Ctrl-C leaves either the old file or the complete new one, never a truncated one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from adaptarm.output.outputs import check_output_file, file_mode, os_error
+
+__all__ = ["atomic_savefig", "atomic_write_bytes", "atomic_write_json", "atomic_write_text"]
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically, with mode ``0666`` less the umask.
+
+    A failure of the file system (read-only, full, not a folder) is a one-line
+    :class:`~adaptarm.base.errors.ConfigError` naming the path; the old file, if any, is untouched.
+    """
+    path = Path(path)
+    check_output_file(path, str(path))
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise os_error(str(path), path, exc) from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), file_mode())
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise os_error(str(path), path, exc) from None
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as indented JSON atomically (NaN becomes null)."""
+    atomic_write_text(path, json.dumps(_clean(obj), indent=2) + "\n")
+
+
+def _clean(obj: Any) -> Any:
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if hasattr(obj, "tolist"):
+        return _clean(obj.tolist())
+    return obj
+
+
+def atomic_savefig(fig, path: Path, **kwargs) -> None:
+    """Save a matplotlib figure atomically (format from the suffix)."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format=Path(path).suffix.lstrip(".") or "png", **kwargs)
+    atomic_write_bytes(Path(path), buf.getvalue())

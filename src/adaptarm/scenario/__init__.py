@@ -1,0 +1,3 @@
+"""adaptarm.scenario."""
+
+__all__ = []

@@ -1,0 +1,3 @@
+"""adaptarm.sim."""
+
+__all__ = []

@@ -1,0 +1,3 @@
+"""adaptarm.studies."""
+
+__all__ = []

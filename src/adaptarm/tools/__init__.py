@@ -1,0 +1,3 @@
+"""adaptarm.tools."""
+
+__all__ = []

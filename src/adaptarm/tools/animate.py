@@ -1,0 +1,155 @@
+"""``adaptarm animate RUN_DIR``: a stick-figure animation of a saved run.
+
+Reads ``scenario.json`` and ``timeseries.csv`` written by ``adaptarm run``, rebuilds the
+robot, and draws a side view (x-z) and a top view (x-y) of the links, the tool path so far,
+the reference tool point, the payload while it is carried, and the time.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from adaptarm.base.errors import ConfigError
+from adaptarm.output.outputs import check_output_file, os_error
+
+__all__ = ["animate"]
+
+
+def _read_timeseries(path: Path, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``t``, ``q`` and ``q_ref`` from a run's CSV; a bad file is a one-line error naming the row."""
+    need = ["t_s", *(f"q_rad_{i + 1}" for i in range(n)), *(f"q_ref_rad_{i + 1}" for i in range(n))]
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if not header:
+                raise ConfigError(str(path), "is empty; give a folder written by `adaptarm run`")
+            col = {name: i for i, name in enumerate(header)}
+            missing = [c for c in need if c not in col]
+            if missing:
+                raise ConfigError(str(path), f"has no column {missing[0]!r} (a run of another robot?)")
+            idx = [col[c] for c in need]
+            rows = []
+            for line_no, row in enumerate(reader, start=2):
+                if len(row) != len(header):
+                    raise ConfigError(
+                        str(path), f"row {line_no} has {len(row)} fields, the header {len(header)}"
+                    )
+                try:
+                    rows.append([float(row[i]) for i in idx])
+                except ValueError:
+                    raise ConfigError(
+                        str(path), f"row {line_no} holds a value that is not a number"
+                    ) from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigError(str(path), f"cannot read: {exc}") from None
+    data = np.array(rows, dtype=float).reshape(-1, len(need))
+    finite = np.all(np.isfinite(data), axis=1)  # a diverged run's last rows may be non-finite
+    data = data[finite]
+    if len(data) < 2:
+        raise ConfigError(str(path), f"has {len(data)} finite rows; an animation needs at least two")
+    if np.any(np.diff(data[:, 0]) <= 0):
+        raise ConfigError(str(path), "t_s is not increasing")
+    return data[:, 0], data[:, 1 : n + 1], data[:, n + 1 :]
+
+
+def _load_run(run_dir: Path):
+    from adaptarm.scenario.build import build_payload, build_robot
+    from adaptarm.scenario.record import load_record
+
+    ts_path = run_dir / "timeseries.csv"
+    sc = load_record(run_dir)
+    if not ts_path.is_file():
+        raise ConfigError("animate", f"{ts_path} not found; give a folder written by `adaptarm run`")
+    robot = build_robot(sc)
+    initial, events = build_payload(sc)
+    t, q, q_ref = _read_timeseries(ts_path, robot.n)
+    carried = np.full(len(t), initial is not None and initial.mass_kg > 0)
+    for ev in sorted(events, key=lambda e: e.t_s):
+        carried[t >= ev.t_s] = ev.payload is not None and ev.payload.mass_kg > 0
+    return sc, robot, t, q, q_ref, carried
+
+
+def _points(robot, q: np.ndarray) -> np.ndarray:
+    """World positions of the base, every joint origin and the tool point, shape (n + 2, 3)."""
+    model = robot.bare_model
+    data = model.createData()
+    pin.forwardKinematics(model, data, q)
+    pts = [np.zeros(3)] + [np.array(data.oMi[j].translation) for j in range(1, model.njoints)]
+    pts.append(np.array((data.oMi[robot.tool_joint_id] * robot.tool_placement).translation))
+    return np.array(pts)
+
+
+def animate(
+    run_dir: str | Path, out: str | Path | None = None, *, fps: int = 20, max_frames: int = 100, dpi: int = 72
+) -> Path:
+    """Write a GIF (or MP4, if ffmpeg is available) of the run; returns its path."""
+    import matplotlib.animation as animation
+
+    from adaptarm.output.plotting import figure
+
+    run_dir = Path(run_dir)
+    out = Path(out) if out else run_dir / "animation.gif"
+    if out.suffix not in (".gif", ".mp4"):
+        raise ConfigError("--out", f"expected a .gif or .mp4 file, got {out.name}")
+    sc, robot, t, q, q_ref, carried = _load_run(run_dir)
+    check_output_file(out)
+    frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
+    pts = np.array([_points(robot, q[k]) for k in frames])
+    ref_tool = np.array([_points(robot, q_ref[k])[-1] for k in frames])
+    fig, axes = figure(1, 2, width=9.0, height_per_row=4.2)
+    views = (
+        (axes[0, 0], (0, 2), "side view: x [m]", "z [m]"),
+        (axes[0, 1], (0, 1), "top view: x [m]", "y [m]"),
+    )
+    reach = float(np.abs(pts).max()) * 1.1 + 0.05
+    artists = []
+    for ax, (i, j), xl, yl in views:
+        ax.set_xlim(-reach, reach)
+        ax.set_ylim(-reach if j == 1 else min(-0.1, float(pts[..., 2].min()) - 0.1), reach)
+        ax.set_aspect("equal")
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        (links,) = ax.plot([], [], "o-", lw=3, color="0.25", ms=5, label="links")
+        (path,) = ax.plot([], [], "-", lw=1, color="tab:blue", label="tool path")
+        (refp,) = ax.plot([], [], "x", ms=9, mew=2, color="tab:red", label="reference tool point")
+        (load,) = ax.plot([], [], "s", ms=11, color="tab:orange", label="payload")
+        artists.append((ax, i, j, links, path, refp, load))
+    axes[0, 0].legend(loc="lower left", fontsize=7)
+    stamp = fig.suptitle("")
+
+    def draw(f):
+        for _ax, i, j, links, path, refp, load in artists:
+            p = pts[f]
+            links.set_data(p[:, i], p[:, j])
+            path.set_data(pts[: f + 1, -1, i], pts[: f + 1, -1, j])
+            refp.set_data([ref_tool[f, i]], [ref_tool[f, j]])
+            if carried[frames[f]]:
+                load.set_data([p[-1, i]], [p[-1, j]])
+            else:
+                load.set_data([], [])
+        stamp.set_text(f"{sc.name}: {robot.name}, t = {t[frames[f]]:.2f} s")
+        return []
+
+    anim = animation.FuncAnimation(fig, draw, frames=len(frames), blit=False)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
+    if out.suffix == ".gif":
+        writer = animation.PillowWriter(fps=fps)
+        kwargs = {"dpi": dpi}
+    else:
+        if not animation.FFMpegWriter.isAvailable():
+            raise ConfigError("--out", "writing .mp4 needs ffmpeg on the PATH; use a .gif instead")
+        writer = animation.FFMpegWriter(fps=fps)
+        kwargs = {"dpi": dpi}
+    try:
+        anim.save(tmp, writer=writer, **kwargs)
+        tmp.replace(out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise os_error("--out", out, exc) from None
+    return out

@@ -1,0 +1,1 @@
+"""Test tooling that does not ship in the wheel: hostile catalogue, mutation campaign, arm acceptance."""

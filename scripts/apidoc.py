@@ -9,6 +9,7 @@ import importlib
 import inspect
 
 MODULES = (
+    "adaptarm",
     "adaptarm.model.robots",
     "adaptarm.model.robots.robot",
     "adaptarm.model.robots.dh",
@@ -32,6 +33,8 @@ MODULES = (
     "adaptarm.identification.uncertainty",
     "adaptarm.identification.excitation",
     "adaptarm.identification.estimate",
+    "adaptarm.sim.measurement",
+    "adaptarm.sim.plant",
     "adaptarm.sim.loop",
     "adaptarm.sim.native",
     "adaptarm.sim.results",

@@ -94,7 +94,6 @@ STILL_LONG = {
     "model/robots/urdf.py from_urdf",
     "sim/loop.py simulate",
     "sim/loop.py _run_python",
-    "sim/native.py run_plan",
     "studies/experiments/egeland1987.py run",
     "studies/experiments/kim_shin1983.py run",
 }

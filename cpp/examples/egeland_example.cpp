@@ -86,7 +86,7 @@ int main(int argc, char** argv) {
     const std::string key = "plant_" + std::to_string(i);
     const Mat fr = at((key + "_friction").c_str()).mat();
     adaptarm::Friction f;
-    f.kind = static_cast<adaptarm::Friction::Kind>(static_cast<int>(at((key + "_friction_kind").c_str()).scalar()));
+    f.kind = adaptarm::Friction::from_int(static_cast<int>(at((key + "_friction_kind").c_str()).scalar()));
     f.viscous = fr.row(0).transpose();
     f.coulomb = fr.row(1).transpose();
     f.smoothing = fr.row(2).transpose();
@@ -123,29 +123,32 @@ int main(int argc, char** argv) {
                                    at("K1").vec(), at("K2_times_T").vec(), "egeland");
 
   adaptarm::LoopInput in;
-  in.n = n;
-  in.n_samples = static_cast<int>(at("times").v.size());
+  auto rows = [&](const char* k) -> adaptarm::RowMat {
+    const Array& x = at(k);
+    if (x.v.empty()) return adaptarm::RowMat(0, n);
+    return Eigen::Map<const adaptarm::RowMat>(x.v.data(), x.rows, x.cols);
+  };
+  in.times = at("times").vec();
+  in.ref_q = rows("ref_q");
+  in.ref_qd = rows("ref_qd");
+  in.ref_qdd = rows("ref_qdd");
+  in.ref_r = rows("ref_r");
+  in.noise_q = rows("noise_q");
+  in.noise_qd = rows("noise_qd");
+  in.q0 = at("q0").vec();
+  in.qd0 = at("qd0").vec();
+  in.tau_limits = at("tau_limits").vec();
+  for (double k : at("switch_k").v) in.switch_k.push_back(static_cast<int>(k));
   in.n_pre = static_cast<int>(at("n_pre").scalar());
   in.sample_period_s = at("sample_period_s").scalar();
   in.steps_per_sample = static_cast<int>(at("steps_per_sample").scalar());
   in.plant_step_s = at("plant_step_s").scalar();
-  in.times = at("times").v.data();
-  in.ref_q = at("ref_q").v.data();
-  in.ref_qd = at("ref_qd").v.data();
-  in.ref_qdd = at("ref_qdd").v.data();
-  in.ref_r = at("ref_r").v.data();
-  in.noise_q = at("noise_q").v.empty() ? nullptr : at("noise_q").v.data();
-  in.noise_qd = at("noise_qd").v.empty() ? nullptr : at("noise_qd").v.data();
+  in.torque_limits = static_cast<int>(at("torque_limits").scalar());
+  in.max_speed_rad_s = at("max_speed_rad_s").scalar();
   in.has_velocity = at("has_velocity").scalar() != 0;
   in.position_resolution_rad = at("position_resolution_rad").scalar();
-  in.q0 = at("q0").v.data();
-  in.qd0 = at("qd0").v.data();
-  in.torque_limits = static_cast<adaptarm::LoopInput::TorqueLimits>(static_cast<int>(at("torque_limits").scalar()));
-  in.tau_limits = at("tau_limits").v.data();
-  in.max_speed_rad_s = at("max_speed_rad_s").scalar();
-  for (double k : at("switch_k").v) in.switch_k.push_back(static_cast<int>(k));
 
-  const int n_log = in.n_samples - in.n_pre;
+  const int n_log = in.n_log();
   std::vector<double> q(static_cast<std::size_t>(n_log * n)), qd(q.size()), tau(q.size());
   std::vector<std::int64_t> step_ns(static_cast<std::size_t>(n_log)), plant_index(step_ns.size()),
       saturated(static_cast<std::size_t>(n));

@@ -1,10 +1,16 @@
 // nanobind module adaptarm_native._core: thin wrappers over the C++ library.
+//
+// Every entry point checks its arguments before touching memory: the constructors and
+// LoopInput.validate in the library, the per-call methods (reset, step, rk4, acceleration) here.
+// A size, kind or finite-value violation raises ValueError (std::invalid_argument) naming the
+// argument; nothing reads out of bounds.
 #include <nanobind/eigen/dense.h>
 #include <nanobind/nanobind.h>
-#include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include <limits>
+#include <optional>
 #include <stdexcept>
 
 #include "adaptarm/core.hpp"
@@ -12,17 +18,12 @@
 namespace nb = nanobind;
 using namespace adaptarm;
 
-using In1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-using In2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-using Out2 = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-using OutI1 = nb::ndarray<std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-
 namespace {
 
 Friction make_friction(int kind, const Vec& viscous, const Vec& coulomb, const Vec& smoothing, const Vec& a,
                        const Vec& b, const Vec& c) {
   Friction f;
-  f.kind = static_cast<Friction::Kind>(kind);
+  f.kind = Friction::from_int(kind);
   f.viscous = viscous;
   f.coulomb = coulomb;
   f.smoothing = smoothing;
@@ -32,59 +33,37 @@ Friction make_friction(int kind, const Vec& viscous, const Vec& coulomb, const V
   return f;
 }
 
-nb::dict run(std::vector<Plant*> plants, std::vector<int> switch_k, Controller& controller, In1 times, In2 ref_q,
-             In2 ref_qd, In2 ref_qdd, In2 ref_r, In2 noise_q, In2 noise_qd, bool has_velocity,
-             double resolution, In1 q0, In1 qd0, int n_pre, double T, int sub, double h, int torque_limits,
-             In1 tau_limits, double max_speed, Out2 log_q, Out2 log_qd, Out2 log_tau, std::vector<Out2> log_signals,
-             OutI1 step_ns, OutI1 plant_index, OutI1 saturated) {
-  LoopInput in;
-  in.n = static_cast<int>(q0.shape(0));
-  in.n_samples = static_cast<int>(times.shape(0));
-  in.n_pre = n_pre;
-  in.sample_period_s = T;
-  in.steps_per_sample = sub;
-  in.plant_step_s = h;
-  in.times = times.data();
-  in.ref_q = ref_q.data();
-  in.ref_qd = ref_qd.data();
-  in.ref_qdd = ref_qdd.data();
-  in.ref_r = ref_r.data();
-  const std::size_t n = q0.shape(0), rows = times.shape(0);
-  for (const In2* a : {&ref_q, &ref_qd, &ref_qdd, &ref_r})
-    if (a->shape(0) != rows || a->shape(1) != n) throw std::invalid_argument("run: reference arrays must be (samples, n)");
-  for (const In2* a : {&noise_q, &noise_qd})
-    if (a->shape(0) != 0 && (a->shape(0) != rows + 1 || a->shape(1) != n))
-      throw std::invalid_argument("run: noise arrays must be (samples + 1, n) or empty");
-  if (qd0.shape(0) != n || tau_limits.shape(0) != n || saturated.shape(0) != n)
-    throw std::invalid_argument("run: q0, qd0, tau_limits and saturated must have n entries");
-  if (n_pre < 0 || static_cast<std::size_t>(n_pre) >= rows) throw std::invalid_argument("run: bad n_pre");
-  const std::size_t n_log = rows - static_cast<std::size_t>(n_pre);
-  for (const Out2* a : {&log_q, &log_qd, &log_tau})
-    if (a->shape(0) != n_log || a->shape(1) != n) throw std::invalid_argument("run: logs must be (n_log, n)");
-  if (log_signals.size() != controller.signals().size())
-    throw std::invalid_argument("run: one signal log per controller signal");
-  for (std::size_t s = 0; s < log_signals.size(); ++s)
-    if (log_signals[s].shape(0) != n_log ||
-        log_signals[s].shape(1) != static_cast<std::size_t>(controller.signals()[s].size))
-      throw std::invalid_argument("run: signal logs must be (n_log, signal size)");
-  if (step_ns.shape(0) != n_log || plant_index.shape(0) != n_log)
-    throw std::invalid_argument("run: step_ns and plant_index must have n_log entries");
-  // An empty (0, n) noise array means no noise.
-  if (noise_q.shape(0) > 0) in.noise_q = noise_q.data();
-  if (noise_qd.shape(0) > 0) in.noise_qd = noise_qd.data();
-  in.has_velocity = has_velocity;
-  in.position_resolution_rad = resolution;
-  in.q0 = q0.data();
-  in.qd0 = qd0.data();
-  in.torque_limits = static_cast<LoopInput::TorqueLimits>(torque_limits);
-  in.tau_limits = tau_limits.data();
-  in.max_speed_rad_s = max_speed;
-  in.switch_k = std::move(switch_k);
+/// The optional measured velocity of reset and step: None or a vector.
+std::optional<Vec> optional_velocity(const nb::object& qd) {
+  if (qd.is_none()) return std::nullopt;
+  return nb::cast<Vec>(qd);
+}
+
+/// One (n_log, size) log per controller signal: sizes from a reset on the first sample (run_loop
+/// resets again, so the probe leaves nothing behind).
+std::vector<RowMat> signal_logs(Controller& controller, const LoopInput& in) {
+  controller.reset(in.times[0], in.q0, in.has_velocity ? &in.qd0 : nullptr, in.sample_period_s);
+  std::vector<RowMat> logs;
+  for (const auto& s : controller.signals())
+    logs.emplace_back(RowMat::Constant(in.n_log(), s.size, std::numeric_limits<double>::quiet_NaN()));
+  return logs;
+}
+
+nb::dict run(std::vector<Plant*> plants, Controller& controller, const LoopInput& in) {
+  in.validate();
+  const Eigen::Index n = in.n(), n_log = in.n_log();
+  if (controller.n() != n)
+    check::fail("controller", "has " + std::to_string(controller.n()) + " joints, q0 " + std::to_string(n));
+  std::vector<RowMat> sig = signal_logs(controller, in);
+  RowMat q = RowMat::Zero(n_log, n), qd = RowMat::Zero(n_log, n), tau = RowMat::Zero(n_log, n);
+  Eigen::Matrix<std::int64_t, Eigen::Dynamic, 1> step_ns = decltype(step_ns)::Zero(n_log);
+  Eigen::Matrix<std::int64_t, Eigen::Dynamic, 1> plant_index = decltype(plant_index)::Zero(n_log);
+  Eigen::Matrix<std::int64_t, Eigen::Dynamic, 1> saturated = decltype(saturated)::Zero(n);
   LoopOutput out;
-  out.q = log_q.data();
-  out.qd = log_qd.data();
-  out.tau = log_tau.data();
-  for (auto& s : log_signals) out.signals.push_back(s.data());
+  out.q = q.data();
+  out.qd = qd.data();
+  out.tau = tau.data();
+  for (auto& s : sig) out.signals.push_back(s.data());
   out.step_ns = step_ns.data();
   out.plant_index = plant_index.data();
   out.saturated = saturated.data();
@@ -98,7 +77,54 @@ nb::dict run(std::vector<Plant*> plants, std::vector<int> switch_k, Controller& 
   d["bad_t_s"] = out.bad_t_s;
   d["bad_signal"] = out.bad_signal;
   d["bad_detail"] = out.bad_detail;
+  const auto mv = nb::rv_policy::move;
+  d["q"] = nb::cast(std::move(q), mv);
+  d["qd"] = nb::cast(std::move(qd), mv);
+  d["tau"] = nb::cast(std::move(tau), mv);
+  d["step_ns"] = nb::cast(std::move(step_ns), mv);
+  d["plant_index"] = nb::cast(std::move(plant_index), mv);
+  d["saturated"] = nb::cast(std::move(saturated), mv);
+  nb::list names, logs;
+  for (std::size_t s = 0; s < sig.size(); ++s) {
+    names.append(controller.signals()[s].name);
+    logs.append(nb::cast(std::move(sig[s]), mv));
+  }
+  d["signal_names"] = names;
+  d["signals"] = logs;
   return d;
+}
+
+/// LoopInput's fields as read-write attributes, and their names in LoopInput.FIELDS (the
+/// names of the exported case, adaptarm.sim.native.write_case).
+void bind_loop_input(nb::module_& m) {
+  nb::class_<LoopInput> cls(m, "LoopInput", "The inputs of the sampled-data loop (see core.hpp LoopInput).");
+  cls.def(nb::init<>());
+  std::vector<std::string> fields;
+  auto field = [&](const char* name, auto member) {
+    cls.def_rw(name, member);
+    fields.emplace_back(name);
+  };
+  field("times", &LoopInput::times);
+  field("ref_q", &LoopInput::ref_q);
+  field("ref_qd", &LoopInput::ref_qd);
+  field("ref_qdd", &LoopInput::ref_qdd);
+  field("ref_r", &LoopInput::ref_r);
+  field("noise_q", &LoopInput::noise_q);
+  field("noise_qd", &LoopInput::noise_qd);
+  field("q0", &LoopInput::q0);
+  field("qd0", &LoopInput::qd0);
+  field("tau_limits", &LoopInput::tau_limits);
+  field("switch_k", &LoopInput::switch_k);
+  field("n_pre", &LoopInput::n_pre);
+  field("sample_period_s", &LoopInput::sample_period_s);
+  field("steps_per_sample", &LoopInput::steps_per_sample);
+  field("plant_step_s", &LoopInput::plant_step_s);
+  field("torque_limits", &LoopInput::torque_limits);
+  field("max_speed_rad_s", &LoopInput::max_speed_rad_s);
+  field("has_velocity", &LoopInput::has_velocity);
+  field("position_resolution_rad", &LoopInput::position_resolution_rad);
+  cls.attr("FIELDS") = nb::module_::import_("builtins").attr("tuple")(nb::cast(fields));
+  cls.def("validate", &LoopInput::validate, "ValueError naming the first bad field.");
 }
 
 }  // namespace
@@ -119,35 +145,38 @@ NB_MODULE(_core, m) {
       .def(
           "rk4",
           [](Plant& p, Vec q, Vec v, const Vec& tau, double h) {
+            p.check_state(q, v, tau);
+            check::positive("Plant.h", h);
             p.rk4(q, v, tau, h);
             return nb::make_tuple(q, v);
           },
-          "One RK4 step; returns the new (q, v).")
+          nb::arg("q"), nb::arg("v"), nb::arg("tau"), nb::arg("h"), "One RK4 step; returns the new (q, v).")
       .def(
-          "acceleration", [](Plant& p, const Vec& q, const Vec& v, const Vec& tau) -> Vec {
+          "acceleration",
+          [](Plant& p, const Vec& q, const Vec& v, const Vec& tau) -> Vec {
+            p.check_state(q, v, tau);
             return p.acceleration(q, v, tau, 0);
-          });
+          },
+          nb::arg("q"), nb::arg("v"), nb::arg("tau"));
 
   nb::class_<Controller>(m, "Controller")
       .def_prop_ro("name", &Controller::name)
+      .def_prop_ro("n", &Controller::n)
       .def(
           "reset",
           [](Controller& c, double t, const Vec& q, nb::object qd, double T) {
-            if (qd.is_none()) {
-              c.reset(t, q, nullptr, T);
-            } else {
-              Vec v = nb::cast<Vec>(qd);
-              c.reset(t, q, &v, T);
-            }
+            const std::optional<Vec> v = optional_velocity(qd);
+            c.reset(t, q, v ? &*v : nullptr, T);
           },
           nb::arg("t_s"), nb::arg("q"), nb::arg("qd").none(), nb::arg("sample_period_s"))
       .def(
           "step",
           [](Controller& c, double t, const Vec& q, nb::object qd, const Vec& qr, const Vec& qdr, const Vec& qddr,
              const Vec& r) -> Vec {
-            if (qd.is_none()) return c.step(t, q, nullptr, qr, qdr, qddr, r);
-            Vec v = nb::cast<Vec>(qd);
-            return c.step(t, q, &v, qr, qdr, qddr, r);
+            const std::optional<Vec> v = optional_velocity(qd);
+            const Vec* vp = v ? &*v : nullptr;
+            c.check_step(t, q, vp, qr, qdr, qddr, r);
+            return c.step(t, q, vp, qr, qdr, qddr, r);
           },
           nb::arg("t_s"), nb::arg("q"), nb::arg("qd").none(), nb::arg("q_ref"), nb::arg("qd_ref"),
           nb::arg("qdd_ref"), nb::arg("r"))
@@ -167,7 +196,9 @@ NB_MODULE(_core, m) {
       .def(
           "__init__",
           [](ComputedTorque* self, const std::string& model, const Vec& kp, const Vec& kd, double cutoff,
-             const std::string& name) { new (self) ComputedTorque(model_from_string(model), kp, kd, cutoff, name); },
+             const std::string& name) {
+            new (self) ComputedTorque(model_from_string(model), kp, kd, cutoff, name);
+          },
           nb::arg("model"), nb::arg("kp_per_s2"), nb::arg("kd_per_s"), nb::arg("velocity_filter_cutoff_hz"),
           nb::arg("name"));
 
@@ -260,14 +291,18 @@ NB_MODULE(_core, m) {
           nb::arg("F_mat"), nb::arg("F_prime_mat"), nb::arg("M_mat"), nb::arg("M_prime_mat"), nb::arg("N_mat"),
           nb::arg("G_mat"), nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"));
 
+  bind_loop_input(m);
+
   m.def(
       "floor_step_us",
       [](const std::string& model, int number, int repeat) {
         const Model md = model_from_string(model);
+        check::model("model", md);
         nb::gil_scoped_release release;
         return floor_step_us(md, number, repeat);
       },
       nb::arg("model"), nb::arg("number"), nb::arg("repeat") = 7,
       "Time of four ABA calls plus one RNEA call [us], timed in C++ (best of repeat batches).");
-  m.def("run", &run, "The sampled-data loop of adaptarm.sim.loop.simulate, written into the log arrays.");
+  m.def("run", &run, nb::arg("plants"), nb::arg("controller"), nb::arg("loop"),
+        "The sampled-data loop of adaptarm.sim.loop.simulate on a LoopInput; returns the logs and the status.");
 }

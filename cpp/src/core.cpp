@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <sstream>
 #include <stdexcept>
 
 #include <Eigen/Eigenvalues>
@@ -22,13 +23,73 @@ namespace adaptarm {
 
 using CRef = Eigen::Ref<const Eigen::VectorXd>;
 
-Model model_from_string(const std::string& text) {
+// ------------------------------------------------------------------------------- checks
+namespace check {
+void fail(const std::string& field, const std::string& problem) { throw std::invalid_argument(field + ": " + problem); }
+
+void size(const std::string& field, Eigen::Index got, Eigen::Index want) {
+  if (got != want) fail(field, "expected " + std::to_string(want) + " values, got " + std::to_string(got));
+}
+
+void shape(const std::string& field, Eigen::Index rows, Eigen::Index cols, Eigen::Index want_rows,
+           Eigen::Index want_cols) {
+  if (rows != want_rows || cols != want_cols)
+    fail(field, "expected shape (" + std::to_string(want_rows) + ", " + std::to_string(want_cols) + "), got (" +
+                    std::to_string(rows) + ", " + std::to_string(cols) + ")");
+}
+
+void positive(const std::string& field, double x, bool allow_inf) {
+  if (!(x > 0.0) || (!allow_inf && !std::isfinite(x))) {
+    std::ostringstream os;
+    os << "must be " << (allow_inf ? "> 0" : "finite and > 0") << ", got " << x;
+    fail(field, os.str());
+  }
+}
+
+void model(const std::string& field, const Model& m) {
+  if (m.nv < 1) fail(field, "the model has no joint");
+  if (m.nq != m.nv) fail(field, "nq != nv (joints whose configuration is not one angle)");
+  for (std::size_t i = 1; i < m.inertias.size(); ++i)
+    if (!m.inertias[i].toDynamicParameters().allFinite()) fail(field, "a body's inertia is not finite");
+  if (!m.armature.allFinite()) fail(field, "the armature is not finite");
+  if (!m.gravity.toVector().allFinite()) fail(field, "the gravity is not finite");
+}
+}  // namespace check
+
+Model model_from_string(const std::string& text, const std::string& field) {
   Model m;
-  m.loadFromString(text);
+  try {
+    m.loadFromString(text);
+  } catch (const std::exception& exc) {
+    check::fail(field, std::string("not a Pinocchio model text archive (") + exc.what() + ")");
+  }
   return m;
 }
 
 std::string model_to_string(const Model& model) { return model.saveToString(); }
+
+// -------------------------------------------------------------------------------- plant
+Friction::Kind Friction::from_int(int kind) {
+  if (kind < None || kind > Sigmoid)
+    check::fail("friction_kind", "must be 0 (none), 1 (viscous_coulomb) or 2 (sigmoid), got " + std::to_string(kind));
+  return static_cast<Kind>(kind);
+}
+
+void Friction::check(Eigen::Index n) const {
+  from_int(static_cast<int>(kind));
+  const std::pair<const char*, const Vec*> all[] = {{"viscous", &viscous}, {"coulomb", &coulomb},
+                                                    {"smoothing", &smoothing}, {"a", &a},
+                                                    {"b", &b},             {"c", &c}};
+  for (int i = 0; i < 6; ++i) {
+    const auto& [name, v] = all[i];
+    // the parameters of the kind: n entries; the others: n or none
+    const bool used = (kind == ViscousCoulomb && i < 3) || (kind == Sigmoid && i >= 3);
+    if (used || v->size() != 0) check::size(std::string("friction.") + name, v->size(), n);
+    check::finite(std::string("friction.") + name, *v);
+  }
+  if (kind == ViscousCoulomb && !(smoothing.array() > 0.0).all())
+    check::fail("friction.smoothing", "must be > 0 (the tanh smoothing velocity)");
+}
 
 void Friction::torque(const Vec& qd, Vec& out) const {
   const Eigen::Index n = qd.size();
@@ -50,17 +111,20 @@ void Friction::torque(const Vec& qd, Vec& out) const {
 }
 
 Plant::Plant(Model model, Friction friction) : model_(std::move(model)), friction_(std::move(friction)) {
-  if (model_.nq != model_.nv) throw std::invalid_argument("native plant: nq != nv (continuous joints)");
+  check::model("Plant.model", model_);
   const int n = static_cast<int>(model_.nv);
+  friction_.check(n);
   for (int i = 0; i < 4; ++i) datas_.emplace_back(model_);
   for (Vec* v : {&tau_f_, &qt_, &v2_, &v3_, &v4_, &a1_, &a2_, &a3_, &a4_}) v->setZero(n);
-  if (friction_.kind != Friction::None) {
-    for (const Vec* p : {&friction_.viscous, &friction_.coulomb, &friction_.smoothing, &friction_.a, &friction_.b,
-                         &friction_.c})
-      if (p->size() != 0 && p->size() != n) throw std::invalid_argument("native plant: friction size != n");
-  }
 }
 
+void Plant::check_state(const Vec& q, const Vec& v, const Vec& tau) const {
+  const std::pair<const char*, const Vec*> args[] = {{"q", &q}, {"v", &v}, {"tau", &tau}};
+  for (const auto& [name, x] : args) {
+    check::size(std::string("Plant.") + name, x->size(), model_.nv);
+    check::finite(std::string("Plant.") + name, *x);
+  }
+}
 const Vec& Plant::acceleration(const Vec& q, const Vec& v, const Vec& tau, int stage) {
   Data& d = datas_[static_cast<std::size_t>(stage)];
   if (friction_.kind != Friction::None) {
@@ -125,70 +189,130 @@ const Vec& VelocityFromPosition::update(const Vec& q) {
   return v_;
 }
 
+
+VelocityFromPosition::VelocityFromPosition(double cutoff_hz) : cutoff_hz_(cutoff_hz) {
+  check::positive("velocity_filter_cutoff_hz", cutoff_hz, true);
+}
+
+// --------------------------------------------------------------------------- controllers
+void Controller::reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) {
+  if (!std::isfinite(t_s)) check::fail("reset.t_s", "must be finite");
+  check::size("reset.q", q.size(), n_);
+  check::finite("reset.q", q);
+  if (qd) {
+    check::size("reset.qd", qd->size(), n_);
+    check::finite("reset.qd", *qd);
+  } else if (needs_velocity()) {
+    check::fail("measurement.mode", "position_velocity needs velocity measurements");
+  }
+  check::positive("reset.sample_period_s", sample_period_s);
+  ready_ = false;
+  do_reset(t_s, q, qd, sample_period_s);
+  ready_ = true;
+}
+
+void Controller::check_step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
+                            const Vec& qdd_ref, const Vec& r) const {
+  if (!ready_) check::fail("step", "called before reset");
+  if (!std::isfinite(t_s)) check::fail("step.t_s", "must be finite");
+  const std::pair<const char*, const Vec*> args[] = {{"q", &q},           {"qd", qd},          {"q_ref", &q_ref},
+                                                     {"qd_ref", &qd_ref}, {"qdd_ref", &qdd_ref}, {"r", &r}};
+  for (const auto& [name, x] : args) {
+    if (!x) {
+      if (needs_velocity()) check::fail("step.qd", "this controller needs velocity measurements");
+      continue;
+    }
+    check::size(std::string("step.") + name, x->size(), n_);
+    check::finite(std::string("step.") + name, *x);
+  }
+}
+
 namespace {
 void check_gains(const char* field, const Vec& g, Eigen::Index n) {
-  if (g.size() != n) throw std::invalid_argument(std::string(field) + ": expected one gain per joint");
+  check::size(field, g.size(), n);
+  check::finite(field, g);
 }
 }  // namespace
 
-ComputedTorque::ComputedTorque(Model model, Vec kp, Vec kd, double cutoff_hz, std::string name)
-    : model_(std::move(model)), data_(model_), kp_(std::move(kp)), kd_(std::move(kd)), vel_(cutoff_hz),
-      name_(std::move(name)) {
-  check_gains("controller.kp_per_s2", kp_, model_.nv);
-  check_gains("controller.kd_per_s", kd_, model_.nv);
-}
-
-void ComputedTorque::reset(double, const Vec& q, const Vec*, double T) {
+FixedGainLaw::FixedGainLaw(Model model, Vec kp, Vec kd, const char* kp_field, const char* kd_field,
+                           double cutoff_hz, std::string name)
+    : model_(std::move(model)), kp_(std::move(kp)), kd_(std::move(kd)), vel_(cutoff_hz), name_(std::move(name)) {
+  check::model("controller.model", model_);
+  n_ = model_.nv;
   data_ = Data(model_);
-  u_.setZero(model_.nv);
-  tmp_.setZero(model_.nv);
-  vel_.reset(q, T);
-  signals_ = {{"u", u_.data(), u_.size()}};
+  check_gains(kp_field, kp_, n_);
+  check_gains(kd_field, kd_, n_);
 }
 
-const Vec& ComputedTorque::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
-                                const Vec& qdd_ref, const Vec&) {
-  const Vec& qd = qd_meas ? *qd_meas : vel_.update(q);
-  // Egeland (1987) eq. 2: u = qdd_r + Kp e + Kd e'
-  u_ = q_ref - q;
-  u_.array() *= kp_.array();
-  u_ += qdd_ref;
-  tmp_ = qd_ref - qd;
-  tmp_.array() *= kd_.array();
-  u_ += tmp_;
-  // tau = M(q) u + C(q, qd) qd + g(q)
-  return pinocchio::rnea(model_, data_, CRef(q), CRef(qd), CRef(u_));
-}
-
-PDGravity::PDGravity(Model model, Vec kp, Vec kd, double cutoff_hz, std::string name)
-    : model_(std::move(model)), data_(model_), kp_(std::move(kp)), kd_(std::move(kd)), vel_(cutoff_hz),
-      name_(std::move(name)) {
-  check_gains("controller.kp_Nm_per_rad", kp_, model_.nv);
-  check_gains("controller.kd_Nms_per_rad", kd_, model_.nv);
-}
-
-void PDGravity::reset(double, const Vec& q, const Vec*, double T) {
+void FixedGainLaw::do_reset(double, const Vec& q, const Vec*, double T) {
   data_ = Data(model_);
-  tau_.setZero(model_.nv);
-  tmp_.setZero(model_.nv);
+  tau_.setZero(n_);
+  tmp_.setZero(n_);
   vel_.reset(q, T);
   signals_.clear();
 }
 
-const Vec& PDGravity::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
-                           const Vec&, const Vec&) {
-  const Vec& qd = qd_meas ? *qd_meas : vel_.update(q);
-  // tau = Kp e + Kd e' + g(q)
+void FixedGainLaw::feedback(const Vec& q, const Vec& qd, const Vec& q_ref, const Vec& qd_ref, const Vec* qdd_ref) {
   tau_ = q_ref - q;
   tau_.array() *= kp_.array();
+  if (qdd_ref) tau_ += *qdd_ref;
   tmp_ = qd_ref - qd;
   tmp_.array() *= kd_.array();
   tau_ += tmp_;
+}
+
+ComputedTorque::ComputedTorque(Model model, Vec kp, Vec kd, double cutoff_hz, std::string name)
+    : FixedGainLaw(std::move(model), std::move(kp), std::move(kd), "controller.kp_per_s2", "controller.kd_per_s",
+                   cutoff_hz, std::move(name)) {}
+
+void ComputedTorque::do_reset(double t_s, const Vec& q, const Vec* qd, double T) {
+  FixedGainLaw::do_reset(t_s, q, qd, T);
+  signals_ = {{"u", tau_.data(), tau_.size()}};
+}
+
+const Vec& ComputedTorque::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
+                                const Vec& qdd_ref, const Vec&) {
+  const Vec& qd = vel_.source(q, qd_meas);
+  feedback(q, qd, q_ref, qd_ref, &qdd_ref);  // Egeland (1987) eq. 2: u = qdd_r + Kp e + Kd e'
+  // tau = M(q) u + C(q, qd) qd + g(q)
+  return pinocchio::rnea(model_, data_, CRef(q), CRef(qd), CRef(tau_));
+}
+
+PDGravity::PDGravity(Model model, Vec kp, Vec kd, double cutoff_hz, std::string name)
+    : FixedGainLaw(std::move(model), std::move(kp), std::move(kd), "controller.kp_Nm_per_rad",
+                   "controller.kd_Nms_per_rad", cutoff_hz, std::move(name)) {}
+
+const Vec& PDGravity::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
+                           const Vec&, const Vec&) {
+  const Vec& qd = vel_.source(q, qd_meas);
+  feedback(q, qd, q_ref, qd_ref, nullptr);  // tau = Kp e + Kd e' + g(q)
   tau_ += pinocchio::computeGeneralizedGravity(model_, data_, CRef(q));
   return tau_;
 }
 
 // ---------------------------------------------------------------------------------- RPEM
+RPEMEstimator::RPEMEstimator(RPEMConfig cfg) : cfg_(std::move(cfg)) {
+  const Eigen::Index p = cfg_.theta0.size(), m = cfg_.W.rows();
+  if (p < 1) check::fail("estimator.theta0", "needs at least one parameter");
+  if (m < 1) check::fail("estimator.W", "needs at least one measurement");
+  check::shape("estimator.P0", cfg_.P0.rows(), cfg_.P0.cols(), p, p);
+  check::shape("estimator.V", cfg_.V.rows(), cfg_.V.cols(), p, p);
+  check::shape("estimator.W", cfg_.W.rows(), cfg_.W.cols(), m, m);
+  check::shape("estimator.Winv", cfg_.Winv.rows(), cfg_.Winv.cols(), m, m);
+  for (const Vec* b : {&cfg_.theta_min, &cfg_.theta_max})
+    if (b->size() != 0) check::size(b == &cfg_.theta_min ? "estimator.theta_min" : "estimator.theta_max", b->size(), p);
+  check::finite("estimator.theta0", cfg_.theta0);
+  check::finite("estimator.P0", cfg_.P0);
+  check::finite("estimator.V", cfg_.V);
+  check::finite("estimator.W", cfg_.W);
+  check::finite("estimator.Winv", cfg_.Winv);
+  check::not_nan("estimator.theta_min", cfg_.theta_min);
+  check::not_nan("estimator.theta_max", cfg_.theta_max);
+  check::positive("estimator.trace_limit", cfg_.trace_limit, true);
+  if (!(std::isfinite(cfg_.dead_zone) && cfg_.dead_zone >= 0.0))
+    check::fail("estimator.dead_zone", "must be finite and >= 0");
+}
+
 void RPEMEstimator::reset() {
   const Eigen::Index p = cfg_.theta0.size(), m = cfg_.W.rows();
   theta = cfg_.theta0;
@@ -263,6 +387,19 @@ void RPEMEstimator::bound() {
 }
 
 // ----------------------------------------------------------------------------------- RLS
+RLSEstimator::RLSEstimator(RLSConfig cfg) : cfg_(std::move(cfg)) {
+  const Eigen::Index p = cfg_.theta0.size(), m = cfg_.W.rows();
+  if (p < 1) check::fail("estimator.theta0", "needs at least one parameter");
+  if (m < 1) check::fail("estimator.W", "needs at least one measurement");
+  check::shape("estimator.P0", cfg_.P0.rows(), cfg_.P0.cols(), p, p);
+  check::shape("estimator.W", cfg_.W.rows(), cfg_.W.cols(), m, m);
+  check::finite("estimator.theta0", cfg_.theta0);
+  check::finite("estimator.P0", cfg_.P0);
+  check::finite("estimator.W", cfg_.W);
+  if (!(cfg_.forgetting > 0.0 && cfg_.forgetting <= 1.0))
+    check::fail("estimator.forgetting", "must be in (0, 1]");
+}
+
 void RLSEstimator::reset() {
   const Eigen::Index p = cfg_.theta0.size(), m = cfg_.W.rows();
   theta = cfg_.theta0;
@@ -337,14 +474,22 @@ void physical_projection(Vec& theta, bool full) {
 
 // ---------------------------------------------------------------------------- regressor
 PayloadRegressor::PayloadRegressor(const RegressorConfig& cfg)
-    : model_(model_from_string(cfg.bare_model)), data_(model_), j_(cfg.tool_joint),
-      col0_(10 * (cfg.tool_joint - 1)), TS_(cfg.TS), pi_link_fixed_(cfg.pi_link_fixed), pi_all_(cfg.pi_all),
-      armature_(model_.armature), minv_upper_only_(cfg.minv_upper_only) {
+    : model_(model_from_string(cfg.bare_model, "bare_model")), data_(model_), j_(cfg.tool_joint),
+      col0_(10 * (static_cast<Eigen::Index>(cfg.tool_joint) - 1)), TS_(cfg.TS), pi_link_fixed_(cfg.pi_link_fixed),
+      pi_all_(cfg.pi_all), armature_(model_.armature), minv_upper_only_(cfg.minv_upper_only) {
+  check::model("bare_model", model_);
   gravity_ = model_.gravity;
   const Eigen::Index n = model_.nv, p = TS_.cols();
-  if (TS_.rows() != 10 || pi_link_fixed_.size() != 10 || pi_all_.size() != 10 * (model_.njoints - 1) || j_ < 1 ||
-      j_ >= model_.njoints)
-    throw std::invalid_argument("PayloadRegressor: inconsistent sizes");
+  if (j_ < 1 || j_ >= model_.njoints)
+    check::fail("tool_joint", "must be a joint id in 1.." + std::to_string(model_.njoints - 1) + ", got " +
+                                  std::to_string(j_));
+  if (p < 1) check::fail("TS", "needs at least one parameter column");
+  check::shape("TS", TS_.rows(), p, 10, p);
+  check::size("pi_link_fixed", pi_link_fixed_.size(), 10);
+  check::size("pi_all", pi_all_.size(), 10 * (static_cast<Eigen::Index>(model_.njoints) - 1));
+  check::finite("TS", TS_);
+  check::finite("pi_link_fixed", pi_link_fixed_);
+  check::finite("pi_all", pi_all_);
   tau.setZero(n);
   y_theta.setZero(n, p);
   minv_.setZero(n, n);
@@ -400,35 +545,144 @@ const Mat& PayloadRegressor::joint_torque_regressor(const Vec& q, const Vec& v, 
   return Y;
 }
 
-// --------------------------------------------------------------------------- Slotine-Li
-SlotineLi::SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lam, Vec kd, bool project,
-                     bool project_inertia, double cutoff_hz, std::string name)
-    : reg_(reg), theta0_(std::move(theta0)), lam_(std::move(lam)), kd_(std::move(kd)), gamma_(std::move(gamma)),
-      project_(project), project_inertia_(project_inertia), vel_(cutoff_hz), name_(std::move(name)) {
-  const Eigen::Index n = reg_.tau.size(), p = reg_.TS().cols();
-  if (lam_.size() != n || kd_.size() != n) throw std::invalid_argument("SlotineLi: expected one gain per joint");
-  if (theta0_.size() != p || gamma_.rows() != p || gamma_.cols() != p)
-    throw std::invalid_argument("SlotineLi: theta0 and gamma must match p");
+
+// ------------------------------------------------------------------------------ gradient
+GradientEstimator::GradientEstimator(GradientConfig cfg) : cfg_(std::move(cfg)) {
+  const Eigen::Index p = cfg_.theta0.size();
+  if (p < 1) check::fail("estimator.theta0", "needs at least one parameter");
+  check::shape("estimator.gamma", cfg_.gamma.rows(), cfg_.gamma.cols(), p, p);
+  check::finite("estimator.theta0", cfg_.theta0);
+  check::finite("estimator.gamma", cfg_.gamma);
+  if (cfg_.project_inertia && p != 10) check::fail("project_inertia", "needs the 'full' map (p = 10)");
 }
 
-void SlotineLi::reset(double, const Vec& q, const Vec*, double T) {
-  const Eigen::Index n = q.size(), p = theta0_.size();
+void GradientEstimator::start(double T, Eigen::Index m) {
   T_ = T;
-  theta_ = theta0_;
-  if (project_) physical_projection(theta_, project_inertia_);  // GradientEstimator.reset
-  reg_.set_theta(theta_);
-  vel_.reset(q, T);
-  for (Vec* v : {&s_, &qd_r_, &qdd_r_, &a2_, &va_, &vb_, &tau_, &tmp_}) v->setZero(n);
+  m_ = m;
+  reset();
+}
+
+void GradientEstimator::reset() {
+  const Eigen::Index p = cfg_.theta0.size();
+  theta = cfg_.theta0;
+  if (cfg_.project) physical_projection(theta, cfg_.project_inertia);
+  innovation.setZero(m_);
   g1_.setZero(p);
   g2_.setZero(p);
-  y_.setZero(n, reg_.pi_all().size());
-  y_theta_.setZero(n, p);
-  signals_ = {{"theta_hat", theta_.data(), p}, {"s", s_.data(), n}};
+}
+
+void GradientEstimator::update(const Vec& eps, const Eigen::Ref<const Mat>& psi) {
+  innovation = eps;
+  g1_.noalias() = psi * eps;  // theta += T Gamma (psi eps)
+  g2_.noalias() = cfg_.gamma * g1_;
+  theta += T_ * g2_;
+  if (cfg_.project) physical_projection(theta, cfg_.project_inertia);
+}
+
+// --------------------------------------------------------------------------- predictor
+SensitivityPredictor::SensitivityPredictor(Eigen::Index n, Eigen::Index p, bool position_velocity,
+                                           bool exact_prediction, Vec K1, Vec K2T)
+    : n_(n), p_(p), pv_(position_velocity), exact_(exact_prediction), K1_(std::move(K1)), K2T_(std::move(K2T)) {
+  check::size("controller.K1", K1_.size(), n);
+  check::size("controller.K2_times_T", K2T_.size(), n);
+  check::finite("controller.K1", K1_);
+  check::finite("controller.K2_times_T", K2T_);
+}
+
+void SensitivityPredictor::reset(const Vec& q0, const Vec* qd0, double T) {
+  T_ = T;
+  K2_ = K2T_ / T;
+  a1_ = (1.0 - K1_.array()) - K2T_.array();  // (I - K1 - T K2) in (19a)
+  xbar1 = q0;
+  xbar2 = qd0 ? *qd0 : Vec::Zero(n_);
+  xhat1 = xbar1;
+  xhat2 = xbar2;
+  Z1.setZero(n_, p_);
+  Z2.setZero(n_, p_);
+  z1_old_.setZero(n_, p_);
+  psi.setZero(p_, n_);
+  eps.setZero(n_);
+}
+
+void SensitivityPredictor::error(const Vec& q, const Vec* qd) {
+  if (!pv_) {
+    eps = q - xbar1;       // (16)
+    psi = Z1.transpose();  // (20)
+  } else {
+    eps = *qd - xbar2;     // eps_2 only: eps_1 is insensitive (22)
+    psi = Z2.transpose();  // (24)
+  }
+}
+
+void SensitivityPredictor::correct(const Vec& q, const Vec* qd) {
+  if (!pv_) {
+    xhat1 = K1_.cwiseProduct(eps);
+    xhat1 += xbar1;  // (17a)
+    xhat2 = K2_.cwiseProduct(eps);
+    xhat2 += xbar2;  // (17b)
+  } else {
+    xhat1 = q;    // (21a)
+    xhat2 = *qd;  // (21b)
+  }
+}
+
+void SensitivityPredictor::propagate(const Vec& u, const Mat& A) {
+  const double T = T_;
+  if (!pv_) {
+    z1_old_ = Z1;
+    Z1.array().colwise() *= a1_.array();  // (19a): Z1 <- (I - K1 - T K2) Z1 + T Z2
+    Z1 += T * Z2;
+    Z2 -= (z1_old_.array().colwise() * K2_.array()).matrix();  // (19b): Z2 <- Z2 - K2 Z1_old - T M^-1 Y
+    Z2 -= T * A;
+    if (exact_) Z1 -= (0.5 * T * T) * A;
+    xbar1 = xhat2 * T;  // (14a)
+    xbar1 += xhat1;
+    if (exact_) xbar1 += (0.5 * T * T) * u;
+  } else {
+    Z2 = A * (-T);  // (23b) with the minus sign restored
+  }
+  xbar2 = u * T;  // (14b)
+  xbar2 += xhat2;
+}
+
+// ------------------------------------------------------------------- gradient baselines
+PayloadAdaptive::PayloadAdaptive(const RegressorConfig& reg, Vec theta0, Mat gamma, bool project,
+                                 bool project_inertia, double cutoff_hz, std::string name,
+                                 std::initializer_list<std::pair<const char*, const Vec*>> gains)
+    : reg_(reg), est_(GradientConfig{std::move(theta0), std::move(gamma), project, project_inertia}),
+      vel_(cutoff_hz), name_(std::move(name)) {
+  n_ = reg_.n();
+  if (est_.p() != reg_.p())
+    check::fail("estimator.theta0",
+                "has " + std::to_string(est_.p()) + " entries, the parameterization " + std::to_string(reg_.p()));
+  for (const auto& [field, g] : gains) check_gains(field, *g, n_);
+}
+
+void PayloadAdaptive::start(const Vec& q, double T) {
+  T_ = T;
+  est_.start(T, n_);  // GradientEstimator.reset: theta0, projected
+  reg_.set_theta(est_.theta);
+  vel_.reset(q, T);
+  psi_.setZero(est_.p(), n_);
+}
+
+SlotineLi::SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lam, Vec kd, bool project,
+                     bool project_inertia, double cutoff_hz, std::string name)
+    : PayloadAdaptive(reg, std::move(theta0), std::move(gamma), project, project_inertia, cutoff_hz, std::move(name),
+                      {{"controller.lambda_per_s", &lam}, {"controller.kd_Nms_per_rad", &kd}}),
+      lam_(std::move(lam)), kd_(std::move(kd)) {}
+
+void SlotineLi::do_reset(double, const Vec& q, const Vec*, double T) {
+  start(q, T);
+  for (Vec* v : {&s_, &qd_r_, &qdd_r_, &a2_, &va_, &vb_, &tau_, &tmp_}) v->setZero(n_);
+  y_.setZero(n_, reg_.pi_all().size());
+  y_theta_.setZero(n_, est_.p());
+  signals_ = {{"theta_hat", est_.theta.data(), est_.p()}, {"s", s_.data(), n_}};
 }
 
 const Vec& SlotineLi::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
                            const Vec& qdd_ref, const Vec&) {
-  const Vec& qd = qd_meas ? *qd_meas : vel_.update(q);
+  const Vec& qd = vel_.source(q, qd_meas);
   qd_r_ = q_ref - q;  // -e
   qd_r_.array() *= lam_.array();
   qd_r_ += qd_ref;  // qd_r = qd_d - Lambda e
@@ -451,51 +705,37 @@ const Vec& SlotineLi::step(double, const Vec& q, const Vec* qd_meas, const Vec& 
   tau_.array() += reg_.armature().array() * qdd_r_.array();
   tmp_ = kd_.cwiseProduct(s_);
   tau_ -= tmp_;
-  // Adaptation, after the torque: theta' = -Gamma Y_theta^T s
+  // Adaptation, after the torque: theta' = -Gamma Y_theta^T s (eps = s, psi = -Y_theta^T)
   y_theta_.noalias() = y_.middleCols(reg_.tool_column(), 10) * reg_.TS();
-  g1_.noalias() = y_theta_.transpose() * s_;
-  g2_.noalias() = gamma_ * g1_;
-  theta_ -= T_ * g2_;
-  if (project_) physical_projection(theta_, project_inertia_);
-  reg_.set_theta(theta_);
+  psi_ = -y_theta_.transpose();
+  est_.update(s_, psi_);
+  reg_.set_theta(est_.theta);
   return tau_;
 }
 
-// ---------------------------------------------------------------------- Craig-Hsu-Sastry
 CraigHsuSastry::CraigHsuSastry(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec psi, Vec kp, Vec kv,
                                bool project, bool project_inertia, double acc_cutoff_hz, double cutoff_hz,
                                std::string name)
-    : reg_(reg), theta0_(std::move(theta0)), psi_(std::move(psi)), kp_(std::move(kp)), kv_(std::move(kv)),
-      gamma_(std::move(gamma)), project_(project), project_inertia_(project_inertia), acc_cutoff_hz_(acc_cutoff_hz),
-      vel_(cutoff_hz), name_(std::move(name)) {
-  const Eigen::Index n = reg_.tau.size(), p = reg_.TS().cols();
-  if (psi_.size() != n || kp_.size() != n || kv_.size() != n)
-    throw std::invalid_argument("CraigHsuSastry: expected one gain per joint");
-  if (theta0_.size() != p || gamma_.rows() != p || gamma_.cols() != p)
-    throw std::invalid_argument("CraigHsuSastry: theta0 and gamma must match p");
+    : PayloadAdaptive(reg, std::move(theta0), std::move(gamma), project, project_inertia, cutoff_hz, std::move(name),
+                      {{"controller.lambda_per_s", &psi}, {"controller.kp_per_s2", &kp}, {"controller.kd_per_s", &kv}}),
+      psi_gain_(std::move(psi)), kp_(std::move(kp)), kv_(std::move(kv)), acc_cutoff_hz_(acc_cutoff_hz) {
+  if (std::isnan(acc_cutoff_hz)) check::fail("controller.acceleration_filter_cutoff_hz", "must not be NaN");
 }
 
-void CraigHsuSastry::reset(double, const Vec& q, const Vec*, double T) {
-  const Eigen::Index n = q.size(), p = theta0_.size();
-  T_ = T;
-  theta_ = theta0_;
-  if (project_) physical_projection(theta_, project_inertia_);  // GradientEstimator.reset
-  reg_.set_theta(theta_);
-  vel_.reset(q, T);
+void CraigHsuSastry::do_reset(double, const Vec& q, const Vec*, double T) {
+  start(q, T);
   alpha_ = acc_cutoff_hz_ > 0 ? std::exp(-2.0 * M_PI * acc_cutoff_hz_ * T) : 0.0;
   has_prev_ = false;
-  for (Vec* v : {&qdd_est_, &raw_, &e_, &ed_, &u_, &tmp_, &e1_, &q_prev_, &qd_prev_, &e1_prev_}) v->setZero(n);
-  g1_.setZero(p);
-  g2_.setZero(p);
-  y_theta_.setZero(n, p);
-  b_.setZero(n, 1);
-  w_.setZero(n, 1);
-  signals_ = {{"theta_hat", theta_.data(), p}, {"qdd_est", qdd_est_.data(), n}};
+  for (Vec* v : {&qdd_est_, &raw_, &e_, &ed_, &u_, &tmp_, &e1_, &q_prev_, &qd_prev_, &e1_prev_}) v->setZero(n_);
+  b_.setZero(n_, 1);
+  w_.setZero(n_, 1);
+  y_theta_.setZero(n_, est_.p());
+  signals_ = {{"theta_hat", est_.theta.data(), est_.p()}, {"qdd_est", qdd_est_.data(), n_}};
 }
 
 const Vec& CraigHsuSastry::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
                                 const Vec& qdd_ref, const Vec&) {
-  const Vec& qd = qd_meas ? *qd_meas : vel_.update(q);
+  const Vec& qd = vel_.source(q, qd_meas);
   if (has_prev_) {
     // qdd estimate over the last sample: low-passed backward difference of the velocity
     raw_ = qd - qd_prev_;
@@ -505,13 +745,11 @@ const Vec& CraigHsuSastry::step(double, const Vec& q, const Vec* qd_meas, const 
     // theta' = Gamma Y_theta^T M_hat^-1 (e' + psi e), all at the previous sample
     y_theta_.noalias() = reg_.joint_torque_regressor(q_prev_, qd_prev_, qdd_est_).middleCols(reg_.tool_column(), 10) *
                          reg_.TS();
+    psi_ = y_theta_.transpose();
     b_.col(0) = e1_prev_;
     reg_.solve_mass(q_prev_, b_, w_);  // M_hat^-1 E1
-    // GradientEstimator: theta += T Gamma psi eps, eps = M_hat^-1 E1, psi = Y_theta^T
-    g1_.noalias() = y_theta_.transpose() * w_.col(0);
-    g2_.noalias() = gamma_ * g1_;
-    theta_ += T_ * g2_;
-    if (project_) physical_projection(theta_, project_inertia_);
+    tmp_ = w_.col(0);
+    est_.update(tmp_, psi_);  // eps = M_hat^-1 E1, psi = Y_theta^T
   }
   e_ = q_ref - q;
   ed_ = qd_ref - qd;
@@ -519,8 +757,8 @@ const Vec& CraigHsuSastry::step(double, const Vec& q, const Vec* qd_meas, const 
   tmp_ = kv_.cwiseProduct(ed_);
   u_ += tmp_;
   u_ += qdd_ref;
-  reg_.torque_and_regressor(q, qd, u_, theta_);  // tau = RNEA(q, qd, u; theta_hat)
-  e1_ = psi_.cwiseProduct(e_);                   // E1 = e' + psi e
+  reg_.torque_and_regressor(q, qd, u_, est_.theta);  // tau = RNEA(q, qd, u; theta_hat)
+  e1_ = psi_gain_.cwiseProduct(e_);                   // E1 = e' + psi e
   e1_ += ed_;
   q_prev_ = q;
   qd_prev_ = qd;
@@ -528,26 +766,38 @@ const Vec& CraigHsuSastry::step(double, const Vec& q, const Vec* qd_meas, const 
   has_prev_ = true;
   return reg_.tau;
 }
-
 // --------------------------------------------------------------------------- Kim-Shin
 KimShinAMFC::KimShinAMFC(KimShinConfig cfg, double cutoff_hz, std::string name)
-    : cfg_(std::move(cfg)), n_(cfg_.H.rows()), vel_(cutoff_hz), name_(std::move(name)) {
-  const Eigen::Index n = n_;
-  if (cfg_.H.cols() != 2 * n || cfg_.K_y.rows() != n || cfg_.K_y.cols() != 2 * n || cfg_.K_r.rows() != n ||
-      cfg_.K_r.cols() != n)
-    throw std::invalid_argument("KimShinAMFC: H, K_y, K_r must be (n, 2n), (n, 2n), (n, n)");
-  if (cfg_.decoupled) {
-    for (const Vec* g : {&cfg_.F, &cfg_.F_prime, &cfg_.M, &cfg_.M_prime, &cfg_.N, &cfg_.G_position, &cfg_.G_velocity})
-      if (g->size() != n) throw std::invalid_argument("KimShinAMFC: expected one gain per joint");
-  } else {
-    for (const Mat* g : {&cfg_.F_mat, &cfg_.F_prime_mat, &cfg_.M_mat, &cfg_.M_prime_mat, &cfg_.N_mat})
-      if (g->rows() != n || g->cols() != n) throw std::invalid_argument("KimShinAMFC: gains must be (n, n)");
-    if (cfg_.G_mat.rows() != 2 * n || cfg_.G_mat.cols() != 2 * n)
-      throw std::invalid_argument("KimShinAMFC: G must be (2n, 2n)");
+    : cfg_(std::move(cfg)), vel_(cutoff_hz), name_(std::move(name)) {
+  const Eigen::Index n = cfg_.H.rows();
+  if (n < 1) check::fail("controller.H", "must be (n, 2n) with n >= 1 joints, got an empty matrix");
+  n_ = n;
+  check::shape("controller.H", cfg_.H.rows(), cfg_.H.cols(), n, 2 * n);
+  check::shape("controller.K_y", cfg_.K_y.rows(), cfg_.K_y.cols(), n, 2 * n);
+  check::shape("controller.K_r", cfg_.K_r.rows(), cfg_.K_r.cols(), n, n);
+  check::finite("controller.H", cfg_.H);
+  check::finite("controller.K_y", cfg_.K_y);
+  check::finite("controller.K_r", cfg_.K_r);
+  // The gains of the mode: one per joint (decoupled) or matrices; the others: the same or empty.
+  const std::pair<const char*, const Vec*> vecs[] = {
+      {"controller.F", &cfg_.F}, {"controller.F_prime", &cfg_.F_prime}, {"controller.M", &cfg_.M},
+      {"controller.M_prime", &cfg_.M_prime}, {"controller.N", &cfg_.N}, {"controller.G_position", &cfg_.G_position},
+      {"controller.G_velocity", &cfg_.G_velocity}};
+  for (const auto& [field, g] : vecs) {
+    if (cfg_.decoupled || g->size() != 0) check::size(field, g->size(), n);
+    check::finite(field, *g);
+  }
+  const std::pair<const char*, const Mat*> mats[] = {
+      {"controller.F", &cfg_.F_mat}, {"controller.F_prime", &cfg_.F_prime_mat}, {"controller.M", &cfg_.M_mat},
+      {"controller.M_prime", &cfg_.M_prime_mat}, {"controller.N", &cfg_.N_mat}, {"controller.G", &cfg_.G_mat}};
+  for (const auto& [field, g] : mats) {
+    const Eigen::Index k = g == &cfg_.G_mat ? 2 * n : n;
+    if (!cfg_.decoupled || g->size() != 0) check::shape(field, g->rows(), g->cols(), k, k);
+    check::finite(field, *g);
   }
 }
 
-void KimShinAMFC::reset(double, const Vec& q, const Vec*, double T) {
+void KimShinAMFC::do_reset(double, const Vec& q, const Vec*, double T) {
   const Eigen::Index n = n_;
   T_ = T;
   vel_.reset(q, T);
@@ -589,7 +839,7 @@ void KimShinAMFC::reset(double, const Vec& q, const Vec*, double T) {
 
 const Vec& KimShinAMFC::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
                              const Vec&, const Vec& r) {
-  const Vec& qd = qd_meas ? *qd_meas : vel_.update(q);
+  const Vec& qd = vel_.source(q, qd_meas);
   if (!cfg_.decoupled) return step_full(q, qd, q_ref, qd_ref, r);
   // (7): v = H e, e = x - y, per joint: v = h_p (x_p - q) + h_v (x_v - qd)
   v_ = q_ref - q;
@@ -660,6 +910,7 @@ const Vec& KimShinAMFC::step_full(const Vec& q, const Vec& qd, const Vec& q_ref,
   return u_;
 }
 
+
 // ------------------------------------------------------------------------------ Egeland
 EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, RPEMConfig est, bool position_velocity,
                                      bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T, std::string name)
@@ -674,31 +925,25 @@ EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, RLSConfig est, 
 EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, std::unique_ptr<ParameterEstimator> est,
                                      bool position_velocity, bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T,
                                      std::string name)
-    : reg_(reg), est_(std::move(est)), pv_(position_velocity), exact_(exact_prediction), kp_(std::move(kp)),
-      kd_(std::move(kd)), K1_(std::move(K1)), K2T_(std::move(K2T)), name_(std::move(name)) {
-  const Eigen::Index n = reg_.tau.size();
-  for (const Vec* g : {&kp_, &kd_, &K1_, &K2T_})
-    if (g->size() != n) throw std::invalid_argument("EgelandAdaptiveCT: expected one gain per joint");
+    : reg_(reg), est_(std::move(est)),
+      pred_(reg_.n(), reg_.p(), position_velocity, exact_prediction, std::move(K1), std::move(K2T)),
+      kp_(std::move(kp)), kd_(std::move(kd)), name_(std::move(name)) {
+  n_ = reg_.n();
+  if (est_->p() != reg_.p())
+    check::fail("estimator.theta0",
+                "has " + std::to_string(est_->p()) + " entries, the parameterization " + std::to_string(reg_.p()));
+  if (est_->m() != n_)  // the prediction error has one entry per joint
+    check::shape("estimator.W", est_->m(), est_->m(), n_, n_);
+  check_gains("controller.kp_per_s2", kp_, n_);
+  check_gains("controller.kd_per_s", kd_, n_);
 }
 
-void EgelandAdaptiveCT::reset(double, const Vec& q, const Vec* qd, double T) {
-  const Eigen::Index n = q.size(), p = est_->p();
-  if (pv_ && !qd) throw std::invalid_argument("measurement.mode: position_velocity needs velocity measurements");
-  T_ = T;
-  K2_ = K2T_ / T;
-  a1_ = (1.0 - K1_.array()) - K2T_.array();  // (I - K1 - T K2) in (19a)
+void EgelandAdaptiveCT::do_reset(double, const Vec& q, const Vec* qd, double T) {
+  const Eigen::Index n = n_, p = est_->p();
   est_->reset();
-  xbar1_ = q;
-  xbar2_ = qd ? *qd : Vec::Zero(n);
-  xhat1_ = xbar1_;
-  xhat2_ = xbar2_;
-  Z1_.setZero(n, p);
-  Z2_.setZero(n, p);
-  z1_old_.setZero(n, p);
+  pred_.reset(q, qd, T);
   A_.setZero(n, p);
-  psi_.setZero(p, n);
   u_.setZero(n);
-  eps_.setZero(n);
   tmp_.setZero(n);
   x_hat_.setZero(2 * n);
   P_diag_.setZero(p);
@@ -712,71 +957,100 @@ void EgelandAdaptiveCT::reset(double, const Vec& q, const Vec* qd, double T) {
 
 const Vec& EgelandAdaptiveCT::step(double, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                                    const Vec& qdd_ref, const Vec&) {
-  const double T = T_;
-  const Eigen::Index n = q.size();
-  if (!pv_) {
-    eps_ = q - xbar1_;                     // (16)
-    psi_ = Z1_.transpose();
-    est_->update(eps_, psi_);  // Psi = Z1^T, (20)
-    xhat1_ = K1_.cwiseProduct(eps_);
-    xhat1_ += xbar1_;                      // (17a)
-    xhat2_ = K2_.cwiseProduct(eps_);
-    xhat2_ += xbar2_;                      // (17b)
-  } else {
-    eps_ = *qd - xbar2_;                   // eps_2 only: eps_1 is insensitive (22)
-    psi_ = Z2_.transpose();
-    est_->update(eps_, psi_);  // (24)
-    xhat1_ = q;                            // (21a)
-    xhat2_ = *qd;                          // (21b)
-  }
+  const Eigen::Index n = n_;
+  pred_.error(q, qd);                 // (16) and (20), or (22) and (24)
+  est_->update(pred_.eps, pred_.psi);  // (8)-(10)
+  pred_.correct(q, qd);               // (17) or (21)
   // (18): u = qdd_r - G1 (q_r - xhat1) - G2 (qd_r - xhat2), G1 = -Kp, G2 = -Kd
-  u_ = q_ref - xhat1_;
+  u_ = q_ref - pred_.xhat1;
   u_.array() *= kp_.array();
-  tmp_ = qd_ref - xhat2_;
+  tmp_ = qd_ref - pred_.xhat2;
   tmp_.array() *= kd_.array();
   u_ += tmp_;
   u_ += qdd_ref;
   // (2) with the estimate: tau = RNEA(q, qd, u; theta_hat); one Cholesky of M_hat
-  reg_.torque_and_regressor(xhat1_, xhat2_, u_, est_->theta);
-  reg_.solve_mass(xhat1_, reg_.y_theta, A_);  // M_hat^-1 Y_theta
-  if (!pv_) {
-    z1_old_ = Z1_;
-    Z1_.array().colwise() *= a1_.array();  // (19a): Z1 <- (I - K1 - T K2) Z1 + T Z2
-    Z1_ += T * Z2_;
-    Z2_ -= (z1_old_.array().colwise() * K2_.array()).matrix();  // (19b): Z2 <- Z2 - K2 Z1_old - T M^-1 Y
-    Z2_ -= T * A_;
-    if (exact_) Z1_ -= (0.5 * T * T) * A_;
-    xbar1_ = xhat2_ * T;  // (14)
-    xbar1_ += xhat1_;
-    if (exact_) xbar1_ += (0.5 * T * T) * u_;
-  } else {
-    Z2_ = A_ * (-T);  // (23b) with the minus sign restored
-  }
-  xbar2_ = u_ * T;  // (14)
-  xbar2_ += xhat2_;
-  x_hat_.head(n) = xhat1_;
-  x_hat_.tail(n) = xhat2_;
+  reg_.torque_and_regressor(pred_.xhat1, pred_.xhat2, u_, est_->theta);
+  reg_.solve_mass(pred_.xhat1, reg_.y_theta, A_);  // M_hat^-1 Y_theta
+  pred_.propagate(u_, A_);                         // (14), (19) or (23)
+  x_hat_.head(n) = pred_.xhat1;
+  x_hat_.tail(n) = pred_.xhat2;
   P_diag_ = est_->P.diagonal();
   return reg_.tau;
 }
 
+// --------------------------------------------------------------------------------- loop
 namespace {
-constexpr double kAbsurdSignalSq = 1e24;  // simulation.py ABSURD_SIGNAL_SQ
+constexpr double kAbsurdSignalSq = 1e24;     // simulation.py ABSURD_SIGNAL_SQ
+constexpr double kMaxPlantSteps = 1e8;       // timing.py MAX_PLANT_STEPS
 
 bool finite(double x) { return std::isfinite(x); }
+
+void check_rows(const std::string& field, const RowMat& a, Eigen::Index rows, Eigen::Index n, bool optional) {
+  if (optional && a.rows() == 0) return;
+  check::shape(field, a.rows(), a.cols(), rows, n);
+  check::finite(field, a);
+}
+}  // namespace
+
+void LoopInput::validate() const {
+  const Eigen::Index n = q0.size(), rows = times.size();
+  if (n < 1) check::fail("q0", "needs at least one joint");
+  if (rows < 1) check::fail("times", "needs at least one sample");
+  check::finite("times", times);
+  check_rows("ref_q", ref_q, rows, n, false);
+  check_rows("ref_qd", ref_qd, rows, n, false);
+  check_rows("ref_qdd", ref_qdd, rows, n, false);
+  check_rows("ref_r", ref_r, rows, n, false);
+  check_rows("noise_q", noise_q, rows + 1, n, true);
+  check_rows("noise_qd", noise_qd, rows + 1, n, true);
+  check::size("qd0", qd0.size(), n);
+  check::size("tau_limits", tau_limits.size(), n);
+  check::finite("q0", q0);
+  check::finite("qd0", qd0);
+  if (tau_limits.hasNaN() || (tau_limits.array() < 0.0).any()) check::fail("tau_limits", "must be >= 0 (inf: none)");
+  if (n_pre < 0 || n_pre >= rows)
+    check::fail("n_pre", "must be in 0.." + std::to_string(rows - 1) + ", got " + std::to_string(n_pre));
+  check::positive("sample_period_s", sample_period_s);
+  check::positive("plant_step_s", plant_step_s);
+  if (steps_per_sample < 1) check::fail("steps_per_sample", "must be >= 1, got " + std::to_string(steps_per_sample));
+  if (static_cast<double>(steps_per_sample) * static_cast<double>(rows) > kMaxPlantSteps)
+    check::fail("steps_per_sample", "more than 1e8 RK4 steps per run");
+  if (std::abs(steps_per_sample * plant_step_s - sample_period_s) > 1e-6 * sample_period_s)
+    check::fail("plant_step_s", "steps_per_sample * plant_step_s must equal sample_period_s");
+  if (torque_limits < Clip || torque_limits > Off)
+    check::fail("torque_limits", "must be 0 (clip), 1 (flag) or 2 (off), got " + std::to_string(torque_limits));
+  check::positive("max_speed_rad_s", max_speed_rad_s, true);
+  if (!(std::isfinite(position_resolution_rad) && position_resolution_rad >= 0.0))
+    check::fail("position_resolution_rad", "must be finite and >= 0");
+}
+
+namespace {
+/// The checks of run_loop's other arguments.
+void check_loop(const LoopInput& in, const std::vector<Plant*>& plants, const Controller& controller,
+                const LoopOutput& out) {
+  in.validate();
+  const int n = in.n();
+  if (plants.empty() || plants.size() != in.switch_k.size() + 1)
+    check::fail("plants", "need one plant per payload state (switch_k has " + std::to_string(in.switch_k.size()) +
+                              " entries, plants " + std::to_string(plants.size()) + ")");
+  for (const Plant* p : plants) {
+    if (!p) check::fail("plants", "a plant is None");
+    if (p->n() != n) check::fail("plants", "a plant has " + std::to_string(p->n()) + " joints, q0 " + std::to_string(n));
+  }
+  if (controller.n() != n)
+    check::fail("controller", "has " + std::to_string(controller.n()) + " joints, q0 " + std::to_string(n));
+  if (!out.q || !out.qd || !out.tau || !out.step_ns || !out.plant_index || !out.saturated)
+    check::fail("LoopOutput", "every log needs a buffer");
+}
 }  // namespace
 
 void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& controller, LoopOutput& out) {
   using Map = Eigen::Map<const Vec>;
-  const int n = in.n;
-  if (plants.empty() || plants.size() != in.switch_k.size() + 1)
-    throw std::invalid_argument("run_loop: need one plant per payload state");
-  for (Plant* p : plants)
-    if (p->n() != n) throw std::invalid_argument("run_loop: plant size != n");
-  const int n_log = in.n_samples - in.n_pre;
-  Vec q = Map(in.q0, n), v = Map(in.qd0, n);
+  check_loop(in, plants, controller, out);
+  const int n = in.n(), n_log = in.n_log(), n_samples = in.n_samples();
+  Vec q = in.q0, v = in.qd0;
   Vec mq(n), mqd(n), rq(n), rqd(n), rqdd(n), rr(n), tau_hold(n);
-  const Map tau_lim(in.tau_limits, n);
+  const Vec& tau_lim = in.tau_limits;
   const bool check_limits = in.torque_limits != LoopInput::Off;
   const bool clip = in.torque_limits == LoopInput::Clip;
   const double res = in.position_resolution_rad;
@@ -785,14 +1059,14 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
   int noise_row = 0;
   auto measure = [&]() {
     mq = q;
-    if (in.noise_q) mq += Map(in.noise_q + static_cast<std::ptrdiff_t>(noise_row) * n, n);
+    if (in.noise_q.rows() > 0) mq += in.noise_q.row(noise_row).transpose();
     if (res > 0) {
       for (int j = 0; j < n; ++j) mq[j] = std::nearbyint(mq[j] / res);  // np.round: half to even
       mq *= res;
     }
     if (in.has_velocity) {
       mqd = v;
-      if (in.noise_qd) mqd += Map(in.noise_qd + static_cast<std::ptrdiff_t>(noise_row) * n, n);
+      if (in.noise_qd.rows() > 0) mqd += in.noise_qd.row(noise_row).transpose();
     }
     ++noise_row;
   };
@@ -805,17 +1079,16 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
   out.k_end = n_log;
   out.diverged = false;
   const double max_sq = in.max_speed_rad_s * in.max_speed_rad_s;
-  for (int idx = 0; idx < in.n_samples; ++idx) {
+  for (int idx = 0; idx < n_samples; ++idx) {
     const int k = idx - in.n_pre;
     const double t = in.times[idx];
     while (active < in.switch_k.size() && k >= in.switch_k[active]) ++active;
     Plant& p = *plants[active];
     measure();
-    const std::ptrdiff_t off = static_cast<std::ptrdiff_t>(idx) * n;
-    rq = Map(in.ref_q + off, n);
-    rqd = Map(in.ref_qd + off, n);
-    rqdd = Map(in.ref_qdd + off, n);
-    rr = Map(in.ref_r + off, n);
+    rq = in.ref_q.row(idx).transpose();
+    rqd = in.ref_qd.row(idx).transpose();
+    rqdd = in.ref_qdd.row(idx).transpose();
+    rr = in.ref_r.row(idx).transpose();
     const auto c0 = std::chrono::steady_clock::now();
     const Vec& tau = controller.step(t, mq, qd_ptr, rq, rqd, rqdd, rr);
     const auto c1 = std::chrono::steady_clock::now();
@@ -839,7 +1112,7 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
         detail = "max_speed";
       } else {
         for (const auto& s : sigs) {
-          const double x = Eigen::Map<const Vec>(s.data, s.size).squaredNorm();
+          const double x = Map(s.data, s.size).squaredNorm();
           if (!finite(x) || x > kAbsurdSignalSq) {
             bad = s.name.c_str();
             detail = "absurd";
@@ -858,7 +1131,7 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
       for (std::size_t s = 0; s < sigs.size() && s < out.signals.size(); ++s)
         if (out.signals[s])
           Eigen::Map<Vec>(out.signals[s] + static_cast<std::ptrdiff_t>(k) * sigs[s].size, sigs[s].size) =
-              Eigen::Map<const Vec>(sigs[s].data, sigs[s].size);
+              Map(sigs[s].data, sigs[s].size);
     }
     if (bad) {
       out.diverged = true;
@@ -874,6 +1147,9 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
 }
 
 double floor_step_us(const Model& model, int number, int repeat) {
+  check::model("model", model);
+  if (number < 1 || number > 10000000) check::fail("number", "must be in 1..1e7, got " + std::to_string(number));
+  if (repeat < 1 || repeat > 1000) check::fail("repeat", "must be in 1..1000, got " + std::to_string(repeat));
   Data d(model);
   const Eigen::Index n = model.nv;
   Vec q = Vec::Constant(n, 0.3), v = Vec::Constant(n, 0.2), a = Vec::Constant(n, 0.1);

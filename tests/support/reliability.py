@@ -29,7 +29,10 @@ CATEGORIES = (
     "bad choice",
     "wrong-length vector",
     "huge gain",
+    "native binding",
 )
+# Mutations of the native core's binding arguments (support.native_attacks), run in a child process.
+BINDING_CATEGORY = "native binding"
 
 
 def _mutate(raw: dict[str, Any], rng: random.Random, category: str) -> dict[str, Any] | str:
@@ -69,6 +72,10 @@ def _mutate(raw: dict[str, Any], rng: random.Random, category: str) -> dict[str,
 def run_campaign(n_per_category: int = 25, seed: int = 2026, duration_s: float = 0.05) -> dict[str, Counter]:
     """Mutate every shipped scenario ``n_per_category`` times per category; count outcomes.
 
+    The ``native binding`` category mutates the arguments of the native core's bindings instead
+    (:func:`support.native_attacks.random_attack`, seeded with ``seed``) and runs them in a child
+    process, so that a crash is counted, not fatal.
+
     Outcomes: ``"refused"`` (ConfigError), ``"ran"`` (finite results), ``"diverged"`` (stopped
     with a message), ``"traceback"`` (any other exception: a bug), ``"nan"`` (a finished run
     with non-finite numbers: a bug).
@@ -78,11 +85,26 @@ def run_campaign(n_per_category: int = 25, seed: int = 2026, duration_s: float =
     bases = {p: tomllib.loads(p.read_text()) for p in files}
     counts: dict[str, Counter] = {c: Counter() for c in CATEGORIES}
     for category in CATEGORIES:
+        if category == BINDING_CATEGORY:
+            counts[category] = _binding_counts(n_per_category, seed)
+            continue
         for i in range(n_per_category):
             path = files[i % len(files)]
             mutated = _mutate(bases[path], rng, category)
             counts[category][_outcome(mutated, path, duration_s)] += 1
     return counts
+
+
+def _binding_counts(n: int, seed: int) -> Counter:
+    """One argument of one binding mutated (size, kind, non-finite, huge, negative), then the C++
+    loop run: refused (ValueError), ran, diverged, nan, or traceback (any other exception or a crash)."""
+    from adaptarm.sim import native
+
+    if not native.available():
+        return Counter()
+    from support.native_attacks import run_binding_campaign
+
+    return run_binding_campaign(n, seed)
 
 
 def _outcome(mutated, path: Path, duration_s: float) -> str:

@@ -119,7 +119,6 @@ def simulate(
             "simulation.torque_limits",
             f"must be one of {', '.join(TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
         )
-    backend_reason = None
     if backend != "python":
         from adaptarm.sim import native
 
@@ -127,18 +126,6 @@ def simulate(
             raise ConfigError(
                 "simulation.backend", f"must be one of {', '.join(native.BACKENDS)}, got {backend!r}"
             )
-        backend_reason = native.unsupported_reason(plant, controller)
-        if (
-            backend_reason is None
-            and torque_limits == "clip"
-            and getattr(controller, "freeze_while_clipped", False)
-        ):
-            backend_reason = (
-                "the native loop does not freeze the estimate while the torque is clipped "
-                "(estimator.freeze_while_clipped = true)"
-            )
-        if backend == "native" and backend_reason is not None:
-            raise ConfigError("simulation.backend", f"native: {backend_reason}")
     plan = plan_loop(
         plant,
         controller,
@@ -156,9 +143,10 @@ def simulate(
         max_speed_rad_s=max_speed_rad_s,
         scenario=scenario,
     )
+    backend_reason = None if backend == "python" else native.supports(plan).reason
+    if backend == "native" and backend_reason is not None:
+        raise ConfigError("simulation.backend", f"native: {backend_reason}")
     if backend != "python" and backend_reason is None:
-        from adaptarm.sim import native
-
         return native.run_plan(plan, export_dir=export_dir)
     if export_dir is not None:
         why = f": {backend_reason}" if backend_reason else ""

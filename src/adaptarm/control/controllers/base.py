@@ -274,6 +274,18 @@ class FixedGainLaw:
         self.velocity_filter = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
 
+    def native_args(self) -> dict:
+        """The keyword arguments of the C++ twin (``adaptarm_native.<class name>``, a ``FixedGainLaw``
+        of ``cpp/include/adaptarm/core.hpp``): the model as a text archive, the two gains, the filter."""
+        kp_key, kd_key = self.GAIN_KEYS
+        return {
+            "model": self.robot.model.saveToString(),
+            kp_key: self.kp,
+            kd_key: self.kd,
+            "velocity_filter_cutoff_hz": float(self.velocity_filter.cutoff_hz),
+            "name": self.name,
+        }
+
     def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
         """Pinocchio data for the model, the velocity filter, and the output buffer ``tau``."""
         self.model = self.robot.model

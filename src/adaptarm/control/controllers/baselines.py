@@ -90,6 +90,18 @@ class _PayloadAdaptive:
         self.velocity_filter = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
 
+    def _adaptive_native_args(self) -> dict:
+        """The C++ twin's shared arguments (``PayloadAdaptive``): regressor, estimate, gain, filter."""
+        return {
+            **PayloadRegressor(self.robot, self.parameter_map).native_args(),
+            "theta0": np.asarray(self.theta0, dtype=float),
+            "gamma": np.asarray(self.gamma, dtype=float),
+            "project": bool(self.project),
+            "project_inertia": self.parameter_map.kind == "full",  # mass >= 0, and the full map's inertia
+            "velocity_filter_cutoff_hz": float(self.velocity_filter.cutoff_hz),
+            "name": self.name,
+        }
+
     def _start(self, measurement: Measurement, sample_period_s: float) -> None:
         self.T = float(sample_period_s)
         self.reg = PayloadRegressor(self.robot, self.parameter_map)
@@ -160,6 +172,12 @@ class SlotineLi(_PayloadAdaptive):
         self.freeze_while_clipped = bool(freeze_while_clipped)  # skip adaptation after a clipped torque
         self.lam = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kd = positive_gains("controller.kd_Nms_per_rad", kd_Nms_per_rad, n)
+
+    def native_args(self) -> dict:
+        """The keyword arguments of the C++ twin ``adaptarm_native.SlotineLi``."""
+        args = self._adaptive_native_args()
+        del args["minv_upper_only"]  # Slotine-Li solves no M_hat^-1 product
+        return args | {"lambda_per_s": self.lam, "kd_Nms_per_rad": self.kd}
 
     def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
         n = self.robot.n
@@ -260,6 +278,16 @@ class CraigHsuSastry(_PayloadAdaptive):
         if acceleration_filter_cutoff_hz is not None and not acceleration_filter_cutoff_hz > 0:
             raise ConfigError("controller.acceleration_filter_cutoff_hz", "must be > 0")
         self.acc_cutoff = acceleration_filter_cutoff_hz
+
+    def native_args(self) -> dict:
+        """The keyword arguments of the C++ twin ``adaptarm_native.CraigHsuSastry`` (an acceleration
+        cut-off of 0: the raw backward difference, Python's ``None``)."""
+        return self._adaptive_native_args() | {
+            "lambda_per_s": self.psi,
+            "kp_per_s2": self.kp,
+            "kd_per_s": self.kv,
+            "acceleration_filter_cutoff_hz": 0.0 if self.acc_cutoff is None else float(self.acc_cutoff),
+        }
 
     def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
         n = self.robot.n

@@ -129,6 +129,22 @@ class EgelandAdaptiveCT:
         self.name = name or f"egeland_{'pv' if mode == 'position_velocity' else 'p'}"
         self.signals: dict[str, np.ndarray] = {}
 
+    def native_args(self) -> dict:
+        """The keyword arguments of the C++ twin ``adaptarm_native.EgelandAdaptiveCT``: the
+        regressor, the estimator's configuration (RPEM or RLS, after ``reset(n)``), the
+        predictor's mode and gains (:class:`SensitivityPredictor`) and the law's gains."""
+        return {
+            **PayloadRegressor(self.robot, self.parameter_map).native_args(),
+            **self.estimator.native_args(self.robot.n),
+            "position_velocity": self.mode == "position_velocity",
+            "exact_prediction": self.prediction == "exact",
+            "kp": self.kp,
+            "kd": self.kd,
+            "K1": self.K1,
+            "K2_times_T": self.K2T,
+            "name": self.name,
+        }
+
     # ------------------------------------------------------------------ lifecycle
     def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
         r = self.robot

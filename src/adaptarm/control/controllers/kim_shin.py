@@ -174,6 +174,32 @@ class KimShinAMFC:
         self.velocity_filter = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
 
+    def native_args(self) -> dict:
+        """The keyword arguments of the C++ twin ``adaptarm_native.KimShinAMFC``: the Lyapunov
+        design ``H``, the linear gains, the adaptation gains as diagonals and as matrices."""
+        g = {k: np.asarray(v, dtype=float) for k, v in self.gain_matrices.items()}
+        return {
+            "decoupled": bool(self.decoupled),
+            "H": np.asarray(self.H, dtype=float),
+            "K_y": np.asarray(self.K_y, dtype=float),
+            "K_r": np.asarray(self.K_r, dtype=float),
+            "F": self.F,
+            "F_prime": self.F_prime,
+            "M": self.M,
+            "M_prime": self.M_prime,
+            "N": self.N,
+            "G_position": self.G_position,
+            "G_velocity": self.G_velocity,
+            "F_mat": g["F"],
+            "F_prime_mat": g["F_prime"],
+            "M_mat": g["M"],
+            "M_prime_mat": g["M_prime"],
+            "N_mat": g["N"],
+            "G_mat": g["G"],
+            "velocity_filter_cutoff_hz": float(self.velocity_filter.cutoff_hz),
+            "name": self.name,
+        }
+
     def _gain(self, field: str, value, size: int, definite: bool, *, matrix_only: bool = False) -> np.ndarray:
         """A gain as a size x size matrix: from a number or vector (diagonal), or a full matrix."""
         arr = np.array(value, dtype=float)

@@ -82,6 +82,12 @@ class RLSEstimator(CovarianceEstimator):
         self.K = np.zeros((self.p, m))
         self.innovation = np.zeros(m)
 
+    def native_args(self, m: int) -> dict:
+        """The C++ twin's configuration (``RLSConfig`` of ``cpp/include/adaptarm/core.hpp``): the
+        state after ``reset(m)``."""
+        self.reset(m)
+        return {"theta0": self.theta0, "P0": self.P0, "W": self.W, "forgetting": float(self.forgetting)}
+
     def update(self, innovation: np.ndarray, psi: np.ndarray) -> np.ndarray:
         """One update in prediction-error form (the :class:`~adaptarm.control.estimators.ParameterEstimator`
         protocol): ``innovation`` = ``y - yhat`` (m,), ``psi`` = ``d yhat / d theta`` transposed (p, m)."""

@@ -141,6 +141,24 @@ class RPEMEstimator(CovarianceEstimator):
         self.innovation = np.zeros(m)
         self.information = np.zeros((self.p, self.p))
 
+    def native_args(self, m: int) -> dict:
+        """The C++ twin's configuration (``RPEMConfig`` of ``cpp/include/adaptarm/core.hpp``): the
+        state after ``reset(m)`` (``W`` and ``Winv`` sized to the measurement); no bound is an empty array."""
+        self.reset(m)
+        empty = np.zeros(0)
+        return {
+            "theta0": self.theta0,
+            "P0": self.P0,
+            "V": self.V,
+            "W": self.W,
+            "Winv": self.Winv,
+            "trace_limit": float(self.trace_limit),
+            "theta_min": empty if self.theta_min is None else self.theta_min,
+            "theta_max": empty if self.theta_max is None else self.theta_max,
+            "dead_zone": float(self.dead_zone),
+            "track_information": bool(self.track_information),
+        }
+
     def update(self, eps: np.ndarray, psi: np.ndarray) -> np.ndarray:
         """One RPEM step; returns the new ``theta`` (a view of the state).
 

@@ -66,3 +66,70 @@ def test_the_driver_reports_a_crash_and_carries_on():
     index, and the calls after it still run."""
     out = native_attacks._drive(["selftest"])
     assert [(i, o) for i, _, o, _ in out] == [(0, "refused"), (1, "crash (exit -11)"), (2, "ran")]
+
+
+# ------------------------------------------------------------------ the Python side of the twin rules
+def test_supports_says_why_not_and_both_backends_ask_it():
+    """One check: a plan that clips the torque under an estimate frozen while clipped is not
+    native; ``auto`` falls back with that reason, ``native`` refuses with it, ``run_plan`` too."""
+    from adaptarm.base.errors import ConfigError
+    from adaptarm.sim.loop import simulate
+
+    ok = native_attacks.plan_of("EgelandAdaptiveCT")
+    assert native.supports(ok) and native.supports(ok).reason is None
+    plan = native_attacks.plan_of(
+        "EgelandAdaptiveCT", **{"simulation.torque_limits": "clip", "estimator.freeze_while_clipped": True}
+    )
+    support = native.supports(plan)
+    assert not support and "freeze" in support.reason
+    with pytest.raises(ConfigError, match="freeze"):
+        native.run_plan(plan)
+    args = dict(
+        duration_s=0.03,
+        sample_period_s=plan.T,
+        plant_step_s=plan.h,
+        measurement=plan.meas_model,
+        torque_limits="clip",
+    )
+    res = simulate(plan.plant, plan.controller, _reference(plan), backend="auto", **args)
+    assert res.meta["backend"] == "python" and "freeze" in res.meta["backend_reason"]
+    with pytest.raises(ConfigError, match="native: .*freeze"):
+        simulate(plan.plant, plan.controller, _reference(plan), backend="native", **args)
+
+
+def _reference(plan):
+    from adaptarm.model.trajectories import Hold
+
+    return Hold(plan.q0)
+
+
+def test_a_refusal_of_the_core_is_a_one_line_config_error():
+    """What Python lets through and the core refuses (here a NaN speed limit) is a ConfigError
+    naming the core's argument, not a ValueError traceback."""
+    from adaptarm.base.errors import ConfigError
+
+    plan = native_attacks.plan_of("ComputedTorque")
+    plan.max_speed_rad_s = float("nan")
+    with pytest.raises(
+        ConfigError, match=r"^simulation.backend: the native core refused max_speed_rad_s: "
+    ) as exc:
+        native.run_plan(plan)
+    assert "\n" not in str(exc.value)
+
+
+def test_the_exported_case_is_the_loop_input_and_the_controllers_arguments(tmp_path):
+    """write_case writes every LoopInput field under its name and the controller's own filter
+    cut-off (it wrote 50 Hz whatever the controller's before)."""
+    import numpy as np
+
+    from adaptarm.control.controllers.computed_torque import ComputedTorque
+
+    plan = native_attacks.plan_of("ComputedTorque")
+    ct = ComputedTorque(plan.controller.robot, velocity_filter_cutoff_hz=30.0)
+    loop = native.loop_input(plan)
+    native.write_case(tmp_path, plan.robots, ct, loop)
+    rows = {ln.split(" ", 1)[0]: ln.split(" ") for ln in (tmp_path / "arrays.txt").read_text().splitlines()}
+    assert set(type(loop).FIELDS) <= set(rows)
+    assert float.fromhex(rows["velocity_filter_cutoff_hz"][3]) == 30.0
+    times = [float.fromhex(x) for x in rows["times"][3:]]
+    assert np.array_equal(times, loop.times)

@@ -291,20 +291,29 @@ const Vec& PDGravity::step(double, const Vec& q, const Vec* qd_meas, const Vec& 
 }
 
 // ---------------------------------------------------------------------------------- RPEM
-RPEMEstimator::RPEMEstimator(RPEMConfig cfg) : cfg_(std::move(cfg)) {
-  const Eigen::Index p = cfg_.theta0.size(), m = cfg_.W.rows();
+namespace {
+/// The shared configuration of the covariance estimators (Python's CovarianceEstimator):
+/// theta0 (p >= 1), P0 (p x p) and W (m x m, m >= 1), finite.
+void check_covariance(const Vec& theta0, const Mat& P0, const Mat& W) {
+  const Eigen::Index p = theta0.size(), m = W.rows();
   if (p < 1) check::fail("estimator.theta0", "needs at least one parameter");
   if (m < 1) check::fail("estimator.W", "needs at least one measurement");
-  check::shape("estimator.P0", cfg_.P0.rows(), cfg_.P0.cols(), p, p);
+  check::shape("estimator.P0", P0.rows(), P0.cols(), p, p);
+  check::shape("estimator.W", W.rows(), W.cols(), m, m);
+  check::finite("estimator.theta0", theta0);
+  check::finite("estimator.P0", P0);
+  check::finite("estimator.W", W);
+}
+}  // namespace
+
+RPEMEstimator::RPEMEstimator(RPEMConfig cfg) : cfg_(std::move(cfg)) {
+  check_covariance(cfg_.theta0, cfg_.P0, cfg_.W);
+  const Eigen::Index p = cfg_.theta0.size(), m = cfg_.W.rows();
   check::shape("estimator.V", cfg_.V.rows(), cfg_.V.cols(), p, p);
-  check::shape("estimator.W", cfg_.W.rows(), cfg_.W.cols(), m, m);
   check::shape("estimator.Winv", cfg_.Winv.rows(), cfg_.Winv.cols(), m, m);
-  for (const Vec* b : {&cfg_.theta_min, &cfg_.theta_max})
-    if (b->size() != 0) check::size(b == &cfg_.theta_min ? "estimator.theta_min" : "estimator.theta_max", b->size(), p);
-  check::finite("estimator.theta0", cfg_.theta0);
-  check::finite("estimator.P0", cfg_.P0);
+  if (cfg_.theta_min.size() != 0) check::size("estimator.theta_min", cfg_.theta_min.size(), p);
+  if (cfg_.theta_max.size() != 0) check::size("estimator.theta_max", cfg_.theta_max.size(), p);
   check::finite("estimator.V", cfg_.V);
-  check::finite("estimator.W", cfg_.W);
   check::finite("estimator.Winv", cfg_.Winv);
   check::not_nan("estimator.theta_min", cfg_.theta_min);
   check::not_nan("estimator.theta_max", cfg_.theta_max);
@@ -388,14 +397,7 @@ void RPEMEstimator::bound() {
 
 // ----------------------------------------------------------------------------------- RLS
 RLSEstimator::RLSEstimator(RLSConfig cfg) : cfg_(std::move(cfg)) {
-  const Eigen::Index p = cfg_.theta0.size(), m = cfg_.W.rows();
-  if (p < 1) check::fail("estimator.theta0", "needs at least one parameter");
-  if (m < 1) check::fail("estimator.W", "needs at least one measurement");
-  check::shape("estimator.P0", cfg_.P0.rows(), cfg_.P0.cols(), p, p);
-  check::shape("estimator.W", cfg_.W.rows(), cfg_.W.cols(), m, m);
-  check::finite("estimator.theta0", cfg_.theta0);
-  check::finite("estimator.P0", cfg_.P0);
-  check::finite("estimator.W", cfg_.W);
+  check_covariance(cfg_.theta0, cfg_.P0, cfg_.W);
   if (!(cfg_.forgetting > 0.0 && cfg_.forgetting <= 1.0))
     check::fail("estimator.forgetting", "must be in (0, 1]");
 }

@@ -99,20 +99,19 @@ class Case:
     n: int
 
 
-def _case(name: str) -> Case:
+def plan_of(name: str, **over):
+    """The :class:`~adaptarm.sim.loop.LoopPlan` of case ``name`` (0.03 s, no pre-roll), overrides applied."""
     from adaptarm.output.paths import scenario_dir
     from adaptarm.scenario import build, scenarios
-    from adaptarm.sim import native
     from adaptarm.sim.loop import plan_loop
-    from adaptarm.sim.plant import Plant
 
-    path, over = CASES[name]
+    path, base = CASES[name]
     sc = scenarios.load(scenario_dir() / path).with_overrides(
-        {**over, "simulation.duration_s": 0.03, "simulation.pre_roll_s": 0.0}
+        {**base, "simulation.duration_s": 0.03, "simulation.pre_roll_s": 0.0, **over}
     )
     setup = build.build(sc)
     s = sc.simulation
-    plan = plan_loop(
+    return plan_loop(
         setup.plant,
         setup.controller,
         setup.reference,
@@ -129,16 +128,23 @@ def _case(name: str) -> Case:
         max_speed_rad_s=1e3,
         scenario=sc.name,
     )
+
+
+def _case(name: str) -> Case:
+    from adaptarm.sim import native
+    from adaptarm.sim.plant import Plant
+
+    plan = plan_of(name)
     li = native.loop_input(plan)
     loop = {f: getattr(li, f) for f in type(li).FIELDS}
-    binding = type(setup.controller).__name__
+    binding = type(plan.controller).__name__
     return Case(
         name,
         binding,
         Plant(plan.robots[0]).native_args(),
-        setup.controller.native_args(),
+        plan.controller.native_args(),
         loop,
-        setup.plant.n,
+        plan.plant.n,
     )
 
 
@@ -283,6 +289,7 @@ def _calls(nat, case: Case, *, plant_and_loop: bool):
                 refuse,
             )
     yield "run: no plant", lambda: _run(nat, case, plants=[]), True
+    yield "run: a None plant", lambda: _run(nat, case, plants=[None]), True
     yield from _method_calls(nat, case, n)
 
 

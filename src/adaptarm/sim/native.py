@@ -58,6 +58,9 @@ try:  # the extension is optional: without it every scenario runs on python
     import adaptarm_native as _native
 
     IMPORT_ERROR = ""
+    if not hasattr(_native, "LoopInput"):  # pragma: no cover - a build of an older cpp/
+        _native = None
+        IMPORT_ERROR = "the native extension is out of date (no LoopInput): rebuild it (make install)"
 except ImportError as exc:  # pragma: no cover - exercised only without the extension
     _native = None
     IMPORT_ERROR = f"the native extension is not installed ({exc})"

@@ -47,8 +47,27 @@ void positive(const std::string& field, double x, bool allow_inf) {
 }
 
 void model(const std::string& field, const Model& m) {
-  if (m.nv < 1) fail(field, "the model has no joint");
+  if (m.nv < 1 || m.njoints < 2) fail(field, "the model has no joint");
   if (m.nq != m.nv) fail(field, "nq != nv (joints whose configuration is not one angle)");
+  if (!m.mimicking_joints.empty() || m.nvExtended != m.nv) fail(field, "mimic joints have no native dynamics");
+  // A text archive is trusted by Pinocchio's loader: check that its per-joint tables agree.
+  const auto nj = static_cast<std::size_t>(m.njoints);
+  for (std::size_t size : {m.joints.size(), m.parents.size(), m.inertias.size(), m.jointPlacements.size(),
+                           m.nqs.size(), m.idx_qs.size(), m.nvs.size(), m.idx_vs.size(), m.subtrees.size(),
+                           m.supports.size(), m.children.size()})
+    if (size != nj) fail(field, "inconsistent model (per-joint tables of different lengths)");
+  int nq = 0, nv = 0;
+  for (std::size_t i = 1; i < nj; ++i) {
+    const auto& j = m.joints[i];
+    if (m.parents[i] >= i || j.nq() != m.nqs[i] || j.nv() != m.nvs[i] || j.idx_q() != m.idx_qs[i] ||
+        j.idx_v() != m.idx_vs[i] || j.idx_q() < 0 || j.idx_v() < 0 || j.idx_q() + j.nq() > m.nq ||
+        j.idx_v() + j.nv() > m.nv)
+      fail(field, "inconsistent model (joint " + std::to_string(i) + ")");
+    nq += j.nq();
+    nv += j.nv();
+  }
+  if (nq != m.nq || nv != m.nv) fail(field, "inconsistent model (joint sizes do not add up to nq, nv)");
+  if (m.armature.size() != m.nv) fail(field, "inconsistent model (armature size != nv)");
   for (std::size_t i = 1; i < m.inertias.size(); ++i)
     if (!m.inertias[i].toDynamicParameters().allFinite()) fail(field, "a body's inertia is not finite");
   if (!m.armature.allFinite()) fail(field, "the armature is not finite");

@@ -13,6 +13,12 @@ interrupted.
 - :func:`random_attack`: the seeded binding-mutation category of the campaign
   (:mod:`support.reliability`): one argument of one binding mutated, then the loop run, the
   outcome counted as refused / ran / diverged / traceback / nan.
+
+A wrong Python type or number of dimensions (a string for an array, a vector for a matrix) is
+nanobind's ``TypeError`` and is not attacked here. The model text archives are attacked with text
+that is no archive (refused); an archive whose numbers were edited can crash Pinocchio's own
+loader (``pin.Model().loadFromString`` crashes the same way), so edited archives are not attacked:
+the archives come from ``pin.Model.saveToString`` of a validated :class:`~adaptarm.model.robots.Robot`.
 """
 
 from __future__ import annotations

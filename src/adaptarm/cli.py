@@ -76,9 +76,10 @@ def cmd_run(args) -> int:
         sc = sc.with_overrides(overrides) if overrides else sc
     else:
         sc = scenarios.load(args.file, overrides)
+    out = Path(args.out) if args.out else Path("runs") / sc.name
+    _check_io(args, sc, out)  # no output is an input, before anything is built or written
     setup = build.build(sc)
     record = scenario_record(sc)
-    out = Path(args.out) if args.out else Path("runs") / sc.name
     staged = StagedDir(out)  # refuses an unusable --out before the simulation runs
     if args.log:
         check_output_file(args.log, "--log")
@@ -552,6 +553,67 @@ _EXTRA_COMMANDS: list = [
 ]
 
 
+def _robot_inputs(spec: str | None) -> dict[str, str | Path | None]:
+    """The files a ``--robot`` / ``ROBOT`` argument reads: the file itself and a robot TOML's URDF."""
+    if not spec or not Path(spec).is_file():
+        return {}
+    files: dict[str, str | Path | None] = {"ROBOT": spec}
+    if spec.endswith(".toml"):
+        from adaptarm.scenario.build import input_files
+        from adaptarm.scenario.scenarios import from_dict, read_toml
+
+        raw = read_toml(Path(spec), "robot")
+        if isinstance(raw.get("robot"), dict):
+            files.update(input_files(from_dict({"robot": raw["robot"]}, source=spec)))
+    return files
+
+
+def _io_paths(args, sc=None, out: Path | None = None) -> tuple[dict, dict, dict]:
+    """``(inputs, output files, output folders replaced as a whole)`` of one command line."""
+    cmd = args.command
+    if cmd == "run":
+        from adaptarm.scenario.build import input_files
+
+        ins = {"SCENARIO": args.file, "--from": args.from_dir and Path(args.from_dir) / "scenario.json"}
+        if sc is not None:
+            ins.update(input_files(sc))
+        return ins, {"--log": args.log}, {"--out": out}
+    if cmd == "inspect":
+        return _robot_inputs(args.robot), {"--scenario-out": args.scenario_out}, {}
+    if cmd == "estimate":
+        return {"LOG": args.log, **_robot_inputs(args.robot)}, {}, {"--out": args.out}
+    if cmd == "excite":
+        return _robot_inputs(args.robot), {"--out": args.out}, {}
+    if cmd == "animate":
+        run = Path(args.run_dir)
+        ins = {
+            "RUN_DIR/scenario.json": run / "scenario.json",
+            "RUN_DIR/timeseries.csv": run / "timeseries.csv",
+        }
+        return ins, {"--out": args.out or run / "animation.gif"}, {}
+    if cmd in ("sweep", "compare"):
+        spec = args.file if cmd == "sweep" else args.spec
+        folder = Path(args.out) if args.out else Path("runs") / Path(spec).stem
+        names = ("results.sqlite",) + (
+            ("leaderboard.csv", "leaderboard.md", "leaderboard.png") * (cmd == "compare")
+        )
+        return {"SPEC": spec}, {f"--out/{n}": folder / n for n in names}, {}
+    if cmd == "sweep-report":
+        d = Path(args.dir)
+        ins = {"DIR/results.sqlite": d / "results.sqlite", "--sweep": args.sweep}
+        return ins, {"DIR/results.csv": d / "results.csv", "DIR/sweep.png": d / "sweep.png"}, {}
+    if cmd == "bench":
+        return {}, {"--json": args.json, "--markdown": args.markdown}, {}
+    return {}, {}, {}
+
+
+def _check_io(args, sc=None, out: Path | None = None) -> None:
+    """The one check that no output of a command line is one of its inputs (see ``check_apart``)."""
+    from adaptarm.output.outputs import check_apart
+
+    check_apart(*_io_paths(args, sc, out))
+
+
 def _on_sigterm(signum, frame) -> None:
     raise Terminated()
 
@@ -571,6 +633,8 @@ def main(argv: list[str] | None = None) -> int:
 
         args = make_parser().parse_args(argv)
         # adaptarm's matrices are tiny: BLAS threads only spin and steal cores from workers.
+        if args.command != "run":  # run checks once its scenario names every input
+            _check_io(args)
         with threadpool_limits(limits=1):
             return int(args.func(args) or 0)
     except ConfigError as exc:

@@ -9,6 +9,10 @@
   sibling folder, which is renamed into place only when complete. An existing target folder
   is replaced only if it is empty or was itself written by adaptarm (it holds the marker
   :data:`MARKER`), so ``--out ~`` can never wipe a home folder.
+- No output is ever an input (:func:`check_apart`): every output file and folder of a command
+  is compared, before anything is written, with every file it reads, through symbolic links,
+  hard links and ``..``; a folder replaced as a whole must not hold an input, and two
+  outputs must not be the same file.
 - Files get the usual permissions (``0666`` less the umask), not ``mkstemp``'s ``0600``.
 
 Operating-system failures (read-only or full file systems, ``/proc``) become one-line
@@ -26,6 +30,7 @@ from pathlib import Path
 from adaptarm.base.errors import ConfigError
 
 __all__ = [
+    "check_apart",
     "check_name",
     "check_output_dir",
     "check_output_file",
@@ -97,6 +102,78 @@ def check_output_dir(path: str | Path, field: str = "--out") -> Path:
     path = Path(path)
     _make_dir(path, field)
     return path
+
+
+def _real(path: Path) -> Path:
+    try:
+        return Path(os.path.realpath(path))
+    except (OSError, ValueError):
+        return Path(os.path.abspath(path))
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether ``a`` and ``b`` name one file: the same real path, or the same inode (a hard link)."""
+    if _real(a) == _real(b):
+        return True
+    try:
+        sa, sb = os.stat(a), os.stat(b)
+    except (OSError, ValueError):
+        return False
+    return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    return _real(path).is_relative_to(_real(folder))
+
+
+def check_apart(
+    inputs: dict[str, str | Path | None],
+    files: dict[str, str | Path | None],
+    folders: dict[str, str | Path | None] | None = None,
+) -> None:
+    """Refuse, before anything is written, an output that is, or would replace, an input.
+
+    Parameters
+    ----------
+    inputs : dict
+        ``{field: path}`` of every file (or folder) the command reads; ``None`` values are skipped.
+    files : dict
+        ``{field: path}`` of every file the command writes.
+    folders : dict, optional
+        ``{field: path}`` of every folder the command replaces as a whole (a :class:`StagedDir`).
+
+    Raises
+    ------
+    ConfigError
+        Naming the output option, its path and the input it would destroy: an output file
+        that is an input (the same path, a symbolic or a hard link to it, a ``..`` detour),
+        an output folder that holds an input or is one, or two outputs that collide.
+    """
+    ins = [(k, Path(v)) for k, v in inputs.items() if v is not None]
+    outs = [(k, Path(v)) for k, v in files.items() if v is not None]
+    dirs = [(k, Path(v)) for k, v in (folders or {}).items() if v is not None]
+    for field, out in outs:
+        for name, src in ins:
+            if _same_file(out, src):
+                raise ConfigError(field, f"{out} is the input {name} ({src}); refusing to overwrite it")
+    for field, out in dirs:
+        for name, src in ins:
+            if _inside(src, out) or _same_file(out, src):
+                raise ConfigError(
+                    field,
+                    f"{out} holds the input {name} ({src}) and is replaced as a whole; choose another folder",
+                )
+    written = outs + dirs
+    for i, (field, out) in enumerate(written):
+        for other, path in written[i + 1 :]:
+            if _same_file(out, path):
+                raise ConfigError(field, f"{out} is also the output {other}; give them different paths")
+    for field, out in outs:
+        for other, folder in dirs:
+            if _inside(out, folder):
+                raise ConfigError(
+                    field, f"{out} lies inside the output {other} ({folder}), which is replaced as a whole"
+                )
 
 
 def _pid_alive(pid: int) -> bool:

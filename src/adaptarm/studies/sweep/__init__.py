@@ -44,7 +44,15 @@ from adaptarm.base.version import __version__
 from adaptarm.studies.sweep.executor import check_scheduler, execute, run_batch, worker_count
 from adaptarm.studies.sweep.report import sweep_report
 from adaptarm.studies.sweep.spec import RunSpec, Sweep, load_sweep, parse_sweep
-from adaptarm.studies.sweep.store import done_ids, exclusive, open_db, read_rows, summarize, write_rows
+from adaptarm.studies.sweep.store import (
+    bind_spec,
+    done_ids,
+    exclusive,
+    open_db,
+    read_rows,
+    summarize,
+    write_rows,
+)
 
 TIMING_METRICS = ("wall_time_s", "controller_step_median_us")
 
@@ -122,6 +130,7 @@ def run_sweep(
     con = open_db(out / "results.sqlite")
     try:
         with exclusive(out):
+            bind_spec(con, out / "results.sqlite", sw.name, sw.path)
             done = done_ids(con, retry_failed=retry_failed)
             todo = [r for r in sw.runs if r.run_id not in done]
             cpu_capped = worker_count(workers, len(todo) or 1)

@@ -27,6 +27,7 @@ from adaptarm.output.io import _clean
 
 __all__ = [
     "APPLICATION_ID",
+    "bind_spec",
     "COLUMNS",
     "done_ids",
     "exclusive",
@@ -81,7 +82,7 @@ def _check_existing(con: sqlite3.Connection, path: Path) -> None:
         raise _refuse(path, f"SQLite application id {app_id:#x}")
     if not tables and app_id == 0:
         return  # an empty database: ours to set up
-    if tables != {"runs"}:
+    if tables not in ({"runs"}, {"runs", "spec"}):
         raise _refuse(path, f"holds the tables {', '.join(sorted(tables))}")
     cols = tuple(r[1] for r in con.execute("PRAGMA table_info(runs)"))
     if cols != COLUMNS:
@@ -124,6 +125,44 @@ def open_db(path: Path, *, create: bool = True) -> sqlite3.Connection:
             raise
         raise _refuse(path, f"SQLite says {exc}") from None
     return con
+
+
+SPEC_SCHEMA = "CREATE TABLE IF NOT EXISTS spec (key TEXT PRIMARY KEY, value TEXT NOT NULL);"
+
+
+def bind_spec(con: sqlite3.Connection, path: Path, name: str, spec_file: Path) -> None:
+    """Bind the database to one sweep spec (its name and file), or refuse another spec's sweep.
+
+    The spec hash is the SHA-256 of the sweep's name and the real path of its file, so an
+    edited spec (a grid point more, an edited base) still resumes in its folder while another
+    sweep file is refused before a row is written. A database of an older adaptarm is bound
+    on first use unless it holds rows of another sweep name.
+    """
+    import hashlib
+
+    real = os.path.realpath(spec_file)
+    digest = hashlib.sha256(json.dumps([name, real]).encode()).hexdigest()[:16]
+    con.execute(SPEC_SCHEMA)
+    row = con.execute("SELECT value FROM spec WHERE key = 'hash'").fetchone()
+    if row is None:
+        names = {r[0] for r in con.execute("SELECT DISTINCT sweep FROM runs")} - {name}
+        if names:
+            raise ConfigError(
+                "--out",
+                f"{path} holds the results of the sweep {sorted(names)[0]!r}; give sweep {name!r} another --out",
+            )
+        with con:
+            con.executemany(
+                "INSERT INTO spec VALUES (?, ?)", [("hash", digest), ("name", name), ("file", real)]
+            )
+        return
+    if row[0] != digest:
+        bound = dict(con.execute("SELECT key, value FROM spec").fetchall())
+        raise ConfigError(
+            "--out",
+            f"{path} belongs to the sweep {bound.get('name')!r} of {bound.get('file')}; "
+            f"give sweep {name!r} of {real} another --out",
+        )
 
 
 @contextlib.contextmanager

@@ -369,6 +369,7 @@ def _add_animate(sub) -> None:
 
 
 def cmd_inspect(args) -> int:
+    from adaptarm.model.robots.robot import MAX_COORDINATES
     from adaptarm.output.io import atomic_write_text
     from adaptarm.tools.inspection import inspect, starter_scenario
 
@@ -378,6 +379,11 @@ def cmd_inspect(args) -> int:
         out = Path(args.scenario_out)
         atomic_write_text(out, starter_scenario(ins, out))
         print(f"wrote {out} (run it with: adaptarm run {out})")
+        if ins.n > MAX_COORDINATES:
+            print(
+                f"adaptarm: warning: {ins.n} joint coordinates: `adaptarm run` refuses more than {MAX_COORDINATES}",
+                file=sys.stderr,
+            )
     return 0
 
 

@@ -13,7 +13,40 @@ from typing import Any
 
 from adaptarm.output.outputs import check_output_file, file_mode, os_error
 
-__all__ = ["atomic_savefig", "atomic_write_bytes", "atomic_write_json", "atomic_write_text"]
+__all__ = [
+    "atomic_savefig",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "atomic_write_text",
+    "read_text_capped",
+]
+
+
+def read_text_capped(path: str | Path, field: str, max_bytes: int) -> str:
+    """The UTF-8 text of ``path``, refused before reading past ``max_bytes`` (one-line errors).
+
+    The size is checked on ``stat`` and again on the read (a FIFO or ``/dev/zero`` lies about
+    its size), so no input costs more memory than its cap.
+    """
+    from adaptarm.base.errors import ConfigError
+
+    path = Path(path)
+    cap = f"{max_bytes / 2**20:g} MiB"
+    if not path.is_file():
+        raise ConfigError(field, f"file not found or not a regular file: {path}")
+    try:
+        if path.stat().st_size > max_bytes:
+            raise ConfigError(field, f"{path.name} is larger than {cap} ({path.stat().st_size} bytes)")
+        with path.open("rb") as f:
+            data = f.read(max_bytes + 1)
+    except OSError as exc:
+        raise ConfigError(field, f"cannot read {path}: {exc.strerror or exc}") from None
+    if len(data) > max_bytes:
+        raise ConfigError(field, f"{path.name} is larger than {cap}")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(field, f"{path.name} is not a UTF-8 text file") from None
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:

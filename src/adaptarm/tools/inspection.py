@@ -31,7 +31,15 @@ from adaptarm.model.robots.urdf import (
     tool_frame_candidates,
 )
 
-__all__ = ["inspect", "inspect_builtin", "inspect_urdf", "Inspection", "JointRow", "starter_scenario"]
+__all__ = [
+    "gravity_torque",
+    "inspect",
+    "inspect_builtin",
+    "inspect_urdf",
+    "Inspection",
+    "JointRow",
+    "starter_scenario",
+]
 
 
 @dataclass
@@ -163,6 +171,52 @@ def _urdf_warnings(info: UrdfInfo) -> list[str]:
     return w
 
 
+def gravity_torque(model: pin.Model, q: np.ndarray) -> np.ndarray:
+    """Generalized gravity ``g(q)``, in memory and time linear in the number of joints.
+
+    The recursive Newton-Euler passes with zero velocity and acceleration and the base
+    accelerated by ``-gravity`` (Featherstone, *Rigid Body Dynamics Algorithms*, 2008,
+    Table 5.1; the same as ``pinocchio.computeGeneralizedGravity``), on Pinocchio's spatial
+    algebra and joint models, without a ``pinocchio.Data``: a Data holds four ``nv^3`` tensors
+    (second-order derivatives), 32 GB for a 1000-joint chain.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        The model (mimic joints add their torque to the joint they follow).
+    q : ndarray, shape (model.nq,)
+        Configuration [rad or m].
+
+    Returns
+    -------
+    ndarray, shape (model.nv,)
+        ``g(q)`` [N m or N].
+    """
+    nj = model.njoints
+    placements: list[pin.SE3] = [pin.SE3.Identity()] * nj
+    subspaces: list[np.ndarray] = [np.zeros((6, 0))] * nj
+    accel: list[pin.Motion] = [-model.gravity] * nj
+    forces: list[pin.Force] = [pin.Force.Zero()] * nj
+    for i in range(1, nj):  # forward pass: a_i = iXp a_p (eq. 5.8 with v = 0, qdd = 0)
+        jm = model.joints[i]
+        jd = jm.createData()
+        jm.calc(jd, np.asarray(q, float))
+        placements[i] = model.jointPlacements[i] * jd.M
+        subspaces[i] = np.asarray(jd.S, float).reshape(6, -1)
+        accel[i] = placements[i].actInv(accel[model.parents[i]])
+        forces[i] = model.inertias[i] * accel[i]
+    tau = np.zeros(model.nv)
+    for i in range(nj - 1, 0, -1):  # backward pass: tau_i = S_i^T f_i, f_p += pXi* f_i (eqs. 5.9-5.11)
+        jm = model.joints[i]
+        width = subspaces[i].shape[1]
+        if width:
+            tau[jm.idx_v : jm.idx_v + width] += subspaces[i].T @ forces[i].vector
+        if model.parents[i] > 0:
+            p = model.parents[i]
+            forces[p] = forces[p] + placements[i].act(forces[i])
+    return tau
+
+
 def _from_model(
     model: pin.Model,
     *,
@@ -205,8 +259,7 @@ def _from_model(
         for f in model.frames
         if f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)
     ]
-    data = model.createData()
-    g = pin.computeGeneralizedGravity(model, data, home).copy()
+    g = gravity_torque(model, home)
     mass = float(sum(model.inertias[j].mass for j in range(model.njoints)))
     return Inspection(
         name=name,

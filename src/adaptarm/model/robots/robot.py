@@ -21,7 +21,9 @@ from adaptarm.base.errors import ConfigError
 from adaptarm.model.payload import Payload, inertia_problem, transform_matrix
 from adaptarm.model.robots.friction import DEFAULT_COULOMB_SMOOTHING_RAD_S, FrictionModel
 
-__all__ = ["check_link_inertias", "mimic_forward_dynamics", "Robot"]
+__all__ = ["check_link_inertias", "MAX_COORDINATES", "mimic_forward_dynamics", "Robot"]
+
+MAX_COORDINATES = 64  # a pinocchio.Data holds four nv^3 tensors: 8 MiB at 64, 32 GiB at 1000
 
 
 def _frozen(a, dtype=float) -> np.ndarray:
@@ -88,6 +90,14 @@ class Robot:
 
     def __post_init__(self) -> None:
         n = self.model.nv
+        if n > MAX_COORDINATES:
+            gib = 4 * 8 * n**3 / 2**30
+            raise ConfigError(
+                "robot",
+                f"{self.name or 'the model'} has {n} joint coordinates; adaptarm simulates arms of at most "
+                f"{MAX_COORDINATES} (each pinocchio.Data would hold {gib:.3g} GiB of nv^3 tensors); "
+                "`adaptarm inspect` reads any size",
+            )
         for j in range(1, self.model.njoints):
             jm = self.model.joints[j]
             if jm.nq != jm.nv or jm.nv > 1:

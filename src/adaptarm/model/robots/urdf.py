@@ -39,6 +39,9 @@ import pinocchio as pin
 from adaptarm.base.errors import ConfigError
 from adaptarm.model.robots.friction import FrictionModel
 from adaptarm.model.robots.robot import Robot, check_link_inertias
+from adaptarm.output.io import read_text_capped
+
+MAX_URDF_BYTES = 16 << 20  # 16 MiB: a 1000-link chain is 0.4 MiB; meshes are separate files
 
 __all__ = [
     "from_urdf",
@@ -365,10 +368,7 @@ def load_urdf_model(
     path = Path(path)
     if not path.is_file():
         raise ConfigError("robot.urdf", f"file not found: {path}")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise ConfigError("robot.urdf", f"{path.name} is not a UTF-8 text file") from None
+    text = read_text_capped(path, "robot.urdf", MAX_URDF_BYTES)
     info, root = parse_urdf(text, path.name)
     validate_urdf(info)
     continuous = set(_continuous_to_revolute(root))

@@ -492,10 +492,11 @@ def cmd_excite(args) -> int:
     import numpy as np
 
     from adaptarm.identification.estimate import load_robot
-    from adaptarm.identification.excitation import design, write_trajectory
+    from adaptarm.identification.excitation import design, trajectory_rows, write_trajectory
     from adaptarm.output.outputs import check_output_file
 
     check_output_file(args.out)
+    trajectory_rows(args.duration_s, args.sample_period_s)  # bounded before the optimisation
     robot = load_robot(args.robot, args.tool_frame)
     if args.start_deg:
         q0 = np.radians(args.start_deg)

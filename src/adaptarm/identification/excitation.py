@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import io
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,14 +36,22 @@ from adaptarm.model.regressor import PayloadRegressor
 from adaptarm.model.robots import Robot
 
 __all__ = [
+    "check_design_options",
+    "default_start",
     "design",
     "ExcitationResult",
     "feasible_scale",
     "FourierTrajectory",
     "limits_of",
+    "MAX_DURATION_S",
+    "MAX_EVALUATIONS",
+    "MAX_HARMONICS",
+    "MAX_ITERATIONS",
+    "MAX_TRAJECTORY_ROWS",
     "PARAM_KINDS",
     "scaled_condition",
     "stacked_regressor",
+    "trajectory_rows",
     "write_trajectory",
 ]
 
@@ -185,12 +194,11 @@ def design(
     """Optimise a Fourier excitation for the payload parameters ``params`` (see the module notes)."""
     if params not in PARAM_KINDS:
         raise ConfigError("--params", f"must be one of {', '.join(PARAM_KINDS)}, got {params!r}")
-    if not (np.isfinite(duration_s) and duration_s > 0):
-        raise ConfigError("--duration-s", f"must be > 0, got {duration_s}")
-    if harmonics < 2:
-        raise ConfigError("--harmonics", f"must be >= 2, got {harmonics}")
+    check_design_options(
+        duration_s, harmonics, max_amplitude_rad, max_velocity_rad_s, max_acceleration_rad_s2, iterations
+    )
     rng = rng if rng is not None else np.random.default_rng(0)
-    q0 = robot.check_configuration("--start", np.zeros(robot.n) if q0 is None else q0)
+    q0 = robot.check_configuration("--start", default_start(robot) if q0 is None else q0)
     pos, vel, acc = limits_of(robot, max_velocity_rad_s, max_acceleration_rad_s2)
     pos = np.column_stack(
         [np.maximum(pos[:, 0], q0 - max_amplitude_rad), np.minimum(pos[:, 1], q0 + max_amplitude_rad)]
@@ -199,6 +207,12 @@ def design(
     t_dense = np.linspace(0.0, duration_s, 2000)
     t_opt = np.linspace(0.0, duration_s, samples, endpoint=False)
     n_free = robot.n * 2 * (harmonics - 1)
+    if iterations * (n_free + 1) > MAX_EVALUATIONS:
+        raise ConfigError(
+            "--iterations",
+            f"{iterations} iterations x {n_free + 1} cost evaluations each ({robot.n} joints, {harmonics} "
+            f"harmonics) exceed {MAX_EVALUATIONS}: lower --iterations or --harmonics",
+        )
 
     def feasible(z):
         tr = FourierTrajectory.from_free(q0, z, harmonics, duration_s)
@@ -215,13 +229,82 @@ def design(
     best = feasible(sol.x)
     q, qd, qdd, _ = best.sample_many(t_opt)
     cond = scaled_condition(stacked_regressor(reg, q, qd, qdd, offsets))
+    if not np.any(np.abs(q - q0) > 1e-9) or cond >= 1e12:
+        raise ConfigError(
+            "--start",
+            f"no exciting trajectory from {_pose_text(q0)} within the limits (condition number "
+            f"{cond:.3g}): start inside the joint limits, away from them (--pose or --start-deg)",
+        )
     return ExcitationResult(best, cond, c0, int(sol.nit))
+
+
+MAX_HARMONICS = 20  # Swevers et al. use 5; the 2000-point limit check resolves 100 points per period
+MAX_ITERATIONS = 1000
+MAX_EVALUATIONS = 5_000  # iterations x (free coefficients + 1) cost evaluations: about a minute
+MAX_DURATION_S = 1e5
+MAX_TRAJECTORY_ROWS = 1_000_000  # 1000 s at 1 kHz
+
+
+def _real(v) -> bool:
+    return isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
+
+
+def check_design_options(
+    duration_s, harmonics, max_amplitude_rad, max_velocity_rad_s, max_acceleration_rad_s2, iterations
+) -> None:
+    """Refuse, before any work, options that give no trajectory or unbounded work (one-line errors)."""
+    if not (_real(duration_s) and np.isfinite(duration_s) and 0 < duration_s <= MAX_DURATION_S):
+        raise ConfigError("--duration-s", f"must be in (0, {MAX_DURATION_S:g}] s, got {duration_s:.6g}")
+    if not isinstance(harmonics, (int, np.integer)) or not 2 <= harmonics <= MAX_HARMONICS:
+        raise ConfigError("--harmonics", f"must be an integer in [2, {MAX_HARMONICS}], got {harmonics}")
+    if not isinstance(iterations, (int, np.integer)) or not 1 <= iterations <= MAX_ITERATIONS:
+        raise ConfigError("--iterations", f"must be an integer in [1, {MAX_ITERATIONS}], got {iterations}")
+    amp = max_amplitude_rad
+    if not (_real(amp) and np.isfinite(amp) and 0 < amp <= 2 * np.pi):
+        raise ConfigError("--max-amplitude-deg", f"must be in (0, 360] deg, got {np.degrees(float(amp)):.6g}")
+    vmax = max_velocity_rad_s
+    if vmax is not None and not (_real(vmax) and np.isfinite(vmax) and vmax > 0):
+        raise ConfigError("--max-velocity-rad-s", f"must be a finite number > 0 rad/s, got {vmax:.6g}")
+    amax = max_acceleration_rad_s2
+    if not (_real(amax) and np.isfinite(amax) and amax > 0):
+        raise ConfigError("--max-acceleration-rad-s2", f"must be a finite number > 0 rad/s^2, got {amax:.6g}")
+
+
+def default_start(robot: Robot) -> np.ndarray:
+    """Zero when every joint's zero lies strictly inside its limits, else the robot's home pose."""
+    lo, hi = robot.position_limits_rad[:, 0], robot.position_limits_rad[:, 1]
+    return np.zeros(robot.n) if np.all((lo < -1e-6) & (hi > 1e-6)) else robot.home_pose
+
+
+def _pose_text(q: np.ndarray) -> str:
+    return "(" + ", ".join(f"{np.degrees(x):.4g}" for x in q) + ") deg"
+
+
+def trajectory_rows(duration_s: float, sample_period_s: float) -> int:
+    """Rows of the trajectory CSV, refused before allocating beyond :data:`MAX_TRAJECTORY_ROWS`."""
+    T = sample_period_s
+    if not (_real(T) and np.isfinite(T) and T > 0):
+        raise ConfigError("--sample-period-s", f"must be a finite number > 0 s, got {T!r}")
+    if not (_real(duration_s) and np.isfinite(duration_s) and duration_s > 0):
+        raise ConfigError("--duration-s", f"must be a finite number > 0 s, got {duration_s!r}")
+    if T > duration_s:
+        raise ConfigError("--sample-period-s", f"{T:.6g} s is longer than --duration-s {duration_s:.6g} s")
+    rows = duration_s / T + 1
+    if rows > MAX_TRAJECTORY_ROWS:
+        raise ConfigError(
+            "--duration-s",
+            f"{duration_s:.4g} s at --sample-period-s {T:.4g} s is {rows:.3g} rows, more than "
+            f"{MAX_TRAJECTORY_ROWS} (lengthen the sample period or shorten the duration)",
+        )
+    return math.ceil((duration_s + 0.5 * T) / T)  # the length of arange(0, duration + T / 2, T)
 
 
 def write_trajectory(path: str | Path | None, traj, sample_period_s: float = 1e-3) -> str:
     """Write ``time_s, q*_rad, qd*_rad_s, qdd*_rad_s2`` from 0 to the duration; return the text."""
-    t = np.arange(0.0, traj.duration_s + 0.5 * sample_period_s, sample_period_s)
-    q, qd, qdd, _ = traj.sample_many(t)
+    rows = trajectory_rows(traj.duration_s, sample_period_s)
+    t = np.arange(rows) * sample_period_s
+    chunks = [traj.sample_many(c)[:3] for c in np.array_split(t, rows // 20_000 + 1)]
+    q, qd, qdd = (np.vstack([c[k] for c in chunks]) for k in range(3))
     n = q.shape[1]
     cols = (
         ["time_s"]

@@ -39,6 +39,7 @@ import pinocchio as pin
 from adaptarm.base.errors import ConfigError
 from adaptarm.model.robots.friction import FrictionModel
 from adaptarm.model.robots.robot import Robot, check_link_inertias
+from adaptarm.model.robots.urdf_checks import check_magnitudes, check_tree, urdfdom_reasons
 from adaptarm.output.io import read_text_capped
 
 MAX_URDF_BYTES = 16 << 20  # 16 MiB: a 1000-link chain is 0.4 MiB; meshes are separate files
@@ -370,13 +371,12 @@ def load_urdf_model(
         raise ConfigError("robot.urdf", f"file not found: {path}")
     text = read_text_capped(path, "robot.urdf", MAX_URDF_BYTES)
     info, root = parse_urdf(text, path.name)
+    check_tree(root, path.name)
+    check_magnitudes(root, path.name)
     validate_urdf(info)
     continuous = set(_continuous_to_revolute(root))
-    try:
-        model = pin.buildModelFromXML(ET.tostring(root, encoding="unicode"), mimic=True)
-    except (RuntimeError, ValueError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError("robot.urdf", f"cannot parse {path.name}: {first}") from None
+    xml = ET.tostring(root, encoding="unicode")
+    model = urdfdom_reasons(lambda: pin.buildModelFromXML(xml, mimic=True), path.name)
     if locked_joints:
         mimic_of = {j.name: j.mimic for j in info.joints.values() if j.mimic}
         model = lock_joints(model, locked_joints, path.name, mimic_of)

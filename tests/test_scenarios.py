@@ -27,7 +27,7 @@ def _write(tmp_path, text):
 @pytest.mark.parametrize(
     "text, message",
     [
-        ("[payload]\nmass_kg = -2\n", "payload.mass_kg: must be >= 0, got -2"),
+        ("[payload]\nmass_kg = -2\n", "payload.mass_kg: must be >= 0 kg, got -2 kg"),
         ("[payload]\nmas_kg = 2\n", "payload.mas_kg: unknown key (did you mean payload.mass_kg?)"),
         ("[payload]\nmass_kg = 'two'\n", "payload.mass_kg: expected a number, got str"),
         ("[robots]\nname = 'puma600'\n", "robots: unknown section or key (did you mean robot?)"),

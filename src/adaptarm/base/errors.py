@@ -7,11 +7,24 @@ traceback.
 
 from __future__ import annotations
 
+import re
+
 __all__ = ["AdaptarmError", "check_array", "ConfigError", "DivergenceError", "Terminated"]
 
 
 class AdaptarmError(Exception):
     """Base class of all adaptarm errors."""
+
+
+_LONG_NUMBER = re.compile(r"-?\d{16,}(?:\.\d*)?(?:e[+-]?\d+)?")
+
+
+def _short_number(match: re.Match) -> str:
+    """A number written digit by digit (``f"{1e308:.2f}"``) shown in ``%g`` form instead."""
+    try:
+        return f"{float(match.group(0)):.6g}"
+    except (OverflowError, ValueError):
+        return match.group(0)[:12] + "..."
 
 
 class ConfigError(AdaptarmError, ValueError):
@@ -28,6 +41,7 @@ class ConfigError(AdaptarmError, ValueError):
     """
 
     def __init__(self, field: str, problem: str, source: str | None = None) -> None:
+        problem = _LONG_NUMBER.sub(_short_number, str(problem))
         self.field = field
         self.problem = problem
         self.source = source

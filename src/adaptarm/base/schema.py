@@ -55,100 +55,164 @@ def _err(key: str, problem: str, source: str) -> ConfigError:
 
 def _number(key: str, v: Any, source: str) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise _err(key, f"expected a number, got {type(v).__name__} {v!r}", source)
+        raise _err(key, f"expected a number, got {type(v).__name__} {_short(v)}", source)
     f = float(v)
     if f != f or f in (float("inf"), float("-inf")):
         raise _err(key, "must be finite", source)
     return f
 
 
+def _short(v: Any) -> str:
+    """``repr(v)``, at most 60 characters (a 200 000-character value is not echoed back)."""
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _with_unit(x: float, unit: str) -> str:
+    return f"{x:.6g} {unit}" if unit and unit != "-" else f"{x:.6g}"
+
+
+def _bounded(key: str, meta: dict, f: float, source: str) -> float:
+    """``f`` within the declared ``[min, max]``; the message gives the bound and the value with the unit."""
+    unit = meta.get("unit", "")
+    if meta["min"] is not None and f < meta["min"]:
+        raise _err(key, f"must be >= {_with_unit(meta['min'], unit)}, got {_with_unit(f, unit)}", source)
+    if meta["max"] is not None and f > meta["max"]:
+        raise _err(key, f"must be <= {_with_unit(meta['max'], unit)}, got {_with_unit(f, unit)}", source)
+    return f
+
+
+def _numbers(key: str, meta: dict, v: list | tuple, source: str) -> list[float]:
+    return [_bounded(f"{key}[{i}]", meta, _number(f"{key}[{i}]", x, source), source) for i, x in enumerate(v)]
+
+
+def _str(key: str, meta: dict, v: Any, source: str) -> str:
+    if not isinstance(v, str):
+        raise _err(key, f"expected a string, got {type(v).__name__} {_short(v)}", source)
+    if meta["choices"] and v not in meta["choices"]:
+        hint = difflib.get_close_matches(v, meta["choices"], n=1)
+        extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+        raise _err(key, f"{_short(v)} is not one of {', '.join(meta['choices'])}{extra}", source)
+    return v
+
+
+def _bool(key: str, meta: dict, v: Any, source: str) -> bool:
+    if not isinstance(v, bool):
+        raise _err(key, f"expected true or false, got {_short(v)}", source)
+    return v
+
+
+def _int(key: str, meta: dict, v: Any, source: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise _err(key, f"expected an integer, got {_short(v)}", source)
+    if meta["min"] is not None and v < meta["min"]:
+        raise _err(key, f"must be >= {meta['min']:g}, got {_with_unit(v, '')}", source)
+    if meta["max"] is not None and v > meta["max"]:
+        raise _err(key, f"must be <= {meta['max']:g}, got {_with_unit(v, '')}", source)
+    return v
+
+
+def _float(key: str, meta: dict, v: Any, source: str) -> float:
+    return _bounded(key, meta, _number(key, v, source), source)
+
+
+def _floats(key: str, meta: dict, v: Any, source: str) -> float | list[float]:
+    if isinstance(v, (list, tuple)):
+        return _numbers(key, meta, v, source)
+    return _float(key, meta, v, source)
+
+
+def _vector(key: str, meta: dict, v: Any, source: str) -> list[float]:
+    if not isinstance(v, (list, tuple)):
+        raise _err(key, f"expected a list of numbers, got {type(v).__name__} {_short(v)}", source)
+    return _numbers(key, meta, v, source)
+
+
+def _matrix(key: str, meta: dict, v: Any, source: str) -> float | list:
+    if not isinstance(v, (list, tuple)):
+        return _float(key, meta, v, source)
+    if not v:
+        raise _err(key, "expected a number, a diagonal or a square matrix, got an empty list", source)
+    if not any(isinstance(r, (list, tuple)) for r in v):
+        return _numbers(key, meta, v, source)
+    if not all(isinstance(r, (list, tuple)) and len(r) == len(v) for r in v):
+        raise _err(key, "a matrix must be a square list of equal-length rows", source)
+    return [_numbers(f"{key}[{i}]", meta, r, source) for i, r in enumerate(v)]
+
+
+def _joint_values(key: str, meta: dict, v: Any, source: str) -> dict[str, float]:
+    if not isinstance(v, dict):
+        raise _err(key, "expected a table {joint_name = value, ...}", source)
+    return {str(k): _float(f"{key}.{k}", meta, x, source) for k, x in v.items()}
+
+
+def _friction(key: str, meta: dict, v: Any, source: str) -> bool | dict[str, Any]:
+    if isinstance(v, bool):
+        return v
+    if not isinstance(v, dict):
+        raise _err(key, "expected true, false or a [robot.friction] table", source)
+    out: dict[str, Any] = {}
+    for k, x in v.items():
+        if k == "model":
+            if not isinstance(x, str):
+                raise _err(f"{key}.model", "expected a string", source)
+            out[k] = x
+        elif isinstance(x, (list, tuple)):
+            out[k] = _numbers(f"{key}.{k}", meta, x, source)
+        else:
+            out[k] = _float(f"{key}.{k}", meta, x, source)
+    return out
+
+
+MAX_CHANGE_MASS_KG = 1e4  # the payload.mass_kg bound
+
+
+def _changes(key: str, meta: dict, v: Any, source: str) -> list[dict[str, float]]:
+    if not isinstance(v, list):
+        raise _err(key, "expected a list of tables {t_s = ..., mass_kg = ...}", source)
+    out = []
+    for i, item in enumerate(v):
+        if not isinstance(item, dict) or set(item) != {"t_s", "mass_kg"}:
+            raise _err(f"{key}[{i}]", "expected a table with exactly t_s and mass_kg", source)
+        t = _number(f"{key}[{i}].t_s", item["t_s"], source)
+        m = _number(f"{key}[{i}].mass_kg", item["mass_kg"], source)
+        if t < 0 or m < 0:
+            raise _err(f"{key}[{i}]", "t_s and mass_kg must be >= 0", source)
+        if m > MAX_CHANGE_MASS_KG:
+            raise _err(f"{key}[{i}].mass_kg", f"must be <= {MAX_CHANGE_MASS_KG:g} kg, got {m:.6g} kg", source)
+        out.append({"t_s": t, "mass_kg": m})
+    return out
+
+
+_COERCE = {
+    "str": _str,
+    "bool": _bool,
+    "int": _int,
+    "float": _float,
+    "floats": _floats,
+    "vector": _vector,
+    "matrix": _matrix,
+    "joint_values": _joint_values,
+    "friction": _friction,
+    "changes": _changes,
+}
+
+
 def coerce(key: str, meta: dict, v: Any, source: str) -> Any:
-    kind = meta["kind"]
+    """Validate one value against its declaration (kind, choices, bounds); a one-line error names ``key``.
+
+    Bounds (``min_value``, ``max_value``) apply to a number and to every element of a list,
+    matrix or table of numbers; the message gives the bound and the value in the key's unit.
+    """
     if v is None:
         if meta["optional"]:
             return None
         raise _err(key, "must not be empty", source)
-    if kind == "str":
-        if not isinstance(v, str):
-            raise _err(key, f"expected a string, got {type(v).__name__} {v!r}", source)
-        if meta["choices"] and v not in meta["choices"]:
-            hint = difflib.get_close_matches(v, meta["choices"], n=1)
-            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
-            raise _err(key, f"{v!r} is not one of {', '.join(meta['choices'])}{extra}", source)
-        return v
-    if kind == "bool":
-        if not isinstance(v, bool):
-            raise _err(key, f"expected true or false, got {v!r}", source)
-        return v
-    if kind == "int":
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise _err(key, f"expected an integer, got {v!r}", source)
-        if meta["min"] is not None and v < meta["min"]:
-            raise _err(key, f"must be >= {meta['min']:g}, got {v}", source)
-        if meta["max"] is not None and v > meta["max"]:
-            raise _err(key, f"must be <= {meta['max']:g}, got {v}", source)
-        return v
-    if kind == "float":
-        f = _number(key, v, source)
-        if meta["min"] is not None and f < meta["min"]:
-            raise _err(key, f"must be >= {meta['min']:g}, got {f:g}", source)
-        if meta["max"] is not None and f > meta["max"]:
-            raise _err(key, f"must be <= {meta['max']:g}, got {f:g}", source)
-        return f
-    if kind == "floats":
-        if isinstance(v, (list, tuple)):
-            return [_number(f"{key}[{i}]", x, source) for i, x in enumerate(v)]
-        return _number(key, v, source)
-    if kind == "vector":
-        if not isinstance(v, (list, tuple)):
-            raise _err(key, f"expected a list of numbers, got {type(v).__name__} {v!r}", source)
-        return [_number(f"{key}[{i}]", x, source) for i, x in enumerate(v)]
-    if kind == "matrix":
-        if isinstance(v, (list, tuple)):
-            if not v:
-                raise _err(key, "expected a number, a diagonal or a square matrix, got an empty list", source)
-            if any(isinstance(r, (list, tuple)) for r in v):
-                if not all(isinstance(r, (list, tuple)) and len(r) == len(v) for r in v):
-                    raise _err(key, "a matrix must be a square list of equal-length rows", source)
-                return [
-                    [_number(f"{key}[{i}][{j}]", x, source) for j, x in enumerate(r)] for i, r in enumerate(v)
-                ]
-            return [_number(f"{key}[{i}]", x, source) for i, x in enumerate(v)]
-        return _number(key, v, source)
-    if kind == "joint_values":
-        if not isinstance(v, dict):
-            raise _err(key, "expected a table {joint_name = value, ...}", source)
-        return {str(k): _number(f"{key}.{k}", x, source) for k, x in v.items()}
-    if kind == "friction":
-        if isinstance(v, bool):
-            return v
-        if not isinstance(v, dict):
-            raise _err(key, "expected true, false or a [robot.friction] table", source)
-        out: dict[str, Any] = {}
-        for k, x in v.items():
-            if k == "model":
-                if not isinstance(x, str):
-                    raise _err(f"{key}.model", "expected a string", source)
-                out[k] = x
-            elif isinstance(x, (list, tuple)):
-                out[k] = [_number(f"{key}.{k}[{i}]", y, source) for i, y in enumerate(x)]
-            else:
-                out[k] = _number(f"{key}.{k}", x, source)
-        return out
-    if kind == "changes":
-        if not isinstance(v, list):
-            raise _err(key, "expected a list of tables {t_s = ..., mass_kg = ...}", source)
-        out = []
-        for i, item in enumerate(v):
-            if not isinstance(item, dict) or set(item) != {"t_s", "mass_kg"}:
-                raise _err(f"{key}[{i}]", "expected a table with exactly t_s and mass_kg", source)
-            t = _number(f"{key}[{i}].t_s", item["t_s"], source)
-            m = _number(f"{key}[{i}].mass_kg", item["mass_kg"], source)
-            if t < 0 or m < 0:
-                raise _err(f"{key}[{i}]", "t_s and mass_kg must be >= 0", source)
-            out.append({"t_s": t, "mass_kg": m})
-        return out
-    raise AssertionError(kind)
+    try:
+        fn = _COERCE[meta["kind"]]
+    except KeyError:
+        raise AssertionError(meta["kind"]) from None
+    return fn(key, meta, v, source)
 
 
 def parse_section(

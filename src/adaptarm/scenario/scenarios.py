@@ -47,15 +47,24 @@ class RobotSection:
         "URDF frame where payloads attach (default: the only leaf link; refused, with the candidates, when ambiguous).",
     )
     torque_limits_Nm: list = _f(
-        [], "vector", "N m", "Actuator torque limits for a URDF without effort limits."
+        [],
+        "vector",
+        "N m",
+        "Actuator torque limits (a URDF's effort limits, or a built-in's published ones, replaced).",
+        min_value=0.0,
+        max_value=1e6,
     )
     locked_joints: dict = _f(
         {},
         "joint_values",
         "rad or m",
         "URDF joints frozen at a value, e.g. {panda_finger_joint1 = 0.02} (Pinocchio buildReducedModel).",
+        min_value=-1e3,
+        max_value=1e3,
     )
-    gravity_m_s2: float = _f(9.81, "float", "m/s^2", "Gravity along -z of the world.", min_value=0.0)
+    gravity_m_s2: float = _f(
+        9.81, "float", "m/s^2", "Gravity along -z of the world.", min_value=0.0, max_value=100.0
+    )
     friction: bool = _f(
         False,
         "friction",
@@ -71,13 +80,17 @@ class RobotSection:
 class PayloadSection:
     """The true payload carried by the plant (the controllers are not told)."""
 
-    mass_kg: float = _f(0.0, "float", "kg", "Payload mass.", min_value=0.0)
-    com_m: list = _f([0.0, 0.0, 0.0], "vector", "m", "Centre of mass in the tool frame.")
+    mass_kg: float = _f(0.0, "float", "kg", "Payload mass.", min_value=0.0, max_value=1e4)
+    com_m: list = _f(
+        [0.0, 0.0, 0.0], "vector", "m", "Centre of mass in the tool frame.", min_value=-10.0, max_value=10.0
+    )
     inertia_kgm2: list = _f(
         [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         "vector",
         "kg m^2",
         "Inertia about the centre of mass: Ixx, Iyy, Izz, Ixy, Ixz, Iyz (tool axes).",
+        min_value=-1e4,
+        max_value=1e4,
     )
     pickup_s: float = _f(
         None,
@@ -104,7 +117,14 @@ class ReferenceSection:
 
     type: str = _f("hold", "str", "", "Reference kind.", choices=REFERENCES)
     start_pose: str = _f("", "str", "", "Named robot pose to start from (see `adaptarm robots`).")
-    start_deg: list = _f([], "vector", "deg", "Start configuration (overrides start_pose).")
+    start_deg: list = _f(
+        [],
+        "vector",
+        "deg",
+        "Start configuration (overrides start_pose).",
+        min_value=-3600.0,
+        max_value=3600.0,
+    )
     start_joints: dict = _f(
         {},
         "joint_values",
@@ -113,7 +133,14 @@ class ReferenceSection:
         "start_pose's (or the default start's). The way to give a prismatic joint's position.",
     )
     target_pose: str = _f("", "str", "", "Named robot pose to go to.")
-    target_deg: list = _f([], "vector", "deg", "Target configuration (overrides target_pose).")
+    target_deg: list = _f(
+        [],
+        "vector",
+        "deg",
+        "Target configuration (overrides target_pose).",
+        min_value=-3600.0,
+        max_value=3600.0,
+    )
     target_joints: dict = _f(
         {},
         "joint_values",
@@ -122,7 +149,12 @@ class ReferenceSection:
         "(or the start's).",
     )
     tool_target_m: list = _f(
-        [], "vector", "m", "cartesian_step: tool target in the world frame, solved by IK."
+        [],
+        "vector",
+        "m",
+        "cartesian_step: tool target in the world frame, solved by IK.",
+        min_value=-100.0,
+        max_value=100.0,
     )
     t_step_s: float = _f(0.0, "float", "s", "step: time of the step.")
     command: str = _f("step", "str", "", "reference_model: the command r.", choices=("step", "ramp"))
@@ -133,7 +165,9 @@ class ReferenceSection:
     damping_ratio: float = _f(1.0, "floats", "", "reference_model: zeta.")
     t_start_s: float = _f(0.0, "float", "s", "quintic: start of the move.")
     move_time_s: float = _f(1.0, "float", "s", "quintic: duration of the move.", min_value=0.0)
-    amplitude_deg: list = _f([20.0], "vector", "deg", "sines: amplitude per joint.")
+    amplitude_deg: list = _f(
+        [20.0], "vector", "deg", "sines: amplitude per joint.", min_value=-3600.0, max_value=3600.0
+    )
     frequencies_hz: list = _f([0.3, 0.7, 1.1], "vector", "Hz", "sines: base frequencies.")
     file: str = _f(
         "",
@@ -150,15 +184,22 @@ class MeasurementSection:
     mode: str = _f(
         "position_velocity", "str", "", "Measured signals.", choices=("position", "position_velocity")
     )
-    position_noise_std_rad: float = _f(0.0, "float", "rad", "Std of Gaussian position noise.", min_value=0.0)
+    position_noise_std_rad: float = _f(
+        0.0, "float", "rad", "Std of Gaussian position noise.", min_value=0.0, max_value=1.0
+    )
     velocity_noise_std_rad_s: float = _f(
-        0.0, "float", "rad/s", "Std of Gaussian velocity noise.", min_value=0.0
+        0.0, "float", "rad/s", "Std of Gaussian velocity noise.", min_value=0.0, max_value=100.0
     )
     position_resolution_rad: float = _f(
-        0.0, "float", "rad", "Encoder quantisation step (0: none).", min_value=0.0
+        0.0, "float", "rad", "Encoder quantisation step (0: none).", min_value=0.0, max_value=1.0
     )
     torque_noise_std_Nm: float = _f(
-        0.0, "float", "N m", "`run --log`: std of Gaussian noise on the logged joint torque.", min_value=0.0
+        0.0,
+        "float",
+        "N m",
+        "`run --log`: std of Gaussian noise on the logged joint torque.",
+        min_value=0.0,
+        max_value=1e5,
     )
     torque_resolution_Nm: float = _f(
         0.0,
@@ -166,6 +207,7 @@ class MeasurementSection:
         "N m",
         "`run --log`: quantisation step of the logged joint torque (0: none).",
         min_value=0.0,
+        max_value=1e5,
     )
 
 

@@ -66,7 +66,8 @@ def settling_time_s(t: np.ndarray, x: np.ndarray, start, final, tol: float = 0.0
 
 def rms(x: np.ndarray) -> np.ndarray:
     """Root mean square of each column over time."""
-    return np.sqrt(np.mean(np.square(x), axis=0))
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged run's signals overflow to inf
+        return np.sqrt(np.mean(np.square(x), axis=0))
 
 
 def peak_abs(x: np.ndarray) -> np.ndarray:

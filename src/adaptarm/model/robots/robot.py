@@ -298,8 +298,10 @@ class Robot:
             if self.joint_kinds[i] == "prismatic":
                 where = f"{q[i]:.4g} m is outside its limits [{lo[i]:.4g}, {hi[i]:.4g}] m"
             else:
+                deg = float(q[i]) * (180.0 / np.pi) if abs(q[i]) < 3e306 else float(q[i])
+                unit = "deg" if abs(q[i]) < 3e306 else "rad"
                 where = (
-                    f"{np.degrees(q[i]):.2f} deg is outside its limits "
+                    f"{deg:.6g} {unit} is outside its limits "
                     f"[{np.degrees(lo[i]):.1f}, {np.degrees(hi[i]):.1f}] deg"
                 )
             raise ConfigError(field_name, f"joint {i + 1} ({name}) at {where}")

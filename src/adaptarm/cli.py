@@ -420,6 +420,8 @@ def _window(text: str) -> tuple[float, float]:
 
 
 def cmd_estimate(args) -> int:
+    import math
+
     from adaptarm.identification.estimate import EstimateOptions, estimate, load_robot, write_outputs
     from adaptarm.identification.preprocess import PreprocessOptions
     from adaptarm.output.outputs import StagedDir
@@ -436,6 +438,12 @@ def cmd_estimate(args) -> int:
         savgol_window=args.savgol_window,
         differentiator="savgol" if args.savgol_window else args.differentiator,
     )
+    if args.com_m is not None and args.params != "mass":
+        raise ConfigError(
+            "--com-m", f"is the known load position of --params mass; --params {args.params} estimates it"
+        )
+    if args.com_m is not None and not all(math.isfinite(x) and abs(x) <= 10.0 for x in args.com_m):
+        raise ConfigError("--com-m", f"must be three finite numbers within +-10 m, got {args.com_m}")
     com = tuple(args.com_m) if args.com_m else (0.0, 0.0, 0.0)
     opts = EstimateOptions(args.params, methods, args.offsets, com, args.forgetting, pre, args.friction)
     est = estimate(args.log, robot, opts)

@@ -125,6 +125,43 @@ def load_robot(spec: str, tool_frame: str | None = None) -> Robot:
 
 
 # ---------------------------------------------------------------------------- checks
+MAX_INFORMATION_CONDITION = 1e12  # beyond this, inv(H) has no correct digit left in float64
+
+
+def check_identifiable(A: np.ndarray, w: np.ndarray, names: list[str], opts, source: str | None) -> None:
+    """Refuse a log whose motion does not determine the unknowns (before any covariance or prior).
+
+    The information matrix ``H = sum_k A_k^T W A_k`` (``W = diag(w)``), scaled to unit diagonal,
+    must have a condition number below :data:`MAX_INFORMATION_CONDITION`; otherwise ``inv(H)``,
+    the WLS covariance and the recursive methods' prior ``P0`` would be numerical noise. The
+    message names the unknowns of the least-determined direction (the eigenvector of the
+    smallest eigenvalue).
+    """
+    H = np.einsum("kjp,kjq->pq", A * w[None, :, None], A)
+    d = np.diag(H)
+    flags = " ".join(f for f, on in (("--offsets", opts.offsets), ("--friction", opts.friction)) if on)
+    what = f"the {len(d)} unknowns of --params {opts.params}{' ' + flags if flags else ''}"
+    if not np.all(np.isfinite(H)) or np.any(d <= 0):
+        i = int(np.argmin(np.where(np.isfinite(d), d, -np.inf)))
+        raise ConfigError(
+            "log",
+            f"the motion in the log does not touch {names[i]} ({what}): excite the arm (adaptarm excite)",
+            source,
+        )
+    s = 1.0 / np.sqrt(d)
+    eig, vec = np.linalg.eigh(H * s[:, None] * s[None, :])
+    cond = float(eig[-1] / eig[0]) if eig[0] > 0 else np.inf
+    if cond > MAX_INFORMATION_CONDITION:
+        top = np.argsort(-np.abs(vec[:, 0]))[:2]
+        raise ConfigError(
+            "log",
+            f"the motion in the log does not determine {what} (information condition number "
+            f"{cond:.3g}; least determined: {', '.join(names[i] for i in top)}): excite the arm more "
+            "(adaptarm excite) or estimate fewer unknowns",
+            source,
+        )
+
+
 MAX_SPEED_RAD_S = 100.0  # no serial arm's joint moves this fast: a larger value is a unit or parse slip
 LIMIT_MARGIN_RAD = 0.5  # encoders may read slightly past the URDF's soft limits
 
@@ -180,7 +217,8 @@ def check_torque_plausible(log: JointLog, robot: Robot, reg: Regression | None =
     rms_meas = np.sqrt(np.mean(reg.measured_torque**2, axis=0))
     for j in range(robot.n):
         if rms_nom[j] > 1.0:
-            corr = float(np.corrcoef(reg.nominal_torque[:, j], reg.measured_torque[:, j])[0, 1])
+            with np.errstate(invalid="ignore", divide="ignore"):  # a constant column has no correlation
+                corr = float(np.corrcoef(reg.nominal_torque[:, j], reg.measured_torque[:, j])[0, 1])
             if corr < -0.5:
                 raise ConfigError(
                     f"column tau{j + 1}_Nm",
@@ -273,6 +311,7 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Esti
     pmap = ParameterMap.for_kind(kind, point_m=np.asarray(opts.com_m, float))
     p = pmap.p
     wfit, pmap, A = M.fit_wls(reg, pmap, opts.offsets, opts.friction)
+    check_identifiable(A, wfit.weights, wfit.names, opts, log.source)
     b = reg.residual - reg.Y10 @ pmap.pi0
     cov, cov_white, bw = hac_covariance(A, wfit.residual, wfit.weights, prewhiten=opts.prewhiten)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))

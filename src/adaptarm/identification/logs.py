@@ -93,6 +93,14 @@ class JointLog:
         )
 
 
+def _csv_rows(reader, source: str):
+    """The rows of ``reader``; a malformed CSV (a field over the csv module's limit) is a one-line error."""
+    try:
+        yield from reader
+    except csv.Error as exc:
+        raise ConfigError(f"line {reader.line_num}", f"not a CSV row: {exc}", source) from None
+
+
 def _joint_columns(header: list[str], n_robot: int, source: str) -> tuple[dict[str, int], bool, tuple]:
     index: dict[str, int] = {}
     for i, name in enumerate(header):
@@ -105,6 +113,12 @@ def _joint_columns(header: list[str], n_robot: int, source: str) -> tuple[dict[s
     found: dict[str, set[int]] = {"q": set(), "qd": set(), "tau": set()}
     for name in index:
         m = _JOINT_COL.match(name)
+        if m and m.group(2) != str(int(m.group(2))):
+            raise ConfigError(
+                f"column {name}",
+                f"joint numbers start at 1 without a leading zero: {m.group(1)}{int(m.group(2))}_...",
+                source,
+            )
         if m and _UNITS[m.group(1)] == m.group(3):
             found[m.group(1)].add(int(m.group(2)))
     n_log = max(found["q"] | found["tau"] | {0})
@@ -155,7 +169,7 @@ def read_log(path: str | Path, n_joints: int) -> JointLog:
         text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (spreadsheet export) is dropped
     except UnicodeDecodeError:
         raise ConfigError("log", "not a UTF-8 text file", source) from None
-    reader = csv.reader(io.StringIO(text))
+    reader = _csv_rows(csv.reader(io.StringIO(text)), source)
     header = next(reader, None)
     if not header:
         raise ConfigError("log", "empty file (expected a header row)", source)

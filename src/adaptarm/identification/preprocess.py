@@ -120,6 +120,10 @@ class PreprocessOptions:
             v = getattr(self, key)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"--{key.replace('_', '-')}", f"must be > 0, got {v}")
+        if self.sample_period_s is not None and self.sample_period_s < 1e-6:
+            raise ConfigError(
+                "--sample-period-s", f"must be >= 1e-06 s (a 1 MHz log), got {self.sample_period_s:.6g} s"
+            )
         if self.savgol_window is not None and (self.savgol_window < 5 or self.savgol_window % 2 == 0):
             raise ConfigError("--savgol-window", f"must be an odd number >= 5, got {self.savgol_window}")
         if not 2 <= self.savgol_polyorder <= 6:
@@ -189,6 +193,13 @@ def drop_repeats(log: JointLog) -> tuple[JointLog, int]:
     data = np.hstack(parts)
     same = np.zeros(len(data), dtype=bool)
     same[1:] = np.all(data[1:] == data[:-1], axis=1)
+    if len(data) - same.sum() < 10:
+        raise ConfigError(
+            "log",
+            f"{len(data)} rows but only {len(data) - int(same.sum())} differ from the row before (q, qd and "
+            "tau repeat): the arm did not move and no sensor changed, so there is nothing to identify",
+            log.source,
+        )
     return log.rows(~same), int(same.sum())
 
 
@@ -306,6 +317,12 @@ def prepare(log: JointLog, opts: PreprocessOptions | None = None) -> Prepared:
     if opts.cutoff_hz is not None:
         cutoff, f_sig = float(opts.cutoff_hz), None
         how = "user"
+        if cutoff > 0.45 * fs:  # never silently replaced: the record would say "user" for another value
+            raise ConfigError(
+                "--cutoff-hz",
+                f"{cutoff:.6g} Hz is above 0.45 x the sample rate {fs:.6g} Hz (Nyquist {fs / 2:.6g} Hz): "
+                f"give at most {0.45 * fs:.6g} Hz",
+            )
     else:
         cutoff, f_sig = cutoff_from_data(q, fs, opts.min_cutoff_hz)
         how = "data: 5 x f99.9 of the position power (Welch)"

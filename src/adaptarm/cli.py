@@ -629,6 +629,18 @@ def _check_io(args, sc=None, out: Path | None = None) -> None:
     check_apart(*_io_paths(args, sc, out))
 
 
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null after the reader went away, so the exit flush raises nothing."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout is not a file descriptor (tests capture it)
+        pass
+
+
 def _on_sigterm(signum, frame) -> None:
     raise Terminated()
 
@@ -651,7 +663,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.command != "run":  # run checks once its scenario names every input
             _check_io(args)
         with threadpool_limits(limits=1):
-            return int(args.func(args) or 0)
+            code = int(args.func(args) or 0)
+        sys.stdout.flush()  # inside the handlers: `adaptarm ... | head` closing the pipe is not a traceback
+        return code
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141  # 128 + SIGPIPE, as a shell tool killed by the closed pipe
     except ConfigError as exc:
         print(f"adaptarm: error: {exc}", file=sys.stderr)
         return 2

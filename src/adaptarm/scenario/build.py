@@ -127,6 +127,14 @@ def build_robot(sc: Scenario) -> Robot:
             raise ConfigError("robot.tool_frame", "applies to URDF robots (robot.urdf) only", src)
         options = {"friction": True} if rs.friction is True else {}
         robot = robots.get(rs.name, gravity_m_s2=gravity, **options)
+        if rs.torque_limits_Nm:  # replaces the published limits; never silently ignored
+            if len(rs.torque_limits_Nm) != robot.n or min(rs.torque_limits_Nm) <= 0:
+                raise ConfigError(
+                    "robot.torque_limits_Nm",
+                    f"expected {robot.n} positive values for {robot.name}, got {rs.torque_limits_Nm}",
+                    src,
+                )
+            robot = dataclasses.replace(robot, torque_limits_Nm=np.asarray(rs.torque_limits_Nm, float))
     if table is not None:
         from adaptarm.model.robots.friction import FrictionModel
 

@@ -64,7 +64,13 @@ def load_record(run_dir: str | Path) -> scenarios.Scenario:
     if not isinstance(raw, dict):
         raise ConfigError("scenario.json", "expected a JSON object", str(path))
     raw = dict(raw)
-    raw.pop("format", None)
+    fmt = raw.pop("format", FORMAT)  # records of adaptarm 0.1 had no format key
+    if fmt != FORMAT:
+        raise ConfigError(
+            "format",
+            f"{str(fmt)[:60]!r} is not a run record this adaptarm reads (it reads {FORMAT!r})",
+            str(path),
+        )
     source = raw.pop("source", "")
     inputs = raw.pop("inputs", {})
     if not isinstance(source, str) or not isinstance(inputs, dict):
@@ -76,7 +82,8 @@ def load_record(run_dir: str | Path) -> scenarios.Scenario:
         kind = registry.controller_type(ctrl.get("type", registry.DEFAULT_TYPE), str(path))
         raw["estimator"] = scenarios.estimator_keys_for(est, est.get("type", "auto"), kind, str(path))
     sc = scenarios.from_dict(raw, source=str(path))
-    sc = dataclasses.replace(sc, source=source or str(path))
+    # Errors of the rerun name the record, not the original file (its paths are absolute already).
+    sc = dataclasses.replace(sc, source=str(path))
     for key, ref in inputs.items():
         if not isinstance(ref, dict) or not isinstance(ref.get("path"), str) or "sha256" not in ref:
             raise ConfigError(f"scenario.json: inputs.{key}", "expected {path, sha256}", str(path))

@@ -96,6 +96,8 @@ def animate(
     out = Path(out) if out else run_dir / "animation.gif"
     if out.suffix not in (".gif", ".mp4"):
         raise ConfigError("--out", f"expected a .gif or .mp4 file, got {out.name}")
+    if out.suffix == ".mp4" and not animation.FFMpegWriter.isAvailable():  # before any figure exists
+        raise ConfigError("--out", "writing .mp4 needs ffmpeg on the PATH; use a .gif instead")
     sc, robot, t, q, q_ref, carried = _load_run(run_dir)
     check_output_file(out)
     frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
@@ -142,8 +144,6 @@ def animate(
         writer = animation.PillowWriter(fps=fps)
         kwargs = {"dpi": dpi}
     else:
-        if not animation.FFMpegWriter.isAvailable():
-            raise ConfigError("--out", "writing .mp4 needs ffmpeg on the PATH; use a .gif instead")
         writer = animation.FFMpegWriter(fps=fps)
         kwargs = {"dpi": dpi}
     try:

@@ -405,7 +405,14 @@ def inspect(spec: str) -> Inspection:
                 ins.effort_limits_Nm = np.asarray(rs.torque_limits_Nm, float)
                 ins.warnings = [w for w in ins.warnings if "no effort limit" not in w]
             return ins
-        return inspect_builtin(rs.name)
+        ins = inspect_builtin(rs.name)
+        if rs.torque_limits_Nm:
+            if len(rs.torque_limits_Nm) != ins.n:
+                raise ConfigError(
+                    "robot.torque_limits_Nm", f"expected {ins.n} values for {rs.name}", str(path)
+                )
+            ins.effort_limits_Nm = np.asarray(rs.torque_limits_Nm, float)
+        return ins
     raise ConfigError(
         "ROBOT", f"{spec!r} is not a built-in robot ({', '.join(robots.names())}), a .urdf or a .toml file"
     )

@@ -420,6 +420,8 @@ def _named_source(source: str):
 
 def build(sc: Scenario) -> Setup:
     """Build every object a scenario describes; raises :class:`ConfigError` on bad input."""
+    if not isinstance(sc, Scenario):
+        raise TypeError(f"sc: expected a Scenario (adaptarm.load(path)), got {type(sc).__name__}")
     with _named_source(sc.source):
         return _build(sc)
 

@@ -21,6 +21,7 @@ __all__ = [
     "MAX_PLANT_STEPS",
     "MAX_SAMPLES",
     "MAX_TIME_S",
+    "MIN_STEP_S",
     "plan",
     "TimingPlan",
 ]
@@ -29,6 +30,7 @@ MAX_SAMPLES = 5_000_000  # logged plus pre-roll samples of one run
 MAX_PLANT_STEPS = 100_000_000  # RK4 steps of one run
 MAX_LOG_BYTES = 2 * 1024**3  # the logged arrays of one run
 MAX_TIME_S = 1e7  # any time key (about 116 days)
+MIN_STEP_S = 1e-9  # sample period and RK4 step: 1 GHz, far beyond any controller
 _FLOATS_PER_JOINT_AND_SAMPLE = 16  # q, qd, tau, 4 reference arrays, and room for controller signals
 
 
@@ -89,6 +91,9 @@ def plan(
     T = _positive("simulation.sample_period_s", sample_period_s)
     h = T if plant_step_s is None else _positive("simulation.plant_step_s", plant_step_s)
     duration = _positive("simulation.duration_s", duration_s)
+    for field, step in (("simulation.sample_period_s", T), ("simulation.plant_step_s", h)):
+        if step < MIN_STEP_S:  # 5e-324 s: every count below overflows before it is compared
+            raise ConfigError(field, f"must be at least {MIN_STEP_S:g} s, got {step:.6g} s")
     if not (isinstance(pre_roll_s, (int, float)) and math.isfinite(pre_roll_s) and pre_roll_s >= 0):
         raise ConfigError("simulation.pre_roll_s", f"must be a finite number >= 0, got {pre_roll_s}")
     if pre_roll_s > MAX_TIME_S:

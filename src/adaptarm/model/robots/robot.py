@@ -203,6 +203,10 @@ class Robot:
             model.inertias[j] = model.inertias[j] + self.tool_placement.act(payload.inertia)
         return dataclasses.replace(self, model=model, payload=payload)
 
+    def __deepcopy__(self, memo: dict) -> Robot:
+        """A Robot is immutable (``with_payload`` and ``with_gravity`` return new ones): shared, not copied."""
+        return self
+
     def with_gravity(self, gravity_m_s2: float) -> Robot:
         """A new robot under gravity ``gravity_m_s2`` along ``-z`` of the world (payload kept)."""
         g = float(gravity_m_s2)

@@ -19,7 +19,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from support import hostile, reliability  # noqa: E402
 
-BAD = ("traceback", "nan", "wrong exit", "not one line", "wrote outside", "worker survived", "lost a run")
+BAD = (
+    "traceback",
+    "nan",
+    "wrong exit",
+    "not one line",
+    "wrote outside",
+    "changed an input",
+    "unclear message",
+    "left a leftover",
+    "worker survived",
+    "lost a run",
+)
 
 
 def _replace(doc: Path, begin: str, end: str, table: str) -> None:

@@ -32,13 +32,22 @@ SHORT = ["--set", "simulation.duration_s=0.05"]
 
 @dataclass(frozen=True)
 class Attack:
-    """One hostile invocation: ``argv(work, outside) -> list[str]`` and the exit code expected."""
+    """One hostile invocation: ``argv(work, outside) -> list[str]`` and the exit code expected.
+
+    ``mentions``: text the one error line must contain (the key or file the user wrote).
+    ``after(work) -> bool``: a further promise checked after the command (leftovers removed).
+    ``call(work)``: a Python API attack instead of a command line; it must raise TypeError or
+    ValueError whose message contains ``mentions`` (``argv`` is then unused).
+    """
 
     family: str
     label: str
     argv: Callable[[Path, Path], list[str]]
     expect: int = 2
     needs_mount: bool = False
+    mentions: str = ""
+    after: Callable[[Path], bool] | None = None
+    call: Callable[[Path], object] | None = None
 
 
 def _scenario(name: str = "egeland-velocity") -> str:
@@ -511,7 +520,11 @@ LOGS = [
     ),
 ]
 
-ATTACKS: list[Attack] = PARSER + TIMING + OUTPUT + SWEEP + DATABASE + RUN_FOLDERS + ROBOT_FILES + LOGS
+from support.hostile_round3 import ROUND_THREE  # noqa: E402 - the third campaign's families
+
+ATTACKS: list[Attack] = (
+    PARSER + TIMING + OUTPUT + SWEEP + DATABASE + RUN_FOLDERS + ROBOT_FILES + LOGS + ROUND_THREE
+)
 FAMILIES = tuple(dict.fromkeys(a.family for a in ATTACKS))
 
 
@@ -522,7 +535,7 @@ class Outcome:
     attack: Attack
     code: int | None
     stderr: str
-    verdict: str  # "handled", "traceback", "wrong exit", "not one line", "wrote outside", "skipped"
+    verdict: str  # one of VERDICTS
 
 
 def _snapshot(folder: Path) -> dict[str, bytes]:
@@ -564,12 +577,16 @@ def run_attack(attack: Attack, root: Path, *, mount_ok: bool | None = None) -> O
     if attack.needs_mount and not (can_mount() if mount_ok is None else mount_ok):
         return Outcome(attack, None, "", "skipped")
     before = _snapshot(outside)
+    if attack.call is not None:
+        return _run_call(attack, work)
     cwd = Path.cwd()
     err = io.StringIO()
     code: int | None = None
+    inputs: dict[str, bytes] = {}
     try:
         os.chdir(work)
         argv = attack.argv(work, outside)
+        inputs = _snapshot(work)
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
             code = main(argv)
     except Exception as exc:  # noqa: BLE001 - an escaping exception is the bug being counted
@@ -578,6 +595,9 @@ def run_attack(attack: Attack, root: Path, *, mount_ok: bool | None = None) -> O
         os.chdir(cwd)
         _unmount_all(work)
     text = err.getvalue()
+    after = _snapshot(work)
+    # a refused command leaves every file that existed before it byte-identical (and in place)
+    changed = [k for k, v in inputs.items() if after.get(k) != v] if attack.expect == 2 else []
     lines = [ln for ln in text.splitlines() if ln.strip()]
     if "Traceback" in text:
         verdict = "traceback"
@@ -587,9 +607,28 @@ def run_attack(attack: Attack, root: Path, *, mount_ok: bool | None = None) -> O
         verdict = "not one line"
     elif _snapshot(outside) != before:
         verdict = "wrote outside"
+    elif changed:
+        verdict = "changed an input"
+    elif attack.mentions and attack.mentions not in text:
+        verdict = "unclear message"
+    elif attack.after is not None and not attack.after(work):
+        verdict = "left a leftover"
     else:
         verdict = "handled"
     return Outcome(attack, code, text, verdict)
+
+
+def _run_call(attack: Attack, work: Path) -> Outcome:
+    """A Python API attack: TypeError or ValueError naming the argument, nothing else."""
+    try:
+        attack.call(work)
+    except (TypeError, ValueError) as exc:
+        text = f"{type(exc).__name__}: {exc}"
+        ok = attack.mentions in str(exc) and "\n" not in str(exc)
+        return Outcome(attack, 2, text, "handled" if ok else "unclear message")
+    except Exception as exc:  # noqa: BLE001 - an escaping exception of another type is the bug
+        return Outcome(attack, None, f"{type(exc).__name__}: {exc}", "traceback")
+    return Outcome(attack, 0, "", "wrong exit")
 
 
 def run_campaign(root: Path, attacks: list[Attack] | None = None) -> dict[str, Counter]:
@@ -609,6 +648,9 @@ VERDICTS = (
     "wrong exit",
     "not one line",
     "wrote outside",
+    "changed an input",
+    "unclear message",
+    "left a leftover",
     "worker survived",
     "lost a run",
 )

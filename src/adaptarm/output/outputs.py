@@ -25,6 +25,7 @@ import os
 import re
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 from adaptarm.base.errors import ConfigError
@@ -37,10 +38,12 @@ __all__ = [
     "file_mode",
     "MARKER",
     "os_error",
+    "STALE_STAGING_S",
     "StagedDir",
 ]
 
 MARKER = ".adaptarm-run"
+STALE_STAGING_S = 3600.0  # a staging folder this old was left by a killed run
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}")
 
 
@@ -214,10 +217,24 @@ class StagedDir:
         self.path: Path = Path()
 
     def _remove_abandoned(self) -> None:
-        """Remove staging folders of this target left by processes that no longer exist (SIGKILL)."""
-        for p in self.target.parent.glob(f".{self.target.name}.staging-*"):
-            pid = p.name[len(self.target.name) + 10 :].split("-", 1)[0]
-            if pid.isdigit() and not _pid_alive(int(pid)):
+        """Remove the staging folders of this output root that a killed run left behind.
+
+        A staging folder lives only while a run writes its files (seconds), so one of any
+        target in the same folder is abandoned when its process no longer exists (SIGKILL)
+        or when it is older than :data:`STALE_STAGING_S` (its process ID may have been reused).
+        """
+        now = time.time()
+        for p in self.target.parent.glob(".*.staging-*"):
+            if not p.is_dir() or p.is_symlink():
+                continue
+            pid = p.name.rsplit(".staging-", 1)[1].split("-", 1)[0]
+            try:
+                age = now - p.stat().st_mtime
+            except OSError:
+                continue
+            if age > STALE_STAGING_S or (
+                pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid))
+            ):
                 shutil.rmtree(p, ignore_errors=True)
 
     def __enter__(self) -> StagedDir:

@@ -9,7 +9,6 @@ become a broadcast error, an ``AttributeError`` or a silently disabled check.
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -20,7 +19,7 @@ from adaptarm.base.errors import ConfigError
 from adaptarm.model.robots import Robot
 from adaptarm.sim.measurement import MeasurementModel, PayloadEvent
 
-__all__ = ["check_simulate_arguments", "check_vector", "per_run_copy", "positive_number"]
+__all__ = ["check_simulate_arguments", "check_vector", "positive_number"]
 
 
 def positive_number(name: str, v: Any, *, allow_zero: bool = False) -> float:
@@ -98,19 +97,3 @@ def check_simulate_arguments(
         raise TypeError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
     if not isinstance(events, Sequence) or not all(isinstance(e, PayloadEvent) for e in events):
         raise TypeError("events: expected a sequence of PayloadEvent")
-
-
-def per_run_copy(controller: Any) -> Any:
-    """The controller a run steps: a deep copy, so the caller's object is the same after either loop.
-
-    The native loop steps a C++ twin and leaves the Python object untouched; the Python loop
-    steps this copy, so after a run of either backend the object passed to ``simulate`` still
-    holds its initial state (``theta0``, ``P0``, zero adaptive gains) and the run's evolution
-    and final state are in the result's ``signals``. Robots inside are shared (they are
-    immutable). A plug-in controller that cannot be copied is stepped in place (it has no
-    native twin, so only the Python loop ever runs it).
-    """
-    try:
-        return copy.deepcopy(controller)
-    except (TypeError, copy.Error, RecursionError):
-        return controller

@@ -22,7 +22,7 @@ from adaptarm.base.errors import ConfigError, DivergenceError
 from adaptarm.control.controllers.base import Controller, Measurement, ReferenceSample
 from adaptarm.model.robots import Robot
 from adaptarm.model.trajectories import Reference
-from adaptarm.sim.arguments import check_simulate_arguments, per_run_copy
+from adaptarm.sim.arguments import check_simulate_arguments
 from adaptarm.sim.measurement import MeasurementModel, PayloadEvent
 from adaptarm.sim.plant import Plant, check_friction_step
 from adaptarm.sim.results import SimResult
@@ -73,9 +73,7 @@ def simulate(
     plant : Robot
         The true arm, with its initial payload.
     controller : Controller
-        Reset at the first sample, stepped every ``sample_period_s``. The run steps a copy
-        (:func:`adaptarm.sim.arguments.per_run_copy`): after a run of either backend the object
-        passed in is unchanged, and the final state is in ``signals``.
+        Reset at the first sample, stepped every ``sample_period_s``.
     reference : Reference
         Joint reference; sampled at every control instant.
     duration_s : float
@@ -117,17 +115,16 @@ def simulate(
         ``status`` is ``"ok"``, ``"diverged"`` (the logs then stop at the offending sample) or
         ``"estimate_diverged"`` (:func:`estimate_runaway`).
     """
-    check_simulate_arguments(  # types and values, before any work (adaptarm.sim.arguments)
-        plant, controller, reference, duration_s=duration_s, sample_period_s=sample_period_s,
-        plant_step_s=plant_step_s, measurement=measurement, q0_rad=q0_rad, qd0_rad_s=qd0_rad_s,
-        events=events, rng=rng, pre_roll_s=pre_roll_s, max_speed_rad_s=max_speed_rad_s,
-    )  # fmt: skip
-    controller = per_run_copy(controller)  # the caller's object is the same after either backend
     if torque_limits not in TORQUE_LIMIT_MODES:
         raise ConfigError(
             "simulation.torque_limits",
             f"must be one of {', '.join(TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
         )
+    check_simulate_arguments(  # types and values, before any work (adaptarm.sim.arguments)
+        plant, controller, reference, duration_s=duration_s, sample_period_s=sample_period_s,
+        plant_step_s=plant_step_s, measurement=measurement, q0_rad=q0_rad, qd0_rad_s=qd0_rad_s,
+        events=events, rng=rng, pre_roll_s=pre_roll_s, max_speed_rad_s=max_speed_rad_s,
+    )  # fmt: skip
     backend_reason = None
     if backend != "python":
         from adaptarm.sim import native

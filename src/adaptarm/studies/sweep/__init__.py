@@ -46,6 +46,7 @@ from adaptarm.studies.sweep.report import sweep_report
 from adaptarm.studies.sweep.spec import RunSpec, Sweep, load_sweep, parse_sweep
 from adaptarm.studies.sweep.store import (
     bind_spec,
+    check_spec,
     done_ids,
     exclusive,
     open_db,
@@ -127,6 +128,7 @@ def run_sweep(
         check_scheduler(scheduler)
     sw = sweep_path if isinstance(sweep_path, Sweep) else load_sweep(sweep_path, subset=subset)
     out = Path(out_dir)
+    check_spec(out / "results.sqlite", sw.name, sw.path)  # read-only, before anything is written
     con = open_db(out / "results.sqlite")
     try:
         with exclusive(out):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import os
 import sqlite3
@@ -28,6 +29,7 @@ from adaptarm.output.io import _clean
 __all__ = [
     "APPLICATION_ID",
     "bind_spec",
+    "check_spec",
     "COLUMNS",
     "done_ids",
     "exclusive",
@@ -130,39 +132,64 @@ def open_db(path: Path, *, create: bool = True) -> sqlite3.Connection:
 SPEC_SCHEMA = "CREATE TABLE IF NOT EXISTS spec (key TEXT PRIMARY KEY, value TEXT NOT NULL);"
 
 
-def bind_spec(con: sqlite3.Connection, path: Path, name: str, spec_file: Path) -> None:
-    """Bind the database to one sweep spec (its name and file), or refuse another spec's sweep.
-
-    The spec hash is the SHA-256 of the sweep's name and the real path of its file, so an
-    edited spec (a grid point more, an edited base) still resumes in its folder while another
-    sweep file is refused before a row is written. A database of an older adaptarm is bound
-    on first use unless it holds rows of another sweep name.
-    """
-    import hashlib
-
+def _spec_hash(name: str, spec_file: Path) -> tuple[str, str]:
     real = os.path.realpath(spec_file)
-    digest = hashlib.sha256(json.dumps([name, real]).encode()).hexdigest()[:16]
-    con.execute(SPEC_SCHEMA)
-    row = con.execute("SELECT value FROM spec WHERE key = 'hash'").fetchone()
-    if row is None:
+    return hashlib.sha256(json.dumps([name, real]).encode()).hexdigest()[:16], real
+
+
+def _check_bound(con: sqlite3.Connection, path: Path, name: str, spec_file: Path) -> bool:
+    """Raise if the database belongs to another spec; whether it is bound at all."""
+    digest, real = _spec_hash(name, spec_file)
+    tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    bound = dict(con.execute("SELECT key, value FROM spec").fetchall()) if "spec" in tables else {}
+    if bound and bound.get("hash") != digest:
+        raise ConfigError(
+            "--out",
+            f"{path} belongs to the sweep {bound.get('name')!r} of {bound.get('file')}; "
+            f"give sweep {name!r} of {real} another --out",
+        )
+    if not bound and "runs" in tables:
         names = {r[0] for r in con.execute("SELECT DISTINCT sweep FROM runs")} - {name}
         if names:
             raise ConfigError(
                 "--out",
                 f"{path} holds the results of the sweep {sorted(names)[0]!r}; give sweep {name!r} another --out",
             )
-        with con:
-            con.executemany(
-                "INSERT INTO spec VALUES (?, ?)", [("hash", digest), ("name", name), ("file", real)]
-            )
+    return bool(bound)
+
+
+def check_spec(path: Path, name: str, spec_file: Path) -> None:
+    """Before anything is written: refuse a ``results.sqlite`` bound to another spec (read-only)."""
+    path = Path(path)
+    if not path.is_file():
         return
-    if row[0] != digest:
-        bound = dict(con.execute("SELECT key, value FROM spec").fetchall())
-        raise ConfigError(
-            "--out",
-            f"{path} belongs to the sweep {bound.get('name')!r} of {bound.get('file')}; "
-            f"give sweep {name!r} of {real} another --out",
-        )
+    try:
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=30)
+    except sqlite3.Error:
+        return  # open_db refuses it with its reason
+    try:
+        _check_bound(con, path, name, spec_file)
+    except sqlite3.Error:
+        pass  # not ours or damaged: open_db says why
+    finally:
+        con.close()
+
+
+def bind_spec(con: sqlite3.Connection, path: Path, name: str, spec_file: Path) -> None:
+    """Bind the database to one sweep spec (its name and file), or refuse another spec's sweep.
+
+    The spec hash is the SHA-256 of the sweep's name and the real path of its file, so an
+    edited spec (a grid point more, an edited base) still resumes in its folder while another
+    sweep file is refused before a row is written (:func:`check_spec` checks it read-only
+    before the database is even opened for writing). A database of an older adaptarm is
+    bound on first use unless it holds rows of another sweep name.
+    """
+    if _check_bound(con, path, name, spec_file):
+        return
+    digest, real = _spec_hash(name, spec_file)
+    with con:
+        con.execute(SPEC_SCHEMA)
+        con.executemany("INSERT INTO spec VALUES (?, ?)", [("hash", digest), ("name", name), ("file", real)])
 
 
 @contextlib.contextmanager

@@ -8,6 +8,7 @@ promises under worker loss, SIGTERM, edited inputs and fixed failures.
 import json
 import multiprocessing
 import os
+import re
 import signal
 import sqlite3
 import stat
@@ -338,3 +339,128 @@ def test_a_database_from_an_older_adaptarm_is_adopted(tmp_path):
     con = sqlite3.connect(tmp_path / "out/results.sqlite")
     assert con.execute("PRAGMA application_id").fetchone()[0] == APPLICATION_ID
     con.close()
+
+
+# ------------------------------------------------------------------ round three: the roots
+def test_no_output_is_an_input_through_links_and_dotdot(tmp_path):
+    from adaptarm.output.outputs import check_apart
+
+    src = tmp_path / "s.toml"
+    src.write_text("x = 1\n")
+    (tmp_path / "link.csv").symlink_to(src)
+    os.link(src, tmp_path / "hard.csv")
+    (tmp_path / "sub").mkdir()
+    for out in ("s.toml", "link.csv", "hard.csv", "sub/../s.toml"):
+        with pytest.raises(ConfigError, match="is the input SCENARIO"):
+            check_apart({"SCENARIO": src}, {"--log": tmp_path / out})
+    with pytest.raises(ConfigError, match="replaced as a whole"):
+        check_apart({"SCENARIO": src}, {}, {"--out": tmp_path})
+    with pytest.raises(ConfigError, match="also the output"):
+        check_apart({}, {"--log": tmp_path / "d"}, {"--out": tmp_path / "d"})
+    with pytest.raises(ConfigError, match="inside the output"):
+        check_apart({}, {"--log": tmp_path / "d" / "log.csv"}, {"--out": tmp_path / "d"})
+    check_apart({"SCENARIO": src}, {"--log": tmp_path / "log.csv"}, {"--out": tmp_path / "run"})
+    assert src.read_text() == "x = 1\n"
+
+
+def test_gravity_torque_without_data_equals_pinocchio_rnea():
+    import numpy as np
+    import pinocchio as pin
+
+    from adaptarm.model import robots
+    from adaptarm.model.robots.urdf import load_urdf_model
+    from adaptarm.tools.inspection import gravity_torque
+
+    models = [robots.get(name).model for name in ("puma560", "ur5", "panda", "egeland3")]
+    models.append(load_urdf_model(ROOT / "scenarios/urdf/two_link.urdf")[0])
+    rng = np.random.default_rng(25)
+    for model in models:
+        for _ in range(3):
+            q = rng.uniform(-1.5, 1.5, model.nq)
+            expected = pin.computeGeneralizedGravity(model, model.createData(), q)
+            np.testing.assert_allclose(gravity_torque(model, q), expected, rtol=1e-12, atol=1e-9)
+        # linear in gravity: no gravity, no torque
+        model = pin.Model(model)
+        model.gravity = pin.Motion.Zero()
+        assert np.allclose(gravity_torque(model, np.zeros(model.nq)), 0.0)
+
+
+def test_inspect_of_a_1000_link_chain_stays_under_500_mb(tmp_path):
+    import resource
+
+    from support.hostile_round3 import _chain
+
+    urdf = tmp_path / "chain.urdf"
+    urdf.write_text(_chain(1000))
+    code = "import sys; from adaptarm.cli import main; sys.exit(main(['inspect', sys.argv[1]]))"
+    res = subprocess.run([sys.executable, "-c", code, str(urdf)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr[-500:]
+    assert "joints (1000 coordinates)" in res.stdout
+    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    assert peak_mb < 500, peak_mb
+
+
+def test_a_closed_stdout_pipe_ends_quietly(tmp_path):
+    from support.hostile_round3 import _chain
+
+    urdf = tmp_path / "chain.urdf"
+    urdf.write_text(_chain(1500))  # a report far beyond the pipe's buffer
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "adaptarm.cli", "inspect", str(urdf)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    proc.stdout.readline()
+    proc.stdout.close()  # `| head -1`
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) in (0, 141)
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err
+
+
+def test_physical_keys_carry_magnitude_bounds_with_units():
+    from adaptarm.scenario import scenarios
+
+    for dotted, value, unit in (
+        ("payload.mass_kg", 1e300, "kg"),
+        ("robot.gravity_m_s2", 1e300, "m/s^2"),
+        ("payload.com_m", [1e300, 0.0, 0.0], "m"),
+        ("payload.inertia_kgm2", [1e300, 1.0, 1.0, 0.0, 0.0, 0.0], "kg m^2"),
+        ("measurement.position_resolution_rad", 1e300, "rad"),
+        ("robot.torque_limits_Nm", [1e300, 1.0, 1.0], "N m"),
+    ):
+        pattern = rf"must be <= .* {re.escape(unit)}, got 1e\+300 {re.escape(unit)}"
+        with pytest.raises(ConfigError, match=pattern) as info:
+            scenarios.load(ROOT / "scenarios/egeland-velocity.toml", {dotted: value})
+        assert info.value.field.startswith(dotted)
+    ok = scenarios.load(ROOT / "scenarios/egeland-velocity.toml", {"payload.mass_kg": 50.0})
+    assert ok.payload.mass_kg == 50.0
+
+
+def test_no_number_is_printed_digit_by_digit():
+    err = ConfigError("x", f"got {1e308:.2f} deg and {-1e200:f}")
+    assert "1e+308" in str(err) and "-1e+200" in str(err) and len(str(err)) < 60
+
+
+def test_excite_egeland3_with_defaults_moves_every_joint(tmp_path):
+    import numpy as np
+
+    from adaptarm.cli import main
+    from adaptarm.model.trajectories import read_trajectory
+
+    out = tmp_path / "e.csv"
+    assert main(["excite", "egeland3", "--out", str(out), "--iterations", "3", "--duration-s", "5"]) == 0
+    tr = read_trajectory(out, 3)
+    q = tr.sample_many(np.linspace(0.0, 5.0, 501))[0]
+    assert np.all(np.ptp(q, axis=0) > 1e-3)  # no all-zero (or frozen) joint
+
+
+def test_a_staging_folder_of_another_target_is_removed_when_stale(tmp_path):
+    stale = tmp_path / ".other.staging-1-x"  # pid 1 is alive: only the age tells
+    stale.mkdir()
+    old = time.time() - 2 * 3600
+    os.utime(stale, (old, old))
+    fresh = tmp_path / f".mine.staging-{os.getpid()}-y"
+    fresh.mkdir()
+    with StagedDir(tmp_path / "run") as s:
+        (s.path / "a.txt").write_text("one")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["run", fresh.name])

@@ -305,7 +305,7 @@ class Robot:
                 deg = float(q[i]) * (180.0 / np.pi) if abs(q[i]) < 3e306 else float(q[i])
                 unit = "deg" if abs(q[i]) < 3e306 else "rad"
                 where = (
-                    f"{deg:.6g} {unit} is outside its limits "
+                    f"{deg:.2f} {unit} is outside its limits "
                     f"[{np.degrees(lo[i]):.1f}, {np.degrees(hi[i]):.1f}] deg"
                 )
             raise ConfigError(field_name, f"joint {i + 1} ({name}) at {where}")

@@ -19,18 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from support import hostile, reliability  # noqa: E402
 
-BAD = (
-    "traceback",
-    "nan",
-    "wrong exit",
-    "not one line",
-    "wrote outside",
-    "changed an input",
-    "unclear message",
-    "left a leftover",
-    "worker survived",
-    "lost a run",
-)
+BAD = ("nan", *(v for v in hostile.VERDICTS if v not in ("handled", "skipped")))
 
 
 def _replace(doc: Path, begin: str, end: str, table: str) -> None:

@@ -278,10 +278,25 @@ def _second_sweep(make_second: Callable[[Path], Path]) -> Callable[[Path, Path],
     return argv
 
 
+def _old_mixed_folder(w: Path, o: Path) -> list[str]:
+    import sqlite3
+
+    first = _write(w / "a.toml", _sweep_text(0.05).replace("[0.05]", "[0.05, 0.06]"))
+    if _quiet(["sweep", first, "--out", str(w / "out"), "--workers", "1"]) != 0:
+        raise RuntimeError("the first sweep failed")
+    con = sqlite3.connect(w / "out" / "results.sqlite")  # as an older adaptarm left it: two sweeps' rows
+    con.execute("UPDATE runs SET sweep = 'b' WHERE rowid = (SELECT min(rowid) FROM runs)")
+    con.execute("DROP TABLE spec")
+    con.commit()
+    con.close()
+    return ["sweep-report", str(w / "out")]
+
+
 MIXED = [
     Attack("results mixed", "another sweep file into a sweep folder", _second_sweep(lambda w: Path(_write(w / "b.toml", _sweep_text(0.06)))), mentions="another --out"),
     Attack("results mixed", "same sweep name, another file", _second_sweep(lambda w: Path(_write(w / "sub" / "a.toml", _sweep_text(0.05)))), mentions="another --out"),
     Attack("results mixed", "another name in the same file's folder", _second_sweep(lambda w: Path(_write(w / "c.toml", _sweep_text(0.05, "other")))), mentions="another --out"),
+    Attack("results mixed", "sweep-report of a folder two sweeps wrote", _old_mixed_folder, mentions="--sweep"),
     Attack("results mixed", "the same sweep, edited, resumes (runs)", _second_sweep(lambda w: Path(_write(w / "a.toml", _sweep_text(0.05).replace("[0.05]", "[0.05, 0.06]")))), 0),
 ]  # fmt: skip
 

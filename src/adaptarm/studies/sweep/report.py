@@ -9,7 +9,7 @@ import numpy as np
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.studies.sweep.spec import load_sweep
-from adaptarm.studies.sweep.store import read_rows, scalar
+from adaptarm.studies.sweep.store import read_rows, scalar, sweep_names
 
 __all__ = ["sweep_report"]
 
@@ -34,6 +34,11 @@ def sweep_report(
     if not db.is_file():
         raise ConfigError("sweep-report", f"no results.sqlite in {out}")
     ids = {r.run_id for r in load_sweep(sweep_file).runs} if sweep_file is not None else None
+    names = sweep_names(db) if ids is None else []
+    if len(names) > 1:  # a folder of an older adaptarm that two sweeps wrote into
+        raise ConfigError(
+            "--sweep", f"{db} holds the rows of {len(names)} sweeps ({', '.join(names)}): give the sweep file"
+        )
     rows = read_rows(db, ids)
     if not rows:
         raise ConfigError("sweep-report", f"no rows to report in {db}")
@@ -83,7 +88,8 @@ def sweep_report(
         ax[0, 0].fill_between(centers, lo, hi, color=line.get_color(), alpha=0.2, label=f"{label} 5-95 %")
     ax[0, 0].set_xlabel(x_key)
     ax[0, 0].set_ylabel(f"{metric} (max over joints)")
-    ax[0, 0].legend(fontsize=7)
+    if ax[0, 0].get_legend_handles_labels()[0]:  # nothing to label when no row has the metric
+        ax[0, 0].legend(fontsize=7)
     fig.suptitle(f"sweep {out.name}: {metric} against {x_key}")
     plot = out / "sweep.png"
     save(fig, plot)

@@ -38,6 +38,7 @@ __all__ = [
     "scalar",
     "SCHEMA",
     "summarize",
+    "sweep_names",
     "write_rows",
 ]
 
@@ -171,6 +172,15 @@ def check_spec(path: Path, name: str, spec_file: Path) -> None:
         _check_bound(con, path, name, spec_file)
     except sqlite3.Error:
         pass  # not ours or damaged: open_db says why
+    finally:
+        con.close()
+
+
+def sweep_names(db: Path) -> list[str]:
+    """The distinct sweep names of a results database's rows (read-only)."""
+    con = open_db(Path(db), create=False)
+    try:
+        return sorted(r[0] for r in con.execute("SELECT DISTINCT sweep FROM runs"))
     finally:
         con.close()
 

@@ -65,7 +65,9 @@ def check_magnitudes(root: ET.Element, file: str) -> None:
                 continue  # parse_urdf and urdfdom name a word where a number belongs
             for v in values:
                 if not math.isfinite(v):
-                    raise ConfigError("robot.urdf", f"{where} is {text!r}: must be finite")
+                    raise ConfigError(
+                        "robot.urdf", f"{where} is {text!r}: a non-finite {el.tag} must be finite"
+                    )
                 if abs(v) > cap:
                     shown = f" {unit}" if unit else ""
                     raise ConfigError("robot.urdf", f"{where} is {v:.6g}{shown}: beyond +-{cap:g}{shown}")

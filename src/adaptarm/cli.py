@@ -76,9 +76,10 @@ def cmd_run(args) -> int:
         sc = sc.with_overrides(overrides) if overrides else sc
     else:
         sc = scenarios.load(args.file, overrides)
+    out = Path(args.out) if args.out else Path("runs") / sc.name
+    _check_io(args, sc, out)  # no output is an input, before anything is built or written
     setup = build.build(sc)
     record = scenario_record(sc)
-    out = Path(args.out) if args.out else Path("runs") / sc.name
     staged = StagedDir(out)  # refuses an unusable --out before the simulation runs
     if args.log:
         check_output_file(args.log, "--log")
@@ -368,6 +369,7 @@ def _add_animate(sub) -> None:
 
 
 def cmd_inspect(args) -> int:
+    from adaptarm.model.robots.robot import MAX_COORDINATES
     from adaptarm.output.io import atomic_write_text
     from adaptarm.tools.inspection import inspect, starter_scenario
 
@@ -377,6 +379,11 @@ def cmd_inspect(args) -> int:
         out = Path(args.scenario_out)
         atomic_write_text(out, starter_scenario(ins, out))
         print(f"wrote {out} (run it with: adaptarm run {out})")
+        if ins.n > MAX_COORDINATES:
+            print(
+                f"adaptarm: warning: {ins.n} joint coordinates: `adaptarm run` refuses more than {MAX_COORDINATES}",
+                file=sys.stderr,
+            )
     return 0
 
 
@@ -413,6 +420,8 @@ def _window(text: str) -> tuple[float, float]:
 
 
 def cmd_estimate(args) -> int:
+    import math
+
     from adaptarm.identification.estimate import EstimateOptions, estimate, load_robot, write_outputs
     from adaptarm.identification.preprocess import PreprocessOptions
     from adaptarm.output.outputs import StagedDir
@@ -429,6 +438,12 @@ def cmd_estimate(args) -> int:
         savgol_window=args.savgol_window,
         differentiator="savgol" if args.savgol_window else args.differentiator,
     )
+    if args.com_m is not None and args.params != "mass":
+        raise ConfigError(
+            "--com-m", f"is the known load position of --params mass; --params {args.params} estimates it"
+        )
+    if args.com_m is not None and not all(math.isfinite(x) and abs(x) <= 10.0 for x in args.com_m):
+        raise ConfigError("--com-m", f"must be three finite numbers within +-10 m, got {args.com_m}")
     com = tuple(args.com_m) if args.com_m else (0.0, 0.0, 0.0)
     opts = EstimateOptions(args.params, methods, args.offsets, com, args.forgetting, pre, args.friction)
     est = estimate(args.log, robot, opts)
@@ -485,10 +500,11 @@ def cmd_excite(args) -> int:
     import numpy as np
 
     from adaptarm.identification.estimate import load_robot
-    from adaptarm.identification.excitation import design, write_trajectory
+    from adaptarm.identification.excitation import design, trajectory_rows, write_trajectory
     from adaptarm.output.outputs import check_output_file
 
     check_output_file(args.out)
+    trajectory_rows(args.duration_s, args.sample_period_s)  # bounded before the optimisation
     robot = load_robot(args.robot, args.tool_frame)
     if args.start_deg:
         q0 = np.radians(args.start_deg)
@@ -552,6 +568,79 @@ _EXTRA_COMMANDS: list = [
 ]
 
 
+def _robot_inputs(spec: str | None) -> dict[str, str | Path | None]:
+    """The files a ``--robot`` / ``ROBOT`` argument reads: the file itself and a robot TOML's URDF."""
+    if not spec or not Path(spec).is_file():
+        return {}
+    files: dict[str, str | Path | None] = {"ROBOT": spec}
+    if spec.endswith(".toml"):
+        from adaptarm.scenario.build import input_files
+        from adaptarm.scenario.scenarios import from_dict, read_toml
+
+        raw = read_toml(Path(spec), "robot")
+        if isinstance(raw.get("robot"), dict):
+            files.update(input_files(from_dict({"robot": raw["robot"]}, source=spec)))
+    return files
+
+
+def _io_paths(args, sc=None, out: Path | None = None) -> tuple[dict, dict, dict]:
+    """``(inputs, output files, output folders replaced as a whole)`` of one command line."""
+    cmd = args.command
+    if cmd == "run":
+        from adaptarm.scenario.build import input_files
+
+        ins = {"SCENARIO": args.file, "--from": args.from_dir and Path(args.from_dir) / "scenario.json"}
+        if sc is not None:
+            ins.update(input_files(sc))
+        return ins, {"--log": args.log}, {"--out": out}
+    if cmd == "inspect":
+        return _robot_inputs(args.robot), {"--scenario-out": args.scenario_out}, {}
+    if cmd == "estimate":
+        return {"LOG": args.log, **_robot_inputs(args.robot)}, {}, {"--out": args.out}
+    if cmd == "excite":
+        return _robot_inputs(args.robot), {"--out": args.out}, {}
+    if cmd == "animate":
+        run = Path(args.run_dir)
+        ins = {
+            "RUN_DIR/scenario.json": run / "scenario.json",
+            "RUN_DIR/timeseries.csv": run / "timeseries.csv",
+        }
+        return ins, {"--out": args.out or run / "animation.gif"}, {}
+    if cmd in ("sweep", "compare"):
+        spec = args.file if cmd == "sweep" else args.spec
+        folder = Path(args.out) if args.out else Path("runs") / Path(spec).stem
+        names = ("results.sqlite",) + (
+            ("leaderboard.csv", "leaderboard.md", "leaderboard.png") * (cmd == "compare")
+        )
+        return {"SPEC": spec}, {f"--out/{n}": folder / n for n in names}, {}
+    if cmd == "sweep-report":
+        d = Path(args.dir)
+        ins = {"DIR/results.sqlite": d / "results.sqlite", "--sweep": args.sweep}
+        return ins, {"DIR/results.csv": d / "results.csv", "DIR/sweep.png": d / "sweep.png"}, {}
+    if cmd == "bench":
+        return {}, {"--json": args.json, "--markdown": args.markdown}, {}
+    return {}, {}, {}
+
+
+def _check_io(args, sc=None, out: Path | None = None) -> None:
+    """The one check that no output of a command line is one of its inputs (see ``check_apart``)."""
+    from adaptarm.output.outputs import check_apart
+
+    check_apart(*_io_paths(args, sc, out))
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null after the reader went away, so the exit flush raises nothing."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout is not a file descriptor (tests capture it)
+        pass
+
+
 def _on_sigterm(signum, frame) -> None:
     raise Terminated()
 
@@ -571,8 +660,15 @@ def main(argv: list[str] | None = None) -> int:
 
         args = make_parser().parse_args(argv)
         # adaptarm's matrices are tiny: BLAS threads only spin and steal cores from workers.
+        if args.command != "run":  # run checks once its scenario names every input
+            _check_io(args)
         with threadpool_limits(limits=1):
-            return int(args.func(args) or 0)
+            code = int(args.func(args) or 0)
+        sys.stdout.flush()  # inside the handlers: `adaptarm ... | head` closing the pipe is not a traceback
+        return code
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141  # 128 + SIGPIPE, as a shell tool killed by the closed pipe
     except ConfigError as exc:
         print(f"adaptarm: error: {exc}", file=sys.stderr)
         return 2

@@ -22,6 +22,7 @@ from adaptarm.base.errors import ConfigError, DivergenceError
 from adaptarm.control.controllers.base import Controller, Measurement, ReferenceSample
 from adaptarm.model.robots import Robot
 from adaptarm.model.trajectories import Reference
+from adaptarm.sim.arguments import check_simulate_arguments
 from adaptarm.sim.measurement import MeasurementModel, PayloadEvent
 from adaptarm.sim.plant import Plant, check_friction_step
 from adaptarm.sim.results import SimResult
@@ -119,6 +120,11 @@ def simulate(
             "simulation.torque_limits",
             f"must be one of {', '.join(TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
         )
+    check_simulate_arguments(  # types and values, before any work (adaptarm.sim.arguments)
+        plant, controller, reference, duration_s=duration_s, sample_period_s=sample_period_s,
+        plant_step_s=plant_step_s, measurement=measurement, q0_rad=q0_rad, qd0_rad_s=qd0_rad_s,
+        events=events, rng=rng, pre_roll_s=pre_roll_s, max_speed_rad_s=max_speed_rad_s,
+    )  # fmt: skip
     if backend != "python":
         from adaptarm.sim import native
 

@@ -21,7 +21,9 @@ from adaptarm.base.errors import ConfigError
 from adaptarm.model.payload import Payload, inertia_problem, transform_matrix
 from adaptarm.model.robots.friction import DEFAULT_COULOMB_SMOOTHING_RAD_S, FrictionModel
 
-__all__ = ["check_link_inertias", "mimic_forward_dynamics", "Robot"]
+__all__ = ["check_link_inertias", "MAX_COORDINATES", "mimic_forward_dynamics", "Robot"]
+
+MAX_COORDINATES = 64  # a pinocchio.Data holds four nv^3 tensors: 8 MiB at 64, 32 GiB at 1000
 
 
 def _frozen(a, dtype=float) -> np.ndarray:
@@ -88,6 +90,14 @@ class Robot:
 
     def __post_init__(self) -> None:
         n = self.model.nv
+        if n > MAX_COORDINATES:
+            gib = 4 * 8 * n**3 / 2**30
+            raise ConfigError(
+                "robot",
+                f"{self.name or 'the model'} has {n} joint coordinates; adaptarm simulates arms of at most "
+                f"{MAX_COORDINATES} (each pinocchio.Data would hold {gib:.3g} GiB of nv^3 tensors); "
+                "`adaptarm inspect` reads any size",
+            )
         for j in range(1, self.model.njoints):
             jm = self.model.joints[j]
             if jm.nq != jm.nv or jm.nv > 1:
@@ -193,6 +203,10 @@ class Robot:
             model.inertias[j] = model.inertias[j] + self.tool_placement.act(payload.inertia)
         return dataclasses.replace(self, model=model, payload=payload)
 
+    def __deepcopy__(self, memo: dict) -> Robot:
+        """A Robot is immutable (``with_payload`` and ``with_gravity`` return new ones): shared, not copied."""
+        return self
+
     def with_gravity(self, gravity_m_s2: float) -> Robot:
         """A new robot under gravity ``gravity_m_s2`` along ``-z`` of the world (payload kept)."""
         g = float(gravity_m_s2)
@@ -288,8 +302,10 @@ class Robot:
             if self.joint_kinds[i] == "prismatic":
                 where = f"{q[i]:.4g} m is outside its limits [{lo[i]:.4g}, {hi[i]:.4g}] m"
             else:
+                deg = float(q[i]) * (180.0 / np.pi) if abs(q[i]) < 3e306 else float(q[i])
+                unit = "deg" if abs(q[i]) < 3e306 else "rad"
                 where = (
-                    f"{np.degrees(q[i]):.2f} deg is outside its limits "
+                    f"{deg:.2f} {unit} is outside its limits "
                     f"[{np.degrees(lo[i]):.1f}, {np.degrees(hi[i]):.1f}] deg"
                 )
             raise ConfigError(field_name, f"joint {i + 1} ({name}) at {where}")

@@ -44,7 +44,16 @@ from adaptarm.base.version import __version__
 from adaptarm.studies.sweep.executor import check_scheduler, execute, run_batch, worker_count
 from adaptarm.studies.sweep.report import sweep_report
 from adaptarm.studies.sweep.spec import RunSpec, Sweep, load_sweep, parse_sweep
-from adaptarm.studies.sweep.store import done_ids, exclusive, open_db, read_rows, summarize, write_rows
+from adaptarm.studies.sweep.store import (
+    bind_spec,
+    check_spec,
+    done_ids,
+    exclusive,
+    open_db,
+    read_rows,
+    summarize,
+    write_rows,
+)
 
 TIMING_METRICS = ("wall_time_s", "controller_step_median_us")
 
@@ -119,9 +128,11 @@ def run_sweep(
         check_scheduler(scheduler)
     sw = sweep_path if isinstance(sweep_path, Sweep) else load_sweep(sweep_path, subset=subset)
     out = Path(out_dir)
+    check_spec(out / "results.sqlite", sw.name, sw.path)  # read-only, before anything is written
     con = open_db(out / "results.sqlite")
     try:
         with exclusive(out):
+            bind_spec(con, out / "results.sqlite", sw.name, sw.path)
             done = done_ids(con, retry_failed=retry_failed)
             todo = [r for r in sw.runs if r.run_id not in done]
             cpu_capped = worker_count(workers, len(todo) or 1)

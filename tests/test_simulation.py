@@ -59,7 +59,7 @@ def test_unforced_plant_conserves_energy(name):
     )
     e = np.array([robot.energy(q, v) for q, v in zip(res.q, res.qd, strict=True)])
     scale = max(abs(e[0]), float(np.max(np.abs(e - e.mean()))) + 1e-9, 1.0)
-    assert res.status == "ok"
+    assert "diverged" not in res.flags  # it swings freely: tracking_failed against the Hold
     assert np.max(np.abs(e - e[0])) / scale < 1e-8
 
 

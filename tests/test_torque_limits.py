@@ -35,7 +35,7 @@ def test_kim_shin_clipped_torque_never_exceeds_the_limit_and_every_clipped_sampl
     res = _kim_shin("clip")
     lim = np.asarray(res.robot.torque_limits_Nm)
     m = res.metrics()
-    assert res.status == "ok"
+    assert res.status == "torque_limited" and m["flags"] == ["torque_limited"]
     assert np.all(np.abs(res.tau) <= lim)
     # A clipped sample holds exactly +-limit; an unclipped one lands there with probability zero.
     at_limit = (np.abs(res.tau) == lim).sum(axis=0)
@@ -92,14 +92,20 @@ def test_an_estimate_that_runs_away_under_clipping_is_reported_and_freezing_prev
     learning = _panda_overloaded(controller, freeze=False)
     th = learning.signals["theta_hat"][:, 0]
     assert learning.status == "estimate_diverged"
-    assert abs(th[-1] - 15.0) > 15.0  # the runaway the status reports
-    assert "estimate_diverged: the mass estimate ended at" in learning.message
-    assert "the torque was clipped on" in learning.message
+    assert {"estimate_diverged", "torque_limited"} <= set(learning.flags)
+    assert np.max(np.abs(th - 15.0)) > 15.0 + 15.0  # away from the truth by more than the load
+    assert learning.message.startswith("estimate_diverged: the mass estimate reached")
+    assert "torque_limited: torque clipped on" in learning.message
     frozen = _panda_overloaded(controller, freeze=True)
     m = frozen.metrics()
-    assert frozen.status == "ok" and m["torque_limited"] and frozen.meta["backend"] == "python"
     th = frozen.signals["theta_hat"][:, 0]
     assert np.all(np.isfinite(th)) and 0.0 <= th.min() and th.max() <= 2 * 15.0
+    # Frozen, it does not run away; but the arm sags under 5x its rated load and the estimator
+    # is held for most of the run: not "ok" (issue 23).
+    assert frozen.meta["backend"] == "python" and m["torque_limited"]
+    assert frozen.status == "tracking_failed" and "torque_limited" in frozen.flags
+    if controller == "egeland":  # held at its start for almost the whole run while the arm sags
+        assert set(frozen.flags) == {"tracking_failed", "estimate_stalled", "torque_limited"}
 
 
 def test_the_cli_exits_1_with_one_line_when_the_estimate_runs_away(tmp_path, capsys):
@@ -112,9 +118,10 @@ def test_the_cli_exits_1_with_one_line_when_the_estimate_runs_away(tmp_path, cap
     (tmp_path / "s.toml").write_text(text)
     assert main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "r")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("adaptarm: estimate_diverged: the mass estimate ended at")
+    assert err[-1].startswith("adaptarm: estimate_diverged: the mass estimate reached")
     m = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert m["status"] == "estimate_diverged" and m["torque_limited"] is True  # it was clipped
+    assert m["flags"][0] == "estimate_diverged" and "torque_limited" in m["flags"]
 
 
 def test_the_controller_is_told_when_the_torque_it_held_was_clipped():
@@ -142,19 +149,3 @@ def test_the_controller_is_told_when_the_torque_it_held_was_clipped():
         robot, c2, Hold(robot.poses["flat"]), duration_s=0.02, sample_period_s=1e-3, torque_limits="flag"
     )
     assert not any(c2.flags)  # nothing is clipped under "flag"
-
-
-def test_estimate_runaway_closed_form():
-    from adaptarm.sim.loop import estimate_runaway
-
-    t = np.linspace(0.0, 1.0, 5)
-    true = np.full((5, 1), 2.0)
-    ok = np.array([[0.0], [1.0], [3.9], [2.5], [3.9]])  # 1.9 kg off < 2 kg: slow, not a runaway
-    assert estimate_runaway(t, ok, true, ("m_kg",), {}) is None
-    bad = np.array([[0.0], [4.5], [1.0], [4.2], [9.0]])  # off by > 2 kg from t = 0.75 s on
-    msg = estimate_runaway(t, bad, true, ("m_kg",), {})
-    assert msg.startswith("estimate_diverged: the mass estimate ended at 9 kg against 2 kg true")
-    assert "since t = 0.75 s" in msg
-    light = np.array([[0.0], [0.0], [0.0], [0.0], [-0.9]])  # a 0.1 kg load: the floor is 1 kg
-    assert estimate_runaway(t, light, np.full((5, 1), 0.1), ("m_kg",), {}) is None
-    assert estimate_runaway(t, bad, true, ("mcx_kgm",), {}) is None  # only a mass is judged

@@ -67,6 +67,7 @@ def cmd_run(args) -> int:
     from adaptarm.output.outputs import StagedDir, check_output_file
     from adaptarm.scenario import build, scenarios
     from adaptarm.scenario.record import load_record, scenario_record
+    from adaptarm.sim.verdict import exit_code
 
     if (args.file is None) == (args.from_dir is None):
         raise ConfigError("run", "give a scenario file or --from RUN_DIR (exactly one)")
@@ -93,7 +94,7 @@ def cmd_run(args) -> int:
         _write_run_log(args.log, res, sc)
     err = m["max_abs_tracking_error_deg"] or []
     print(
-        f"{sc.name}: {m['status']} | robot {m['robot']} | controller {m['controller']} | "
+        f"{sc.name}: {m['status']}{_flags_note(m)} | robot {m['robot']} | controller {m['controller']} | "
         f"{m['samples']} samples at T = {m['sample_period_s'] * 1e3:g} ms"
     )
     if err:
@@ -114,10 +115,19 @@ def cmd_run(args) -> int:
             file=sys.stderr,
         )
     print(f"  wrote {out}/timeseries.csv, metrics.json, response.png (wall {m['wall_time_s']:.2f} s)")
-    if res.status != "ok":
+    code = exit_code(res.status)
+    if code:
         print(f"adaptarm: {res.message}", file=sys.stderr)
-        return 1
-    return 0
+    for flag in res.flags:  # the torque warning is printed above
+        if not code and flag != "torque_limited":
+            print(f"adaptarm: warning: {res.reasons[flag]}", file=sys.stderr)
+    return code
+
+
+def _flags_note(m: dict) -> str:
+    """`` (flags a, b)`` when the run has flags besides its status."""
+    others = [f for f in m.get("flags", []) if f != m["status"]]
+    return f" (also {', '.join(others)})" if others else ""
 
 
 def cmd_reproduce(args) -> int:

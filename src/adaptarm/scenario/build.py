@@ -75,6 +75,8 @@ class Setup:
             rng=self.rng,
             pre_roll_s=sim.pre_roll_s,
             scenario=self.scenario.name,
+            tracking_tolerance_rad=sim.tracking_tolerance_deg * RAD_PER_DEG,
+            settling_window_s=sim.settling_window_s,
             backend=sim.backend if backend is None else backend,
             export_dir=export_dir,
         )

@@ -192,6 +192,20 @@ class SimulationSection:
         "Torque beyond the robot's limits: clip it, apply it and count the samples (flag), or ignore the limits.",
         choices=("clip", "flag", "off"),
     )
+    tracking_tolerance_deg: float = _f(
+        10.0,
+        "float",
+        "deg",
+        "Status tracking_failed: a joint error beyond this outside the settling windows (docs/concepts.md).",
+        min_value=0.0,
+    )
+    settling_window_s: float = _f(
+        0.5,
+        "float",
+        "s",
+        "Tracking transients allowed for this long after t = 0, each payload event and each reference jump.",
+        min_value=0.0,
+    )
     seed: int = _f(0, "int", "", "Seed of the measurement-noise generator.", min_value=0)
     backend: str = _f(
         "auto",

@@ -5,8 +5,9 @@ controller runs once per sample period on the (noisy, quantised) measurement; it
 held constant in between (zero-order hold). The plant step must divide the sample period.
 Payload events change the plant at sample instants; the controller is not told.
 
-The plant integrator lives in :mod:`adaptarm.sim.plant` and what the controller sees in
-:mod:`adaptarm.sim.measurement`; this module is the loop that ties them together.
+The plant integrator lives in :mod:`adaptarm.sim.plant`, what the controller sees in
+:mod:`adaptarm.sim.measurement` and the run's status in :mod:`adaptarm.sim.verdict`; this
+module is the loop that ties them together.
 """
 
 from __future__ import annotations
@@ -26,12 +27,12 @@ from adaptarm.sim.measurement import MeasurementModel, PayloadEvent
 from adaptarm.sim.plant import Plant, check_friction_step
 from adaptarm.sim.results import SimResult
 from adaptarm.sim.timing import plan as plan_timing
+from adaptarm.sim.verdict import DEFAULT_SETTLING_WINDOW_S, DEFAULT_TRACKING_TOLERANCE_DEG, judge
 
 __all__ = [
     "ABSURD_SIGNAL_SQ",
     "build_result",
-    "estimate_runaway",
-    "ESTIMATE_RUNAWAY_FLOOR_KG",
+    "DEFAULT_TRACKING_TOLERANCE_RAD",
     "LoopPlan",
     "MeasurementModel",
     "PayloadEvent",
@@ -43,6 +44,7 @@ __all__ = [
 
 TORQUE_LIMIT_MODES = ("clip", "flag", "off")
 ABSURD_SIGNAL_SQ = 1e24  # a controller signal (estimate, gain, covariance) beyond 1e12 is divergence
+DEFAULT_TRACKING_TOLERANCE_RAD = math.radians(DEFAULT_TRACKING_TOLERANCE_DEG)
 
 
 def simulate(
@@ -62,6 +64,8 @@ def simulate(
     pre_roll_s: float = 0.0,
     max_speed_rad_s: float = 1e3,
     scenario: str = "",
+    tracking_tolerance_rad: float = DEFAULT_TRACKING_TOLERANCE_RAD,
+    settling_window_s: float = DEFAULT_SETTLING_WINDOW_S,
     backend: str = "python",
     export_dir=None,
 ) -> SimResult:
@@ -69,37 +73,8 @@ def simulate(
 
     Parameters
     ----------
-    plant : Robot
-        The true arm, with its initial payload.
-    controller : Controller
-        Reset at the first sample, stepped every ``sample_period_s``.
-    reference : Reference
-        Joint reference; sampled at every control instant.
-    duration_s : float
-        Logged duration; samples at ``t = 0, T, ..., duration_s``.
-    sample_period_s : float
-        Controller period ``T``.
-    plant_step_s : float, optional
-        RK4 step; must divide ``T`` (default ``T``).
-    measurement : MeasurementModel, optional
-        Default: positions and velocities, noise-free.
-    q0_rad, qd0_rad_s : array_like (n,), optional
-        Initial state (default: at rest where the reference is just before the first instant,
-        so a step at ``t = 0`` is a real step).
-    torque_limits : {"flag", "clip", "off"}
-        What to do with a commanded torque beyond ``plant.torque_limits_Nm``: ``"clip"``
-        saturates the applied torque at the limit; ``"flag"`` applies it unclipped and counts
-        the sample; ``"off"`` neither clips nor counts. Counts cover the logged samples
-        (``t >= 0``), per joint, in ``meta["saturated_samples"]``.
-    events : sequence of PayloadEvent
-        Payload changes, applied at the first sample at or after their time.
-    rng : numpy.random.Generator, optional
-        Source of measurement noise (default ``default_rng(0)``).
-    pre_roll_s : float
-        Run the loop for this long before ``t = 0`` on the reference's value there (not
-        logged). Lets adaptive gains reach equilibrium (Kim & Shin's ``Delta K(0)``).
-    max_speed_rad_s : float
-        A joint faster than this counts as divergence.
+    plant, controller, reference, duration_s, ..., settling_window_s
+        The loop's set-up, each as in :func:`plan_loop` (checked there before the first sample).
     backend : {"python", "native", "auto"}
         ``"native"`` runs the loop on the C++ core (:mod:`adaptarm.sim.native`; an error when the
         plant or controller has no native twin); ``"auto"`` does so when they all have one and
@@ -111,34 +86,15 @@ def simulate(
     Returns
     -------
     SimResult
-        ``status`` is ``"ok"``, ``"diverged"`` (the logs then stop at the offending sample) or
-        ``"estimate_diverged"`` (:func:`estimate_runaway`).
+        ``status`` and ``flags`` are judged over the whole run (:func:`adaptarm.sim.verdict.judge`);
+        a ``"diverged"`` run's logs stop at the offending sample.
     """
     if torque_limits not in TORQUE_LIMIT_MODES:
         raise ConfigError(
             "simulation.torque_limits",
             f"must be one of {', '.join(TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
         )
-    backend_reason = None
-    if backend != "python":
-        from adaptarm.sim import native
-
-        if backend not in native.BACKENDS:
-            raise ConfigError(
-                "simulation.backend", f"must be one of {', '.join(native.BACKENDS)}, got {backend!r}"
-            )
-        backend_reason = native.unsupported_reason(plant, controller)
-        if (
-            backend_reason is None
-            and torque_limits == "clip"
-            and getattr(controller, "freeze_while_clipped", False)
-        ):
-            backend_reason = (
-                "the native loop does not freeze the estimate while the torque is clipped "
-                "(estimator.freeze_while_clipped = true)"
-            )
-        if backend == "native" and backend_reason is not None:
-            raise ConfigError("simulation.backend", f"native: {backend_reason}")
+    backend_reason = _backend_reason(backend, plant, controller, torque_limits)
     plan = plan_loop(
         plant,
         controller,
@@ -155,6 +111,8 @@ def simulate(
         pre_roll_s=pre_roll_s,
         max_speed_rad_s=max_speed_rad_s,
         scenario=scenario,
+        tracking_tolerance_rad=tracking_tolerance_rad,
+        settling_window_s=settling_window_s,
     )
     if backend != "python" and backend_reason is None:
         from adaptarm.sim import native
@@ -163,115 +121,133 @@ def simulate(
     if export_dir is not None:
         why = f": {backend_reason}" if backend_reason else ""
         raise ConfigError("simulation.backend", f"export_dir needs the native loop{why}")
-    return _run_python(plan, backend_reason)
+    return _PythonLoop(plan).run(backend_reason)
 
 
-def _run_python(plan: LoopPlan, backend_reason: str | None) -> SimResult:
-    """The Python reference loop over a :class:`LoopPlan`."""
-    controller, rng, meas_model = plan.controller, plan.rng, plan.meas_model
-    n, T, sub, h = plan.plant.n, plan.T, plan.sub, plan.h
-    n_log, k_all, times, switch_k = plan.n_log, plan.k_all, plan.times, plan.switch_k
-    ref_q, ref_qd, ref_qdd, ref_r = plan.refs
-    q, v = plan.q0.copy(), plan.qd0.copy()
-    plants = [Plant(r) for r in plan.robots]
-    torque_limits, max_speed_rad_s = plan.torque_limits, plan.max_speed_rad_s
+def _backend_reason(backend: str, plant: Robot, controller: Controller, torque_limits: str) -> str | None:
+    """Why the native loop cannot run this set-up (``None``: it can, or python was asked for)."""
+    if backend == "python":
+        return None
+    from adaptarm.sim import native
 
-    meas = Measurement(q=np.zeros(n), qd=np.zeros(n) if meas_model.has_velocity else None)
-    refs = ReferenceSample(q=np.zeros(n), qd=np.zeros(n), qdd=np.zeros(n), r=np.zeros(n))
-    tau_hold = np.zeros(n)
-    tau_lim = plan.tau_lim
-    check_limits = torque_limits != "off"
-    clip_torque = torque_limits == "clip"
-    neg_tau_lim = -tau_lim
-    abs_tau = np.zeros(n)
-    over = np.zeros(n, dtype=bool)
-    saturated = np.zeros(n, dtype=np.int64)  # logged samples over a limit, per joint
-    clipped = False  # whether the torque now held was clipped
+    if backend not in native.BACKENDS:
+        raise ConfigError(
+            "simulation.backend", f"must be one of {', '.join(native.BACKENDS)}, got {backend!r}"
+        )
+    reason = native.unsupported_reason(plant, controller)
+    if reason is None and torque_limits == "clip" and getattr(controller, "freeze_while_clipped", False):
+        reason = (
+            "the native loop does not freeze the estimate while the torque is clipped "
+            "(estimator.freeze_while_clipped = true)"
+        )
+    if backend == "native" and reason is not None:
+        raise ConfigError("simulation.backend", f"native: {reason}")
+    return reason
 
-    sig_q = meas_model.position_noise_std_rad
-    sig_v = meas_model.velocity_noise_std_rad_s
-    res = meas_model.position_resolution_rad
 
-    def measure() -> None:
-        meas.q[:] = q
-        if sig_q > 0:
-            meas.q += sig_q * rng.standard_normal(n)
-        if res > 0:
-            np.round(meas.q / res, out=meas.q)
-            meas.q *= res
+class _PythonLoop:
+    """The Python reference loop over a :class:`LoopPlan`: buffers, one sample, the run."""
+
+    def __init__(self, plan: LoopPlan):
+        self.plan = plan
+        n, n_log = plan.plant.n, plan.n_log
+        self.q, self.v = plan.q0.copy(), plan.qd0.copy()
+        self.plants = [Plant(r) for r in plan.robots]
+        mm = plan.meas_model
+        self.meas = Measurement(q=np.zeros(n), qd=np.zeros(n) if mm.has_velocity else None)
+        self.refs = ReferenceSample(q=np.zeros(n), qd=np.zeros(n), qdd=np.zeros(n), r=np.zeros(n))
+        self.tau_hold = np.zeros(n)
+        self.abs_tau = np.zeros(n)
+        self.over = np.zeros(n, dtype=bool)
+        self.saturated = np.zeros(n, dtype=np.int64)  # logged samples over a limit, per joint
+        self.clipped = False  # whether the torque now held was clipped
+        self.log_q = np.zeros((n_log, n))
+        self.log_qd = np.zeros((n_log, n))
+        self.log_tau = np.zeros((n_log, n))
+        self.log_step_ns = np.zeros(n_log, dtype=np.int64)
+        self.log_sig: dict[str, np.ndarray] = {}
+        self.log_plant = np.zeros(n_log, dtype=np.int64)
+
+    def measure(self) -> None:
+        """The controller's measurement of the true state: noise (plan's generator), quantisation."""
+        mm, meas, n, rng = self.plan.meas_model, self.meas, self.plan.plant.n, self.plan.rng
+        meas.q[:] = self.q
+        if mm.position_noise_std_rad > 0:
+            meas.q += mm.position_noise_std_rad * rng.standard_normal(n)
+        if mm.position_resolution_rad > 0:
+            np.round(meas.q / mm.position_resolution_rad, out=meas.q)
+            meas.q *= mm.position_resolution_rad
         if meas.qd is not None:
-            meas.qd[:] = v
-            if sig_v > 0:
-                meas.qd += sig_v * rng.standard_normal(n)
+            meas.qd[:] = self.v
+            if mm.velocity_noise_std_rad_s > 0:
+                meas.qd += mm.velocity_noise_std_rad_s * rng.standard_normal(n)
 
-    log_q = np.zeros((n_log, n))
-    log_qd = np.zeros((n_log, n))
-    log_tau = np.zeros((n_log, n))
-    log_step_ns = np.zeros(n_log, dtype=np.int64)
-    log_sig: dict[str, np.ndarray] = {}
-    log_plant = np.zeros(n_log, dtype=np.int64)
+    def limit(self, k: int) -> None:
+        """Count (logged samples) and, under ``"clip"``, saturate the torque to hold."""
+        plan, tau = self.plan, self.tau_hold
+        if plan.torque_limits == "off":
+            return
+        np.abs(tau, out=self.abs_tau)
+        np.greater(self.abs_tau, plan.tau_lim, out=self.over)
+        if k >= 0:
+            self.saturated += self.over
+        if plan.torque_limits == "clip":
+            np.clip(tau, -plan.tau_lim, plan.tau_lim, out=tau)
+            self.clipped = bool(self.over.any())
 
-    status, message = "ok", ""
-    wall0 = time.perf_counter()
-    measure()
-    controller.reset(float(times[0]), meas, T)
-    active = 0
-    k_end = n_log
-    perf = time.perf_counter_ns
-    # Overflow to inf/NaN is detected by _first_bad; silence NumPy's warnings once, not per step.
-    with np.errstate(over="ignore", invalid="ignore"):
-        for idx in range(len(k_all)):
-            k = int(k_all[idx])
-            t = float(times[idx])
-            while active < len(switch_k) and k >= switch_k[active]:
-                active += 1
-            p = plants[active]
-            measure()
-            meas.torque_clipped = clipped  # over the interval that ends now
-            refs.q, refs.qd, refs.qdd, refs.r = ref_q[idx], ref_qd[idx], ref_qdd[idx], ref_r[idx]
-            c0 = perf()
-            tau = controller.step(t, meas, refs)
-            c1 = perf()
-            tau_hold[:] = tau
-            if check_limits:
-                np.abs(tau_hold, out=abs_tau)
-                np.greater(abs_tau, tau_lim, out=over)
+    def log(self, k: int, step_ns: int, active: int) -> None:
+        """Store logged sample ``k``: state, held torque, step time, plant state, signals."""
+        self.log_q[k], self.log_qd[k], self.log_tau[k] = self.q, self.v, self.tau_hold
+        self.log_step_ns[k] = step_ns
+        self.log_plant[k] = active
+        for name, val in self.plan.controller.signals.items():
+            buf = self.log_sig.get(name)
+            if buf is None:
+                buf = self.log_sig[name] = np.full((self.plan.n_log, *np.shape(val)), np.nan)
+            buf[k] = val
+
+    def run(self, backend_reason: str | None) -> SimResult:
+        """Every sample from the pre-roll's first to the last logged one; the run's result."""
+        plan, controller, meas, refs = self.plan, self.plan.controller, self.meas, self.refs
+        ref_q, ref_qd, ref_qdd, ref_r = plan.refs
+        message, k_end, active, perf = "", plan.n_log, 0, time.perf_counter_ns
+        wall0 = time.perf_counter()
+        self.measure()
+        controller.reset(float(plan.times[0]), meas, plan.T)
+        # Overflow to inf/NaN is detected by _first_bad; silence NumPy's warnings once, not per step.
+        with np.errstate(over="ignore", invalid="ignore"):
+            for idx, k in enumerate(plan.k_all.tolist()):
+                t = float(plan.times[idx])
+                while active < len(plan.switch_k) and k >= plan.switch_k[active]:
+                    active += 1
+                self.measure()
+                meas.torque_clipped = self.clipped  # over the interval that ends now
+                refs.q, refs.qd, refs.qdd, refs.r = ref_q[idx], ref_qd[idx], ref_qdd[idx], ref_r[idx]
+                c0 = perf()
+                tau = controller.step(t, meas, refs)
+                c1 = perf()
+                self.tau_hold[:] = tau
+                self.limit(k)
+                bad = _first_bad(t, controller, self.tau_hold, self.q, self.v, plan.max_speed_rad_s)
                 if k >= 0:
-                    saturated += over
-                if clip_torque:
-                    np.clip(tau_hold, neg_tau_lim, tau_lim, out=tau_hold)
-                    clipped = bool(over.any())
-            bad = _first_bad(t, controller, tau_hold, q, v, max_speed_rad_s)
-            if k >= 0:
-                log_q[k], log_qd[k], log_tau[k] = q, v, tau_hold
-                log_step_ns[k] = c1 - c0
-                log_plant[k] = active
-                for name, val in controller.signals.items():
-                    buf = log_sig.get(name)
-                    if buf is None:
-                        buf = log_sig[name] = np.full((n_log, *np.shape(val)), np.nan)
-                    buf[k] = val
-            if bad is not None:
-                status, message = "diverged", str(bad)
-                k_end = max(k + 1, 0)
-                break
-            if k < n_log - 1:
-                for _ in range(sub):
-                    p.rk4(q, v, tau_hold, h)
-    wall = time.perf_counter() - wall0
-
-    sl = slice(0, k_end)
-    return plan.result(
-        k_end=k_end,
-        logs=(log_q, log_qd, log_tau, log_step_ns, log_plant),
-        signals={name: buf[sl] for name, buf in log_sig.items()},
-        saturated=saturated,
-        status=status,
-        message=message,
-        wall_time_s=wall,
-        backend="python",
-        backend_reason=backend_reason,
-    )
+                    self.log(k, c1 - c0, active)
+                if bad is not None:
+                    message, k_end = str(bad), max(k + 1, 0)
+                    break
+                if k < plan.n_log - 1:
+                    for _ in range(plan.sub):
+                        self.plants[active].rk4(self.q, self.v, self.tau_hold, plan.h)
+        return plan.result(
+            k_end=k_end,
+            logs=(self.log_q, self.log_qd, self.log_tau, self.log_step_ns, self.log_plant),
+            signals={name: buf[:k_end] for name, buf in self.log_sig.items()},
+            saturated=self.saturated,
+            status="diverged" if message else "ok",
+            message=message,
+            wall_time_s=time.perf_counter() - wall0,
+            backend="python",
+            backend_reason=backend_reason,
+        )
 
 
 @dataclass
@@ -317,6 +293,8 @@ class LoopPlan:
     max_speed_rad_s: float
     duration_s: float
     scenario: str
+    tracking_tolerance_rad: float = DEFAULT_TRACKING_TOLERANCE_RAD
+    settling_window_s: float = DEFAULT_SETTLING_WINDOW_S
 
     def result(
         self, *, k_end, logs, signals, saturated, status, message, wall_time_s, backend, backend_reason
@@ -337,6 +315,8 @@ class LoopPlan:
             "payload_events": [(e.t_s, None if e.payload is None else e.payload.mass_kg) for e in self.evs],
             "backend": backend,
             "backend_reason": backend_reason,
+            "tracking_tolerance_deg": math.degrees(self.tracking_tolerance_rad),
+            "settling_window_s": self.settling_window_s,
         }
         return build_result(
             self.plant,
@@ -362,18 +342,57 @@ def plan_loop(
     *,
     duration_s: float,
     sample_period_s: float,
-    plant_step_s: float | None,
-    measurement: MeasurementModel | None,
-    q0_rad,
-    qd0_rad_s,
-    torque_limits: str,
-    events: Sequence[PayloadEvent],
-    rng: np.random.Generator | None,
-    pre_roll_s: float,
-    max_speed_rad_s: float,
-    scenario: str,
+    plant_step_s: float | None = None,
+    measurement: MeasurementModel | None = None,
+    q0_rad=None,
+    qd0_rad_s=None,
+    torque_limits: str = "flag",
+    events: Sequence[PayloadEvent] = (),
+    rng: np.random.Generator | None = None,
+    pre_roll_s: float = 0.0,
+    max_speed_rad_s: float = 1e3,
+    scenario: str = "",
+    tracking_tolerance_rad: float = DEFAULT_TRACKING_TOLERANCE_RAD,
+    settling_window_s: float = DEFAULT_SETTLING_WINDOW_S,
 ) -> LoopPlan:
-    """Check the timing, sample the reference, fix the initial state and the payload states."""
+    """Check the timing, sample the reference, fix the initial state and the payload states.
+
+    Parameters
+    ----------
+    plant : Robot
+        The true arm, with its initial payload.
+    controller : Controller
+        Reset at the first sample, stepped every ``sample_period_s``.
+    reference : Reference
+        Joint reference; sampled at every control instant.
+    duration_s, sample_period_s : float
+        Logged duration (samples at ``t = 0, T, ..., duration_s``) and controller period ``T``.
+    plant_step_s : float, optional
+        RK4 step; must divide ``T`` (default ``T``).
+    measurement : MeasurementModel, optional
+        Default: positions and velocities, noise-free.
+    q0_rad, qd0_rad_s : array_like (n,), optional
+        Initial state (default: at rest where the reference is just before the first instant,
+        so a step at ``t = 0`` is a real step).
+    torque_limits : {"flag", "clip", "off"}
+        A commanded torque beyond ``plant.torque_limits_Nm``: ``"clip"`` saturates it,
+        ``"flag"`` applies it unclipped and counts the sample, ``"off"`` does neither. Counts
+        cover the logged samples, per joint, in ``meta["saturated_samples"]``.
+    events : sequence of PayloadEvent
+        Payload changes, applied at the first sample at or after their time.
+    rng : numpy.random.Generator, optional
+        Source of measurement noise (default ``default_rng(0)``).
+    pre_roll_s : float
+        Run the loop for this long before ``t = 0`` on the reference's value there (not
+        logged). Lets adaptive gains reach equilibrium (Kim & Shin's ``Delta K(0)``).
+    max_speed_rad_s : float
+        A joint faster than this counts as divergence.
+    scenario : str
+        The scenario's name, for ``meta``.
+    tracking_tolerance_rad, settling_window_s : float
+        The ``tracking_failed`` verdict's tolerance and settling window
+        (:mod:`adaptarm.sim.verdict`).
+    """
     evs = sorted(events, key=lambda e: e.t_s)
     n = plant.n
     timing = plan_timing(
@@ -426,7 +445,17 @@ def plan_loop(
         max_speed_rad_s=float(max_speed_rad_s),
         duration_s=float(duration_s),
         scenario=scenario,
+        tracking_tolerance_rad=_positive("simulation.tracking_tolerance_deg", tracking_tolerance_rad),
+        settling_window_s=_positive("simulation.settling_window_s", settling_window_s, zero=True),
     )
+
+
+def _positive(key: str, value: float, zero: bool = False) -> float:
+    """``value`` as a float, refused unless finite and positive (or zero, if allowed)."""
+    x = float(value)
+    if not math.isfinite(x) or x < 0 or (x == 0 and not zero):
+        raise ConfigError(key, f"must be a finite {'non-negative' if zero else 'positive'} number, got {value!r}")
+    return x
 
 
 def build_result(
@@ -449,6 +478,9 @@ def build_result(
 
     ``refs`` = (q, qd, qdd, r) over every instant including the pre-roll; ``logs`` = (q, qd,
     tau, step_ns, plant index) over the logged instants; the first ``k_end`` logged rows are kept.
+    ``status`` is the loop's (``"ok"`` or ``"diverged"`` with ``message``); the result's status
+    and flags are judged over the whole run by :func:`adaptarm.sim.verdict.judge`, with the
+    tolerance and window in ``meta``.
     """
     ref_q, ref_qd, ref_qdd, ref_r = refs
     log_q, log_qd, log_tau, log_step_ns, log_plant = logs
@@ -457,12 +489,22 @@ def build_result(
     if theta_states is not None:
         signals["theta_true"] = np.array([theta_states[i] for i in log_plant[sl]])
     li = n_pre  # index of t = 0 in the reference arrays
-    if status == "ok" and pmap is not None and "theta_hat" in signals and k_end > 0:
-        runaway = estimate_runaway(
-            times[li : li + k_end], signals["theta_hat"], signals["theta_true"], pmap.names, meta
-        )
-        if runaway:
-            status, message = "estimate_diverged", runaway
+    t, q_ref = times[li : li + k_end], ref_q[li : li + k_end]
+    mass_index = pmap.names.index("m_kg") if pmap is not None and "m_kg" in pmap.names else None
+    verdict = judge(
+        t_s=t,
+        error_rad=q_ref - log_q[sl],
+        q_ref=q_ref,
+        diverged=message if status == "diverged" else None,
+        saturated_samples=meta.get("saturated_samples"),
+        torque_limits=meta.get("torque_limits", "off"),
+        event_times_s=[e[0] for e in meta.get("payload_events", ())],
+        theta_hat=signals.get("theta_hat"),
+        theta_true=signals.get("theta_true"),
+        mass_index=mass_index,
+        tracking_tolerance_rad=math.radians(meta.get("tracking_tolerance_deg", DEFAULT_TRACKING_TOLERANCE_DEG)),
+        settling_window_s=meta.get("settling_window_s", DEFAULT_SETTLING_WINDOW_S),
+    )
     return SimResult(
         t=times[li : li + k_end],
         q=log_q[sl],
@@ -478,41 +520,11 @@ def build_result(
         controller_name=controller.name,
         parameter_names=tuple(pmap.names) if pmap is not None else (),
         meta={"robot": plant.name, "controller": controller.name, **meta},
-        status=status,
-        message=message,
+        status=verdict.status,
+        flags=verdict.flags,
+        reasons=dict(verdict.reasons),
+        message=verdict.message,
         wall_time_s=wall_time_s,
-    )
-
-
-ESTIMATE_RUNAWAY_FLOOR_KG = 1.0
-
-
-def estimate_runaway(t_s, theta_hat, theta_true, names, meta: dict) -> str | None:
-    """Why the mass estimate ran away, or ``None``: status ``"estimate_diverged"``.
-
-    The estimate ran away when its final mass is off the true one by more than the true mass
-    itself (or :data:`ESTIMATE_RUNAWAY_FLOOR_KG`, whichever is larger): at least twice the
-    load, or a negative one. Slow convergence stays ``ok``; only such a gross error, which no
-    tuning of a converging estimator produces, is flagged. It is typical of an estimator that
-    learns while the torque is clipped (``estimator.freeze_while_clipped = false``).
-    """
-    if not names or names[0] != "m_kg" or not np.isfinite(theta_hat[-1, 0]):
-        return None
-    m_hat, m_true = float(theta_hat[-1, 0]), float(theta_true[-1, 0])
-    bound = max(abs(m_true), ESTIMATE_RUNAWAY_FLOOR_KG)
-    off = np.abs(theta_hat[:, 0] - theta_true[:, 0]) > bound
-    if not off[-1]:
-        return None
-    since = float(t_s[len(off) - int(np.argmin(off[::-1]))]) if not off.all() else float(t_s[0])
-    clipped = meta.get("torque_limits") == "clip" and meta.get("torque_limit_exceeded")
-    why = (
-        f"; the torque was clipped on {max(meta['saturated_samples'])} samples (worst joint)"
-        if clipped
-        else ""
-    )
-    return (
-        f"estimate_diverged: the mass estimate ended at {m_hat:.4g} kg against {m_true:.4g} kg true, "
-        f"off by more than {bound:.4g} kg since t = {since:.4g} s{why}"
     )
 
 

@@ -26,11 +26,11 @@ def band_entry_time_s(t: np.ndarray, x: np.ndarray, target, band) -> float | Non
     """First time after which every column of ``x`` stays within ``band`` of ``target``.
 
     ``target`` and ``band`` broadcast against ``x``. Returns ``t[0]`` if ``x`` never leaves
-    the band and ``None`` if the last sample is outside it.
+    the band and ``None`` if the last sample is outside it. A non-finite sample is outside.
     """
     if len(t) == 0:
         return None
-    dev = np.abs(np.asarray(x, float) - target) > band
+    dev = ~(np.abs(np.asarray(x, float) - target) <= band)
     outside = dev if dev.ndim == 1 else np.any(dev, axis=1)
     if outside[-1]:
         return None

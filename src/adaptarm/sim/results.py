@@ -33,9 +33,14 @@ class SimResult:
         Controller signals per sample (``theta_hat``, ``P``, ...) and ``theta_true``.
     step_time_ns : ndarray (N,)
         Wall time of each controller step.
-    status : {"ok", "diverged", "estimate_diverged"}
+    status : str
+        The most severe of ``flags``, or ``"ok"`` (:data:`adaptarm.sim.verdict.STATUSES`).
+    flags : tuple of str
+        Every verdict that applies to the run (:func:`adaptarm.sim.verdict.judge`).
+    reasons : dict[str, str]
+        One line per flag: why it applies.
     message : str
-        Why the run stopped early, or why its estimate ran away (``estimate_diverged``).
+        One reason per flag, most severe first (why the run stopped early, why its estimate ran away, ...).
     """
 
     t: np.ndarray
@@ -54,6 +59,8 @@ class SimResult:
     meta: dict[str, Any] = field(default_factory=dict)
     status: str = "ok"
     message: str = ""
+    flags: tuple[str, ...] = ()
+    reasons: dict[str, str] = field(default_factory=dict)
     wall_time_s: float = 0.0
 
     @property
@@ -81,8 +88,12 @@ class SimResult:
         return settling_time_s(self.t, self.q, self.q[0], self.q_ref[-1], tol)
 
     def estimate_within_after_s(self, rel_tol: float = 0.02, abs_floor: float = 1e-3) -> float | None:
-        """Time after which every estimated parameter stays within ``rel_tol`` of the truth."""
-        if "theta_hat" not in self.signals or "theta_true" not in self.signals:
+        """Time after which every estimated parameter stays within ``rel_tol`` of the truth.
+
+        ``None`` when the run diverged (its logs stop at the offending sample) or when the
+        estimate ends outside the band; a non-finite estimate is never within it.
+        """
+        if "theta_hat" not in self.signals or "theta_true" not in self.signals or self.status == "diverged":
             return None
         return relative_band_entry_time_s(
             self.t, self.signals["theta_hat"], self.signals["theta_true"], rel_tol, abs_floor
@@ -94,6 +105,8 @@ class SimResult:
         m: dict[str, Any] = dict(self.meta)
         m.update(
             status=self.status,
+            flags=list(self.flags),
+            flag_reasons={f: self.reasons.get(f, "") for f in self.flags},
             message=self.message,
             samples=len(self.t),
             max_abs_tracking_error_deg=peak_abs(e).tolist() if len(e) else None,
@@ -109,9 +122,9 @@ class SimResult:
             controller_step_median_us=float(np.median(self.step_time_ns) / 1e3) if len(e) else None,
             wall_time_s=self.wall_time_s,
         )
-        # "torque_limited": the run finished but asked for more torque than the robot has on
-        # some samples (applied unclipped under torque_limits = "flag", clipped under "clip").
-        m["torque_limited"] = bool(self.status != "diverged" and m.get("torque_limit_exceeded"))
+        # "torque_limited": the run asked for more torque than the robot has on some samples
+        # (applied unclipped under torque_limits = "flag", clipped under "clip").
+        m["torque_limited"] = "torque_limited" in self.flags
         if "theta_hat" in self.signals and len(e):
             m["theta_true"] = self.signals["theta_true"][-1].tolist()
             m["theta_hat_final"] = self.signals["theta_hat"][-1].tolist()

@@ -10,6 +10,7 @@ from adaptarm.model import robots
 from adaptarm.model.payload import ParameterMap, Payload
 from adaptarm.model.trajectories import SumOfSines
 from adaptarm.sim.loop import simulate
+from adaptarm.sim.verdict import is_failure
 
 
 def test_slotine_li_regressor_equals_M_qddr_plus_C_qdr_plus_g(rng):
@@ -46,7 +47,7 @@ def test_slotine_li_lyapunov_function_is_non_increasing():
     )
     ref = SumOfSines(robot.poses["flat"], np.full(3, 0.3), (0.3, 0.7))
     res = simulate(plant, c, ref, duration_s=4.0, sample_period_s=2e-4)
-    assert res.status == "ok"
+    assert not is_failure(res.status)
     V = np.empty(len(res.t))
     for k in range(len(res.t)):
         s = res.signals["s"][k]
@@ -80,7 +81,7 @@ def test_compare_quick_has_every_controller_and_the_verdicts(compare_quick):
     board, out = compare_quick
     rows = board.rows
     assert {r["controller"] for r in rows} == set(CONTROLLERS)
-    assert all(r["status"] == "ok" for r in rows)
+    assert all(not is_failure(r["status"]) for r in rows)
     for line in verdicts(board):
         assert "beats nominal computed torque" in line
     text = (out / "leaderboard.md").read_text()

@@ -15,6 +15,7 @@ from adaptarm import cli
 from adaptarm.base.errors import ConfigError
 from adaptarm.model import robots
 from adaptarm.output.tables import read_csv
+from adaptarm.sim.verdict import is_failure
 from adaptarm.studies import compare
 from adaptarm.studies.sweep import load_sweep, parse_sweep
 from adaptarm.studies.sweep.cases import By
@@ -145,7 +146,7 @@ include = ["SETTINGS/egeland.toml", "SETTINGS/rls.toml"]
     got = {r[2]: dict(zip(head, r, strict=True)) for r in rows}
     assert set(got) == {"egeland", "egeland+rls"}
     for r in got.values():  # both estimates converge to the 2 kg load and stay within 2 %
-        assert r["status"] == "ok"
+        assert not is_failure(r["status"])
         assert float(r["param_error_final"]) < 0.02 * 2.0
         assert float(r["convergence_time_s"]) < 0.5
     assert got["egeland"]["rms_error_deg"] != got["egeland+rls"]["rms_error_deg"]  # another estimator ran

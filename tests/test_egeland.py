@@ -13,6 +13,7 @@ from adaptarm.output.paths import scenario_path
 from adaptarm.scenario import build, scenarios
 from adaptarm.sim.loop import simulate
 from adaptarm.sim.measurement import MeasurementModel
+from adaptarm.sim.verdict import is_failure
 from adaptarm.studies.experiments.egeland1987 import mass_error_after, tip_metrics
 
 
@@ -109,7 +110,7 @@ def test_any_robot_any_parameterization_finds_the_mass(kind, p):
     c = EgelandAdaptiveCT(robot, pmap, est, mode="position_velocity", kp_per_s2=400, kd_per_s=40)
     ref = SumOfSines(robot.poses["qn"], np.full(6, 0.4), (0.3, 0.7))
     res = simulate(plant, c, ref, duration_s=3.0, sample_period_s=2e-3)
-    assert res.status == "ok"
+    assert not is_failure(res.status)
     assert abs(res.signals["theta_hat"][-1, 0] - payload.mass_kg) < 0.05 * payload.mass_kg
 
 

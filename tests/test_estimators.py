@@ -17,6 +17,7 @@ from adaptarm.control.estimators import (
 )
 from adaptarm.model.payload import ParameterMap, inertia_problem
 from adaptarm.scenario import build, scenarios
+from adaptarm.sim.verdict import is_failure
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,7 +40,7 @@ def test_egelands_predictor_converges_on_egeland3_with_rpem_and_with_rls(kind, e
     assert isinstance(est, RLSEstimator if kind == "rls" else RPEMEstimator)
     res = setup.run()
     m = res.metrics()
-    assert res.status == "ok"
+    assert not is_failure(res.status)
     assert abs(m["theta_hat_final"][0] - 2.0) < 0.02 * 2.0, m["theta_hat_final"]
     assert m["estimate_within_2pct_after_s"] is not None and m["estimate_within_2pct_after_s"] < 1.5
 

@@ -15,6 +15,7 @@ from adaptarm.base.errors import ConfigError
 from adaptarm.output.paths import scenario_dir
 from adaptarm.scenario import build, scenarios
 from adaptarm.sim import native
+from adaptarm.sim.verdict import is_failure
 from adaptarm.studies import compare
 
 pytestmark = pytest.mark.skipif(not native.available(), reason=native.IMPORT_ERROR)
@@ -103,7 +104,7 @@ def test_compare_scenarios_native_equals_python(controller):
     for cell in _CELLS:
         sc = compare.cell_scenario(cell, controller)
         rp, rn = _both(sc)
-        assert rp.status == "ok", cell
+        assert not is_failure(rp.status), cell
         _assert_equivalent(rp, rn)
 
 
@@ -205,7 +206,7 @@ def test_plant_options_native_equals_python(over):
 def test_egeland_native_equals_python(over):
     """Egeland + RPEM: both modes, p = 1, 4, 10, both predictors, the estimator's safeguards."""
     rp, rn = _both(_custom(**{"controller.type": "egeland", **over}))
-    assert rp.status == "ok" and "theta_hat" in rn.signals and "theta_true" in rn.signals
+    assert not is_failure(rp.status) and "theta_hat" in rn.signals and "theta_true" in rn.signals
     _assert_equivalent(rp, rn)
 
 
@@ -230,7 +231,7 @@ def test_egeland_native_equals_python(over):
 )
 def test_slotine_li_native_equals_python(over):
     rp, rn = _both(_custom(**{"controller.type": "slotine_li", **over}))
-    assert rp.status == "ok" and "theta_hat" in rn.signals
+    assert not is_failure(rp.status) and "theta_hat" in rn.signals
     _assert_equivalent(rp, rn)
 
 
@@ -375,7 +376,7 @@ def test_egeland_rls_native_equals_python(over):
     """Egeland's predictor feeding recursive least squares (adaptarm.control.estimators.rls)."""
     sc = _custom(**{"controller.type": "egeland", "estimator.type": "rls", **over})
     rp, rn = _both(sc)
-    assert rp.status == "ok" and "P_diag" in rn.signals
+    assert not is_failure(rp.status) and "P_diag" in rn.signals
     _assert_equivalent(rp, rn)
     assert build.run(sc).metrics()["backend"] == "native"  # auto picks the twin
 
@@ -414,7 +415,7 @@ def _kim_shin(**over) -> scenarios.Scenario:
 def test_kim_shin_native_equals_python(over):
     """Kim-Shin AMFC: decoupled and full-matrix adaptation, both measurement modes, per-joint gains."""
     rp, rn = _both(_kim_shin(**over))
-    assert rp.status == "ok" and "dK_p" in rn.signals
+    assert not is_failure(rp.status) and "dK_p" in rn.signals
     _assert_equivalent(rp, rn)
 
 
@@ -448,7 +449,7 @@ def test_kim_shin_native_equals_python(over):
 def test_craig_hsu_sastry_native_equals_python(over):
     gains = {"controller.kp_per_s2": 400.0, "controller.kd_per_s": 40.0, "controller.lambda_per_s": 10.0}
     rp, rn = _both(_custom(**{"controller.type": "craig_hsu_sastry", **gains, **over}))
-    assert rp.status == "ok" and "qdd_est" in rn.signals
+    assert not is_failure(rp.status) and "qdd_est" in rn.signals
     _assert_equivalent(rp, rn)
 
 

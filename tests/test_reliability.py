@@ -29,6 +29,7 @@ from adaptarm.model.trajectories import Hold, Quintic, SumOfSines
 from adaptarm.output.outputs import MARKER
 from adaptarm.sim.loop import simulate
 from adaptarm.sim.measurement import PayloadEvent
+from adaptarm.sim.verdict import STATUSES
 
 ROOT = Path(__file__).resolve().parents[1]
 DEG = np.pi / 180
@@ -168,10 +169,10 @@ def test_property_controllers_never_return_nan_silently(robot, payload, gain, ki
         c = SlotineLi(robot, ParameterMap.for_kind("mass"), gamma=gain / 100)
     ref = SumOfSines(np.zeros(robot.n), np.full(robot.n, 0.3), (0.5,))
     res = simulate(plant, c, ref, duration_s=0.3, sample_period_s=2e-3)
-    if res.status in ("ok", "estimate_diverged"):  # the run finished: every logged value is finite
+    if res.status != "diverged":  # the run finished: every logged value is finite
         for arr in (res.q, res.qd, res.tau, *res.signals.values()):
             assert np.all(np.isfinite(arr))
-        assert res.status == "ok" or res.message.startswith("estimate_diverged: the mass estimate ended at")
+        assert "diverged" not in res.flags and res.status in STATUSES
     else:
         assert res.status == "diverged" and "diverged at t =" in res.message
 

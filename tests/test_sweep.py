@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from adaptarm.sim.verdict import is_failure
 from adaptarm.studies.sweep import TIMING_METRICS, load_sweep, read_rows, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,7 +44,7 @@ def local_rows(tmp_path_factory):
 
 def test_small_sweep_has_20_runs_and_resumes_with_zero_new(tmp_path, local_rows):
     assert len(load_sweep(SMALL).runs) == 20
-    assert len(local_rows) == 20 and all(r["status"] == "ok" for r in local_rows.values())
+    assert len(local_rows) == 20 and all(not is_failure(r["status"]) for r in local_rows.values())
     out = tmp_path / "again"
     run_sweep(SMALL, out, workers=1)
     again = run_sweep(SMALL, out, workers=1)
@@ -120,7 +121,7 @@ def test_an_exception_inside_a_run_is_recorded(tmp_path, monkeypatch):
     run_sweep(sw, tmp_path / "out", workers=1)
     rows = {r["params"]["payload.mass_kg"]: r for r in read_rows(tmp_path / "out" / "results.sqlite")}
     assert rows[2.0]["status"] == "failed" and rows[2.0]["error"] == "RuntimeError: injected failure"
-    assert rows[1.0]["status"] == "ok"
+    assert not is_failure(rows[1.0]["status"])
 
 
 def test_rows_record_the_code_version(local_rows):

@@ -297,15 +297,43 @@ def cmd_sweep(args) -> int:
     print(
         f"{info['total']} runs: {info['new']} new, {info['skipped']} already done; results in {out}/results.sqlite"
     )
+    _print_sweep_summary(summary)
+    return _failures(summary["status"].get("failed", 0), info["total"], summary["first_failure"])
+
+
+MAX_PRINTED_CELLS = 40
+
+
+def _print_sweep_summary(summary: dict) -> None:
+    """Status and flag counts, then each grid cell's metrics (p5 / median / p95 over its Monte Carlo runs)."""
     print("status: " + ", ".join(f"{k} {v}" for k, v in sorted(summary["status"].items())))
+    print("flags: " + (", ".join(f"{k} {v}" for k, v in sorted(summary["flags"].items())) or "none"))
     if summary["other_rows"]:
         print(f"  ({summary['other_rows']} rows of earlier versions of this spec are kept but not counted)")
-    for k, p in summary["percentiles"].items():
-        if p["n"]:
-            print(
-                f"  {k} (max over entries): p5 {p['p5']:.4g}, median {p['p50']:.4g}, p95 {p['p95']:.4g} (n = {p['n']})"
-            )
-    return _failures(summary["status"].get("failed", 0), info["total"], summary["first_failure"])
+    cells = summary["cells"]
+    for c in cells[:MAX_PRINTED_CELLS]:
+        where = ", ".join(f"{k}={_plain_value(v)}" for k, v in c["cell"].items() if v is not None)
+        parts = []
+        for k, st in c["metrics"].items():
+            if "value" in st:
+                parts.append(f"{k} {st['value']:.4g}")
+            else:
+                parts.append(
+                    f"{k} p5 {st['p5']:.4g}, median {st['p50']:.4g}, p95 {st['p95']:.4g} (n = {st['n']})"
+                )
+        print(
+            f"  {where} ({c['runs']} run{'s' if c['runs'] != 1 else ''}): "
+            + ("; ".join(parts) or "no values")
+        )
+    if len(cells) > MAX_PRINTED_CELLS:
+        print(f"  ... {len(cells) - MAX_PRINTED_CELLS} more cells (adaptarm sweep-report writes them all)")
+
+
+def _plain_value(v) -> str:
+    """A parameter as written in a sweep file, without JSON quotes on strings."""
+    import json
+
+    return v if isinstance(v, str) else json.dumps(v)
 
 
 def cmd_sweep_report(args) -> int:
@@ -350,7 +378,11 @@ def _add_sweep(sub) -> None:
     s.set_defaults(func=cmd_sweep)
     s = sub.add_parser("sweep-report", help="CSV export and plots of a sweep's results")
     s.add_argument("dir", help="the sweep's output folder")
-    s.add_argument("--metric", default="max_abs_tracking_error_deg", help="metric on the y axis")
+    s.add_argument(
+        "--metric",
+        default="max_abs_tracking_error_deg_max",
+        help="column of results.csv on the y axis (a vector metric: NAME_max or NAME_1, NAME_2, ...)",
+    )
     s.add_argument("--x", default="payload.mass_kg", help="swept key on the x axis")
     s.add_argument("--sweep", help="report only the rows of this sweep file's current runs")
     s.set_defaults(func=cmd_sweep_report)

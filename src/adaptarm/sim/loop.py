@@ -454,7 +454,9 @@ def _positive(key: str, value: float, zero: bool = False) -> float:
     """``value`` as a float, refused unless finite and positive (or zero, if allowed)."""
     x = float(value)
     if not math.isfinite(x) or x < 0 or (x == 0 and not zero):
-        raise ConfigError(key, f"must be a finite {'non-negative' if zero else 'positive'} number, got {value!r}")
+        raise ConfigError(
+            key, f"must be a finite {'non-negative' if zero else 'positive'} number, got {value!r}"
+        )
     return x
 
 
@@ -495,6 +497,7 @@ def build_result(
         t_s=t,
         error_rad=q_ref - log_q[sl],
         q_ref=q_ref,
+        qd_ref=ref_qd[li : li + k_end],
         diverged=message if status == "diverged" else None,
         saturated_samples=meta.get("saturated_samples"),
         torque_limits=meta.get("torque_limits", "off"),
@@ -502,7 +505,9 @@ def build_result(
         theta_hat=signals.get("theta_hat"),
         theta_true=signals.get("theta_true"),
         mass_index=mass_index,
-        tracking_tolerance_rad=math.radians(meta.get("tracking_tolerance_deg", DEFAULT_TRACKING_TOLERANCE_DEG)),
+        tracking_tolerance_rad=math.radians(
+            meta.get("tracking_tolerance_deg", DEFAULT_TRACKING_TOLERANCE_DEG)
+        ),
         settling_window_s=meta.get("settling_window_s", DEFAULT_SETTLING_WINDOW_S),
     )
     return SimResult(

@@ -89,8 +89,8 @@ class Verdict:
 
 
 def is_failure(status: str) -> bool:
-    """Whether a status is a real failure (exit code 1): :data:`FAILURES`."""
-    return status in FAILURES
+    """Whether a status is a real failure: one of :data:`FAILURES`, or ``"failed"`` (a sweep run that raised)."""
+    return status in FAILURES or status == "failed"
 
 
 def exit_code(status: str) -> int:
@@ -98,17 +98,22 @@ def exit_code(status: str) -> int:
     return EXIT_CODES.get(status, 1)
 
 
-def settling_mask(t_s: np.ndarray, q_ref: np.ndarray, restarts_s, window_s: float, jump_rad: float):
+def settling_mask(t_s, q_ref, restarts_s, window_s: float, jump_rad: float, qd_ref=None) -> np.ndarray:
     """Samples outside every settling window (``True`` where the tracking error is judged).
 
     A window of ``window_s`` opens at ``t[0]``, at every time in ``restarts_s`` (payload events)
-    and at every sample where some joint of the reference jumps by more than ``jump_rad``.
+    and at every sample where the reference jumps: some joint moves by more than ``jump_rad``
+    beyond what its velocity ``qd_ref`` explains (trapezoidal rule; ``qd_ref = None``: zero).
     """
     t_s = np.asarray(t_s, float)
     starts = [float(t_s[0])] if len(t_s) else []
     starts += [float(x) for x in restarts_s]
     if len(t_s) > 1:
-        jumps = np.any(np.abs(np.diff(q_ref, axis=0)) > jump_rad, axis=1)
+        step = np.diff(np.asarray(q_ref, float), axis=0)
+        if qd_ref is not None:
+            qd = np.asarray(qd_ref, float)
+            step -= 0.5 * np.diff(t_s)[:, None] * (qd[1:] + qd[:-1])
+        jumps = np.any(np.abs(step) > jump_rad, axis=1)
         starts += t_s[1:][jumps].tolist()
     judged = np.ones(len(t_s), dtype=bool)
     for s in starts:
@@ -116,11 +121,13 @@ def settling_mask(t_s: np.ndarray, q_ref: np.ndarray, restarts_s, window_s: floa
     return judged
 
 
-def judge_tracking(t_s, error_rad, q_ref, restarts_s, tolerance_rad: float, window_s: float) -> str | None:
+def judge_tracking(
+    t_s, error_rad, q_ref, restarts_s, tolerance_rad: float, window_s: float, qd_ref=None
+) -> str | None:
     """Why the run is ``tracking_failed``, or ``None`` (:func:`settling_mask`)."""
     if len(t_s) == 0:
         return None
-    judged = settling_mask(t_s, q_ref, restarts_s, window_s, tolerance_rad)
+    judged = settling_mask(t_s, q_ref, restarts_s, window_s, tolerance_rad, qd_ref)
     err = np.abs(np.asarray(error_rad, float))
     worst = np.where(judged[:, None], err, 0.0)
     if not np.any(worst > tolerance_rad):
@@ -156,7 +163,10 @@ def judge_estimate(t_s, m_hat, m_true) -> tuple[str, str] | None:
         bad = ~np.isfinite(h)
         if bad.any():
             k = a + int(np.argmax(bad))
-            return "estimate_diverged", f"estimate_diverged: the mass estimate is {m_hat[k]} at t = {t_s[k]:.4g} s"
+            return (
+                "estimate_diverged",
+                f"estimate_diverged: the mass estimate is {m_hat[k]} at t = {t_s[k]:.4g} s",
+            )
         e = np.abs(h - m)
         e0 = float(e[0]) if a == 0 else float(abs(m_hat[a - 1] - m))
         away = (e > e0 + s) | (h < -s)
@@ -208,6 +218,7 @@ def judge(
     error_rad: np.ndarray,
     q_ref: np.ndarray,
     diverged: str | None,
+    qd_ref: np.ndarray | None = None,
     saturated_samples,
     torque_limits: str,
     event_times_s=(),
@@ -231,7 +242,9 @@ def judge(
         if est is not None:
             reasons[est[0]] = est[1]
     if finished:
-        why = judge_tracking(t_s, error_rad, q_ref, event_times_s, tracking_tolerance_rad, settling_window_s)
+        why = judge_tracking(
+            t_s, error_rad, q_ref, event_times_s, tracking_tolerance_rad, settling_window_s, qd_ref
+        )
         if why:
             reasons["tracking_failed"] = why
         if theta_hat is not None:

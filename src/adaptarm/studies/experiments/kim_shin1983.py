@@ -102,7 +102,7 @@ def table_rows(results: dict[float, SimResult], paper: dict, variant: str = "") 
                     "joint": j + 1,
                     "paper_max_error_deg": paper[m][j],
                     "measured_max_error_deg": e,
-                    "ratio": e / paper[m][j] if res.status == "ok" else float("inf"),
+                    "ratio": e / paper[m][j] if "diverged" not in res.flags else float("inf"),
                     "peak_abs_torque_Nm": float(met["peak_abs_torque_Nm"][j]) if err else float("nan"),
                     "torque_limit_Nm": float(res.robot.torque_limits_Nm[j]),
                     "saturated_samples": int(sat[j]) if sat else 0,
@@ -167,7 +167,7 @@ def evaluate_gains(
             res = run_table(command, {**overrides, "simulation.sample_period_s": tms / 1e3}, "paper_faithful")
             for m, r in res.items():
                 err = r.metrics()["max_abs_tracking_error_deg"]
-                good = r.status == "ok" and bool(err) and max(err) <= UNSTABLE_DEG
+                good = "diverged" not in r.flags and bool(err) and max(err) <= UNSTABLE_DEG
                 ok &= good
                 if not good:
                     failed.append(f"{command} {m:g} kg {tms:g} ms")
@@ -185,11 +185,11 @@ def evaluate_gains(
         c_rows = []
         for command, (_stem, paper, _title) in COMMANDS.items():
             c_rows += table_rows(run_table(command, overrides, "no_torque_limit"), paper)
-        out["diverged_unlimited"] = sum(r["status"] != "ok" for r in c_rows) // 3
+        out["diverged_unlimited"] = sum(r["status"] == "diverged" for r in c_rows) // 3
         out["worst_ratio_unlimited"] = max(r["ratio"] for r in c_rows)
         out["peak_torque_unlimited_Nm"] = [
             max(
-                (r["peak_abs_torque_Nm"] for r in c_rows if r["joint"] == j and r["status"] == "ok"),
+                (r["peak_abs_torque_Nm"] for r in c_rows if r["joint"] == j and r["status"] != "diverged"),
                 default=float("nan"),
             )
             for j in (1, 2, 3)
@@ -283,7 +283,7 @@ def stability_map(
             for li, m in enumerate(loads):
                 r = res[m]
                 err = r.metrics()["max_abs_tracking_error_deg"]
-                grid[li, i, j] = np.inf if r.status != "ok" or not err else max(err)
+                grid[li, i, j] = np.inf if "diverged" in r.flags or not err else max(err)
     grid[grid > unstable_deg] = np.inf
     return grid, tuple(scales), tuple(periods_ms), tuple(loads)
 

@@ -58,6 +58,7 @@ __all__ = [
     "parse_sweep",
     "read_rows",
     "run_batch",
+    "cell_keys",
     "run_sweep",
     "sweep_report",
 ]
@@ -81,6 +82,14 @@ def code_version() -> str:
         return __version__
     dirty = _git("status", "--porcelain", "--untracked-files=no")
     return f"{__version__}+g{rev}{'.dirty' if dirty else ''}"
+
+
+def cell_keys(sw: Sweep) -> list[str]:
+    """The keys that name a grid cell: every recorded parameter except the Monte Carlo axes."""
+    keys: dict[str, None] = {}
+    for r in sw.runs:
+        keys |= dict.fromkeys(k for k in r.params if k not in sw.random_axes)
+    return list(keys)
 
 
 def batches(runs: list[RunSpec], batch_size: int | None, workers: int) -> list[list[RunSpec]]:
@@ -152,7 +161,7 @@ def run_sweep(
                 "new": written,
                 "skipped": len(sw.runs) - len(todo),
                 "workers": 0 if scheduler else n_workers,
-                "summary": summarize(con, sw.metrics, ids),
+                "summary": summarize(con, sw.metrics, ids, cell_keys(sw), [r.run_id for r in sw.runs]),
             }
     finally:
         con.close()

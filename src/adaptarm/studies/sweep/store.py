@@ -32,7 +32,12 @@ __all__ = [
     "exclusive",
     "open_db",
     "read_rows",
+    "flat_metrics",
+    "MAGNITUDES",
+    "metric_value",
+    "run_flags",
     "scalar",
+    "summary_names",
     "SCHEMA",
     "summarize",
     "write_rows",
@@ -181,13 +186,15 @@ def write_rows(con: sqlite3.Connection, sweep: str, rows: Iterable[dict], versio
     return n
 
 
-def read_rows(db: Path, run_ids: set[str] | None = None) -> list[dict[str, Any]]:
-    """Every row (or those of ``run_ids``), ordered by run ID."""
+def read_rows(db: Path, run_ids=None) -> list[dict[str, Any]]:
+    """Every row in the order it was recorded, or those of ``run_ids``: in its order if a list
+    (the spec's order), in the recorded order if a set."""
+    wanted = None if run_ids is None else set(run_ids)
     con = open_db(Path(db), create=False)
     try:
         cur = con.execute(
             "SELECT run_id, base, params_json, metrics_json, status, error, wall_time_s, code_version FROM runs"
-            " ORDER BY run_id"
+            " ORDER BY rowid"
         )
         rows = [
             {
@@ -201,48 +208,148 @@ def read_rows(db: Path, run_ids: set[str] | None = None) -> list[dict[str, Any]]
                 "code_version": h,
             }
             for a, b, c, d, e, f, g, h in cur
-            if run_ids is None or a in run_ids
+            if wanted is None or a in wanted
         ]
     except (sqlite3.DatabaseError, json.JSONDecodeError) as exc:
         raise _refuse(Path(db), f"unreadable rows ({exc})") from None
     finally:
         con.close()
+    if isinstance(run_ids, (list, tuple)):
+        rank = {r: i for i, r in enumerate(run_ids)}
+        rows.sort(key=lambda r: rank[r["run_id"]])
     return rows
 
 
 def scalar(v) -> float | None:
-    """A metric as one number: itself, or the largest magnitude of a list; else None."""
+    """A metric that is one number (not a flag), as a float; else None."""
     if isinstance(v, bool) or v is None:
         return None
     if isinstance(v, (int, float)):
         return float(v)
-    if isinstance(v, list) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-        return float(max(abs(x) for x in v))
     return None
 
 
-def summarize(con: sqlite3.Connection, metrics: Iterable[str], run_ids: set[str]) -> dict[str, Any]:
-    """Status counts and p5/p50/p95 of each metric over the rows of ``run_ids`` only."""
+MAGNITUDES = (
+    "max_abs_",
+    "rms_",
+    "peak_abs_",
+    "saturated_samples",
+)  # vector metrics whose max means something
+
+
+def flat_metrics(m: dict[str, Any]) -> dict[str, float]:
+    """Every numeric metric as named columns: a number as itself, a list of numbers as one column per
+    entry (``NAME_1``, ``NAME_2``, ...) plus ``NAME_max`` for a magnitude per joint (a name that
+    starts with one of :data:`MAGNITUDES`: the worst joint).
+
+    Flags (booleans), strings and ``None`` are left out; so is ``wall_time_s`` (a row has its own).
+    """
+    out: dict[str, float] = {}
+    for k, v in m.items():
+        if k == "wall_time_s":
+            continue
+        x = scalar(v)
+        if x is not None:
+            out[k] = x
+        elif isinstance(v, list) and v and all(scalar(e) is not None for e in v):
+            out |= {f"{k}_{i + 1}": float(e) for i, e in enumerate(v)}
+            if k.startswith(MAGNITUDES):
+                out[f"{k}_max"] = float(max(v))
+    return out
+
+
+def metric_value(m: dict[str, Any], name: str) -> float | None:
+    """One named column of :func:`flat_metrics` (``None`` when the run has no such value)."""
+    return flat_metrics(m).get(name)
+
+
+def summary_names(metrics: Iterable[str], rows_metrics: Iterable[dict[str, Any]]) -> list[str]:
+    """The columns that summarise each metric of a spec: itself if a number, else ``NAME_max`` (magnitudes)
+    or ``NAME_1 .. NAME_n``."""
+    seen: dict[str, None] = {}
+    flats = [flat_metrics(m) for m in rows_metrics]
+    for k in metrics:
+        cols = {c for f in flats for c in f if c == k or c.startswith(f"{k}_")}
+        if k in cols:
+            seen[k] = None
+        elif f"{k}_max" in cols:
+            seen[f"{k}_max"] = None
+        else:
+            for c in sorted(
+                (c for c in cols if c[len(k) + 1 :].isdigit()), key=lambda c: int(c[len(k) + 1 :])
+            ):
+                seen[c] = None
+    return list(seen)
+
+
+def run_flags(m: dict[str, Any]) -> list[str]:
+    """A run's flags (rows written before the status model have only ``torque_limited``)."""
+    if "flags" in m:
+        return list(m["flags"])
+    return ["torque_limited"] if m.get("torque_limited") else []
+
+
+def summarize(
+    con: sqlite3.Connection,
+    metrics: Iterable[str],
+    run_ids: set[str],
+    cell_keys: Iterable[str] = (),
+    order: list[str] | None = None,
+) -> dict[str, Any]:
+    """Status and flag counts, and each metric per grid cell, over the rows of ``run_ids`` only.
+
+    A cell is one combination of the ``cell_keys`` (the grid, case and base axes); within a cell
+    the runs differ only on the Monte Carlo axes, so a cell of one run gives its value and a cell
+    of several gives p5 / p50 / p95 over them. ``order`` (run IDs in spec order) orders the cells.
+    """
     status: dict[str, int] = {}
-    values: dict[str, list[float]] = {m: [] for m in metrics}
-    first_failure = None
-    others = 0
-    for rid, st, mj, err in con.execute(
-        "SELECT run_id, status, metrics_json, error FROM runs ORDER BY run_id"
+    flags: dict[str, int] = {}
+    cells: dict[str, dict[str, Any]] = {}
+    first_failure, others = None, 0
+    rows = {}
+    for rid, st, mj, err, base, pj in con.execute(
+        "SELECT run_id, status, metrics_json, error, base, params_json FROM runs ORDER BY run_id"
     ):
         if rid not in run_ids:
             others += 1
             continue
+        rows[rid] = (st, json.loads(mj), err, base, json.loads(pj))
+    ids = [r for r in (order or []) if r in rows] + sorted(set(rows) - set(order or []))
+    metrics = list(metrics)
+    names = summary_names(metrics, (rows[r][1] for r in ids))
+    keys = list(cell_keys)
+    for rid in ids:
+        st, m, err, base, params = rows[rid]
         status[st] = status.get(st, 0) + 1
+        for f in run_flags(m):
+            flags[f] = flags.get(f, 0) + 1
         if st == "failed" and first_failure is None:
             first_failure = err
-        m = json.loads(mj)
-        for k in values:
-            x = scalar(m.get(k))
+        cell = {"base": base} | {k: params.get(k) for k in keys}
+        c = cells.setdefault(json.dumps(cell, sort_keys=True), {"cell": cell, "runs": 0, "values": {}})
+        c["runs"] += 1
+        flat = flat_metrics(m)
+        for k in names:
+            x = flat.get(k)
             if x is not None and np.isfinite(x):
-                values[k].append(x)
-    pct = {
-        k: ({f"p{q}": float(np.percentile(v, q)) for q in (5, 50, 95)} | {"n": len(v)} if v else {"n": 0})
-        for k, v in values.items()
+                c["values"].setdefault(k, []).append(x)
+    out_cells = [_cell_summary(c) for c in cells.values()]
+    return {
+        "status": status,
+        "flags": flags,
+        "cells": out_cells,
+        "metrics": names,
+        "first_failure": first_failure,
+        "other_rows": others,
     }
-    return {"status": status, "percentiles": pct, "first_failure": first_failure, "other_rows": others}
+
+
+def _cell_summary(c: dict[str, Any]) -> dict[str, Any]:
+    """One cell: its axes, its number of runs, and per metric its value or p5 / p50 / p95 (``n`` values)."""
+    stats = {}
+    for k, v in c["values"].items():
+        if len(v) == 1:
+            stats[k] = {"value": v[0], "n": 1}
+        else:
+            stats[k] = {f"p{q}": float(np.percentile(v, q)) for q in (5, 50, 95)} | {"n": len(v)}
+    return {"cell": c["cell"], "runs": c["runs"], "metrics": stats}

@@ -1,12 +1,13 @@
-"""Kim & Shin under variant (a): gain sensitivity, stability map and a gain search (slow).
+"""Kim & Shin from rest with the borrowed limits ("(a)"): gain sensitivity, stability map, gain search (slow).
 
     .venv/bin/python benchmarks/kim_shin_gains.py sensitivity   # ~5 min: table for the docs
     .venv/bin/python benchmarks/kim_shin_gains.py map           # ~1 min: the stability map
     .venv/bin/python benchmarks/kim_shin_gains.py search        # ~15 min: the gain search log
     .venv/bin/python benchmarks/kim_shin_gains.py docs          # rewrite the generated docs blocks
 
-Variant (a) is the paper-faithful setting: no pre-roll, torque clipped at the PUMA 600's
-borrowed limits, T = 1 ms for the ratios. Outputs go to benchmarks/output/; ``docs`` copies
+"(a)" in the outputs is ``kim_shin1983.STABILITY_VARIANT`` (``puma560_limits``): no pre-roll, torque
+clipped at the PUMA 560's borrowed limits (not the paper's setup, which pre-rolls and has no limit),
+T = 1 ms for the ratios; "(c)" is ``from_rest`` (no pre-roll, no limit). Outputs go to benchmarks/output/; ``docs`` copies
 them into the marked blocks of docs/kim_shin1983.md.
 
 **The gain search.** Unknowns F, M, F', M' (G = N = 1; only the products matter).
@@ -165,8 +166,12 @@ def _replace_block(text: str, name: str, body: str) -> str:
     return pattern.sub(lambda m: m.group(1) + body.rstrip("\n") + "\n" + m.group(2), text)
 
 
+FIXTURE_TABLES = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "published_tables"
+
+
 def docs() -> None:
     text = DOC.read_text()
+    text = _replace_block(text, "headline", ks.headline(ks.rows_from_tables(FIXTURE_TABLES)))
     maps = ks.read_stability_csv(OUT / "kim_shin_stability.csv")
     text = _replace_block(text, "stability", ks.stability_sentences(maps))
     text = _replace_block(text, "sensitivity", (OUT / "kim_shin_sensitivity.md").read_text())

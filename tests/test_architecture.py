@@ -92,11 +92,7 @@ STILL_LONG = {
     "identification/estimate.py _estimate",
     "identification/preprocess.py prepare",
     "model/robots/urdf.py from_urdf",
-    "sim/loop.py simulate",
-    "sim/loop.py _run_python",
     "sim/native.py run_plan",
-    "studies/experiments/egeland1987.py run",
-    "studies/experiments/kim_shin1983.py run",
 }
 
 

@@ -9,6 +9,7 @@ from adaptarm.control.controllers.baselines import CraigHsuSastry, SlotineLi
 from adaptarm.model import robots
 from adaptarm.model.payload import ParameterMap, Payload
 from adaptarm.model.trajectories import SumOfSines
+from adaptarm.scenario import build, scenarios
 from adaptarm.sim.loop import simulate
 from adaptarm.sim.verdict import is_failure
 
@@ -87,3 +88,50 @@ def test_compare_quick_has_every_controller_and_the_verdicts(compare_quick):
     text = (out / "leaderboard.md").read_text()
     assert "| puma600/nominal/smooth/ideal | kim_shin | ok |" in text
     assert (out / "leaderboard.csv").read_text().count("\n") == len(rows) + 1
+
+
+@pytest.mark.parametrize("backend", ["python", "native"])
+@pytest.mark.parametrize("gamma", [5.0, 0.5, 0.05])
+def test_slotine_li_full_map_on_iiwa14_with_sines_does_not_diverge(tmp_path, gamma, backend):
+    """Issue 23: it diverged within 4-13 ms for every gamma. Root cause: one scalar gain on kg, kg m
+    and kg m^2 moved the wrist's inertia estimate to ~100x its own 0.001 kg m^2 in milliseconds, and
+    the sampled loop's M_hat Lambda T / M went past 2. The gain is now unit-consistent."""
+    from adaptarm.control.estimators.projection import unit_scaled_gain
+    from adaptarm.tools.inspection import inspect, starter_scenario
+
+    path = tmp_path / "iiwa14.toml"
+    path.write_text(starter_scenario(inspect("iiwa14"), path))
+    ov = {
+        "controller.type": "slotine_li",
+        "estimator.type": "gradient",
+        "estimator.parameters": "full",
+        "estimator.gamma": gamma,
+        "reference.type": "sines",
+        "reference.start_pose": "ready",
+        "payload.mass_kg": 2.0,
+        "simulation.duration_s": 1.0,
+        "simulation.backend": backend,
+    }
+    setup = build.build(scenarios.load(str(path), ov))
+    res = setup.run()
+    assert "diverged" not in res.flags and "estimate_diverged" not in res.flags, res.message
+    assert res.meta["backend"] == backend
+    g = np.diag(setup.controller.gamma)
+    np.testing.assert_allclose(g, unit_scaled_gain(gamma, setup.controller.parameter_map, 0.1))
+    np.testing.assert_allclose(g[:4], [gamma, gamma * 1e-2, gamma * 1e-2, gamma * 1e-2])
+    np.testing.assert_allclose(g[4:], gamma * 1e-4)
+    m77 = setup.plant.mass_matrix(res.q[-1])[6, 6]
+    lam = setup.controller.lam[6]
+    # The sampled-loop margin the scalar gain destroyed: M_hat_77 Lambda T / M_77 stays below 2.
+    assert lam * res.meta["sample_period_s"] * (m77 + abs(res.signals["theta_hat"][-1, 9])) / m77 < 2.0
+
+
+def test_a_zero_gamma_length_keeps_the_scalar_gain_for_every_parameter():
+    sc = scenarios.from_dict(
+        {
+            "robot": {"name": "ur5"},
+            "controller": {"type": "slotine_li"},
+            "estimator": {"type": "gradient", "parameters": "full", "gamma": 2.0, "gamma_length_m": 0.0},
+        }
+    )
+    np.testing.assert_allclose(np.diag(build.build(sc).controller.gamma), 2.0)

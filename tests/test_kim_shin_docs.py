@@ -21,20 +21,34 @@ def _block(name: str) -> str:
     return m.group(1)
 
 
-def test_tables_carry_all_three_variants(tmp_path):
+def test_tables_carry_every_variant_and_the_headline_is_the_papers_setup(tmp_path):
     rows, _ = ks.variant_tables(tmp_path, {"simulation.duration_s": 0.2})
     for tab in ("kim_shin_table2.csv", "kim_shin_table3.csv"):
         lines = (tmp_path / "tables" / tab).read_text().splitlines()
         assert lines[0].split(",")[:3] == ["variant", "load_kg", "joint"]
         variants = [line.split(",")[0] for line in lines[1:]]
-        assert {v: variants.count(v) for v in set(variants)} == {
-            "paper_faithful": 9,
-            "pre_roll": 9,
-            "no_torque_limit": 9,
-        }
-    # (a) clips: its torque never exceeds the limit; (c) is (a) without the clip.
-    for r in rows["step"]["paper_faithful"]:
+        assert {v: variants.count(v) for v in set(variants)} == {v: 9 for v in ks.VARIANTS}
+    # Only the borrowed-limits row clips: its torque never exceeds the limit.
+    for r in rows["step"]["puma560_limits"]:
         assert r["peak_abs_torque_Nm"] <= r["torque_limit_Nm"]
+    assert ks.HEADLINE == "paper_setup" and list(ks.VARIANTS)[0] == ks.HEADLINE
+    setup = ks.VARIANTS["paper_setup"][2]  # eqs. 8-9: adaptation before t = 0, no torque limit
+    assert setup["simulation.pre_roll_s"] > 0 and setup["simulation.torque_limits"] == "flag"
+    assert ks.VARIANTS["from_rest"][2]["simulation.pre_roll_s"] == 0.0
+    assert "not from the paper" in ks.VARIANTS["puma560_limits"][0]
+    assert "unverified" in ks.VARIANTS["puma560_limits"][1]
+    assert ks.VARIANTS["period_5ms"][2]["simulation.sample_period_s"] == 0.005
+    assert ks.VARIANTS["period_2ms"][2]["simulation.sample_period_s"] == 0.002
+    assert ks.VARIANTS["friction"][2]["robot.friction"]["model"] == "viscous_coulomb"
+    text = ks.headline(rows)
+    assert text.startswith("**Under the paper's own setup (")
+    assert text.index("borrowed torque limits") < text.index("T = 5 ms")
+
+
+def test_docs_headline_is_generated_from_the_published_tables():
+    rows = ks.rows_from_tables(ROOT / "tests" / "fixtures" / "published_tables")
+    assert set(rows["step"]) == set(ks.VARIANTS)
+    assert _block("headline").strip() == ks.headline(rows)
 
 
 def test_docs_stability_sentence_is_generated_from_the_committed_map():
@@ -53,14 +67,14 @@ def test_committed_stability_map_cells_reproduce(command, load_kg, scale, period
     grid, scales, periods, loads = ks.read_stability_csv(OUT / "kim_shin_stability.csv")[command]
     committed = grid[loads.index(load_kg), scales.index(scale), periods.index(period_ms)]
     ov = {
-        **ks.VARIANTS["paper_faithful"][2],
+        **ks.VARIANTS[ks.STABILITY_VARIANT][2],
         **ks.scaled_gains(scale),
         "simulation.sample_period_s": period_ms / 1e3,
         "payload.mass_kg": load_kg,
     }
     res = build.run(scenarios.load(scenario_path(ks.COMMANDS[command][0]), ov))
     err = res.metrics()["max_abs_tracking_error_deg"]
-    fresh = np.inf if res.status != "ok" or max(err) > ks.UNSTABLE_DEG else max(err)
+    fresh = np.inf if "diverged" in res.flags or max(err) > ks.UNSTABLE_DEG else max(err)
     if np.isfinite(committed):
         assert fresh == pytest.approx(committed, rel=1e-4)
     else:

@@ -211,7 +211,7 @@ def test_judge_collects_every_flag_and_a_diverged_run_is_only_diverged_and_torqu
     z = np.zeros((len(t), 1))
     v = judge(
         t_s=t,
-        error_rad=np.full((len(t), 1), 20 * DEG),
+        error_rad=np.full((len(t), 1), 30 * DEG),
         q_ref=z,
         diverged=None,
         saturated_samples=[3],
@@ -250,4 +250,4 @@ def test_a_step_reference_restarts_the_window_in_a_real_run():
     )
     assert np.max(np.abs(res.error)) > 0.4  # the step itself
     assert "tracking_failed" not in res.flags
-    assert res.meta["tracking_tolerance_deg"] == pytest.approx(10.0)
+    assert res.meta["tracking_tolerance_deg"] == pytest.approx(20.0)

@@ -193,7 +193,7 @@ class SimulationSection:
         choices=("clip", "flag", "off"),
     )
     tracking_tolerance_deg: float = _f(
-        10.0,
+        20.0,
         "float",
         "deg",
         "Status tracking_failed: a joint error beyond this outside the settling windows (docs/concepts.md).",

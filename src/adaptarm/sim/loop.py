@@ -135,11 +135,17 @@ def _backend_reason(backend: str, plant: Robot, controller: Controller, torque_l
             "simulation.backend", f"must be one of {', '.join(native.BACKENDS)}, got {backend!r}"
         )
     reason = native.unsupported_reason(plant, controller)
+    mode = getattr(controller, "clipped_torque", None)
     if reason is None and torque_limits == "clip" and getattr(controller, "freeze_while_clipped", False):
         reason = (
             "the native loop does not freeze the estimate while the torque is clipped "
-            "(estimator.freeze_while_clipped = true)"
+            '(estimator.clipped_torque = "freeze")'
         )
+    elif reason is None and torque_limits == "clip" and mode == "applied":
+        reason = (
+            'the native loop does not predict with the applied torque (estimator.clipped_torque = "applied")'
+        )
+
     if backend == "native" and reason is not None:
         raise ConfigError("simulation.backend", f"native: {reason}")
     return reason
@@ -359,66 +365,33 @@ def plan_loop(
 
     Parameters
     ----------
-    plant : Robot
-        The true arm, with its initial payload.
-    controller : Controller
-        Reset at the first sample, stepped every ``sample_period_s``.
-    reference : Reference
-        Joint reference; sampled at every control instant.
-    duration_s, sample_period_s : float
-        Logged duration (samples at ``t = 0, T, ..., duration_s``) and controller period ``T``.
-    plant_step_s : float, optional
-        RK4 step; must divide ``T`` (default ``T``).
-    measurement : MeasurementModel, optional
-        Default: positions and velocities, noise-free.
-    q0_rad, qd0_rad_s : array_like (n,), optional
-        Initial state (default: at rest where the reference is just before the first instant,
-        so a step at ``t = 0`` is a real step).
+    plant, controller, reference : Robot, Controller, Reference
+        The true arm with its initial payload, the controller, the joint reference.
+    duration_s, sample_period_s, plant_step_s : float
+        Logged duration (samples at ``t = 0, T, ..., duration_s``), period ``T``, RK4 step (divides ``T``).
+    measurement, rng, q0_rad, qd0_rad_s : optional
+        What the controller sees (default: q and qd, noise-free), the noise source (default
+        ``default_rng(0)``), the initial state (default: at rest on the reference at ``t = 0-``).
     torque_limits : {"flag", "clip", "off"}
-        A commanded torque beyond ``plant.torque_limits_Nm``: ``"clip"`` saturates it,
-        ``"flag"`` applies it unclipped and counts the sample, ``"off"`` does neither. Counts
-        cover the logged samples, per joint, in ``meta["saturated_samples"]``.
-    events : sequence of PayloadEvent
-        Payload changes, applied at the first sample at or after their time.
-    rng : numpy.random.Generator, optional
-        Source of measurement noise (default ``default_rng(0)``).
-    pre_roll_s : float
-        Run the loop for this long before ``t = 0`` on the reference's value there (not
-        logged). Lets adaptive gains reach equilibrium (Kim & Shin's ``Delta K(0)``).
-    max_speed_rad_s : float
-        A joint faster than this counts as divergence.
-    scenario : str
-        The scenario's name, for ``meta``.
+        Beyond ``plant.torque_limits_Nm``: clip, apply and count (``meta["saturated_samples"]``), or neither.
+    events, pre_roll_s, max_speed_rad_s, scenario
+        Payload changes (at the first sample at or after their time); the unlogged run before
+        ``t = 0`` (Kim & Shin's ``Delta K(0)``); the speed that is divergence; the name for ``meta``.
     tracking_tolerance_rad, settling_window_s : float
-        The ``tracking_failed`` verdict's tolerance and settling window
-        (:mod:`adaptarm.sim.verdict`).
+        The ``tracking_failed`` tolerance and settling window (:mod:`adaptarm.sim.verdict`).
     """
     evs = sorted(events, key=lambda e: e.t_s)
-    n = plant.n
     timing = plan_timing(
         duration_s=duration_s,
         sample_period_s=sample_period_s,
         plant_step_s=plant_step_s,
         pre_roll_s=pre_roll_s,
-        n_joints=n,
+        n_joints=plant.n,
         event_times_s=[("payload event", e.t_s) for e in evs],
     )
     T, h = timing.sample_period_s, timing.plant_step_s
-    if reference.n != n:
-        raise ConfigError("reference", f"has {reference.n} joints, the robot {n}")
-    if plant.friction:
-        check_friction_step(plant, h)
-    k_all = np.arange(-timing.n_pre, timing.n_log)
-    times = k_all * T
-    with np.errstate(all="ignore"):  # a bad reference is refused just below, with its keys named
-        refs = reference.sample_many(times)
-    _check_reference(times, *refs[:3], max_speed_rad_s, plant.position_limits_rad)
-    if q0_rad is None:  # at rest where the reference is just before the first instant
-        q0_rad = reference.sample_many(np.array([times[0] - 1e-9]))[0][0]
-    q0 = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
-    qd0 = np.zeros(n) if qd0_rad_s is None else np.array(qd0_rad_s, dtype=float)
-    if qd0.shape != (n,):
-        raise ConfigError("simulation.qd0_deg_s", f"expected {n} values")
+    k_all, times, refs = _sampled_reference(plant, reference, timing, max_speed_rad_s)
+    q0, qd0 = _initial_state(plant, reference, times[0], q0_rad, qd0_rad_s)
     robots = [plant] + [plant.with_payload(e.payload) for e in evs]
     pmap = getattr(controller, "parameter_map", None)
     return LoopPlan(
@@ -448,6 +421,31 @@ def plan_loop(
         tracking_tolerance_rad=_positive("simulation.tracking_tolerance_deg", tracking_tolerance_rad),
         settling_window_s=_positive("simulation.settling_window_s", settling_window_s, zero=True),
     )
+
+
+def _sampled_reference(plant: Robot, reference: Reference, timing, max_speed_rad_s: float):
+    """Sample indices, instants and the checked reference (q, qd, qdd, r) at every instant."""
+    if reference.n != plant.n:
+        raise ConfigError("reference", f"has {reference.n} joints, the robot {plant.n}")
+    if plant.friction:
+        check_friction_step(plant, timing.plant_step_s)
+    k_all = np.arange(-timing.n_pre, timing.n_log)
+    times = k_all * timing.sample_period_s
+    with np.errstate(all="ignore"):  # a bad reference is refused just below, with its keys named
+        refs = reference.sample_many(times)
+    _check_reference(times, *refs[:3], max_speed_rad_s, plant.position_limits_rad)
+    return k_all, times, refs
+
+
+def _initial_state(plant: Robot, reference: Reference, t0: float, q0_rad, qd0_rad_s):
+    """The checked initial state; by default at rest where the reference is just before ``t0``."""
+    if q0_rad is None:
+        q0_rad = reference.sample_many(np.array([t0 - 1e-9]))[0][0]
+    q0 = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
+    qd0 = np.zeros(plant.n) if qd0_rad_s is None else np.array(qd0_rad_s, dtype=float)
+    if qd0.shape != (plant.n,):
+        raise ConfigError("simulation.qd0_deg_s", f"expected {plant.n} values")
+    return q0, qd0
 
 
 def _positive(key: str, value: float, zero: bool = False) -> float:

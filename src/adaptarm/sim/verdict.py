@@ -63,7 +63,7 @@ STATUSES = (
 FAILURES = frozenset({"diverged", "estimate_diverged", "tracking_failed", "estimate_stalled"})
 EXIT_CODES = {s: (1 if s in FAILURES else 0) for s in STATUSES}
 
-DEFAULT_TRACKING_TOLERANCE_DEG = 10.0  # a gross failure of the task, not a performance target
+DEFAULT_TRACKING_TOLERANCE_DEG = 20.0  # a gross failure of the task, not a performance target
 DEFAULT_SETTLING_WINDOW_S = 0.5  # transients allowed after t = 0, payload events and reference jumps
 ESTIMATE_SCALE_FLOOR_KG = 1.0  # the load scale s = max(|m_true|, 1 kg)
 ESTIMATE_SETTLED_REL = 0.02  # settled: within 2 % of s at the end

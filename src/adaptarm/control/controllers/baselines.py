@@ -52,6 +52,7 @@ from adaptarm.control.controllers.base import (
 )
 from adaptarm.control.controllers.config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
 from adaptarm.control.estimators import GradientEstimator, PhysicalProjection
+from adaptarm.control.estimators.projection import DEFAULT_GAIN_LENGTH_M, unit_scaled_gain
 from adaptarm.control.estimators.rpem import spd
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.regressor import PayloadRegressor
@@ -79,13 +80,14 @@ class _PayloadAdaptive:
         project: bool,
         velocity_filter_cutoff_hz: float,
         name: str,
+        gamma_length_m: float | None = DEFAULT_GAIN_LENGTH_M,
     ) -> None:
         p = parameter_map.p
         self.robot, self.parameter_map, self.name = model_robot, parameter_map, name
         self.theta0 = np.zeros(p) if theta0 is None else np.asarray(theta0, float)
         if self.theta0.shape != (p,):
             raise ConfigError("estimator.theta0", f"expected {p} values")
-        self.gamma = spd("estimator.gamma", gamma, p)
+        self.gamma = spd("estimator.gamma", unit_scaled_gain(gamma, parameter_map, gamma_length_m), p)
         self.project = bool(project)
         self.velocity_filter = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
@@ -110,7 +112,11 @@ class SlotineLi(_PayloadAdaptive):
     parameter_map : ParameterMap
     theta0 : (p,)
     gamma : scalar, (p,) or (p, p)
-        Adaptation gain Gamma, positive definite.
+        Adaptation gain Gamma, positive definite; a scalar is made unit-consistent,
+        ``gamma diag(1, l^2, l^4)`` for mass, first moments, inertias
+        (:func:`~adaptarm.control.estimators.projection.unit_scaled_gain`).
+    gamma_length_m : float or None
+        The length ``l`` of that scaling (default 0.1 m; ``None``: the scalar for every parameter).
     lambda_per_s : float or (n,)
         Sliding-surface bandwidth Lambda.
     kd_Nms_per_rad : float or (n,)
@@ -140,6 +146,7 @@ class SlotineLi(_PayloadAdaptive):
         kd_Nms_per_rad=None,
         project: bool = True,
         freeze_while_clipped: bool = True,
+        gamma_length_m: float | None = DEFAULT_GAIN_LENGTH_M,
         velocity_filter_cutoff_hz: float = 50.0,
         name: str = "slotine_li",
         bandwidth_rad_s=None,
@@ -156,7 +163,16 @@ class SlotineLi(_PayloadAdaptive):
                 )
             lambda_per_s = g["slotine_lambda_per_s"] if lambda_per_s is None else lambda_per_s
             kd_Nms_per_rad = g["slotine_kd_Nms_per_rad"] if kd_Nms_per_rad is None else kd_Nms_per_rad
-        self._setup(model_robot, parameter_map, theta0, gamma, project, velocity_filter_cutoff_hz, name)
+        self._setup(
+            model_robot,
+            parameter_map,
+            theta0,
+            gamma,
+            project,
+            velocity_filter_cutoff_hz,
+            name,
+            gamma_length_m,
+        )
         self.freeze_while_clipped = bool(freeze_while_clipped)  # skip adaptation after a clipped torque
         self.lam = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kd = positive_gains("controller.kd_Nms_per_rad", kd_Nms_per_rad, n)
@@ -239,6 +255,7 @@ class CraigHsuSastry(_PayloadAdaptive):
         kd_per_s=None,
         project: bool = True,
         freeze_while_clipped: bool = True,
+        gamma_length_m: float | None = DEFAULT_GAIN_LENGTH_M,
         acceleration_filter_cutoff_hz: float | None = 30.0,
         velocity_filter_cutoff_hz: float = 50.0,
         name: str = "craig_hsu_sastry",
@@ -252,7 +269,16 @@ class CraigHsuSastry(_PayloadAdaptive):
             lambda_per_s = g["lambda_per_s"] if lambda_per_s is None else lambda_per_s
             kp_per_s2 = g["kp_per_s2"] if kp_per_s2 is None else kp_per_s2
             kd_per_s = g["kd_per_s"] if kd_per_s is None else kd_per_s
-        self._setup(model_robot, parameter_map, theta0, gamma, project, velocity_filter_cutoff_hz, name)
+        self._setup(
+            model_robot,
+            parameter_map,
+            theta0,
+            gamma,
+            project,
+            velocity_filter_cutoff_hz,
+            name,
+            gamma_length_m,
+        )
         self.freeze_while_clipped = bool(freeze_while_clipped)  # skip adaptation after a clipped torque
         self.psi = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)
@@ -343,6 +369,18 @@ class CraigHsuSastryConfig(LoopConfig):
     )
 
 
+def _freeze(e) -> bool:
+    """``estimator.clipped_torque`` for a gradient law: freeze or ignore (``applied`` needs a predictor)."""
+    mode = e.clipped_torque_mode
+    if mode == "applied":
+        raise ConfigError(
+            "estimator.clipped_torque",
+            "'applied' needs a prediction-error estimator (controller egeland); the gradient laws of "
+            "slotine_li and craig_hsu_sastry adapt on the tracking error: use freeze or ignore",
+        )
+    return mode == "freeze"
+
+
 def from_config(ctx, cfg: SlotineLiConfig | CraigHsuSastryConfig) -> SlotineLi | CraigHsuSastry:
     """Build from a scenario; Gamma, theta(0) and the projection come from ``[estimator]``."""
     pmap = ctx.parameter_map()
@@ -363,9 +401,10 @@ def from_config(ctx, cfg: SlotineLiConfig | CraigHsuSastryConfig) -> SlotineLi |
         pmap,
         theta0=ctx.theta0(pmap),
         gamma=e.gamma,
+        gamma_length_m=e.gamma_length_m or None,
         lambda_per_s=cfg.lambda_per_s,
         project=e.project,
-        freeze_while_clipped=e.freeze_while_clipped,
+        freeze_while_clipped=_freeze(e),
         velocity_filter_cutoff_hz=cfg.velocity_filter_cutoff_hz,
         **extra,
         **joint_space_gains(ctx, cfg),

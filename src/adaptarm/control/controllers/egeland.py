@@ -36,6 +36,7 @@ from adaptarm.control.controllers.base import (
 from adaptarm.control.controllers.config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
 from adaptarm.control.estimators.base import ParameterEstimator
 from adaptarm.control.estimators.prediction import SensitivityPredictor
+from adaptarm.control.estimators.projection import PhysicalProjection
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.regressor import PayloadRegressor
 from adaptarm.model.robots import Robot
@@ -73,9 +74,20 @@ class EgelandAdaptiveCT:
     q_design_rad : (n,), optional
         Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
     freeze_while_clipped : bool
-        Skip the estimator update on a sample whose measurement says the torque was clipped
-        since the previous one (:attr:`Measurement.torque_clipped`): the predictor (14) assumed
-        the commanded ``u``, so that prediction error says nothing about ``theta``.
+        Older spelling of ``clipped_torque`` (true: ``"freeze"``, false: ``"ignore"``).
+    clipped_torque : {"freeze", "applied", "ignore"}, optional
+        What the estimator learns when the loop clips the torque (:attr:`Measurement.torque_clipped`):
+        ``"freeze"`` skips the update on the sample after a clipped torque (the predictor (14)
+        assumed the commanded ``u``); ``"applied"`` predicts with the torque actually applied,
+        ``tau_a = clip(tau, +-torque_limits_Nm)``: ``tau_a = M_hat u_a + n_hat`` with
+        ``u_a = u + M_hat^-1 (tau_a - tau)``, and the sensitivity ``M_hat^-1 Y_theta(x, u_a)``
+        at that acceleration, so the prediction error again measures ``theta`` only (the
+        derivation of :mod:`adaptarm.control.estimators.prediction` with ``u_a`` for ``u``);
+        ``"ignore"`` learns as if the command had been applied. Under ``"applied"`` the estimate is
+        also projected onto the physical set (:class:`~adaptarm.control.estimators.PhysicalProjection`,
+        mass >= 0) so that ``M_hat`` stays positive definite.
+    torque_limits_Nm : (n,), optional
+        The limits the loop clips at (``"applied"`` only; the loop must clip at the same ones).
 
     Attributes
     ----------
@@ -100,6 +112,8 @@ class EgelandAdaptiveCT:
         damping_ratio=None,
         q_design_rad=None,
         freeze_while_clipped: bool = True,
+        clipped_torque: str | None = None,
+        torque_limits_Nm=None,
     ) -> None:
         if kp_per_s2 is None or kd_per_s is None:
             g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
@@ -124,7 +138,18 @@ class EgelandAdaptiveCT:
             prediction=prediction,
         )
         self.mode, self.prediction = mode, prediction
-        self.freeze_while_clipped = bool(freeze_while_clipped)
+        self.clipped_torque = clipped_torque or ("freeze" if freeze_while_clipped else "ignore")
+        if self.clipped_torque not in ("freeze", "applied", "ignore"):
+            raise ConfigError(
+                "estimator.clipped_torque", f"must be freeze, applied or ignore, got {clipped_torque!r}"
+            )
+        self.freeze_while_clipped = self.clipped_torque == "freeze"
+        self.torque_limits_Nm = None
+        # Under "applied" the estimate is kept physical (mass >= 0): a negative mass makes M_hat
+        # indefinite and the computed torque non-finite, how the first "applied" try diverged.
+        self._physical = PhysicalProjection(parameter_map) if self.clipped_torque == "applied" else None
+        if self.clipped_torque == "applied" and torque_limits_Nm is not None:
+            self.torque_limits_Nm = np.asarray(torque_limits_Nm, dtype=float).reshape(model_robot.n)
         self.K1, self.K2T = self.predictor.K1, self.predictor.K2T
         self.name = name or f"egeland_{'pv' if mode == 'position_velocity' else 'p'}"
         self.signals: dict[str, np.ndarray] = {}
@@ -165,6 +190,8 @@ class EgelandAdaptiveCT:
         eps, psi = pred.error(measurement)  # (16) and (20), or (22) and (24)
         if not (measurement.torque_clipped and self.freeze_while_clipped):
             est.update(eps, psi)
+            if self._physical is not None:  # "applied": M_hat must stay positive definite
+                self._physical(est.theta)
         x1, x2 = pred.correct(measurement)  # (17) or (21)
         theta, u = est.theta, self.u
         # (18): u = qdd_r - G1 (q_r - xhat1) ... with G1 = -Kp, G2 = -Kd
@@ -176,7 +203,14 @@ class EgelandAdaptiveCT:
         # One regressor call gives both tau_hat = Y pi_hat and Y_theta; one Cholesky of M_hat.
         reg = self.reg
         tau, y_theta = reg.torque_and_regressor(x1, x2, u, theta)
-        pred.propagate(u, reg.solve_mass(x1, y_theta, self._A))  # (14), (19) or (23)
+        lim = self.torque_limits_Nm
+        if lim is not None and np.any(np.abs(tau) > lim):  # "applied": predict with the clipped torque
+            u_a = (
+                u + reg.solve_mass(x1, (np.clip(tau, -lim, lim) - tau)[:, None], np.zeros((len(u), 1)))[:, 0]
+            )
+            pred.propagate(u_a, reg.solve_mass(x1, reg.Y_theta(x1, x2, u_a), self._A))
+        else:
+            pred.propagate(u, reg.solve_mass(x1, y_theta, self._A))  # (14), (19) or (23)
 
         self._x_hat[: len(x1)] = x1
         self._x_hat[len(x1) :] = x2
@@ -225,6 +259,9 @@ def from_config(ctx, cfg: EgelandConfig) -> EgelandAdaptiveCT:
         K1=cfg.K1,
         K2_times_T=cfg.K2_times_T,
         prediction=cfg.prediction,
-        freeze_while_clipped=ctx.scenario.estimator.freeze_while_clipped,
+        clipped_torque=ctx.scenario.estimator.clipped_torque_mode,
+        torque_limits_Nm=ctx.robot.torque_limits_Nm
+        if ctx.scenario.simulation.torque_limits == "clip"
+        else None,
         **joint_space_gains(ctx, cfg),
     )

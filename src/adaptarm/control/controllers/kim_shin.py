@@ -49,7 +49,14 @@ from adaptarm.control.controllers.base import (
 from adaptarm.control.controllers.config import ControllerConfig
 from adaptarm.model.robots import Robot
 
-__all__ = ["from_config", "KimShinAMFC", "KimShinConfig", "lyapunov_P"]
+__all__ = [
+    "ADAPTATION_PER_INERTIA",
+    "default_gains",
+    "from_config",
+    "KimShinAMFC",
+    "KimShinConfig",
+    "lyapunov_P",
+]
 
 
 def lyapunov_P(a_m: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -293,45 +300,120 @@ class KimShinAMFC:
         return ky @ y + kr @ r
 
 
+ADAPTATION_PER_INERTIA = 2000.0  # F_i / D_ii and M_i / D_ii of the defaults
+
+
 @dataclass(frozen=True)
 class KimShinConfig(ControllerConfig):
-    """``type = "kim_shin"``: adaptive model following control (Kim & Shin 1983)."""
+    """``type = "kim_shin"``: adaptive model following control (Kim & Shin 1983).
+
+    Defaults scale with the arm (the loop-bandwidth form of the other controllers): the
+    reference model's ``omega`` is the reference's own when it is a ``reference_model``, else
+    :data:`~adaptarm.control.controllers.base.DEFAULT_BANDWIDTH_RAD_S`; the adaptation gains not
+    given are ``F_i = F_per_inertia * D_ii(q_design)`` (and so on for ``M``, ``F'``, ``M'``), so
+    the adaptive gains move at the same rate relative to the linear ``K_p = omega^2 D`` on every
+    joint of every arm. The paper's scenarios give every gain explicitly.
+    """
 
     type: str = key("kim_shin", "str", "", "Controller type.")
-    natural_frequency_rad_s: float = key(3.0, "floats", "rad/s", "Reference-model omega (eq. 3).")
+    natural_frequency_rad_s: float = key(
+        None,
+        "floats",
+        "rad/s",
+        "Reference-model omega (eq. 3); default the reference model's, else the bandwidth 20 rad/s.",
+        optional=True,
+    )
     damping_ratio: float = key(1.0, "floats", "", "Reference-model zeta (eq. 3).")
     Q_position: float = key(10.0, "floats", "", "diag(Q), position entries (eq. 13).")
     Q_velocity: float = key(1.0, "floats", "", "diag(Q), velocity entries (eq. 13).")
-    F: float = key(2000.0, "matrix", "", "Integral feedback adaptation gain (eq. 10).")
-    F_prime: float = key(0.0, "matrix", "", "Proportional feedback adaptation gain (eq. 10).")
-    M: float = key(2000.0, "matrix", "", "Integral feedforward adaptation gain (eq. 11).")
-    M_prime: float = key(0.0, "matrix", "", "Proportional feedforward adaptation gain (eq. 11).")
+    F: float = key(
+        None,
+        "matrix",
+        "",
+        "Integral feedback adaptation gain (eq. 10); default F_per_inertia * D_ii.",
+        optional=True,
+    )
+    F_prime: float = key(
+        None,
+        "matrix",
+        "",
+        "Proportional feedback adaptation gain (eq. 10); default F_prime_per_inertia * D_ii.",
+        optional=True,
+    )
+    M: float = key(
+        None,
+        "matrix",
+        "",
+        "Integral feedforward adaptation gain (eq. 11); default M_per_inertia * D_ii.",
+        optional=True,
+    )
+    M_prime: float = key(
+        None,
+        "matrix",
+        "",
+        "Proportional feedforward adaptation gain (eq. 11); default M_prime_per_inertia * D_ii.",
+        optional=True,
+    )
+    F_per_inertia: float = key(
+        ADAPTATION_PER_INERTIA,
+        "float",
+        "",
+        "F per unit of D_ii(q_design), when F is not given.",
+        min_value=0.0,
+    )
+    F_prime_per_inertia: float = key(
+        0.0, "float", "", "F' per unit of D_ii(q_design), when F_prime is not given.", min_value=0.0
+    )
+    M_per_inertia: float = key(
+        ADAPTATION_PER_INERTIA,
+        "float",
+        "",
+        "M per unit of D_ii(q_design), when M is not given.",
+        min_value=0.0,
+    )
+    M_prime_per_inertia: float = key(
+        0.0, "float", "", "M' per unit of D_ii(q_design), when M_prime is not given.", min_value=0.0
+    )
     G_position: float = key(1.0, "floats", "", "Weight G on q (eq. 10).")
     G_velocity: float = key(1.0, "floats", "", "Weight G on qd (eq. 10).")
     N: float = key(1.0, "matrix", "", "Weight N on r (eq. 11).")
     decoupled: bool = key(True, "bool", "", "Per-joint adaptation loops (else full matrices).")
 
 
+def default_gains(ctx, cfg: KimShinConfig) -> dict:
+    """``natural_frequency_rad_s``, ``F``, ``F_prime``, ``M``, ``M_prime``: given, or scaled with the arm."""
+    from adaptarm.control.controllers.base import DEFAULT_BANDWIDTH_RAD_S
+    from adaptarm.model.trajectories import ReferenceModel
+
+    omega = cfg.natural_frequency_rad_s
+    if omega is None:
+        ref = ctx.reference
+        omega = ref.omega if isinstance(ref, ReferenceModel) else DEFAULT_BANDWIDTH_RAD_S
+    d = np.diag(ctx.robot.with_payload(None).mass_matrix(ctx.design_pose()))
+    out = {"natural_frequency_rad_s": omega}
+    for name in ("F", "F_prime", "M", "M_prime"):
+        given = getattr(cfg, name)
+        out[name] = given if given is not None else getattr(cfg, f"{name}_per_inertia") * d
+    return out
+
+
 def from_config(ctx, cfg: KimShinConfig) -> KimShinAMFC:
     """Build from a scenario; the design must use the reference model the arm follows."""
     from adaptarm.model.trajectories import ReferenceModel
 
+    gains = default_gains(ctx, cfg)
     amfc = KimShinAMFC(
         ctx.robot,
-        natural_frequency_rad_s=cfg.natural_frequency_rad_s,
         damping_ratio=cfg.damping_ratio,
         Q_position=cfg.Q_position,
         Q_velocity=cfg.Q_velocity,
-        F=cfg.F,
-        F_prime=cfg.F_prime,
-        M=cfg.M,
-        M_prime=cfg.M_prime,
         G_position=cfg.G_position,
         G_velocity=cfg.G_velocity,
         N=cfg.N,
         q_design_rad=ctx.design_pose(),
         decoupled=cfg.decoupled,
         velocity_filter_cutoff_hz=cfg.velocity_filter_cutoff_hz,
+        **gains,
     )
     ref = ctx.reference
     if isinstance(ref, ReferenceModel):
@@ -342,7 +424,7 @@ def from_config(ctx, cfg: KimShinConfig) -> KimShinAMFC:
             if not np.allclose(ours, theirs):
                 raise ConfigError(
                     f"controller.{name}",
-                    f"{getattr(cfg, name)} differs from reference.{name} "
+                    f"{getattr(cfg, name) if getattr(cfg, name) is not None else gains.get(name)} differs from reference.{name} "
                     f"{getattr(ctx.scenario.reference, name)}: the AMFC design needs the reference model "
                     "it follows",
                 )

@@ -21,11 +21,14 @@ import numpy as np
 
 from adaptarm.base.schema import key
 from adaptarm.control.estimators.gradient import GradientEstimator
-from adaptarm.control.estimators.projection import PhysicalProjection
+from adaptarm.control.estimators.projection import PhysicalProjection, unit_scaled_gain
 from adaptarm.control.estimators.rls import RLSEstimator
 from adaptarm.control.estimators.rpem import RPEMEstimator
 
-__all__ = ["EstimatorConfig", "GradientConfig", "RLSConfig", "RPEMConfig"]
+__all__ = ["CLIPPED_TORQUE_MODES", "EstimatorConfig", "GradientConfig", "RLSConfig", "RPEMConfig"]
+
+
+CLIPPED_TORQUE_MODES = ("freeze", "applied", "ignore")
 
 
 @dataclass(frozen=True)
@@ -58,9 +61,26 @@ class EstimatorConfig:
         True,
         "bool",
         "",
-        "Skip the estimator update on a sample after the torque was clipped (simulation.torque_limits "
-        "= 'clip'): the motion then is not the commanded one, and learning from it runs the estimate away.",
+        "Older spelling of clipped_torque (true: freeze, false: ignore); clipped_torque wins when given.",
     )
+    clipped_torque: str = key(
+        None,
+        "str",
+        "",
+        "What the estimator learns from a sample after the torque was clipped (simulation.torque_limits = "
+        "'clip'): freeze (skip the update), applied (egeland: predict with the torque actually applied), "
+        "ignore (learn as if the commanded torque had been applied, which runs the estimate away). "
+        "Default: from freeze_while_clipped.",
+        choices=CLIPPED_TORQUE_MODES,
+        optional=True,
+    )
+
+    @property
+    def clipped_torque_mode(self) -> str:
+        """``clipped_torque``, or the older ``freeze_while_clipped`` (true: freeze, false: ignore)."""
+        if self.clipped_torque is not None:
+            return self.clipped_torque
+        return "freeze" if self.freeze_while_clipped else "ignore"
 
     def build(self, theta0: np.ndarray, pmap, sample_period_s: float, bounds):
         """No estimator (a controller that does not estimate)."""
@@ -127,7 +147,16 @@ class GradientConfig(EstimatorConfig):
         "Adaptation gain Gamma (default 5: within 2 % of a 2 kg load in 3 s on ur5 and panda).",
     )
     project: bool = key(True, "bool", "", "Project theta onto the physical set (mass >= 0).")
+    gamma_length_m: float = key(
+        0.1,
+        "float",
+        "m",
+        "A scalar gamma is made unit-consistent, gamma * diag(1, l^2, l^4) on mass, first moments and "
+        "inertias, with this payload size l (0: the scalar for every parameter).",
+        min_value=0.0,
+    )
 
     def build(self, theta0, pmap, sample_period_s, bounds) -> GradientEstimator:
         projection = PhysicalProjection(pmap) if self.project else None
-        return GradientEstimator(theta0, self.gamma, sample_period_s, projection=projection)
+        gamma = unit_scaled_gain(self.gamma, pmap, self.gamma_length_m or None)
+        return GradientEstimator(theta0, gamma, sample_period_s, projection=projection)

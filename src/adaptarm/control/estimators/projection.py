@@ -18,7 +18,30 @@ import numpy as np
 
 from adaptarm.model.payload import ParameterMap, inertia_problem
 
-__all__ = ["PhysicalProjection"]
+__all__ = ["DEFAULT_GAIN_LENGTH_M", "PhysicalProjection", "unit_scaled_gain"]
+
+DEFAULT_GAIN_LENGTH_M = 0.1  # the payload size that makes one scalar gain consistent across units
+
+
+def unit_scaled_gain(gamma, parameter_map: ParameterMap, length_m: float | None = DEFAULT_GAIN_LENGTH_M):
+    """A scalar adaptation gain in consistent units: ``gamma * diag(1, l^2 1_3, l^4 1_6)``.
+
+    The parameters are in kg, kg m and kg m^2. One number for all of them makes a first moment
+    in kg m and an inertia in kg m^2 adapt as fast as the mass in kg: by the inertia of a
+    kilogram a metre away per kilogram learned, a hundred times the last link's own inertia on
+    a light wrist (iiwa14: 0.001 kg m^2). In a sampled loop the model's ``M_hat Lambda`` then
+    exceeds ``2 M / T`` within milliseconds and the arm diverges (issue 23). With the length
+    ``l`` (a payload of that size: ``m c ~ m l``, ``I ~ m l^2``) every parameter moves at the rate
+    its own scale implies: the gain of ``theta / scale`` is ``gamma``. A vector or matrix gain,
+    the mass-only map, or ``length_m = None`` leave ``gamma`` as it is.
+    """
+    if length_m is None or np.ndim(gamma) != 0 or parameter_map.kind == "mass":
+        return gamma
+    out = [
+        1.0 if n == "m_kg" else length_m**2 if n.startswith("mc") else length_m**4
+        for n in parameter_map.names
+    ]
+    return float(gamma) * np.array(out)
 
 
 class PhysicalProjection:

@@ -16,7 +16,13 @@ from adaptarm.sim.results import SimResult
 from adaptarm.studies.experiments import Section
 
 __all__ = [
+    "CLIPPED_TORQUE_MODES",
     "identifiability_cases",
+    "OVERLOAD_COLUMNS",
+    "overload_cases",
+    "overload_markdown",
+    "overload_matrix",
+    "overload_row",
     "load_change_case",
     "mass_error_after",
     "run",
@@ -63,6 +69,8 @@ def _row(label: str, res: SimResult) -> dict:
         "peak_torque_Nm": ", ".join(f"{x:.0f}" for x in m["peak_abs_torque_Nm"]),
         "saturated_samples": ", ".join(str(c) for c in m["saturated_samples"] or []),
         "step_median_us": m["controller_step_median_us"],
+        "backend": m["backend"],
+        "backend_reason": m.get("backend_reason") or "",
     }
 
 
@@ -90,6 +98,21 @@ def _clipped_sentence(rows: list[dict]) -> str:
             f" tip 2 % settling {_fmt(clip['z_settling_2pct_s'])} s (unclipped {_fmt(free['z_settling_2pct_s'])} s)"
         )
     return "With the torque limited to egeland3's limits: " + "; ".join(out) + "."
+
+
+def _backend_sentence(rows: list[dict]) -> str:
+    """Which rows were timed on the Python loop, and why (the loop's recorded reason)."""
+    py = [r for r in rows if r["backend"] != "native"]
+    if not py:
+        return "Every row ran, and was timed, on the native loop."
+    reasons = sorted({r["backend_reason"] for r in py if r["backend_reason"]})
+    return (
+        f"{len(py)} of {len(rows)} rows ran on the Python loop ("
+        + ", ".join(f'"{r["case"]}"' for r in py)
+        + ")"
+        + (": " + "; ".join(reasons) if reasons else "")
+        + ". Their median step is not comparable with the native rows'."
+    )
 
 
 def run_paper_cases() -> dict[str, SimResult]:
@@ -142,28 +165,24 @@ def identifiability_cases() -> dict[str, SimResult]:
     return out
 
 
-def run(out_dir: Path) -> Section:
-    """Run every Egeland experiment, write figures and tables under ``out_dir``; return the section."""
-    fig_dir = out_dir / "figures"
-    tab_dir = out_dir / "tables"
-    results = run_paper_cases()
-    rows = [_row(k, r) for k, r in results.items()]
-    cols = [
-        ("case", "case", 0),
-        ("within_2pct_s", "m_hat in 2 % band from [s]", 3),
-        ("m_hat_final_kg", "final m_hat [kg]", 4),
-        ("max_mass_error_after_0p1s_kg", "max abs(m_hat - 2), t >= 0.1 s [kg]", 3),
-        ("z_overshoot_mm", "z0 overshoot [mm]", 2),
-        ("z_settling_2pct_s", "z0 2 % settling [s]", 3),
-        ("z_max_dev_after_0p3s_mm", "max abs(z0 - 1 m), t >= 0.3 s [mm]", 2),
-        ("max_tracking_error_deg", "max tracking error [deg]", 2),
-        ("peak_torque_Nm", "peak torque j1, j2, j3 [N m]", 0),
-        ("saturated_samples", "samples over the limit j1, j2, j3", 0),
-        ("step_median_us", "median step [us]", 1),
-    ]
-    write_csv(tab_dir / "egeland_table.csv", [c[0] for c in cols], ([r[c[0]] for c in cols] for r in rows))
+PAPER_COLUMNS = [
+    ("case", "case", 0),
+    ("within_2pct_s", "m_hat in 2 % band from [s]", 3),
+    ("m_hat_final_kg", "final m_hat [kg]", 4),
+    ("max_mass_error_after_0p1s_kg", "max abs(m_hat - 2), t >= 0.1 s [kg]", 3),
+    ("z_overshoot_mm", "z0 overshoot [mm]", 2),
+    ("z_settling_2pct_s", "z0 2 % settling [s]", 3),
+    ("z_max_dev_after_0p3s_mm", "max abs(z0 - 1 m), t >= 0.3 s [mm]", 2),
+    ("max_tracking_error_deg", "max tracking error [deg]", 2),
+    ("peak_torque_Nm", "peak torque j1, j2, j3 [N m]", 0),
+    ("saturated_samples", "samples over the limit j1, j2, j3", 0),
+    ("step_median_us", "median step [us]", 1),
+    ("backend", "backend of the step timing", 0),
+]
 
-    # Figs. 3-6 equivalents: both modes on the same axes.
+
+def _paper_figures(results: dict[str, SimResult], fig_dir: Path) -> None:
+    """Figs. 3-6 (both modes on the same axes) and the robustness figure."""
     p, v = results["position (paper)"], results["position+velocity (paper)"]
     fig, ax = figure(2, 1, sharex=True, height_per_row=2.4)
     for res, label, ls in (
@@ -196,7 +215,9 @@ def run(out_dir: Path) -> Section:
     fig.suptitle("Egeland: estimate under measurement noise, a 5 kg initial guess, and the exact predictor")
     save(fig, fig_dir / "egeland_robustness.png")
 
-    # Beyond: load change.
+
+def _load_change(fig_dir: Path) -> list[dict]:
+    """The load-change case: its figure, and when the estimate is back within 2 % after each event."""
     lc = load_change_case()
     fig, ax = figure(2, 1, sharex=True)
     ax[0, 0].plot(lc.t, lc.signals["theta_hat"][:, 0], label="m_hat")
@@ -218,7 +239,11 @@ def run(out_dir: Path) -> Section:
         back = None if entry is None else entry - t_ev
         lc_rows.append({"event_s": t_ev, "true_after_kg": float(tr[sel][0]), "back_within_s": back})
 
-    # Beyond: identifiability with p = 4 on the PUMA 560.
+    return lc_rows
+
+
+def _identifiability(fig_dir: Path) -> list[dict]:
+    """p = 4 on the PUMA 560, exciting against at rest: the information's conditioning and the errors."""
     ident = identifiability_cases()
     fig, ax = figure(2, 1, sharex=True)
     id_rows = []
@@ -250,13 +275,21 @@ def run(out_dir: Path) -> Section:
     fig.suptitle("Egeland on the PUMA 560, unknown mass and first moment (p = 4)")
     save(fig, fig_dir / "egeland_identifiability.png")
 
+    return id_rows
+
+
+def _markdown(rows: list[dict], lc_rows: list[dict], id_rows: list[dict]) -> list[str]:
+    """The section's text and tables (every number from the rows)."""
+    cols = PAPER_COLUMNS
     md = [
         "The paper reports its results as figures only (Figs. 3-6) and two statements: the estimate",
         '"converged fast even though the control deviation was large initially", and the velocity',
         'variant was "somewhat better". The table gives our numbers for the same settings',
         "(egeland3, G1 = -1000 I, G2 = -45 I, K1 = I, K2 = 0.2/T I, P(0) = 1, V = 0.01, W = 1e-6 or",
         "0.01, T = 5 ms, 2 kg true load, initial estimate 0). The maximum tracking error includes the",
-        "joint step at t = 0 (28.7 deg on joint 3); the paper's 68020 needed 2.5 ms per step, the last column is ours.",
+        "joint step at t = 0 (28.7 deg on joint 3); the paper's 68020 needed 2.5 ms per step; the median step",
+        "is ours, timed on the loop named in the last column (the C++ core, or the Python reference loop",
+        "where the native one lacks an option; the two differ by an order of magnitude).",
         "The paper's figures survive only as captions in the text available to us, so the figures",
         "below follow their layout (tip height and estimated mass against time) without the",
         "published curves beside them.",
@@ -269,6 +302,8 @@ def run(out_dir: Path) -> Section:
         '"learning while clipped" rows update on every sample, as the paper\'s loop would.',
         "",
         _table(rows, cols),
+        "",
+        _backend_sentence(rows),
         "",
         _clipped_sentence(rows),
         "",
@@ -285,6 +320,13 @@ def run(out_dir: Path) -> Section:
         "",
         "![robustness](figures/egeland_robustness.png)",
         "",
+    ]
+    return md + _markdown_beyond(lc_rows, id_rows)
+
+
+def _markdown_beyond(lc_rows: list[dict], id_rows: list[dict]) -> list[str]:
+    """The load-change and identifiability text and tables."""
+    return [
         "### Beyond the paper: the load changes during motion",
         "",
         "Scenario `egeland-load-change`: velocity measured, V = 0.01, a 2 kg load picked up at 0.5 s",
@@ -325,8 +367,105 @@ def run(out_dir: Path) -> Section:
         "",
         "![identifiability](figures/egeland_identifiability.png)",
     ]
+
+
+def run(out_dir: Path) -> Section:
+    """Run every Egeland experiment, write figures and tables under ``out_dir``; return the section."""
+    fig_dir = out_dir / "figures"
+    tab_dir = out_dir / "tables"
+    results = run_paper_cases()
+    rows = [_row(k, r) for k, r in results.items()]
+    cols = PAPER_COLUMNS
+    write_csv(tab_dir / "egeland_table.csv", [c[0] for c in cols], ([r[c[0]] for c in cols] for r in rows))
+    _paper_figures(results, fig_dir)
+    lc_rows = _load_change(fig_dir)
+    id_rows = _identifiability(fig_dir)
+    md = _markdown(rows, lc_rows, id_rows)
     return Section(
         "Egeland (1987): adaptive computed torque with RPEM load estimation",
         "\n".join(md),
         numbers={"rows": rows, "load_change": lc_rows, "identifiability": id_rows},
     )
+
+
+# ---------------------------------------------------------------- learning under saturation
+CLIPPED_TORQUE_MODES = ("freeze", "applied", "ignore")
+
+
+def overload_cases() -> dict[str, scenarios.Scenario]:
+    """The overload matrix: the Panda at 3, 5, 10 and 15 kg, egeland3's clipped paper rows and the
+    PUMA 560 at twice its rated load; the torque clipped at the robot's limits in every case."""
+    panda = {
+        "robot": {"name": "panda"},
+        "controller": {"type": "egeland"},
+        "reference": {"type": "quintic", "start_pose": "ready", "target_pose": "reach", "move_time_s": 2.0},
+        "simulation": {"duration_s": 3.0, "torque_limits": "clip"},
+    }
+    cases = {
+        f"panda, {m:g} kg (rated 3 kg)": scenarios.from_dict({**panda, "payload": {"mass_kg": m}})
+        for m in (3.0, 5.0, 10.0, 15.0)
+    }
+    clip = {"simulation.torque_limits": "clip"}
+    cases["egeland3, position (paper), torque clipped"] = scenarios.load(
+        scenario_path("egeland-position"), clip
+    )
+    cases["egeland3, position+velocity (paper), torque clipped"] = scenarios.load(
+        scenario_path("egeland-velocity"), clip
+    )
+    puma = dict(panda, robot={"name": "puma560"})
+    puma["reference"] = {"type": "quintic", "start_pose": "qn", "target_pose": "qs", "move_time_s": 2.0}
+    cases["puma560, 5 kg (2x its rated 2.5 kg)"] = scenarios.from_dict({**puma, "payload": {"mass_kg": 5.0}})
+    return cases
+
+
+def overload_row(case: str, sc: scenarios.Scenario, mode: str) -> dict:
+    """One run of the matrix: the estimate at the end, the tracking error after t = 0.5 s, the status."""
+    res = build.run(sc.with_overrides({"estimator.clipped_torque": mode}))
+    th, tr = res.signals["theta_hat"][:, 0], res.signals["theta_true"][:, 0]
+    late = res.t >= 0.5
+    err = np.degrees(np.abs(res.error[late])).max() if late.any() else float("nan")
+    return {
+        "case": case,
+        "clipped_torque": mode,
+        "status": res.status,
+        "flags": ";".join(res.flags),
+        "true_kg": float(tr[-1]) if len(tr) else float("nan"),
+        "m_hat_final_kg": float(th[-1]) if len(th) else float("nan"),
+        "estimate_error_kg": float(abs(th[-1] - tr[-1])) if len(th) else float("nan"),
+        "max_tracking_error_after_0p5s_deg": float(err),
+        "backend": res.meta["backend"],
+    }
+
+
+OVERLOAD_COLUMNS = (
+    "case",
+    "clipped_torque",
+    "status",
+    "flags",
+    "true_kg",
+    "m_hat_final_kg",
+    "estimate_error_kg",
+    "max_tracking_error_after_0p5s_deg",
+    "backend",
+)
+
+
+def overload_matrix() -> list[dict]:
+    """Every overload case under every ``estimator.clipped_torque`` mode."""
+    return [overload_row(c, sc, mode) for c, sc in overload_cases().items() for mode in CLIPPED_TORQUE_MODES]
+
+
+def overload_markdown(rows: list[dict]) -> str:
+    """The docs' table of :func:`overload_matrix` (rows as read back from its CSV)."""
+    lines = [
+        "| case | clipped_torque | status (flags) | true [kg] | final m_hat [kg] | abs error [kg] | max error after 0.5 s [deg] | loop |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        flags = [f for f in str(r["flags"]).split(";") if f and f != r["status"]]
+        st = r["status"] + (f" ({', '.join(flags)})" if flags else "")
+        lines.append(
+            f"| {r['case']} | {r['clipped_torque']} | {st} | {float(r['true_kg']):g} | {float(r['m_hat_final_kg']):.3f} | "
+            f"{float(r['estimate_error_kg']):.3f} | {float(r['max_tracking_error_after_0p5s_deg']):.2f} | {r['backend']} |"
+        )
+    return "\n".join(lines)

@@ -40,7 +40,12 @@ __all__ = [
     "table_rows",
     "UNSTABLE_DEG",
     "variant_tables",
+    "headline",
+    "rows_from_tables",
     "VARIANTS",
+    "HEADLINE",
+    "PUMA560_FRICTION",
+    "STABILITY_VARIANT",
     "write_stability_csv",
 ]
 
@@ -55,25 +60,59 @@ COMMANDS = {
 }
 
 
-# The three readings of the paper's setting (issue 12). All run at the scenarios' T = 1 ms
-# (the paper gives no sample period) with the shipped gains.
+# Joint friction of the PUMA 560 referred to the link (viscous B G^2, Coulomb Tc G from the motor-side
+# values of Corke's Robotics Toolbox mdl_puma560, after Corke & Armstrong-Helouvry 1994): the paper's
+# simulator had friction (its footnote 3) but gives no values; the model the controller uses has none.
+PUMA560_FRICTION = {
+    "model": "viscous_coulomb",
+    "viscous_Nms_per_rad": [5.80, 9.50, 3.98],
+    "coulomb_Nm": [24.7, 13.6, 7.09],
+}
+PAPER_SETUP = {"simulation.pre_roll_s": 3.0, "simulation.torque_limits": "flag"}
+
+# The readings of the paper's setting. The paper defines Delta K(0) as the integral from -inf to 0
+# (eqs. 8-9): the adaptation has run before t = 0, so the pre-roll is the paper's setup; it gives
+# no torque limit. The headline is that setup; every other row changes one thing.
 VARIANTS: dict[str, tuple[str, str, dict]] = {
-    "paper_faithful": (
-        "(a) paper-faithful",
-        "no pre-roll (Delta K(0) = 0), torque clipped at the robot's limits, T = 1 ms",
-        {"simulation.pre_roll_s": 0.0, "simulation.torque_limits": "clip"},
+    "paper_setup": (
+        "the paper's setup",
+        "adaptation running before t = 0 (a 3 s pre-roll at the start pose builds Delta K(0), eqs. 8-9), "
+        "no torque limit (the paper gives none; samples over the PUMA 560's limits are only counted), T = 1 ms",
+        dict(PAPER_SETUP),
     ),
-    "pre_roll": (
-        "(b) pre-roll",
-        "3 s pre-roll at the start pose builds Delta K(0) (not logged), torque unlimited, T = 1 ms",
-        {"simulation.pre_roll_s": 3.0, "simulation.torque_limits": "flag"},
-    ),
-    "no_torque_limit": (
-        "(c) no torque limit",
-        "(a) without torque limits: no pre-roll, torque unlimited, T = 1 ms",
+    "from_rest": (
+        "from rest (Delta K(0) = 0)",
+        "the paper's setup but starting the adaptation at t = 0 (no pre-roll), no torque limit, T = 1 ms",
         {"simulation.pre_roll_s": 0.0, "simulation.torque_limits": "flag"},
     ),
+    "puma560_limits": (
+        "from rest, with PUMA 560 torque limits (not from the paper)",
+        "Delta K(0) = 0 and the torque clipped at (97.6, 186.4, 89.4) N m, the PUMA 560's limits borrowed "
+        "from other sources (unverified against a primary text), T = 1 ms",
+        {"simulation.pre_roll_s": 0.0, "simulation.torque_limits": "clip"},
+    ),
+    "period_2ms": (
+        "the paper's setup at T = 2 ms",
+        "the paper's setup with a 2 ms sample period (the paper gives none)",
+        {**PAPER_SETUP, "simulation.sample_period_s": 0.002},
+    ),
+    "period_5ms": (
+        "the paper's setup at T = 5 ms",
+        "the paper's setup with a 5 ms sample period",
+        {**PAPER_SETUP, "simulation.sample_period_s": 0.005},
+    ),
+    "friction": (
+        "the paper's setup with joint friction (PUMA 560 values, not from the paper)",
+        "the paper's setup with viscous and Coulomb friction in the plant (B = 5.80, 9.50, 3.98 N m s/rad, "
+        "Fc = 24.7, 13.6, 7.09 N m: the PUMA 560's, referred to the link); the controller's model has none; "
+        "plant step 0.125 ms (stiff near rest)",
+        {**PAPER_SETUP, "robot.friction": PUMA560_FRICTION, "simulation.plant_step_s": 1.25e-4},
+    ),
 }
+HEADLINE = "paper_setup"
+# The gain search, the sensitivity table and the stability map (benchmarks/kim_shin_gains.py,
+# committed outputs) were run from rest with the borrowed limits, the hardest reading.
+STABILITY_VARIANT = "puma560_limits"
 UNSTABLE_DEG = 10.0  # a run that diverges or exceeds this error counts as unstable
 
 
@@ -154,17 +193,20 @@ def reference_torque_demand(command: str) -> dict[float, np.ndarray]:
 def evaluate_gains(
     overrides: dict | None = None, periods_ms=(1.0, 2.0, 5.0), *, with_unlimited: bool = False
 ) -> dict:
-    """One gain set under variant (a): ratios at T = 1 ms, stability at each T, all loads, both commands.
+    """One gain set from rest with the borrowed limits (:data:`STABILITY_VARIANT`): ratios at T = 1 ms,
+    stability at each T, all loads, both commands.
 
     Stable means: no divergence and every joint's max error at most :data:`UNSTABLE_DEG`.
-    With ``with_unlimited`` also variant (c)'s worst ratio and peak torque (what the gains ask for).
+    With ``with_unlimited`` also the worst ratio and peak torque from rest without limits (what the gains ask for).
     """
     overrides = overrides or {}
     rows, stable, failed = [], {}, []
     for tms in periods_ms:
         ok = True
         for command, (_stem, paper, _title) in COMMANDS.items():
-            res = run_table(command, {**overrides, "simulation.sample_period_s": tms / 1e3}, "paper_faithful")
+            res = run_table(
+                command, {**overrides, "simulation.sample_period_s": tms / 1e3}, STABILITY_VARIANT
+            )
             for m, r in res.items():
                 err = r.metrics()["max_abs_tracking_error_deg"]
                 good = "diverged" not in r.flags and bool(err) and max(err) <= UNSTABLE_DEG
@@ -172,7 +214,7 @@ def evaluate_gains(
                 if not good:
                     failed.append(f"{command} {m:g} kg {tms:g} ms")
             if tms == 1.0:
-                rows += table_rows(res, paper, "paper_faithful")
+                rows += table_rows(res, paper, STABILITY_VARIANT)
         stable[tms] = ok
     out = {
         "worst_ratio": max(r["ratio"] for r in rows) if rows else float("nan"),
@@ -184,7 +226,7 @@ def evaluate_gains(
     if with_unlimited:
         c_rows = []
         for command, (_stem, paper, _title) in COMMANDS.items():
-            c_rows += table_rows(run_table(command, overrides, "no_torque_limit"), paper)
+            c_rows += table_rows(run_table(command, overrides, "from_rest"), paper)
         out["diverged_unlimited"] = sum(r["status"] == "diverged" for r in c_rows) // 3
         out["worst_ratio_unlimited"] = max(r["ratio"] for r in c_rows)
         out["peak_torque_unlimited_Nm"] = [
@@ -269,7 +311,7 @@ def stability_map(
     loads=LOADS_KG,
     unstable_deg: float = UNSTABLE_DEG,
 ) -> tuple[np.ndarray, tuple, tuple, tuple]:
-    """Max error of ``command`` under variant (a), per load, over a common scale on F, F', M, M' and T.
+    """Max error of ``command`` under :data:`STABILITY_VARIANT`, per load, over a common scale on F, F', M, M' and T.
 
     Returns ``grid`` of shape (loads, scales, periods), ``inf`` where the run diverged or
     exceeded ``unstable_deg``, and the three axes.
@@ -278,7 +320,7 @@ def stability_map(
     for i, s in enumerate(scales):
         for j, tms in enumerate(periods_ms):
             res = run_table(
-                command, {**scaled_gains(s), "simulation.sample_period_s": tms / 1e3}, "paper_faithful"
+                command, {**scaled_gains(s), "simulation.sample_period_s": tms / 1e3}, STABILITY_VARIANT
             )
             for li, m in enumerate(loads):
                 r = res[m]
@@ -316,7 +358,7 @@ def stability_sentence(grid: np.ndarray, scales, periods, loads, command: str = 
             cells.append(f"{m:g} kg: {_list(ok_scales) if ok_scales else 'none'}")
         per_t.append(f"T = {tms:g} ms, " + "; ".join(cells))
     return (
-        f"{command.capitalize()} command (variant (a): no pre-roll, torque clipped; stable = no divergence and "
+        f"{command.capitalize()} command (from rest with the PUMA 560 limits: no pre-roll, torque clipped; stable = no divergence and "
         f"every error at most {UNSTABLE_DEG:g} deg), with F, F', M and M' scaled together by "
         f"{_list(scales)}: the shipped gains (scale 1) are stable {shipped}. Stable scales per sample "
         f"period and load: {'. '.join(per_t)}."
@@ -381,7 +423,9 @@ def _stability_figure(maps: dict[str, tuple], path: Path) -> None:
             a.set_title(f"{command}, {m:g} kg")
             a.grid(False)
         ax[ci, 0].set_ylabel("scale on F, F', M, M'")
-    fig.suptitle("Kim & Shin AMFC stability map, variant (a), every load (unstable: diverged or > 10 deg)")
+    fig.suptitle(
+        "Kim & Shin AMFC stability map, from rest with PUMA 560 limits, every load (unstable: diverged or > 10 deg)"
+    )
     save(fig, path)
 
 
@@ -390,9 +434,10 @@ def _cell(r: dict) -> str:
 
 
 def _variant_table(rows_by_variant: dict[str, list[dict]]) -> list[str]:
+    """The one table builder: paper / ours / ratio per cell, every variant, and the samples over the limits."""
     out = [
-        "| variant | load [kg] | joint 1 paper / ours / ratio | joint 2 paper / ours / ratio | joint 3 paper / ours / ratio | samples over the limit (j1, j2, j3) |",
-        "|---|---|---|---|---|---|",
+        "| variant | load [kg] | joint 1 paper / ours / ratio | joint 2 paper / ours / ratio | joint 3 paper / ours / ratio | samples over the limit (j1, j2, j3) | status |",
+        "|---|---|---|---|---|---|---|",
     ]
     for v, rows in rows_by_variant.items():
         for m in LOADS_KG:
@@ -406,13 +451,13 @@ def _variant_table(rows_by_variant: dict[str, list[dict]]) -> list[str]:
                 )
                 + " | "
                 + ", ".join(str(r["saturated_samples"]) for r in cells)
-                + " |"
+                + f" | {cells[0]['status']} |"
             )
     return out
 
 
 def variant_tables(out_dir: Path, overrides: dict | None = None) -> tuple[dict, dict]:
-    """Run Tables II and III in the three variants; write the CSVs. Returns (rows, results)."""
+    """Run Tables II and III in every variant; write the CSVs. Returns (rows, results)."""
     rows: dict[str, dict[str, list[dict]]] = {}
     results: dict[str, dict[str, dict[float, SimResult]]] = {}
     for command, (_stem, paper, _title) in COMMANDS.items():
@@ -426,55 +471,89 @@ def variant_tables(out_dir: Path, overrides: dict | None = None) -> tuple[dict, 
     return rows, results
 
 
-def run(out_dir: Path) -> Section:
-    """Run the Kim & Shin experiments; write tables and figures; return the report section."""
-    md = []
-    numbers: dict = {}
-    rows, results = variant_tables(out_dir)
-    lost_a: list[str] = []
-    worst_a = {}
-    for command, (_stem, _paper, title) in COMMANDS.items():
-        ra = rows[command]["paper_faithful"]
-        worst_a[command] = max(r["ratio"] for r in ra)
-        lost_a += [f"{title.split(' (')[0]} {_cell(r)}" for r in ra if r["ratio"] > 1.0]
-    all_beat_a = not lost_a
-    sc = scenarios.load(scenario_path("kim-shin-step"))
-    c = sc.controller
-    worst_txt = ", ".join(f"{worst_a[k]:.2f} ({COMMANDS[k][2].split(' (')[0]})" for k in COMMANDS)
-    headline = (
-        f"**Variant (a), paper-faithful (no pre-roll, torque clipped at the PUMA 600's borrowed limits, "
-        f"T = {sc.simulation.sample_period_s * 1e3:g} ms): worst ratio ours/paper {worst_txt}; every cell of "
-        f"Tables II and III at or below the paper's: {'yes' if all_beat_a else 'NO'}.**"
+def _worst(rows: dict, variant: str) -> tuple[dict, int]:
+    """Worst ratio per command and the number of the 18 cells lost, under ``variant``."""
+    worst = {c: max(r["ratio"] for r in rows[c][variant]) for c in COMMANDS}
+    lost = sum(r["ratio"] > 1.0 for c in COMMANDS for r in rows[c][variant])
+    return worst, lost
+
+
+def rows_from_tables(tables_dir: Path) -> dict[str, dict[str, list[dict]]]:
+    """``rows[command][variant]`` read back from ``kim_shin_table2.csv`` / ``kim_shin_table3.csv``."""
+    out: dict[str, dict[str, list[dict]]] = {}
+    for command, tab in (("step", "kim_shin_table2.csv"), ("ramp", "kim_shin_table3.csv")):
+        head, body = read_csv(Path(tables_dir) / tab)
+        out[command] = {}
+        for line in body:
+            r = dict(zip(head, line, strict=True))
+            row = {
+                k: float(r[k]) for k in ("load_kg", "paper_max_error_deg", "measured_max_error_deg", "ratio")
+            }
+            row |= {
+                "joint": int(r["joint"]),
+                "status": r["status"],
+                "saturated_samples": int(r["saturated_samples"]),
+            }
+            out[command].setdefault(r["variant"], []).append(row)
+    return out
+
+
+def headline(rows: dict) -> str:
+    """The report's first Kim & Shin sentence: the paper's setup, then borrowed limits and 5 ms."""
+
+    def ratios(v: str) -> str:
+        worst, lost = _worst(rows, v)
+        w = {k: f"{x:.2f}" if np.isfinite(x) else "diverged" for k, x in worst.items()}
+        return f"worst ratio ours/paper {w['step']} (Table II) and {w['ramp']} (Table III), {lost} of 18 cells lost"
+
+    lost_cells = [
+        f"{COMMANDS[c][2].split(' (')[0]} {_cell(r)}"
+        for c in COMMANDS
+        for r in rows[c][HEADLINE]
+        if r["ratio"] > 1.0
+    ]
+    text = (
+        f"**Under the paper's own setup ({VARIANTS[HEADLINE][1]}): {ratios(HEADLINE)}.** "
+        f"With the PUMA 560's borrowed torque limits and no pre-roll: {ratios('puma560_limits')}; "
+        f"at T = 5 ms in the paper's setup: {ratios('period_5ms')} (T = 2 ms: {ratios('period_2ms')})."
     )
-    if lost_a:
-        headline += f" Variant (a) loses {len(lost_a)} of 18 cells: " + "; ".join(lost_a) + "."
-    md += [
-        headline,
-        "",
+    if lost_cells:
+        text += " Under the paper's setup the paper wins " + "; ".join(lost_cells) + "."
+    return text
+
+
+def _settings_md(c) -> list[str]:
+    return [
         "Settings as in the paper: PUMA 600 joints 1-3 (Table I), Q = diag(10, 10, 10, 1, 1, 1), zeta = 1,",
         "omega = 3 rad/s (step) and 5 rad/s (ramp, T = 2 s), loads 0, 2.5 and 5 kg at the wrist, from",
         "(-60, -180, 90) deg to (-120, -135, 135) deg. Ours: one set of adaptation gains for all six",
         f"cases, F = M = {c.F:g}, F' = {c.F_prime:g}, M' = {c.M_prime:g}, G = N = 1, tuned by us against the",
         "paper's tables (the paper gives none); K_y, K_r from D(q) midway between start and target, no load;",
-        "continuous RK4 plant. The paper states no sample period; all three variants use 1 ms.",
-        "Choices that favour us, and the variants that remove them:",
+        "continuous RK4 plant. The paper states no sample period. The variants, each changing one thing",
+        "from the paper's setup:",
         "",
         *[f"- **{VARIANTS[v][0]}** (`{v}`): {VARIANTS[v][1]}." for v in VARIANTS],
         "",
-        "The torque limits (97.6, 186.4, 89.4) N m are the PUMA 560's (docs/robots.md); the paper gives",
-        "none for its PUMA 600 and does not say whether it saturated the torque.",
+        "The torque limits (97.6, 186.4, 89.4) N m are the PUMA 560's (docs/robots.md), not checked against",
+        "a primary text: unverified. The paper gives none for its PUMA 600 and only says that the gains are",
+        "limited by the saturation on the control input. Its simulator had friction (footnote 3); the",
+        "friction row uses the PUMA 560's, as no PUMA 600 values are given.",
         "",
     ]
+
+
+def _demand_md(results: dict) -> list[str]:
+    """Inverse dynamics along the reference model's trajectory against the borrowed limits."""
     demand = {k: reference_torque_demand(k) for k in COMMANDS}
-    md += [
+    md = [
         "Torque that exact tracking of the reference model needs (inverse dynamics along the reference",
-        "trajectory), against the limits: where it exceeds a limit no controller can follow the model",
-        "exactly under variant (a).",
+        "trajectory), against the borrowed limits: where it exceeds a limit no controller can follow the",
+        "model exactly with those limits.",
         "",
         "| command | load [kg] | joint 1 [N m] | joint 2 [N m] | joint 3 [N m] |",
         "|---|---|---|---|---|",
     ]
-    lim = results["step"]["paper_faithful"][0.0].robot.torque_limits_Nm
+    lim = results["step"][HEADLINE][0.0].robot.torque_limits_Nm
     for k in COMMANDS:
         for m, pk in demand[k].items():
             md.append(
@@ -485,51 +564,54 @@ def run(out_dir: Path) -> Section:
                 )
                 + " |"
             )
-    md.append("")
-    for command, (_stem, _paper, title) in COMMANDS.items():
-        fig_name = f"kim_shin_fig{2 if command == 'step' else 3}.png"
-        _figure(command, results[command]["paper_faithful"], out_dir / "figures" / fig_name)
-        worst = {v: max(r["ratio"] for r in rows[command][v]) for v in VARIANTS}
-        lost = {v: sum(r["ratio"] > 1.0 for r in rows[command][v]) for v in VARIANTS}
-        peaks = [
-            "| variant | load [kg] | peak torque joint 1 [N m] | joint 2 [N m] | joint 3 [N m] |",
-            "|---|---|---|---|---|",
-        ]
-        for v in VARIANTS:
-            for m, res in results[command][v].items():
-                pk = res.metrics()["peak_abs_torque_Nm"]
-                peaks.append(f"| {VARIANTS[v][0]} | {m:g} | " + " | ".join(f"{x:.1f}" for x in pk) + " |")
-        md += [
-            f"### {title}",
-            "",
-            "Maximum position tracking error between the reference model and the manipulator [deg]: paper /",
-            "ours (bold) / ratio ours/paper; a ratio above 1 is a cell the paper wins. Last column: logged",
-            "samples whose commanded torque exceeded a limit (clipped under (a), applied under (b), (c)).",
-            "",
-            *_variant_table(rows[command]),
-            "",
-            "Worst ratio and cells lost: "
-            + "; ".join(f"{VARIANTS[v][0]} {worst[v]:.2f}, {lost[v]} of 9 lost" for v in VARIANTS)
-            + ".",
-            "",
-            "Peak torques:",
-            "",
-            *peaks,
-            "",
-            f"![{title}, variant (a)](figures/{fig_name})",
-            "",
-        ]
-        numbers[command] = rows[command]
-    md += [
-        "The paper's figures survive only as captions in the text available to us; ours (variant (a))",
-        "follow their layout (joint 2 against command and reference model, errors, torques, Delta K_r of",
-        "joint 3). The gain search and the gain-sensitivity table are in docs/kim_shin1983.md (from",
-        "`benchmarks/kim_shin_gains.py`, too slow for `make run`).",
+    return [*md, ""]
+
+
+def _command_md(command: str, rows: dict, results: dict, out_dir: Path) -> list[str]:
+    """One command: the variant table, worst ratios, peak torques and the figure (the paper's setup)."""
+    title = COMMANDS[command][2]
+    fig_name = f"kim_shin_fig{2 if command == 'step' else 3}.png"
+    _figure(command, results[command][HEADLINE], out_dir / "figures" / fig_name)
+    worst = {v: max(r["ratio"] for r in rows[command][v]) for v in VARIANTS}
+    lost = {v: sum(r["ratio"] > 1.0 for r in rows[command][v]) for v in VARIANTS}
+    peaks = [
+        "| variant | load [kg] | peak torque joint 1 [N m] | joint 2 [N m] | joint 3 [N m] |",
+        "|---|---|---|---|---|",
+    ]
+    for v in VARIANTS:
+        for m, res in results[command][v].items():
+            pk = res.metrics()["peak_abs_torque_Nm"] or [float("nan")] * 3
+            peaks.append(f"| {VARIANTS[v][0]} | {m:g} | " + " | ".join(f"{x:.1f}" for x in pk) + " |")
+    return [
+        f"### {title}",
+        "",
+        "Maximum position tracking error between the reference model and the manipulator [deg]: paper /",
+        "ours (bold) / ratio ours/paper; a ratio above 1 is a cell the paper wins. Samples over the limit:",
+        "logged samples whose commanded torque exceeded a PUMA 560 limit (clipped only in the",
+        "`puma560_limits` row, applied and counted in the others); status as in docs/concepts.md.",
+        "",
+        *_variant_table(rows[command]),
+        "",
+        "Worst ratio and cells lost: "
+        + "; ".join(
+            f"{VARIANTS[v][0]} {worst[v]:.2f}, {lost[v]} of 9 lost"
+            if np.isfinite(worst[v])
+            else f"{VARIANTS[v][0]} diverged, {lost[v]} of 9 lost"
+            for v in VARIANTS
+        )
+        + ".",
+        "",
+        "Peak torques:",
+        "",
+        *peaks,
+        "",
+        f"![{title}, the paper's setup](figures/{fig_name})",
         "",
     ]
 
-    arms = other_arms()
-    md += [
+
+def _other_arms_md(arms: list[dict]) -> list[str]:
+    md = [
         "### Beyond the paper: the same controller on other arms",
         "",
         "Unchanged design (same gains; K_y, K_r from each arm's own inertia at the midway pose), scenario",
@@ -542,30 +624,55 @@ def run(out_dir: Path) -> Section:
         err = "-" if not r["max_error_deg"] else ", ".join(f"{x:.3f}" for x in r["max_error_deg"])
         pk = "-" if not r["peak_torque_Nm"] else ", ".join(f"{x:.0f}" for x in r["peak_torque_Nm"])
         md.append(f"| {r['robot']} | {r['command']} | {r['load_kg']:g} | {r['status']} | {err} | {pk} |")
-    md.append("")
+    return [*md, ""]
 
+
+def _stability_md(out_dir: Path) -> tuple[list[str], dict]:
     maps = {command: stability_map(command) for command in COMMANDS}
     write_stability_csv(out_dir / "tables" / "kim_shin_stability.csv", maps)
     _stability_figure(maps, out_dir / "figures" / "kim_shin_stability.png")
     stable = np.concatenate([np.isfinite(m[0]).ravel() for m in maps.values()])
-    md += [
+    md = [
         "### Stability margin of the chosen gains, every load",
         "",
-        "Maximum error over the three joints (both commands, variant (a)), with F, F', M and M' scaled",
-        "together and the sample period varied. Cells marked unstable diverged or exceeded 10 deg.",
-        f"{int(stable.sum())} of {stable.size} cells are stable.",
+        f"Maximum error over the three joints (both commands, {VARIANTS[STABILITY_VARIANT][0]}: the hardest",
+        "reading), with F, F', M and M' scaled together and the sample period varied. Cells marked unstable",
+        f"diverged or exceeded {UNSTABLE_DEG:g} deg. {int(stable.sum())} of {stable.size} cells are stable.",
         "",
         stability_sentences(maps),
         "",
         "![stability map](figures/kim_shin_stability.png)",
         "",
     ]
+    return md, maps
+
+
+def run(out_dir: Path) -> Section:
+    """Run the Kim & Shin experiments; write tables and figures; return the report section."""
+    rows, results = variant_tables(out_dir)
+    c = scenarios.load(scenario_path("kim-shin-step")).controller
+    md = [headline(rows), "", *_settings_md(c), *_demand_md(results)]
+    for command in COMMANDS:
+        md += _command_md(command, rows, results, out_dir)
+    md += [
+        "The paper's figures survive only as captions in the text available to us; ours (the paper's setup)",
+        "follow their layout (joint 2 against command and reference model, errors, torques, Delta K_r of",
+        "joint 3). The gain search and the gain-sensitivity table are in docs/kim_shin1983.md (from",
+        "`benchmarks/kim_shin_gains.py`, too slow for `make run`).",
+        "",
+    ]
+    arms = other_arms()
+    md += _other_arms_md(arms)
+    stab_md, maps = _stability_md(out_dir)
+    md += stab_md
+    worst, lost = _worst(rows, HEADLINE)
+    numbers = {command: rows[command] for command in COMMANDS}
     numbers.update(
-        all_beat_paper_faithful=all_beat_a,
-        worst_ratio_paper_faithful=worst_a,
-        cells_lost_paper_faithful=lost_a,
+        worst_ratio_paper_setup=worst,
+        cells_lost_paper_setup=lost,
+        worst_ratio_by_variant={v: _worst(rows, v)[0] for v in VARIANTS},
         other_arms=arms,
-        stability={c: m[0].tolist() for c, m in maps.items()},
+        stability={k: m[0].tolist() for k, m in maps.items()},
     )
     return Section(
         "Kim & Shin (1983): adaptive model following control of the PUMA 600", "\n".join(md), numbers=numbers

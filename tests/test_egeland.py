@@ -217,3 +217,99 @@ def test_sensitivity_equations_are_the_derivative_of_the_prediction(mode):
     np.testing.assert_allclose(xbar2(1.0), pred.xbar2, rtol=0, atol=1e-12)  # at theta_hat, qdd = u
     np.testing.assert_allclose(pred.Z2[:, 0] - z2_before[:, 0], slope, rtol=1e-6, atol=1e-12)
     assert np.linalg.norm(slope) > 1e-6
+
+
+# ---------------------------------------------------------------- learning under saturation (issue 23)
+def _overload(mass_kg: float, mode: str, duration_s: float = 3.0, **est):
+    raw = {
+        "robot": {"name": "panda"},
+        "payload": {"mass_kg": mass_kg},
+        "controller": {"type": "egeland", "mode": "position_velocity"},
+        "estimator": {"clipped_torque": mode, **est},
+        "reference": {"type": "quintic", "start_pose": "ready", "target_pose": "reach", "move_time_s": 2.0},
+        "simulation": {"duration_s": duration_s, "torque_limits": "clip"},
+    }
+    return build.run(scenarios.from_dict(raw))
+
+
+def test_applied_predicts_with_the_clipped_torque_so_a_true_estimate_sees_no_error():
+    """15 kg known (theta0 = theta, no process noise), clipped on every sample of the first 0.6 s:
+    under "applied" the prediction error is only what the one-step predictor leaves, and the
+    estimate stays near the truth; "ignore" predicts the unapplied torque and runs away."""
+    runs = {m: _overload(15.0, m, theta0=[15.0], V=0.0, duration_s=0.6) for m in ("applied", "ignore")}
+    for res in runs.values():
+        assert max(res.meta["saturated_samples"]) > 500  # it clips almost every sample
+    inn = {m: np.abs(r.signals["innovation"]).max() for m, r in runs.items()}
+    assert inn["applied"] < 1e-2 * inn["ignore"]
+    drift = {m: np.abs(r.signals["theta_hat"][:, 0] - 15.0).max() for m, r in runs.items()}
+    assert drift["applied"] < 0.1 and drift["ignore"] > 10.0
+
+
+def test_applied_learns_under_saturation_where_freeze_learns_nothing():
+    applied, freeze = _overload(10.0, "applied"), _overload(10.0, "freeze")
+    err = {
+        k: abs(r.signals["theta_hat"][-1, 0] - 10.0) for k, r in (("applied", applied), ("freeze", freeze))
+    }
+    assert err["applied"] < err["freeze"]
+    assert "estimate_diverged" not in applied.flags and "diverged" not in applied.flags
+
+
+def test_applied_keeps_the_estimate_physical_on_an_overload_it_cannot_hold():
+    """15 kg on the Panda: the first "applied" try went through a negative mass and diverged."""
+    res = _overload(15.0, "applied")
+    th = res.signals["theta_hat"][:, 0]
+    assert "diverged" not in res.flags and np.all(np.isfinite(th)) and th.min() >= 0.0
+    assert "tracking_failed" in res.flags  # the limits cannot hold 15 kg: the arm falls and spins
+
+
+def test_applied_runs_on_the_python_loop_with_the_reason_recorded_and_is_refused_for_gradient_laws():
+    res = _overload(5.0, "applied")
+    assert res.meta["backend"] == "python" and "applied torque" in res.meta["backend_reason"]
+    sc = scenarios.from_dict(
+        {
+            "robot": {"name": "panda"},
+            "controller": {"type": "slotine_li"},
+            "estimator": {"clipped_torque": "applied"},
+        }
+    )
+    with pytest.raises(
+        ConfigError, match="estimator.clipped_torque: 'applied' needs a prediction-error estimator"
+    ):
+        build.build(sc)
+    assert (
+        build.build(
+            scenarios.from_dict({"robot": {"name": "panda"}, "controller": {"type": "egeland"}})
+        ).controller.clipped_torque
+        == "applied"
+    )
+    old = scenarios.from_dict(
+        {
+            "robot": {"name": "panda"},
+            "controller": {"type": "egeland"},
+            "estimator": {"freeze_while_clipped": True},
+        }
+    )
+    assert build.build(old).controller.clipped_torque == "freeze"  # the older spelling still works
+
+
+def test_the_overload_matrix_in_the_docs_is_the_committed_csv_and_its_cells_reproduce():
+    import sys
+    from pathlib import Path
+
+    from adaptarm.studies.experiments import egeland1987 as eg
+
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root / "benchmarks"))
+    import overload_matrix as om
+
+    rows = om.read_rows()
+    doc = (root / "docs" / "egeland1987.md").read_text()
+    block = doc.split("<!-- generated:overload -->\n")[1].split("<!-- end:overload -->")[0]
+    assert block.strip() == eg.overload_markdown(rows).strip()
+    assert f'is "{eg.DEFAULT_CLIPPED_TORQUE}"' in block  # the default is the winner
+    cases = eg.overload_cases()
+    for r in rows:
+        if r["case"] == "panda, 10 kg (rated 3 kg)" and r["clipped_torque"] in ("applied", "freeze"):
+            fresh = eg.overload_row(r["case"], cases[r["case"]], r["clipped_torque"])
+            assert fresh["status"] == r["status"] and fresh["flags"] == r["flags"]
+            assert fresh["m_hat_final_kg"] == pytest.approx(float(r["m_hat_final_kg"]), rel=1e-9)

@@ -371,7 +371,7 @@ class CraigHsuSastryConfig(LoopConfig):
 
 def _freeze(e) -> bool:
     """``estimator.clipped_torque`` for a gradient law: freeze or ignore (``applied`` needs a predictor)."""
-    mode = e.clipped_torque_mode
+    mode = e.clipped_torque_mode("freeze")
     if mode == "applied":
         raise ConfigError(
             "estimator.clipped_torque",

@@ -41,7 +41,12 @@ from adaptarm.model.payload import ParameterMap
 from adaptarm.model.regressor import PayloadRegressor
 from adaptarm.model.robots import Robot
 
-__all__ = ["EgelandAdaptiveCT", "EgelandConfig", "from_config"]
+__all__ = ["DEFAULT_CLIPPED_TORQUE", "EgelandAdaptiveCT", "EgelandConfig", "from_config"]
+
+
+DEFAULT_CLIPPED_TORQUE = (
+    "applied"  # estimator.clipped_torque for egeland (docs/egeland1987.md: the overload matrix)
+)
 
 
 class EgelandAdaptiveCT:
@@ -259,7 +264,7 @@ def from_config(ctx, cfg: EgelandConfig) -> EgelandAdaptiveCT:
         K1=cfg.K1,
         K2_times_T=cfg.K2_times_T,
         prediction=cfg.prediction,
-        clipped_torque=ctx.scenario.estimator.clipped_torque_mode,
+        clipped_torque=ctx.scenario.estimator.clipped_torque_mode(DEFAULT_CLIPPED_TORQUE),
         torque_limits_Nm=ctx.robot.torque_limits_Nm
         if ctx.scenario.simulation.torque_limits == "clip"
         else None,

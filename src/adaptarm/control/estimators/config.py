@@ -58,29 +58,31 @@ class EstimatorConfig:
     )
     theta0: list = key([], "vector", "SI", "Initial estimate (default: zeros).")
     freeze_while_clipped: bool = key(
-        True,
+        None,
         "bool",
         "",
         "Older spelling of clipped_torque (true: freeze, false: ignore); clipped_torque wins when given.",
+        optional=True,
     )
     clipped_torque: str = key(
         None,
         "str",
         "",
         "What the estimator learns from a sample after the torque was clipped (simulation.torque_limits = "
-        "'clip'): freeze (skip the update), applied (egeland: predict with the torque actually applied), "
-        "ignore (learn as if the commanded torque had been applied, which runs the estimate away). "
-        "Default: from freeze_while_clipped.",
+        "'clip'): applied (egeland's default: predict with the torque actually applied), freeze (skip the "
+        "update; the default of slotine_li and craig_hsu_sastry), ignore (learn as if the commanded torque "
+        "had been applied, which runs the estimate away). docs/egeland1987.md compares them.",
         choices=CLIPPED_TORQUE_MODES,
         optional=True,
     )
 
-    @property
-    def clipped_torque_mode(self) -> str:
-        """``clipped_torque``, or the older ``freeze_while_clipped`` (true: freeze, false: ignore)."""
+    def clipped_torque_mode(self, default: str) -> str:
+        """``clipped_torque``, else the older ``freeze_while_clipped`` (true: freeze, false: ignore), else ``default``."""
         if self.clipped_torque is not None:
             return self.clipped_torque
-        return "freeze" if self.freeze_while_clipped else "ignore"
+        if self.freeze_while_clipped is not None:
+            return "freeze" if self.freeze_while_clipped else "ignore"
+        return default
 
     def build(self, theta0: np.ndarray, pmap, sample_period_s: float, bounds):
         """No estimator (a controller that does not estimate)."""

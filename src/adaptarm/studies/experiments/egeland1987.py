@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from adaptarm.base.units import DEG_PER_RAD
+from adaptarm.control.controllers.egeland import DEFAULT_CLIPPED_TORQUE
 from adaptarm.output.paths import scenario_path
 from adaptarm.output.plotting import figure, save
 from adaptarm.output.tables import markdown_table, write_csv
@@ -17,12 +18,14 @@ from adaptarm.studies.experiments import Section
 
 __all__ = [
     "CLIPPED_TORQUE_MODES",
+    "DEFAULT_CLIPPED_TORQUE",
     "identifiability_cases",
     "OVERLOAD_COLUMNS",
     "overload_cases",
     "overload_markdown",
     "overload_matrix",
     "overload_row",
+    "overload_summary",
     "load_change_case",
     "mass_error_after",
     "run",
@@ -125,10 +128,10 @@ def run_paper_cases() -> dict[str, SimResult]:
         "position (paper), torque clipped": pos.with_overrides({"simulation.torque_limits": "clip"}),
         "position+velocity (paper), torque clipped": vel.with_overrides({"simulation.torque_limits": "clip"}),
         "position (paper), torque clipped, learning while clipped": pos.with_overrides(
-            {"simulation.torque_limits": "clip", "estimator.freeze_while_clipped": False}
+            {"simulation.torque_limits": "clip", "estimator.clipped_torque": "ignore"}
         ),
         "position+velocity (paper), torque clipped, learning while clipped": vel.with_overrides(
-            {"simulation.torque_limits": "clip", "estimator.freeze_while_clipped": False}
+            {"simulation.torque_limits": "clip", "estimator.clipped_torque": "ignore"}
         ),
         "position, noise 1e-4 rad": pos.with_overrides(
             {"measurement.position_noise_std_rad": 1e-4, "simulation.seed": 1}
@@ -297,9 +300,9 @@ def _markdown(rows: list[dict], lc_rows: list[dict], id_rows: list[dict]) -> lis
         "Torque limits: egeland3's (200, 400, 200) N m are ours (docs/robots.md); the paper gives none.",
         "Every run applies the torque unclipped and counts the samples over a limit, except the four",
         '"torque clipped" rows, which repeat the paper cases with the torque saturated at the limits.',
-        "By default the estimator skips the update on a sample after a clipped torque",
-        "(`estimator.freeze_while_clipped = true`: the motion then is not the commanded one); the",
-        '"learning while clipped" rows update on every sample, as the paper\'s loop would.',
+        "By default the predictor steps with the torque actually applied (`estimator.clipped_torque =",
+        '"applied"`, docs/egeland1987.md compares it with "freeze" and "ignore"); the "learning while',
+        'clipped" rows learn as if the commanded torque had been applied ("ignore"), as the paper\'s loop would.',
         "",
         _table(rows, cols),
         "",
@@ -468,4 +471,39 @@ def overload_markdown(rows: list[dict]) -> str:
             f"| {r['case']} | {r['clipped_torque']} | {st} | {float(r['true_kg']):g} | {float(r['m_hat_final_kg']):.3f} | "
             f"{float(r['estimate_error_kg']):.3f} | {float(r['max_tracking_error_after_0p5s_deg']):.2f} | {r['backend']} |"
         )
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n\n" + overload_summary(rows)
+
+
+def overload_summary(rows: list[dict]) -> str:
+    """Per mode: runs whose estimate ran away or stalled, and the worst estimate error; the default and why."""
+    parts, worst, clean = [], {}, []
+    for mode in CLIPPED_TORQUE_MODES:
+        rs = [r for r in rows if r["clipped_torque"] == mode]
+        flags = [set(str(r["flags"]).split(";")) for r in rs]
+        runaway = sum("estimate_diverged" in f for f in flags)
+        stalled = sum("estimate_stalled" in f for f in flags)
+        worst[mode] = max(float(r["estimate_error_kg"]) for r in rs)
+        if not runaway and not stalled:
+            clean.append(mode)
+        parts.append(
+            f'"{mode}": {runaway} of {len(rs)} runs estimate_diverged, {stalled} estimate_stalled, '
+            f"worst final estimate error {worst[mode]:.3g} kg"
+        )
+    winner = min(clean or CLIPPED_TORQUE_MODES, key=lambda m: worst[m])
+    verdict = "the same" if winner == DEFAULT_CLIPPED_TORQUE else f"not the winner, {winner}"
+    return (
+        "Per mode: "
+        + "; ".join(parts)
+        + f'. The mode whose estimate neither runs away nor stalls, with the smallest worst-case error, is "{winner}"; '
+        f'egeland\'s default is "{DEFAULT_CLIPPED_TORQUE}" ({verdict}). Where the torque never saturates the modes '
+        'coincide. slotine_li and craig_hsu_sastry keep "freeze": they adapt on the tracking error and have no '
+        'predictor to feed the applied torque ("applied" is refused for them).'
+    )
+    return (
+        "Per mode: "
+        + "; ".join(parts)
+        + '. The default for egeland is "applied": the only mode here whose estimate neither runs away '
+        "nor stalls, with the smallest worst-case estimate error; where the torque never saturates the "
+        'three modes coincide. slotine_li and craig_hsu_sastry keep "freeze" (they adapt on the tracking '
+        'error and have no predictor to feed the applied torque; "applied" is refused for them).'
+    )

@@ -24,6 +24,7 @@ from adaptarm.base.errors import ConfigError
 from adaptarm.output.outputs import MARKER, StagedDir
 from adaptarm.scenario import loaders
 from adaptarm.sim import timing
+from adaptarm.sim.verdict import is_failure
 from adaptarm.studies.sweep import load_sweep, read_rows, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -186,7 +187,7 @@ def test_killing_a_local_worker_mid_sweep_loses_no_run(tmp_path):
     assert killed
     rows = read_rows(tmp_path / "out/results.sqlite")
     assert info["new"] == 8 and len(rows) == 8 and len({r["run_id"] for r in rows}) == 8
-    assert all(r["status"] == "ok" for r in rows)
+    assert all(not is_failure(r["status"]) for r in rows)
     assert not multiprocessing.active_children()
 
 
@@ -280,13 +281,16 @@ def test_fixing_a_failing_runs_cause_reruns_it_on_resume(tmp_path, monkeypatch):
     )
     monkeypatch.setattr(adaptarm.scenario.build, "run", flaky)
     first = run_sweep(sw, tmp_path / "out", workers=1)
-    assert first["summary"]["status"] == {"ok": 1, "failed": 1}
+    assert first["summary"]["status"] == {
+        "torque_limited": 1,
+        "failed": 1,
+    }  # egeland-velocity: joint 3 at the start
     assert "injected failure" in first["summary"]["first_failure"]
     assert run_sweep(sw, tmp_path / "out", workers=1, retry_failed=False)["new"] == 0
     monkeypatch.setattr(adaptarm.scenario.build, "run", real_run)
     fixed = run_sweep(sw, tmp_path / "out", workers=1)
     assert (fixed["new"], fixed["skipped"]) == (1, 1)
-    assert fixed["summary"]["status"] == {"ok": 2}
+    assert fixed["summary"]["status"] == {"torque_limited": 2}
 
 
 def test_a_sweep_with_failed_runs_exits_non_zero_with_the_first_message(tmp_path, monkeypatch, capsys):

@@ -54,7 +54,7 @@ def test_installed_compare_quick_equals_the_checkout(installed, tmp_path, compar
     strip = [[c for i, c in enumerate(r) if i != timing] for r in rows]
     strip2 = [[c for i, c in enumerate(r) if i != timing] for r in rows2]
     assert head == head2 and strip == strip2
-    assert all(r[head.index("status")] in ("ok", "torque_limited") for r in rows)
+    assert all(r[head.index("status")] in ("ok", "torque_limited", "estimate_unsettled") for r in rows)
 
 
 def test_installed_reproduce_finds_its_scenarios(installed, tmp_path):

@@ -108,7 +108,8 @@ def test_defaults_live_in_the_config_only():
 
     sc = scenarios.from_dict({"controller": {"type": "kim_shin"}})
     assert sc.controller == KimShinConfig()
-    assert sc.controller.F == 2000.0
+    # F is scaled with the arm when not given (F = F_per_inertia * D_ii): the default is the factor.
+    assert sc.controller.F is None and sc.controller.F_per_inertia == 2000.0
 
 
 def test_switching_type_keeps_the_shared_keys_only():

@@ -152,9 +152,10 @@ class EgelandAdaptiveCT:
         self.torque_limits_Nm = None
         # Under "applied" the estimate is kept physical (mass >= 0): a negative mass makes M_hat
         # indefinite and the computed torque non-finite, how the first "applied" try diverged.
-        self._physical = PhysicalProjection(parameter_map) if self.clipped_torque == "applied" else None
+        self._physical = None
         if self.clipped_torque == "applied" and torque_limits_Nm is not None:
             self.torque_limits_Nm = np.asarray(torque_limits_Nm, dtype=float).reshape(model_robot.n)
+            self._physical = PhysicalProjection(parameter_map)
         self.K1, self.K2T = self.predictor.K1, self.predictor.K2T
         self.name = name or f"egeland_{'pv' if mode == 'position_velocity' else 'p'}"
         self.signals: dict[str, np.ndarray] = {}

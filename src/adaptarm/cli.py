@@ -67,6 +67,7 @@ def cmd_run(args) -> int:
     from adaptarm.output.outputs import StagedDir, check_output_file
     from adaptarm.scenario import build, scenarios
     from adaptarm.scenario.record import load_record, scenario_record
+    from adaptarm.sim.verdict import exit_code
 
     if (args.file is None) == (args.from_dir is None):
         raise ConfigError("run", "give a scenario file or --from RUN_DIR (exactly one)")
@@ -94,7 +95,7 @@ def cmd_run(args) -> int:
         _write_run_log(args.log, res, sc)
     err = m["max_abs_tracking_error_deg"] or []
     print(
-        f"{sc.name}: {m['status']} | robot {m['robot']} | controller {m['controller']} | "
+        f"{sc.name}: {m['status']}{_flags_note(m)} | robot {m['robot']} | controller {m['controller']} | "
         f"{m['samples']} samples at T = {m['sample_period_s'] * 1e3:g} ms"
     )
     if err:
@@ -115,10 +116,19 @@ def cmd_run(args) -> int:
             file=sys.stderr,
         )
     print(f"  wrote {out}/timeseries.csv, metrics.json, response.png (wall {m['wall_time_s']:.2f} s)")
-    if res.status != "ok":
+    code = exit_code(res.status)
+    if code:
         print(f"adaptarm: {res.message}", file=sys.stderr)
-        return 1
-    return 0
+    for flag in res.flags:  # the torque warning is printed above
+        if not code and flag != "torque_limited":
+            print(f"adaptarm: warning: {res.reasons[flag]}", file=sys.stderr)
+    return code
+
+
+def _flags_note(m: dict) -> str:
+    """`` (flags a, b)`` when the run has flags besides its status."""
+    others = [f for f in m.get("flags", []) if f != m["status"]]
+    return f" (also {', '.join(others)})" if others else ""
 
 
 def cmd_reproduce(args) -> int:
@@ -288,15 +298,43 @@ def cmd_sweep(args) -> int:
     print(
         f"{info['total']} runs: {info['new']} new, {info['skipped']} already done; results in {out}/results.sqlite"
     )
+    _print_sweep_summary(summary)
+    return _failures(summary["status"].get("failed", 0), info["total"], summary["first_failure"])
+
+
+MAX_PRINTED_CELLS = 40
+
+
+def _print_sweep_summary(summary: dict) -> None:
+    """Status and flag counts, then each grid cell's metrics (p5 / median / p95 over its Monte Carlo runs)."""
     print("status: " + ", ".join(f"{k} {v}" for k, v in sorted(summary["status"].items())))
+    print("flags: " + (", ".join(f"{k} {v}" for k, v in sorted(summary["flags"].items())) or "none"))
     if summary["other_rows"]:
         print(f"  ({summary['other_rows']} rows of earlier versions of this spec are kept but not counted)")
-    for k, p in summary["percentiles"].items():
-        if p["n"]:
-            print(
-                f"  {k} (max over entries): p5 {p['p5']:.4g}, median {p['p50']:.4g}, p95 {p['p95']:.4g} (n = {p['n']})"
-            )
-    return _failures(summary["status"].get("failed", 0), info["total"], summary["first_failure"])
+    cells = summary["cells"]
+    for c in cells[:MAX_PRINTED_CELLS]:
+        where = ", ".join(f"{k}={_plain_value(v)}" for k, v in c["cell"].items() if v is not None)
+        parts = []
+        for k, st in c["metrics"].items():
+            if "value" in st:
+                parts.append(f"{k} {st['value']:.4g}")
+            else:
+                parts.append(
+                    f"{k} p5 {st['p5']:.4g}, median {st['p50']:.4g}, p95 {st['p95']:.4g} (n = {st['n']})"
+                )
+        print(
+            f"  {where} ({c['runs']} run{'s' if c['runs'] != 1 else ''}): "
+            + ("; ".join(parts) or "no values")
+        )
+    if len(cells) > MAX_PRINTED_CELLS:
+        print(f"  ... {len(cells) - MAX_PRINTED_CELLS} more cells (adaptarm sweep-report writes them all)")
+
+
+def _plain_value(v) -> str:
+    """A parameter as written in a sweep file, without JSON quotes on strings."""
+    import json
+
+    return v if isinstance(v, str) else json.dumps(v)
 
 
 def cmd_sweep_report(args) -> int:
@@ -341,7 +379,11 @@ def _add_sweep(sub) -> None:
     s.set_defaults(func=cmd_sweep)
     s = sub.add_parser("sweep-report", help="CSV export and plots of a sweep's results")
     s.add_argument("dir", help="the sweep's output folder")
-    s.add_argument("--metric", default="max_abs_tracking_error_deg", help="metric on the y axis")
+    s.add_argument(
+        "--metric",
+        default="max_abs_tracking_error_deg_max",
+        help="column of results.csv on the y axis (a vector metric: NAME_max or NAME_1, NAME_2, ...)",
+    )
     s.add_argument("--x", default="payload.mass_kg", help="swept key on the x axis")
     s.add_argument("--sweep", help="report only the rows of this sweep file's current runs")
     s.set_defaults(func=cmd_sweep_report)

@@ -119,8 +119,14 @@ def supports(plan) -> Support:
     ):
         reason = (
             "the native loop does not freeze the estimate while the torque is clipped "
-            "(estimator.freeze_while_clipped = true)"
+            '(estimator.clipped_torque = "freeze")'
         )
+    elif (
+        reason is None
+        and plan.torque_limits == "clip"
+        and getattr(plan.controller, "clipped_torque", None) == "applied"
+    ):
+        reason = 'the native loop does not predict with the applied torque (estimator.clipped_torque = "applied")'
     return Support(reason)
 
 

@@ -441,7 +441,7 @@ def cmd_estimate(args) -> int:
             diff = ", ".join(f"{d:+.2f}" for d in m["difference_from_wls_in_std"])
             print(f"  {name}: theta {[round(x, 5) for x in m['theta_hat']]} ({diff} std from wls)")
     print(f"  wrote {jpath} and {ppath}")
-    return 0
+    return 1 if args.strict and est.record["verdict"] != "ok" else 0
 
 
 def _add_estimate(sub) -> None:
@@ -478,6 +478,7 @@ def _add_estimate(sub) -> None:
     )
     s.add_argument("--max-gap-s", type=float, help="largest gap resampled over (default max(25 T, 25 ms))")
     s.add_argument("--forgetting", type=float, help="RLS forgetting factor per kept sample")
+    s.add_argument("--strict", action="store_true", help="exit 1 when the verdict is not ok")
     s.set_defaults(func=cmd_estimate)
 
 

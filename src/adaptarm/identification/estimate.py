@@ -16,13 +16,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.identification import methods as M
 from adaptarm.identification.logs import JointLog, read_log
 from adaptarm.identification.preprocess import PreprocessOptions, options_record, prepare
 from adaptarm.identification.regression import Regression, build_regression
-from adaptarm.identification.uncertainty import hac_covariance
+from adaptarm.identification.uncertainty import COVARIANCE_METHOD, hac_covariance
+from adaptarm.identification.verdicts import judge
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.robots import Robot
 
@@ -37,6 +39,8 @@ __all__ = [
     "MAX_SPEED_RAD_S",
     "PARAMS",
     "plot_estimate",
+    "method_covariance",
+    "VIF_SINGULAR",
     "VIF_WARN",
     "with_tool_frame",
     "write_outputs",
@@ -44,6 +48,7 @@ __all__ = [
 
 PARAMS = {"mass": "mass", "mass_com": "mass_first_moment", "full": "full"}
 VIF_WARN = 100.0
+VIF_SINGULAR = 1e12  # beyond this the parameter is not determined by the data at all
 
 
 @dataclass(frozen=True)
@@ -219,10 +224,10 @@ class Estimate:
         return self.running
 
     def summary(self) -> str:
-        """``mass 1.012 ± 0.021 kg (wls, 19.6 s, cond 41)``."""
+        """``mass 1.012 ± 0.021 kg [ok], com (...) m (wls, 19.6 s, cond 41)``: the verdict in brackets."""
         r = self.record
         th, sd = r["theta_hat"], r["theta_std"]
-        parts = [f"mass {_pm(th[0], sd[0])} kg"]
+        parts = [f"mass {_pm(th[0], sd[0])} kg [{r.get('verdict', 'ok')}]"]
         d = r.get("derived") or {}
         if "com_m" in d and d["com_m"] is not None:
             c, cs = d["com_m"], d["com_std_m"]
@@ -261,43 +266,125 @@ def estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions | None = 
         return _estimate(log_path, robot, opts or EstimateOptions())
 
 
-def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Estimate:
+def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baseline=None) -> Estimate:
     wall = time.perf_counter()
+    log, prep, reg, base_rec = _regression(log_path, robot, opts, baseline)
+    kind = PARAMS[opts.params]
+    pmap = ParameterMap.for_kind(kind, point_m=np.asarray(opts.com_m, float))
+    p = pmap.p
+    wfit, pmap, A = M.fit_wls(reg, pmap, opts.offsets, opts.friction)
+    b = reg.residual - reg.Y10 @ pmap.pi0
+    Ms = A.shape[0]
+    forgetting = opts.forgetting or (1.0 - 1.0 / Ms)
+    fits = {"wls": wfit}
+    for m in opts.methods:
+        if m != "wls":
+            fits[m] = M.fit_recursive(m, A, b, wfit.weights, forgetting=forgetting if m == "rls" else 1.0)
+    vif = M.variance_inflation(A, wfit.weights, p)
+    covs = {
+        k: method_covariance(A, f, wfit.weights, forgetting, opts.prewhiten, vif) for k, f in fits.items()
+    }
+    main = fits[opts.methods[0]]
+    cov, std, std_white, bw = covs[main.method]
+    inflation = std / np.maximum(std_white, 1e-300)
+    names = wfit.names
+    record = _base_record(
+        log_path, log, robot, opts, main, names, p, std, std_white, vif, A, wfit, reg.sample_period_s
+    )
+    record["uncertainty"] = {
+        "method": "HAC sandwich of the method's own estimate, " + COVARIANCE_METHOD,
+        "bandwidth_samples": bw,
+        "std_inflation_over_white": inflation[:p].tolist(),
+        "covers": "measurement noise (white or coloured); not model or torque-scale errors (see verdict)",
+    }
+    record["derived"] = _derived(main.x, cov, kind)
+    record["preprocessing"] = {"options": options_record(opts.preprocess), "steps": prep.steps}
+    record["methods"] = {
+        k: {
+            "theta_hat": f.x[:p].tolist(),
+            "theta_std": covs[k][1][:p].tolist(),
+            "difference_from_wls_in_std": _ratio(f.x[:p] - wfit.x[:p], std[:p]).tolist(),
+            "notes": f.notes,
+        }
+        for k, f in fits.items()
+    }
+    if base_rec is not None:
+        record["baseline"] = base_rec
+    _extras(record, kind, pmap, main, std, p, robot.n, opts)
+    v = judge(
+        reg,
+        pmap,
+        main.x,
+        std,
+        names,
+        p,
+        com_m=opts.com_m,
+        offsets=opts.offsets,
+        friction=opts.friction,
+        prewhiten=opts.prewhiten,
+        weights=wfit.weights,
+        arm_mass_kg=float(pin.computeTotalMass(robot.bare_model)),
+        joint_names=list(robot.joint_names),
+    )
+    record["verdict"], record["tests"] = v.verdict, v.tests
+    record["warnings"] = record["warnings"] + v.warnings
+    record["wall_time_s"] = time.perf_counter() - wall
+    return Estimate(record, reg, fits, fits.get("rls"), inflation, (A, b), forgetting)
+
+
+def _regression(log_path, robot: Robot, opts: EstimateOptions, baseline=None):
+    """Read, check and prepare the log; its filtered regression (and the baseline's record)."""
     log = read_log(log_path, robot.n)
     check_motion_plausible(log, robot)
     check_torque_plausible(log, robot)
     prep = prepare(log, opts.preprocess)
     reg = build_regression(prep, robot)
     check_torque_plausible(log, robot, reg)
-    kind = PARAMS[opts.params]
-    pmap = ParameterMap.for_kind(kind, point_m=np.asarray(opts.com_m, float))
-    p = pmap.p
-    wfit, pmap, A = M.fit_wls(reg, pmap, opts.offsets, opts.friction)
-    b = reg.residual - reg.Y10 @ pmap.pi0
-    cov, cov_white, bw = hac_covariance(A, wfit.residual, wfit.weights, prewhiten=opts.prewhiten)
-    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    std_white = np.sqrt(np.maximum(np.diag(cov_white), 0.0))
-    inflation = std / np.maximum(std_white, 1e-300)
+    return log, prep, reg, None
+
+
+def _std(cov: np.ndarray, vif: np.ndarray | None = None) -> np.ndarray:
+    """Standard errors: ``sqrt(diag cov)``; ``inf`` where that is not a positive finite number.
+
+    A parameter whose variance inflation is beyond :data:`VIF_SINGULAR` is not determined by
+    the data at all: its error bar is ``inf`` too (never a spurious 0).
+    """
+    d = np.diag(cov)
+    std = np.sqrt(np.where(np.isfinite(d) & (d > 0), d, np.inf))
+    if vif is not None:
+        k = len(vif)
+        std[:k] = np.where(np.isfinite(vif) & (vif < VIF_SINGULAR), std[:k], np.inf)
+    return std
+
+
+def _ratio(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.isfinite(b) & (b > 0), a / np.where(b > 0, b, 1.0), np.nan)
+
+
+def method_covariance(A, fit: M.Fit, w, forgetting: float, prewhiten: bool, vif=None):
+    """``(cov, std, std_white, bandwidth)`` of one method's own estimate.
+
+    WLS and RPEM (no forgetting) weigh every sample alike; RLS with forgetting ``lambda`` is
+    the WLS estimate with sample weights ``lambda^(M-1-k)``, and its sandwich uses them.
+    """
     Ms = A.shape[0]
-    duration = Ms * reg.sample_period_s
-    forgetting = opts.forgetting or (1.0 - 1.0 / Ms)
-    fits = {"wls": wfit}
-    for m in opts.methods:
-        if m != "wls":
-            fits[m] = M.fit_recursive(m, A, b, wfit.weights, forgetting=forgetting if m == "rls" else 1.0)
-    running = fits.get("rls")
-    main = fits[opts.methods[0]]
-    names = wfit.names
+    sw = forgetting ** np.arange(Ms - 1, -1, -1.0) if fit.method == "rls" else None
+    cov, white, bw = hac_covariance(A, fit.residual, w, prewhiten=prewhiten, sample_weights=sw)
+    return cov, _std(cov, vif), _std(white, vif), bw
+
+
+def _base_record(log_path, log, robot, opts, main, names, p, std, std_white, vif, A, wfit, period_s):
+    """The record's fields that say what was fitted to what."""
     cond = M.weighted_condition_number(A, wfit.weights, A.shape[2])  # all unknowns, offsets too
-    vif = M.variance_inflation(A, wfit.weights, p)
     warnings = [
         f"parameter {names[i]} is poorly excited (variance inflation {vif[i]:.3g} > {VIF_WARN:g}): "
         "excite the arm more (adaptarm excite) or estimate fewer parameters"
         for i in range(p)
         if not vif[i] <= VIF_WARN
     ]
-    res_rms = np.sqrt(np.mean(main.residual**2, axis=0))
-    record: dict[str, Any] = {
+    Ms = A.shape[0]
+    return {
         "log": str(log_path),
         "robot": robot.name,
         "tool_joint": robot.joint_names[robot.tool_joint_id - 1],
@@ -309,51 +396,37 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Esti
         "method": main.method,
         "samples_used": int(Ms),
         "rows_in_log": len(log.t),
-        "duration_s": float(duration),
-        "residual_rms_Nm": res_rms.tolist(),
+        "duration_s": float(Ms * period_s),
+        "residual_rms_Nm": np.sqrt(np.mean(main.residual**2, axis=0)).tolist(),
         "condition_number": cond,
         "variance_inflation": vif.tolist(),
-        "uncertainty": {
-            "method": "HAC sandwich, Bartlett kernel, Andrews (1991) AR(1) bandwidth"
-            + (", VAR(1) prewhitening (Andrews & Monahan 1992)" if opts.prewhiten else ""),
-            "bandwidth_samples": bw,
-            "std_inflation_over_white": inflation[:p].tolist(),
-        },
-        "derived": _derived(main.x, cov, kind),
         "warnings": warnings,
         "notes": main.notes + (wfit.notes if main is not wfit else []),
-        "preprocessing": {"options": options_record(opts.preprocess), "steps": prep.steps},
         "nominal_model": {
             "inverse_dynamics": "pinocchio computeJointTorqueRegressor (RNEA) + armature, no payload",
             "friction": bool(robot.friction),
             "viscous_friction_Nms": np.asarray(robot.viscous_friction_Nms).tolist(),
             "coulomb_friction_Nm": np.asarray(robot.coulomb_friction_Nm).tolist(),
         },
-        "methods": {
-            k: {
-                "theta_hat": f.x[:p].tolist(),
-                "difference_from_wls_in_std": ((f.x[:p] - wfit.x[:p]) / std[:p]).tolist(),
-                "notes": f.notes,
-            }
-            for k, f in fits.items()
-        },
     }
+
+
+def _extras(record, kind, pmap, main, std, p, n, opts) -> None:
+    """Offsets and friction corrections, when estimated."""
     if kind == "mass_first_moment":
         record["pi0_inertia_about_tool_origin"] = pmap.pi0[4:].tolist()
     k = p
     if opts.offsets:
-        record["offsets_Nm"] = main.x[k : k + robot.n].tolist()
-        record["offsets_std_Nm"] = std[k : k + robot.n].tolist()
-        k += robot.n
+        record["offsets_Nm"] = main.x[k : k + n].tolist()
+        record["offsets_std_Nm"] = std[k : k + n].tolist()
+        k += n
     if opts.friction:
         record["friction_corrections"] = {
-            "viscous_Nms": main.x[k : k + 2 * robot.n : 2].tolist(),
-            "viscous_std_Nms": std[k : k + 2 * robot.n : 2].tolist(),
-            "coulomb_Nm": main.x[k + 1 : k + 2 * robot.n : 2].tolist(),
-            "coulomb_std_Nm": std[k + 1 : k + 2 * robot.n : 2].tolist(),
+            "viscous_Nms": main.x[k : k + 2 * n : 2].tolist(),
+            "viscous_std_Nms": std[k : k + 2 * n : 2].tolist(),
+            "coulomb_Nm": main.x[k + 1 : k + 2 * n : 2].tolist(),
+            "coulomb_std_Nm": std[k + 1 : k + 2 * n : 2].tolist(),
         }
-    record["wall_time_s"] = time.perf_counter() - wall
-    return Estimate(record, reg, fits, running, inflation, (A, b), forgetting)
 
 
 # ---------------------------------------------------------------------------- outputs

@@ -25,7 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["andrews_bandwidth", "hac_covariance"]
+__all__ = ["andrews_bandwidth", "COVARIANCE_METHOD", "hac_covariance"]
+
+COVARIANCE_METHOD = (
+    "Bartlett kernel, Andrews (1991) AR(1) bandwidth, VAR(1) prewhitening (Andrews & Monahan 1992)"
+)
 
 
 def andrews_bandwidth(scores: np.ndarray) -> float:
@@ -46,7 +50,13 @@ def andrews_bandwidth(scores: np.ndarray) -> float:
 
 
 def hac_covariance(
-    A: np.ndarray, e: np.ndarray, w: np.ndarray, *, bandwidth: float | None = None, prewhiten: bool = True
+    A: np.ndarray,
+    e: np.ndarray,
+    w: np.ndarray,
+    *,
+    bandwidth: float | None = None,
+    prewhiten: bool = True,
+    sample_weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """HAC covariance of a weighted least-squares estimate.
 
@@ -62,6 +72,9 @@ def hac_covariance(
         Bartlett bandwidth ``L`` in samples (default: Andrews' plug-in).
     prewhiten : bool
         VAR(1) prewhitening (Andrews & Monahan 1992) before the kernel estimate.
+    sample_weights : ndarray (M,), optional
+        Weights ``lambda_k`` of the samples in the estimate (RLS forgetting:
+        ``lambda^(M-1-k)``); ``H`` and the scores carry them.
 
     Returns
     -------
@@ -73,6 +86,8 @@ def hac_covariance(
     bandwidth : float
     """
     Aw = A * w[None, :, None]
+    if sample_weights is not None:
+        Aw = Aw * np.asarray(sample_weights, float)[:, None, None]
     H = np.einsum("kjp,kjq->pq", Aw, A)
     scores = np.einsum("kjp,kj->kp", Aw, e)
     recolor = None
@@ -90,7 +105,7 @@ def hac_covariance(
         S += (1.0 - lag / (L + 1.0)) * (g + g.T)
     if recolor is not None:
         S = recolor @ S @ recolor.T * (A.shape[0] / scores.shape[0])
-    Hinv = np.linalg.inv(H)
+    Hinv = np.linalg.pinv(H, rcond=1e-14, hermitian=True)
     cov = Hinv @ S @ Hinv
     dof = max(e.size - A.shape[2], 1)
     sigma2 = float(np.sum(w[None, :] * e**2) / dof)

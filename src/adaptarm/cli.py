@@ -430,7 +430,9 @@ def cmd_estimate(args) -> int:
         differentiator="savgol" if args.savgol_window else args.differentiator,
     )
     com = tuple(args.com_m) if args.com_m else (0.0, 0.0, 0.0)
-    opts = EstimateOptions(args.params, methods, args.offsets, com, args.forgetting, pre, args.friction)
+    opts = EstimateOptions(
+        args.params, methods, args.offsets, com, args.forgetting, pre, args.friction, args.covariance
+    )
     est = estimate(args.log, robot, opts)
     jpath, ppath = write_outputs(est, args.out)
     for w in est.record["warnings"]:
@@ -479,6 +481,12 @@ def _add_estimate(sub) -> None:
     s.add_argument("--max-gap-s", type=float, help="largest gap resampled over (default max(25 T, 25 ms))")
     s.add_argument("--forgetting", type=float, help="RLS forgetting factor per kept sample")
     s.add_argument("--strict", action="store_true", help="exit 1 when the verdict is not ok")
+    s.add_argument(
+        "--covariance",
+        default="stationary",
+        choices=["stationary", "hac"],
+        help="error-bar sandwich: stationary per-joint noise (default) or prewhitened HAC of the scores",
+    )
     s.set_defaults(func=cmd_estimate)
 
 

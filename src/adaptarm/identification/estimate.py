@@ -23,7 +23,7 @@ from adaptarm.identification import methods as M
 from adaptarm.identification.logs import JointLog, read_log
 from adaptarm.identification.preprocess import PreprocessOptions, options_record, prepare
 from adaptarm.identification.regression import Regression, build_regression
-from adaptarm.identification.uncertainty import COVARIANCE_METHOD, hac_covariance
+from adaptarm.identification.uncertainty import COVARIANCE_METHOD, COVARIANCES, covariance
 from adaptarm.identification.verdicts import judge
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.robots import Robot
@@ -70,8 +70,9 @@ class EstimateOptions:
     preprocess : PreprocessOptions
     friction : bool
         Also estimate per-joint corrections to the model's viscous and Coulomb friction.
-    prewhiten : bool
-        VAR(1) prewhitening of the HAC error bars (:mod:`.uncertainty`).
+    covariance : {"stationary", "hac"}
+        The error bars' sandwich (:mod:`.uncertainty`): stationary per-joint noise with a
+        flat-top lag window (default), or the scores' HAC with VAR(1) prewhitening.
     """
 
     params: str = "mass"
@@ -81,7 +82,7 @@ class EstimateOptions:
     forgetting: float | None = None
     preprocess: PreprocessOptions = field(default_factory=PreprocessOptions)
     friction: bool = False
-    prewhiten: bool = True
+    covariance: str = "stationary"
 
     def __post_init__(self):
         if self.params not in PARAMS:
@@ -89,6 +90,10 @@ class EstimateOptions:
         for m in self.methods:
             if m not in M.METHODS:
                 raise ConfigError("--method", f"must be one of {', '.join(M.METHODS)} or all, got {m!r}")
+        if self.covariance not in COVARIANCES:
+            raise ConfigError(
+                "--covariance", f"must be one of {', '.join(COVARIANCES)}, got {self.covariance!r}"
+            )
         if not self.methods:
             raise ConfigError("--method", "no method given")
         if self.forgetting is not None and not (0 < self.forgetting <= 1):
@@ -282,7 +287,7 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baselin
             fits[m] = M.fit_recursive(m, A, b, wfit.weights, forgetting=forgetting if m == "rls" else 1.0)
     vif = M.variance_inflation(A, wfit.weights, p)
     covs = {
-        k: method_covariance(A, f, wfit.weights, forgetting, opts.prewhiten, vif) for k, f in fits.items()
+        k: method_covariance(A, f, wfit.weights, forgetting, opts.covariance, vif) for k, f in fits.items()
     }
     main = fits[opts.methods[0]]
     cov, std, std_white, bw = covs[main.method]
@@ -292,7 +297,10 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baselin
         log_path, log, robot, opts, main, names, p, std, std_white, vif, A, wfit, reg.sample_period_s
     )
     record["uncertainty"] = {
-        "method": "HAC sandwich of the method's own estimate, " + COVARIANCE_METHOD,
+        "method": "sandwich of the method's own estimate, "
+        + (
+            COVARIANCE_METHOD if opts.covariance == "stationary" else "HAC of the scores, VAR(1) prewhitening"
+        ),
         "bandwidth_samples": bw,
         "std_inflation_over_white": inflation[:p].tolist(),
         "covers": "measurement noise (white or coloured); not model or torque-scale errors (see verdict)",
@@ -321,7 +329,7 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baselin
         com_m=opts.com_m,
         offsets=opts.offsets,
         friction=opts.friction,
-        prewhiten=opts.prewhiten,
+        cov_method=opts.covariance,
         weights=wfit.weights,
         arm_mass_kg=float(pin.computeTotalMass(robot.bare_model)),
         joint_names=list(robot.joint_names),
@@ -362,7 +370,7 @@ def _ratio(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.where(np.isfinite(b) & (b > 0), a / np.where(b > 0, b, 1.0), np.nan)
 
 
-def method_covariance(A, fit: M.Fit, w, forgetting: float, prewhiten: bool, vif=None):
+def method_covariance(A, fit: M.Fit, w, forgetting: float, method: str = "stationary", vif=None):
     """``(cov, std, std_white, bandwidth)`` of one method's own estimate.
 
     WLS and RPEM (no forgetting) weigh every sample alike; RLS with forgetting ``lambda`` is
@@ -370,7 +378,7 @@ def method_covariance(A, fit: M.Fit, w, forgetting: float, prewhiten: bool, vif=
     """
     Ms = A.shape[0]
     sw = forgetting ** np.arange(Ms - 1, -1, -1.0) if fit.method == "rls" else None
-    cov, white, bw = hac_covariance(A, fit.residual, w, prewhiten=prewhiten, sample_weights=sw)
+    cov, white, bw = covariance(A, fit.residual, w, method=method, sample_weights=sw)
     return cov, _std(cov, vif), _std(white, vif), bw
 
 

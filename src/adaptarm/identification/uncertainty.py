@@ -25,11 +25,76 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["andrews_bandwidth", "COVARIANCE_METHOD", "hac_covariance"]
+__all__ = [
+    "andrews_bandwidth",
+    "COVARIANCE_METHOD",
+    "covariance",
+    "COVARIANCES",
+    "hac_covariance",
+    "noise_covariance",
+    "politis_lag",
+]
 
 COVARIANCE_METHOD = (
-    "Bartlett kernel, Andrews (1991) AR(1) bandwidth, VAR(1) prewhitening (Andrews & Monahan 1992)"
+    "stationary-noise sandwich: per-joint residual autocovariances, flat-top (trapezoid) lag window of "
+    "Politis & Romano (1995) with the empirical bandwidth rule of Politis (2003)"
 )
+COVARIANCES = ("stationary", "hac")
+
+
+def politis_lag(e: np.ndarray, K: int = 5, c: float = 2.0) -> int:
+    """Politis (2003) rule: the smallest lag ``m`` after which ``K`` residual autocorrelations in a
+    row stay within ``c sqrt(log10(M) / M)``; the flat-top window is then ``2 m`` long.
+
+    ``e`` is (M, n); the autocorrelation is averaged over the joints.
+    """
+    M = e.shape[0]
+    x = e - e.mean(axis=0)
+    var = np.maximum(np.sum(x * x, axis=0), 1e-300)
+    lags = max(min(M // 3, 400), K + 2)
+    r = np.array([np.mean(np.sum(x[lag:] * x[: M - lag], axis=0) / var) for lag in range(lags)])
+    thr = c * np.sqrt(np.log10(max(M, 10)) / M)
+    for m in range(1, lags - K):
+        if np.all(np.abs(r[m + 1 : m + 1 + K]) < thr):
+            return m
+    return lags // 2
+
+
+def noise_covariance(
+    A: np.ndarray,
+    e: np.ndarray,
+    w: np.ndarray,
+    *,
+    bandwidth: float | None = None,
+    sample_weights: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Sandwich covariance for noise that is stationary per joint (the default of ``estimate``).
+
+    ``Cov = H^-1 S H^-1`` with ``S = sum_l k(l/L) sum_k A_k^T W G(l) W A_{k-l}`` and
+    ``G(l) = diag_j (1/M) sum_k e_j(k) e_j(k-l)``: the residual's autocovariance is estimated
+    per joint over all samples, not the scores' (whose products with the slowly varying
+    regressor make a kernel estimate biased and noisy), and ``k`` is the flat-top trapezoid
+    (1 up to ``L/2``, then linear to 0 at ``L``) of Politis & Romano (1995), whose bias does not
+    grow with the slowly decaying, oscillating autocorrelation of a zero-phase-filtered residual
+    kept at ten times its cut-off. ``L = 2 m`` by :func:`politis_lag`. Returns
+    ``(cov, cov_white, L)`` like :func:`hac_covariance`.
+    """
+    M = A.shape[0]
+    Aw = A * w[None, :, None]
+    if sample_weights is not None:
+        Aw = Aw * np.asarray(sample_weights, float)[:, None, None]
+    H = np.einsum("kjp,kjq->pq", Aw, A)
+    L = float(2 * politis_lag(e)) if bandwidth is None else float(bandwidth)
+    S = np.einsum("kjp,j,kjq->pq", Aw, np.sum(e * e, axis=0) / M, Aw)
+    for lag in range(1, min(int(L), M - 1) + 1):
+        g = np.sum(e[lag:] * e[: M - lag], axis=0) / M
+        T = np.einsum("kjp,j,kjq->pq", Aw[lag:], g, Aw[: M - lag])
+        S += min(1.0, 2.0 * (1.0 - lag / L)) * (T + T.T)
+    Hinv = np.linalg.pinv(H, rcond=1e-14, hermitian=True)
+    cov = Hinv @ S @ Hinv
+    dof = max(e.size - A.shape[2], 1)
+    sigma2 = float(np.sum(w[None, :] * e**2) / dof)
+    return 0.5 * (cov + cov.T), sigma2 * Hinv, L
 
 
 def andrews_bandwidth(scores: np.ndarray) -> float:
@@ -110,3 +175,18 @@ def hac_covariance(
     dof = max(e.size - A.shape[2], 1)
     sigma2 = float(np.sum(w[None, :] * e**2) / dof)
     return 0.5 * (cov + cov.T), sigma2 * Hinv, L
+
+
+def covariance(
+    A: np.ndarray,
+    e: np.ndarray,
+    w: np.ndarray,
+    *,
+    method: str = "stationary",
+    sample_weights: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The sandwich of ``method``: ``"stationary"`` (:func:`noise_covariance`, the default) or
+    ``"hac"`` (:func:`hac_covariance` with VAR(1) prewhitening, the 0.1 default)."""
+    if method == "hac":
+        return hac_covariance(A, e, w, prewhiten=True, sample_weights=sample_weights)
+    return noise_covariance(A, e, w, sample_weights=sample_weights)

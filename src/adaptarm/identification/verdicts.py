@@ -2,7 +2,7 @@
 
 The error bar of :mod:`.uncertainty` covers the noise. It cannot cover a wrong model or a
 wrong torque scale; these three tests look for them in the same regression (all Wald tests
-with the HAC covariance, so that coloured residuals do not make them fire):
+with the estimate's sandwich covariance, so that coloured residuals do not make them fire):
 
 ``joints_disagree``
     The payload's torque ``g_j = Y10_j pi_hat`` is refitted on each joint alone with its own
@@ -36,7 +36,7 @@ from scipy import stats
 
 from adaptarm.identification import methods as M
 from adaptarm.identification.regression import Regression
-from adaptarm.identification.uncertainty import hac_covariance
+from adaptarm.identification.uncertainty import covariance
 from adaptarm.model.payload import ParameterMap
 
 __all__ = [
@@ -78,11 +78,11 @@ def _wald(r: np.ndarray, R: np.ndarray, cov: np.ndarray) -> tuple[float, float]:
     return W, float(stats.chi2.sf(W, len(r)))
 
 
-def _fit(reg: Regression, pmap: ParameterMap, offsets: bool, friction: bool, prewhiten: bool):
+def _fit(reg: Regression, pmap: ParameterMap, offsets: bool, friction: bool, cov_method: str):
     A, b, names = M.design(reg, pmap, offsets, friction)
     x, w = M.wls(A, b)
     e = b - A @ x
-    cov, _, _ = hac_covariance(A, e, w, prewhiten=prewhiten)
+    cov, _, _ = covariance(A, e, w, method=cov_method)
     return x, cov, w
 
 
@@ -92,7 +92,7 @@ def nested_model_test(
     com_m: np.ndarray,
     offsets: bool,
     friction: bool,
-    prewhiten: bool = True,
+    cov_method: str = "stationary",
 ) -> dict | None:
     """Test the reported parameter set against the next richer one (see the module notes).
 
@@ -102,7 +102,7 @@ def nested_model_test(
     if kind not in RICHER:
         return None
     richer = RICHER[kind]
-    x, cov, _ = _fit(reg, ParameterMap.for_kind(richer), offsets, friction, prewhiten)
+    x, cov, _ = _fit(reg, ParameterMap.for_kind(richer), offsets, friction, cov_method)
     m, h = float(x[0]), x[1:4]
     if kind == "mass":
         c0 = np.asarray(com_m, float)
@@ -179,7 +179,7 @@ def joint_agreement(
     offsets: bool,
     friction: bool,
     weights: np.ndarray,
-    prewhiten: bool = True,
+    cov_method: str = "stationary",
     joint_names: list[str] | None = None,
 ) -> dict | None:
     """Refit the payload's torque on each joint alone and test that the joints agree.
@@ -206,7 +206,7 @@ def joint_agreement(
     cov = np.full((n, n), np.inf)
     with np.errstate(all="ignore"):
         try:
-            c, _, _ = hac_covariance(A[:, :, keep_cols], e, weights, prewhiten=prewhiten)
+            c, _, _ = covariance(A[:, :, keep_cols], e, weights, method=cov_method)
             idx = np.flatnonzero(seen)
             cov[np.ix_(idx, idx)] = c[: idx.size, : idx.size]
         except np.linalg.LinAlgError:
@@ -288,20 +288,20 @@ def judge(
     com_m,
     offsets: bool,
     friction: bool,
-    prewhiten: bool,
+    cov_method: str,
     weights: np.ndarray,
     arm_mass_kg: float,
     joint_names: list[str],
 ) -> Verdicts:
     """All three tests on one estimate; the verdict is the first that fires (module notes)."""
-    nested = nested_model_test(reg, pmap.kind, np.asarray(com_m, float), offsets, friction, prewhiten)
+    nested = nested_model_test(reg, pmap.kind, np.asarray(com_m, float), offsets, friction, cov_method)
     if nested is not None and nested["fires"]:  # judge the joints with the model that fits
         rich = ParameterMap.for_kind(RICHER[pmap.kind])
         pi_hat = rich.dynamic_parameters(np.asarray(nested["theta_richer"]))
     else:
         pi_hat = pmap.dynamic_parameters(x[:p])
     joints = joint_agreement(
-        reg, pi_hat, float(pi_hat[0]), offsets, friction, weights, prewhiten, joint_names
+        reg, pi_hat, float(pi_hat[0]), offsets, friction, weights, cov_method, joint_names
     )
     scales = physical_scales(names[:p], float(pi_hat[0]), arm_mass_kg)
     unident = unidentifiable(names[:p], x[:p], std[:p], scales)

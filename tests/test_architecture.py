@@ -89,7 +89,6 @@ def _long_functions(limit: int) -> list[str]:
 # Being split (issue 21); this list may only shrink.
 STILL_LONG = {
     "base/schema.py coerce",
-    "identification/preprocess.py prepare",
     "model/robots/urdf.py from_urdf",
     "sim/loop.py simulate",
     "sim/loop.py _run_python",

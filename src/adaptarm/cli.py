@@ -17,6 +17,7 @@ __all__ = [
     "cmd_animate",
     "cmd_bench",
     "cmd_compare",
+    "cmd_calibrate",
     "cmd_estimate",
     "cmd_excite",
     "cmd_inspect",
@@ -433,7 +434,12 @@ def cmd_estimate(args) -> int:
     opts = EstimateOptions(
         args.params, methods, args.offsets, com, args.forgetting, pre, args.friction, args.covariance
     )
-    est = estimate(args.log, robot, opts)
+    base = None
+    if args.baseline:
+        from adaptarm.identification.baseline import Baseline
+
+        base = Baseline(args.baseline, args.baseline_tolerance_rad)
+    est = estimate(args.log, robot, opts, base)
     jpath, ppath = write_outputs(est, args.out)
     for w in est.record["warnings"]:
         print(f"adaptarm: warning: {w}", file=sys.stderr)
@@ -481,6 +487,7 @@ def _add_estimate(sub) -> None:
     s.add_argument("--max-gap-s", type=float, help="largest gap resampled over (default max(25 T, 25 ms))")
     s.add_argument("--forgetting", type=float, help="RLS forgetting factor per kept sample")
     s.add_argument("--strict", action="store_true", help="exit 1 when the verdict is not ok")
+    _add_baseline_args(s, required=False)
     s.add_argument(
         "--covariance",
         default="stationary",
@@ -488,6 +495,57 @@ def _add_estimate(sub) -> None:
         help="error-bar sandwich: stationary per-joint noise (default) or prewhitened HAC of the scores",
     )
     s.set_defaults(func=cmd_estimate)
+
+
+def _add_baseline_args(s, *, required: bool) -> None:
+    s.add_argument(
+        "--baseline",
+        required=required,
+        metavar="UNLOADED.csv",
+        help="unloaded run of the same trajectory: its torque is subtracted (arm-model errors cancel)",
+    )
+    s.add_argument(
+        "--baseline-tolerance-rad",
+        type=float,
+        default=0.05,
+        help="largest rms position difference of the two runs after alignment (default 0.05 rad)",
+    )
+
+
+def cmd_calibrate(args) -> int:
+    from adaptarm.identification.baseline import Baseline
+    from adaptarm.identification.calibrate import calibrate, write_calibration
+    from adaptarm.identification.estimate import load_robot
+    from adaptarm.output.outputs import StagedDir
+
+    StagedDir(args.out)  # refuses an unusable --out before the work
+    robot = load_robot(args.robot, args.tool_frame)
+    base = Baseline(args.baseline, args.baseline_tolerance_rad)
+    cal = calibrate(args.log, base, robot, args.known_mass_kg, args.known_com_m)
+    toml, jpath = write_calibration(cal, args.robot, args.tool_frame, args.out)
+    print(cal.summary())
+    print(f"  wrote {toml} and {jpath}")
+    return 0
+
+
+def _add_calibrate(sub) -> None:
+    s = sub.add_parser(
+        "calibrate", help="per-joint torque-scale factors from a loaded and an unloaded run with a known mass"
+    )
+    s.add_argument("log", help="the loaded run's log CSV")
+    s.add_argument("--robot", required=True, help="built-in robot name, URDF file or robot TOML")
+    s.add_argument("--known-mass-kg", type=float, required=True, help="the mass of the load carried")
+    s.add_argument(
+        "--known-com-m",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        help="its centre of mass (default: estimated)",
+    )
+    s.add_argument("--tool-frame", help="model frame the payload is fixed to")
+    s.add_argument("--out", required=True, help="output folder for robot.toml and calibration.json")
+    _add_baseline_args(s, required=True)
+    s.set_defaults(func=cmd_calibrate)
 
 
 def cmd_excite(args) -> int:
@@ -557,6 +615,7 @@ _EXTRA_COMMANDS: list = [
     _add_animate,
     _add_inspect,
     _add_estimate,
+    _add_calibrate,
     _add_excite,
 ]
 

@@ -20,6 +20,7 @@ import pinocchio as pin
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.identification import methods as M
+from adaptarm.identification.baseline import Baseline, align, difference_regression
 from adaptarm.identification.logs import JointLog, read_log
 from adaptarm.identification.preprocess import PreprocessOptions, options_record, prepare
 from adaptarm.identification.regression import Regression, build_regression
@@ -38,6 +39,7 @@ __all__ = [
     "load_robot",
     "MAX_SPEED_RAD_S",
     "PARAMS",
+    "read_checked",
     "plot_estimate",
     "method_covariance",
     "VIF_SINGULAR",
@@ -260,15 +262,20 @@ def _derived(x: np.ndarray, cov: np.ndarray, kind: str) -> dict[str, Any]:
     return {"com_m": c.tolist(), "com_std_m": np.sqrt(np.maximum(np.diag(cc), 0.0)).tolist()}
 
 
-def estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions | None = None) -> Estimate:
+def estimate(
+    log_path: str | Path, robot: Robot, opts: EstimateOptions | None = None, baseline: Baseline | None = None
+) -> Estimate:
     """Estimate the payload carried in the log at ``log_path`` (see the module notes).
+
+    With ``baseline``, the torque of an unloaded run of the same trajectory is subtracted
+    (:mod:`.baseline`) and the arm model's dynamics are not used.
 
     Runs with one BLAS thread: the matrices are small and threads only contend.
     """
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        return _estimate(log_path, robot, opts or EstimateOptions())
+        return _estimate(log_path, robot, opts or EstimateOptions(), baseline)
 
 
 def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baseline=None) -> Estimate:
@@ -340,15 +347,35 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baselin
     return Estimate(record, reg, fits, fits.get("rls"), inflation, (A, b), forgetting)
 
 
-def _regression(log_path, robot: Robot, opts: EstimateOptions, baseline=None):
+def _regression(log_path, robot: Robot, opts: EstimateOptions, baseline: Baseline | None = None):
     """Read, check and prepare the log; its filtered regression (and the baseline's record)."""
-    log = read_log(log_path, robot.n)
+    log = read_checked(log_path, robot)
+    prep = prepare(log, opts.preprocess)
+    if baseline is None:
+        reg = build_regression(prep, robot)
+        check_torque_plausible(log, robot, reg)
+        return log, prep, reg, None
+    blog = read_checked(baseline.log, robot)
+    bprep = prepare(blog, dataclasses.replace(opts.preprocess, window_s=None, cutoff_hz=prep.cutoff_hz))
+    al = align(prep, bprep, baseline.tolerance_rad, str(baseline.log))
+    prep, reg = difference_regression(prep, al, robot)
+    return log, prep, reg, al.record(str(baseline.log), baseline.tolerance_rad)
+
+
+def read_checked(log_path, robot: Robot) -> JointLog:
+    """The log with the robot file's ``torque_scale`` applied, checked for plausible motion and torque."""
+    log = read_log(
+        log_path,
+        robot.n,
+        torque_constant_Nm_per_A=robot.drive.get("torque_constant_Nm_per_A"),
+        joint_names=robot.joint_names,
+    )
+    scale = robot.drive.get("torque_scale")
+    if scale is not None:
+        log = dataclasses.replace(log, tau=log.tau * scale)
     check_motion_plausible(log, robot)
     check_torque_plausible(log, robot)
-    prep = prepare(log, opts.preprocess)
-    reg = build_regression(prep, robot)
-    check_torque_plausible(log, robot, reg)
-    return log, prep, reg, None
+    return log
 
 
 def _std(cov: np.ndarray, vif: np.ndarray | None = None) -> np.ndarray:

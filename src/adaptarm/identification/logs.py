@@ -12,6 +12,7 @@ Columns may come in any order; other columns are ignored. Every problem is a one
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 import re
@@ -33,7 +34,8 @@ __all__ = [
     "write_log",
 ]
 
-_JOINT_COL = re.compile(r"^(q|qd|tau)(\d+)_(rad|rad_s|Nm)$")
+_JOINT_COL = re.compile(r"^(q|qd|tau)([1-9]\d*)_(rad|rad_s|Nm)$")
+_CURRENT_COL = re.compile(r"^current([1-9]\d*)_A$")
 _UNITS = {"q": "rad", "qd": "rad_s", "tau": "Nm"}
 
 
@@ -131,8 +133,18 @@ def _joint_columns(header: list[str], n_robot: int, source: str) -> tuple[dict[s
     return index, velocities, ignored
 
 
-def read_log(path: str | Path, n_joints: int) -> JointLog:
+def read_log(
+    path: str | Path,
+    n_joints: int,
+    *,
+    torque_constant_Nm_per_A: np.ndarray | None = None,
+    joint_names: tuple[str, ...] | list[str] | None = None,
+) -> JointLog:
     """Read and validate a log for an ``n_joints`` robot.
+
+    With ``joint_names``, columns may be named ``q_<joint>``, ``qd_<joint>``, ``tau_<joint>``
+    (any order). Without torque columns, ``current{i}_A`` columns times
+    ``torque_constant_Nm_per_A`` (joint torque per motor ampere) are the torques.
 
     Raises
     ------
@@ -156,11 +168,17 @@ def read_log(path: str | Path, n_joints: int) -> JointLog:
     except UnicodeDecodeError:
         raise ConfigError("log", "not a UTF-8 text file", source) from None
     reader = csv.reader(io.StringIO(text))
-    header = next(reader, None)
+    try:
+        header = next(reader, None)
+    except csv.Error as exc:
+        raise ConfigError("log, line 1", f"unreadable header ({exc})", source) from None
     if not header:
         raise ConfigError("log", "empty file (expected a header row)", source)
     if len(header) == 1 and any(sep in header[0] for sep in ";\t "):
         raise ConfigError("log", "the header has one column: the file must be comma-separated", source)
+    _refuse_headerless(header, n_joints, source)
+    header = _named_columns([h.strip() for h in header], joint_names)
+    header, current = _current_columns(header, n_joints, torque_constant_Nm_per_A, source)
     index, velocities, ignored = _joint_columns(header, n_joints, source)
     cols = column_names(n_joints, velocities=velocities)
     take = [index[c] for c in cols]
@@ -170,7 +188,18 @@ def read_log(path: str | Path, n_joints: int) -> JointLog:
         data = data[:, take]
         lines = np.arange(2, len(data) + 2)
         if len(data) >= 2:
-            return _split(data, lines, n_joints, velocities, source, ignored)
+            return _scaled(_split(data, lines, n_joints, velocities, source, ignored), current)
+    try:
+        values, lines = _checked_rows(reader, width, cols, take, source)
+    except csv.Error as exc:
+        raise ConfigError("log", f"unreadable CSV ({exc})", source) from None
+    if len(values) < 2:
+        raise ConfigError("log", f"has {len(values)} data rows; need many more", source)
+    log = _split(np.asarray(values, dtype=float), np.asarray(lines), n_joints, velocities, source, ignored)
+    return _scaled(log, current)
+
+
+def _checked_rows(reader, width, cols, take, source):
     values: list[list[float]] = []
     lines: list[int] = []
     for lineno, row in enumerate(reader, start=2):
@@ -190,9 +219,59 @@ def read_log(path: str | Path, n_joints: int) -> JointLog:
             out.append(v)
         values.append(out)
         lines.append(lineno)
-    if len(values) < 2:
-        raise ConfigError("log", f"has {len(values)} data rows; need many more", source)
-    return _split(np.asarray(values, dtype=float), np.asarray(lines), n_joints, velocities, source, ignored)
+    return values, lines
+
+
+def _scaled(log: JointLog, current: np.ndarray | None) -> JointLog:
+    """Motor currents (read into ``tau``) times the torque constants."""
+    return log if current is None else dataclasses.replace(log, tau=log.tau * current[None, :])
+
+
+def _refuse_headerless(header: list[str], n: int, source: str) -> None:
+    def number(x: str) -> bool:
+        try:
+            float(x)
+        except ValueError:
+            return False
+        return True
+
+    if header and all(number(h) for h in header):
+        raise ConfigError(
+            "log, line 1",
+            "is data, not a header: the first line must name the columns, "
+            f"e.g. {','.join(column_names(n, velocities=False))} (docs/logs.md)",
+            source,
+        )
+
+
+def _named_columns(header: list[str], joint_names) -> list[str]:
+    """``q_<joint>`` / ``qd_<joint>`` / ``tau_<joint>`` renamed to the model-order columns."""
+    if not joint_names:
+        return header
+    pos = {name: i + 1 for i, name in enumerate(joint_names)}
+    out = []
+    for h in header:
+        kind, _, joint = h.partition("_")
+        if kind in _UNITS and joint in pos and not _JOINT_COL.match(h):
+            h = f"{kind}{pos[joint]}_{_UNITS[kind]}"
+        out.append(h)
+    return out
+
+
+def _current_columns(header: list[str], n: int, k_Nm_per_A, source: str):
+    """Header with ``current{i}_A`` read as ``tau{i}_Nm`` when there are no torque columns."""
+    has_tau = any(h.startswith("tau") and _JOINT_COL.match(h) for h in header)
+    cur = [h for h in header if _CURRENT_COL.match(h)]
+    if has_tau or not cur:
+        return header, None
+    if k_Nm_per_A is None:
+        raise ConfigError(
+            f"column {cur[0]}",
+            "motor currents without torque columns: give robot.torque_constant_Nm_per_A in the robot file",
+            source,
+        )
+    renamed = [f"tau{_CURRENT_COL.match(h).group(1)}_Nm" if _CURRENT_COL.match(h) else h for h in header]
+    return renamed, np.asarray(k_Nm_per_A, dtype=float)
 
 
 def _fast_table(text: str, width: int) -> np.ndarray | None:

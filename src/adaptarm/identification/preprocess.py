@@ -46,6 +46,7 @@ __all__ = [
     "CLOCKS",
     "cutoff_from_data",
     "DIFFERENTIATORS",
+    "MIN_MOTION_RAD",
     "drop_repeats",
     "options_record",
     "prepare",
@@ -57,6 +58,7 @@ __all__ = [
 ]
 
 CLOCKS = ("auto", "index", "stamps")
+MIN_MOTION_RAD = 1e-3  # a log whose joints all move less than this has no motion
 DIFFERENTIATORS = ("butter", "savgol")
 
 
@@ -171,6 +173,8 @@ class Prepared:
         To be applied to the residual torque and to the regressor.
     steps : list of dict
         Every step taken, with its settings and what it found.
+    cutoff_hz : float
+        The differentiator's and filter's cut-off.
     """
 
     t: np.ndarray
@@ -181,6 +185,7 @@ class Prepared:
     sample_period_s: float
     filter: ZeroPhaseFilter
     steps: list[dict[str, Any]] = field(default_factory=list)
+    cutoff_hz: float | None = None
 
 
 def drop_repeats(log: JointLog) -> tuple[JointLog, int]:
@@ -284,6 +289,10 @@ def prepare(log: JointLog, opts: PreprocessOptions | None = None) -> Prepared:
     opts = opts or PreprocessOptions()
     steps: list[dict[str, Any]] = []
     n_rows = len(log.t)
+    if n_rows < 10 or not np.any(np.ptp(log.q, axis=0) > 0):
+        raise ConfigError(
+            "log", "no joint moves: a payload cannot be identified from a log without motion", log.source
+        )
     log, n_rep = drop_repeats(log)
     steps.append({"step": "drop_repeated_rows", "rows_in": n_rows, "dropped": n_rep})
     check_order(log)
@@ -292,38 +301,10 @@ def prepare(log: JointLog, opts: PreprocessOptions | None = None) -> Prepared:
     steps.append(rec)
     T = rec["sample_period_s"]
     fs = 1.0 / T
-    t, q, qd_log, tau = u["t"], u["q"], u["qd"], u["tau"]
-    if opts.window_s is not None:
-        a, b = opts.window_s
-        sel = (t >= a - 1e-12) & (t <= b + 1e-12)
-        if sel.sum() < 10:
-            raise ConfigError(
-                "--window-s", f"{a}:{b} s keeps {int(sel.sum())} samples of a {t[-1]:.3g} s log"
-            )
-        t, q, tau = t[sel], q[sel], tau[sel]
-        qd_log = None if qd_log is None else qd_log[sel]
-        steps.append({"step": "window", "window_s": [a, b], "samples": int(sel.sum())})
-    if opts.cutoff_hz is not None:
-        cutoff, f_sig = float(opts.cutoff_hz), None
-        how = "user"
-    else:
-        cutoff, f_sig = cutoff_from_data(q, fs, opts.min_cutoff_hz)
-        how = "data: 5 x f99.9 of the position power (Welch)"
-    cutoff = min(cutoff, 0.45 * fs)
+    t, q, qd_log, tau = _window(u, opts, steps)
+    cutoff, f_sig, how = _cutoff(q, fs, opts)
     sos = signal.butter(opts.filter_order, cutoff, fs=fs, output="sos")
-    if opts.differentiator == "savgol":
-        order = opts.savgol_polyorder
-        win = opts.savgol_window or savgol_window_for(cutoff, fs, order)
-        if abs(signal.savgol_coeffs(win, order).sum() - 1.0) > 1e-6:
-            raise ConfigError(
-                "--savgol-window",
-                f"{win} samples at order {order} is numerically ill-conditioned in SciPy; "
-                "use a shorter window, a lower order or --differentiator butter",
-            )
-        edge = win // 2 + int(math.ceil(fs / cutoff))
-    else:
-        win = None
-        edge = int(math.ceil(3 * fs / cutoff))
+    win, edge = _edge(cutoff, fs, opts)
     if len(t) < 2 * edge + 10 or (win or 0) > len(t):
         raise ConfigError(
             "log",
@@ -331,40 +312,11 @@ def prepare(log: JointLog, opts: PreprocessOptions | None = None) -> Prepared:
             f"({2 * edge} samples are trimmed): record longer or raise --cutoff-hz",
             log.source,
         )
-    base = qd_log if qd_log is not None else q
-    source = "measured velocities" if qd_log is not None else "positions"
-    if win is not None:
-        sg = {"window_length": win, "polyorder": order, "delta": T, "mode": "interp", "axis": 0}
-        qf = signal.savgol_filter(q, deriv=0, **sg)
-        if qd_log is None:
-            qd = signal.savgol_filter(q, deriv=1, **sg)
-            qdd = signal.savgol_filter(q, deriv=2, **sg)
-        else:
-            qd = signal.savgol_filter(qd_log, deriv=0, **sg)
-            qdd = signal.savgol_filter(qd_log, deriv=1, **sg)
-        diff_rec = {
-            "method": "scipy.signal.savgol_filter",
-            "window_samples": win,
-            "window_s": win * T,
-            "polyorder": order,
-        }
-    else:
-        pad = min(edge, len(t) - 1)  # odd extension over the part that is trimmed anyway
-        qf = signal.sosfiltfilt(sos, q, axis=0, padlen=pad)
-        smooth = signal.sosfiltfilt(sos, base, axis=0, padlen=pad)
-        if qd_log is None:
-            qd = np.gradient(smooth, T, axis=0)
-        else:
-            qd = smooth
-        qdd = np.gradient(qd, T, axis=0)
-        diff_rec = {
-            "method": "scipy.signal.butter + sosfiltfilt (zero phase), then central differences (np.gradient)",
-            "order": opts.filter_order,
-        }
+    qf, qd, qdd, diff_rec = _differentiate(q, qd_log, T, sos, edge, win, opts)
     steps.append(
         {
             "step": "differentiate",
-            "from": source,
+            "from": "measured velocities" if qd_log is not None else "positions",
             **diff_rec,
             "cutoff_hz": cutoff,
             "cutoff_chosen_by": how,
@@ -372,7 +324,6 @@ def prepare(log: JointLog, opts: PreprocessOptions | None = None) -> Prepared:
         }
     )
     dec = opts.decimate or max(1, int(fs // (10 * cutoff)))
-    filt = ZeroPhaseFilter(sos, edge, dec)
     steps.append(
         {
             "step": "filter_torque_and_regressor",
@@ -383,7 +334,76 @@ def prepare(log: JointLog, opts: PreprocessOptions | None = None) -> Prepared:
     )
     steps.append({"step": "trim_edges", "samples_each_end": edge, "seconds_each_end": edge * T})
     steps.append({"step": "decimate", "keep_every": dec, "rate_hz": fs / dec})
-    return Prepared(t, qf, qd, qdd, tau, T, filt, steps)
+    return Prepared(t, qf, qd, qdd, tau, T, ZeroPhaseFilter(sos, edge, dec), steps, cutoff)
+
+
+def _window(u: dict, opts: PreprocessOptions, steps: list) -> tuple:
+    t, q, qd_log, tau = u["t"], u["q"], u["qd"], u["tau"]
+    if opts.window_s is None:
+        return t, q, qd_log, tau
+    a, b = opts.window_s
+    sel = (t >= a - 1e-12) & (t <= b + 1e-12)
+    if sel.sum() < 10:
+        raise ConfigError("--window-s", f"{a}:{b} s keeps {int(sel.sum())} samples of a {t[-1]:.3g} s log")
+    steps.append({"step": "window", "window_s": [a, b], "samples": int(sel.sum())})
+    return t[sel], q[sel], None if qd_log is None else qd_log[sel], tau[sel]
+
+
+def _cutoff(q: np.ndarray, fs: float, opts: PreprocessOptions) -> tuple[float, float | None, str]:
+    if opts.cutoff_hz is not None:
+        cutoff, f_sig, how = float(opts.cutoff_hz), None, "user"
+    else:
+        cutoff, f_sig = cutoff_from_data(q, fs, opts.min_cutoff_hz)
+        how = "data: 5 x f99.9 of the position power (Welch)"
+    return min(cutoff, 0.45 * fs), f_sig, how
+
+
+def _edge(cutoff: float, fs: float, opts: PreprocessOptions) -> tuple[int | None, int]:
+    """Savitzky-Golay window (or ``None``) and the samples trimmed at each end."""
+    if opts.differentiator != "savgol":
+        return None, int(math.ceil(3 * fs / cutoff))
+    order = opts.savgol_polyorder
+    win = opts.savgol_window or savgol_window_for(cutoff, fs, order)
+    if abs(signal.savgol_coeffs(win, order).sum() - 1.0) > 1e-6:
+        raise ConfigError(
+            "--savgol-window",
+            f"{win} samples at order {order} is numerically ill-conditioned in SciPy; "
+            "use a shorter window, a lower order or --differentiator butter",
+        )
+    return win, win // 2 + int(math.ceil(fs / cutoff))
+
+
+def _differentiate(q, qd_log, T, sos, edge, win, opts) -> tuple:
+    """Smoothed positions, velocities and accelerations, and the step record (module notes, step 5)."""
+    if win is not None:
+        order = opts.savgol_polyorder
+        sg = {"window_length": win, "polyorder": order, "delta": T, "mode": "interp", "axis": 0}
+        qf = signal.savgol_filter(q, deriv=0, **sg)
+        if qd_log is None:
+            qd = signal.savgol_filter(q, deriv=1, **sg)
+            qdd = signal.savgol_filter(q, deriv=2, **sg)
+        else:
+            qd = signal.savgol_filter(qd_log, deriv=0, **sg)
+            qdd = signal.savgol_filter(qd_log, deriv=1, **sg)
+        rec = {
+            "method": "scipy.signal.savgol_filter",
+            "window_samples": win,
+            "window_s": win * T,
+            "polyorder": order,
+        }
+        return qf, qd, qdd, rec
+    pad = min(edge, len(q) - 1)  # odd extension over the part that is trimmed anyway
+    qf = signal.sosfiltfilt(sos, q, axis=0, padlen=pad)
+    if qd_log is None:
+        qd = np.gradient(qf, T, axis=0)
+    else:
+        qd = signal.sosfiltfilt(sos, qd_log, axis=0, padlen=pad)
+    qdd = np.gradient(qd, T, axis=0)
+    rec = {
+        "method": "scipy.signal.butter + sosfiltfilt (zero phase), then central differences (np.gradient)",
+        "order": opts.filter_order,
+    }
+    return qf, qd, qdd, rec
 
 
 def options_record(opts: PreprocessOptions) -> dict[str, Any]:

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from adaptarm.base.errors import ConfigError
+from adaptarm.base.errors import ConfigError, check_array
 from adaptarm.base.units import RAD_PER_DEG
 from adaptarm.model import robots
 from adaptarm.model.payload import ParameterMap, Payload
@@ -132,6 +132,31 @@ def build_robot(sc: Scenario) -> Robot:
 
         fm = FrictionModel.from_table(table, robot.n)
         robot = dataclasses.replace(robot, friction=fm.active, friction_model=fm)
+    return _with_drive(robot, rs, src)
+
+
+def _with_drive(robot: Robot, rs, src: str | None) -> Robot:
+    """``robot.armature_kgm2`` into the model, ``torque_scale`` / ``torque_constant_Nm_per_A`` kept."""
+    drive = {}
+    for key in ("torque_scale", "armature_kgm2", "torque_constant_Nm_per_A"):
+        v = getattr(rs, key)
+        if v:
+            arr = check_array(f"robot.{key}", v, (robot.n,))
+            if np.any(arr < 0) or (key != "armature_kgm2" and np.any(arr == 0)):
+                raise ConfigError(
+                    f"robot.{key}", f"must be {'>= 0' if key == 'armature_kgm2' else '> 0'}", src
+                )
+            drive[key] = arr
+    armature = drive.pop("armature_kgm2", None)
+    if armature is not None:
+        import pinocchio as pin
+
+        model, bare = pin.Model(robot.model), pin.Model(robot.bare_model)
+        model.armature = armature.copy()
+        bare.armature = armature.copy()
+        robot = dataclasses.replace(robot, model=model, _bare_model=bare)
+    if drive:
+        robot = dataclasses.replace(robot, drive=drive)
     return robot
 
 

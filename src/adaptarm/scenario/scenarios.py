@@ -65,6 +65,21 @@ class RobotSection:
         "viscous_Nms_per_rad, coulomb_Nm, coulomb_smoothing_rad_s, sigmoid_a_Nm, sigmoid_b_s_per_rad, "
         "sigmoid_c_rad_s.",
     )
+    torque_scale: list = _f(
+        [],
+        "vector",
+        "",
+        "Per-joint factor applied to logged torques by `adaptarm estimate` (default 1; written by `adaptarm calibrate`).",
+    )
+    armature_kgm2: list = _f(
+        [], "vector", "kg m^2", "Per-joint rotor inertia reflected to the joint (Pinocchio model.armature)."
+    )
+    torque_constant_Nm_per_A: list = _f(
+        [],
+        "vector",
+        "N m/A",
+        "Per-joint torque per motor ampere, gear ratio included: logs with current{i}_A columns.",
+    )
 
 
 @dataclass(frozen=True)

@@ -67,6 +67,9 @@ class Robot:
         One line for ``adaptarm robots``.
     source : str
         Where the model comes from (file or publication), for ``adaptarm robots``/``inspect``.
+    drive : mapping
+        Sensor side of the drives, from the robot file: ``torque_scale`` (per joint, applied to
+        logged torques) and ``torque_constant_Nm_per_A`` (logged motor currents to joint torque).
     """
 
     name: str
@@ -85,6 +88,7 @@ class Robot:
     friction_model: FrictionModel | None = None
     source: str = ""
     _bare_model: pin.Model | None = field(default=None, repr=False)
+    drive: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = self.model.nv

@@ -2,8 +2,8 @@
 
 The two runs follow the same trajectory, each on its own clock. :func:`align` finds the one
 constant time offset ``delta`` that maximises the cross-correlation of the joint positions
-(``scipy.signal.correlate`` over all joints, each normalised by its standard deviation, then a
-parabola through the peak for a sub-sample offset), resamples the unloaded run at the loaded
+(``scipy.signal.correlate`` over all joints, each normalised by its standard deviation, then
+refined to a sub-sample offset), resamples the unloaded run at the loaded
 run's samples ``t + delta`` and measures the rms difference of the positions. Runs whose
 motions differ by more than a tolerance are refused: the difference would then hold the arm's
 dynamics along two different motions.
@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 from scipy.interpolate import make_interp_spline
+from scipy.optimize import minimize_scalar
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.identification.preprocess import Prepared
@@ -54,7 +55,8 @@ class Baseline:
 
 @dataclass
 class Alignment:
-    """What :func:`align` found."""
+    """What :func:`align` found: ``time_offset_s`` is the unloaded run's clock minus the loaded run's
+    at the same point of the trajectory."""
 
     time_offset_s: float
     rms_difference_rad: float
@@ -76,22 +78,32 @@ class Alignment:
 
 
 def _offset(t_l: np.ndarray, q_l: np.ndarray, t_b: np.ndarray, q_b: np.ndarray) -> float:
-    """``delta`` such that ``q_b(t + delta) ~ q_l(t)``, both resampled on the loaded run's period."""
+    """``delta`` such that ``q_b(t + delta) ~ q_l(t)``, both resampled on the loaded run's period.
+
+    Coarse: the peak of the cross-correlation divided by the number of overlapping samples
+    (the unbiased estimate: the raw one favours lags of larger overlap); fine: the offset
+    within two samples of it that minimises the rms position difference
+    (``scipy.optimize.minimize_scalar``).
+    """
     T = float(t_l[1] - t_l[0])
     grid = np.arange(t_b[0], t_b[-1] + 1e-12, T)
-    qb = make_interp_spline(t_b, q_b, k=1, axis=0)(grid)
+    spline = make_interp_spline(t_b, q_b, k=3, axis=0)
+    qb = spline(grid)
     scale = np.maximum(q_l.std(axis=0), 1e-9)
     a = (q_l - q_l.mean(axis=0)) / scale
     b = (qb - qb.mean(axis=0)) / scale
     c = sum(signal.correlate(b[:, j], a[:, j], mode="full", method="fft") for j in range(a.shape[1]))
     lags = signal.correlation_lags(len(b), len(a), mode="full")
-    k = int(np.argmax(c))
-    frac = 0.0
-    if 0 < k < len(c) - 1:
-        y0, y1, y2 = c[k - 1], c[k], c[k + 1]
-        den = y0 - 2 * y1 + y2
-        frac = 0.5 * (y0 - y2) / den if den < 0 else 0.0
-    return float(grid[0] - t_l[0] + (lags[k] + frac) * T)
+    overlap = np.minimum(len(b), lags + len(a)) - np.maximum(0, lags)
+    c = np.where(overlap >= 0.5 * min(len(a), len(b)), c / np.maximum(overlap, 1), -np.inf)
+    d0 = float(grid[0] - t_l[0] + lags[int(np.argmax(c))] * T)
+
+    def rms(d):
+        tq = t_l + d
+        k = (tq >= t_b[0]) & (tq <= t_b[-1])
+        return float(np.mean(((spline(tq[k]) - q_l[k]) / scale) ** 2)) if k.sum() > 10 else np.inf
+
+    return float(minimize_scalar(rms, bounds=(d0 - 2 * T, d0 + 2 * T), method="bounded").x)
 
 
 def align(loaded: Prepared, base: Prepared, tolerance_rad: float, source: str) -> Alignment:
@@ -118,7 +130,7 @@ def align(loaded: Prepared, base: Prepared, tolerance_rad: float, source: str) -
             f"{tolerance_rad:g} rad, --baseline-tolerance-rad): record the unloaded run on the same trajectory",
             source,
         )
-    return Alignment(delta, rms, keep, q, qd, qdd, tau)
+    return Alignment(delta + base.start_stamp_s - loaded.start_stamp_s, rms, keep, q, qd, qdd, tau)
 
 
 def difference_regression(loaded: Prepared, al: Alignment, robot: Robot) -> tuple[Prepared, Regression]:

@@ -175,6 +175,8 @@ class Prepared:
         Every step taken, with its settings and what it found.
     cutoff_hz : float
         The differentiator's and filter's cut-off.
+    start_stamp_s : float
+        The log's time stamp at ``t = 0`` (its own clock).
     """
 
     t: np.ndarray
@@ -186,6 +188,7 @@ class Prepared:
     filter: ZeroPhaseFilter
     steps: list[dict[str, Any]] = field(default_factory=list)
     cutoff_hz: float | None = None
+    start_stamp_s: float = 0.0
 
 
 def drop_repeats(log: JointLog) -> tuple[JointLog, int]:
@@ -334,7 +337,7 @@ def prepare(log: JointLog, opts: PreprocessOptions | None = None) -> Prepared:
     )
     steps.append({"step": "trim_edges", "samples_each_end": edge, "seconds_each_end": edge * T})
     steps.append({"step": "decimate", "keep_every": dec, "rate_hz": fs / dec})
-    return Prepared(t, qf, qd, qdd, tau, T, ZeroPhaseFilter(sos, edge, dec), steps, cutoff)
+    return Prepared(t, qf, qd, qdd, tau, T, ZeroPhaseFilter(sos, edge, dec), steps, cutoff, float(log.t[0]))
 
 
 def _window(u: dict, opts: PreprocessOptions, steps: list) -> tuple:

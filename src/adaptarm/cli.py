@@ -432,7 +432,15 @@ def cmd_estimate(args) -> int:
     )
     com = tuple(args.com_m) if args.com_m else (0.0, 0.0, 0.0)
     opts = EstimateOptions(
-        args.params, methods, args.offsets, com, args.forgetting, pre, args.friction, args.covariance
+        args.params,
+        methods,
+        args.offsets,
+        com,
+        args.forgetting,
+        pre,
+        args.friction,
+        args.covariance,
+        args.topic,
     )
     base = None
     if args.baseline:
@@ -454,7 +462,10 @@ def cmd_estimate(args) -> int:
 
 def _add_estimate(sub) -> None:
     s = sub.add_parser("estimate", help="estimate the payload from a joint log (docs/logs.md)")
-    s.add_argument("log", help="the log CSV: time_s, q*_rad, [qd*_rad_s], tau*_Nm")
+    s.add_argument(
+        "log", help="the log: CSV (time_s, q*_rad, [qd*_rad_s], tau*_Nm), JointState CSV or ROS bag"
+    )
+    s.add_argument("--topic", help="ROS bag: the sensor_msgs/JointState topic (default: the only one)")
     s.add_argument(
         "--robot", required=True, help="built-in robot name, URDF file or robot TOML ([robot] table)"
     )

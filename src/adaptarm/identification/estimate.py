@@ -75,6 +75,8 @@ class EstimateOptions:
     covariance : {"stationary", "hac"}
         The error bars' sandwich (:mod:`.uncertainty`): stationary per-joint noise with a
         flat-top lag window (default), or the scores' HAC with VAR(1) prewhitening.
+    topic : str, optional
+        The ``sensor_msgs/JointState`` topic of a ROS bag (default: the only one).
     """
 
     params: str = "mass"
@@ -85,6 +87,7 @@ class EstimateOptions:
     preprocess: PreprocessOptions = field(default_factory=PreprocessOptions)
     friction: bool = False
     covariance: str = "stationary"
+    topic: str | None = None
 
     def __post_init__(self):
         if self.params not in PARAMS:
@@ -349,27 +352,35 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baselin
 
 def _regression(log_path, robot: Robot, opts: EstimateOptions, baseline: Baseline | None = None):
     """Read, check and prepare the log; its filtered regression (and the baseline's record)."""
-    log = read_checked(log_path, robot)
+    log = read_checked(log_path, robot, opts.topic)
     prep = prepare(log, opts.preprocess)
     if baseline is None:
         reg = build_regression(prep, robot)
         check_torque_plausible(log, robot, reg)
         return log, prep, reg, None
-    blog = read_checked(baseline.log, robot)
+    blog = read_checked(baseline.log, robot, opts.topic)
     bprep = prepare(blog, dataclasses.replace(opts.preprocess, window_s=None, cutoff_hz=prep.cutoff_hz))
     al = align(prep, bprep, baseline.tolerance_rad, str(baseline.log))
     prep, reg = difference_regression(prep, al, robot)
     return log, prep, reg, al.record(str(baseline.log), baseline.tolerance_rad)
 
 
-def read_checked(log_path, robot: Robot) -> JointLog:
-    """The log with the robot file's ``torque_scale`` applied, checked for plausible motion and torque."""
-    log = read_log(
-        log_path,
-        robot.n,
-        torque_constant_Nm_per_A=robot.drive.get("torque_constant_Nm_per_A"),
-        joint_names=robot.joint_names,
-    )
+def read_checked(log_path, robot: Robot, topic: str | None = None) -> JointLog:
+    """The log with the robot file's ``torque_scale`` applied, checked for plausible motion and torque.
+
+    A ROS bag (:mod:`.ros`) is read from ``topic``; a CSV by :func:`.logs.read_log`.
+    """
+    from adaptarm.identification.ros import is_bag, read_bag
+
+    if is_bag(Path(log_path)):
+        log = read_bag(log_path, robot.joint_names, topic)
+    else:
+        log = read_log(
+            log_path,
+            robot.n,
+            torque_constant_Nm_per_A=robot.drive.get("torque_constant_Nm_per_A"),
+            joint_names=robot.joint_names,
+        )
     scale = robot.drive.get("torque_scale")
     if scale is not None:
         log = dataclasses.replace(log, tau=log.tau * scale)

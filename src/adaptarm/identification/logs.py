@@ -102,6 +102,15 @@ def _joint_columns(header: list[str], n_robot: int, source: str) -> tuple[dict[s
         if name in index:
             raise ConfigError(f"column {name}", "appears twice in the header", source)
         index[name] = i
+    for name in index:
+        bad = re.match(r"^(q|qd|tau)0+(\d+)_(rad|rad_s|Nm)$", name)
+        if bad:
+            good = f"{bad.group(1)}{int(bad.group(2))}_{bad.group(3)}"
+            raise ConfigError(
+                f"column {name}",
+                f"joint numbers have no leading zeros: name it {good} (docs/logs.md)",
+                source,
+            )
     if "time_s" not in index:
         raise ConfigError("column time_s", "missing from the header", source)
     found: dict[str, set[int]] = {"q": set(), "qd": set(), "tau": set()}
@@ -177,6 +186,12 @@ def read_log(
     if len(header) == 1 and any(sep in header[0] for sep in ";\t "):
         raise ConfigError("log", "the header has one column: the file must be comma-separated", source)
     _refuse_headerless(header, n_joints, source)
+    if "field.name0" in header:  # a ROS JointState CSV export
+        from adaptarm.identification.ros import read_ros_csv
+
+        if not joint_names:
+            raise ConfigError("log", "a JointState export needs the model's joint names", source)
+        return read_ros_csv(text, joint_names, source)
     header = _named_columns([h.strip() for h in header], joint_names)
     header, current = _current_columns(header, n_joints, torque_constant_Nm_per_A, source)
     index, velocities, ignored = _joint_columns(header, n_joints, source)

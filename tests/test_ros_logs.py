@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ident_support import ur5, with_friction
+from ident_support import ur5, ur5_cli, with_friction
 
 from adaptarm.cli import main
 from adaptarm.identification.estimate import EstimateOptions, estimate
@@ -170,3 +170,28 @@ def test_a_log_without_motion_is_refused(tmp_path, capsys):
     assert main(["estimate", str(f), "--robot", "ur5", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no joint moves" in err
+
+
+def test_friction_missing_from_the_model_is_named_and_estimated(log, tmp_path, capsys):
+    """Joint 1 carries Coulomb and viscous friction far above its inertia torque; the model has none."""
+    path, robot = log
+    lg = read_log(path, 6)
+    w = 2 * np.pi * 0.21
+    qd1 = 0.5 * w * np.cos(w * (lg.t - 100.0))
+    fc, fv = 8.0, 4.0  # N m, N m s/rad
+    tau = lg.tau.copy()
+    tau[:, 0] += fc * np.tanh(qd1 / 1e-3) + fv * qd1
+    f = tmp_path / "friction.csv"
+    write_log(f, lg.t, lg.q, tau)
+    argv = ["estimate", str(f), "--robot", *ur5_cli(), "--params", "mass_com", "--offsets"]
+    assert main(argv + ["--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "friction" in err and "tau1_Nm" in err and "kN m" not in err
+    assert main(argv + ["--friction", "--out", str(tmp_path / "b")]) == 0
+    import json
+
+    r = json.loads((tmp_path / "b" / "estimate.json").read_text())
+    fr = r["friction_corrections"]
+    # the plant's own sigmoid friction (up to 1.2 N m) is missing from the model too
+    assert abs(fr["coulomb_Nm"][0] - fc) < 1.5 and abs(fr["viscous_Nms"][0] - fv) < 0.25 * fv
+    assert abs(r["theta_hat"][0] - 1.0) < 0.03

@@ -35,6 +35,8 @@ __all__ = [
     "Estimate",
     "estimate",
     "EstimateOptions",
+    "FRICTION_SHARE",
+    "friction_share",
     "LIMIT_MARGIN_RAD",
     "load_robot",
     "MAX_SPEED_RAD_S",
@@ -172,12 +174,17 @@ def check_motion_plausible(log: JointLog, robot: Robot) -> None:
             )
 
 
-def check_torque_plausible(log: JointLog, robot: Robot, reg: Regression | None = None) -> None:
+def check_torque_plausible(
+    log: JointLog, robot: Robot, reg: Regression | None = None, friction: bool = False
+) -> None:
     """Refuse torques that cannot be in N m for this model (a unit slip of 1000, say).
 
     Checks per joint: no sample above three times the effort limit; and wherever the model's
     nominal torque has an RMS above 1 N m, the measured torque's RMS within a factor 5 of it
     and not anti-correlated with it (correlation below -0.5: a flipped sign or joint order).
+    A joint whose excess torque is friction the model lacks (the residual follows ``qd`` and
+    ``sign(qd)``, :func:`friction_share` above :data:`FRICTION_SHARE`) is accepted with
+    ``friction`` (``--friction`` estimates it) and otherwise refused with a hint naming friction.
     """
     lim = np.asarray(robot.torque_limits_Nm)
     over = np.abs(log.tau) > 3 * lim
@@ -205,12 +212,33 @@ def check_torque_plausible(log: JointLog, robot: Robot, reg: Regression | None =
                 )
             ratio = rms_meas[j] / rms_nom[j]
             if not 0.2 <= ratio <= 5.0:
+                share = friction_share(reg, j)
+                if share >= FRICTION_SHARE and friction:
+                    continue
+                cause = (
+                    f"the excess follows qd and sign(qd) ({100 * share:.0f} % of it): the model lacks this "
+                    "joint's friction; give [robot.friction] or estimate it with --friction"
+                    if share >= FRICTION_SHARE
+                    else "wrong units (kN m? mN m?), joint order or robot model"
+                )
                 raise ConfigError(
                     f"column tau{j + 1}_Nm",
                     f"RMS {rms_meas[j]:.4g} N m is {ratio:.3g}x the model's gravity and inertia "
-                    f"torque ({rms_nom[j]:.4g} N m): wrong units (kN m? mN m?), joint order or robot model",
+                    f"torque ({rms_nom[j]:.4g} N m): {cause}",
                     log.source,
                 )
+
+
+FRICTION_SHARE = 0.8  # the excess torque is friction when qd and sign(qd) explain this share of it
+
+
+def friction_share(reg: Regression, j: int) -> float:
+    """Share of joint ``j``'s residual variance explained by ``[1, qd, tanh(qd / eps)]`` (R^2)."""
+    r = reg.residual[:, j]  # filtered like the friction columns
+    X = np.column_stack([np.ones(len(r)), reg.friction_columns[:, j, :]])
+    coef, *_ = np.linalg.lstsq(X, r, rcond=None)
+    var = float(np.var(r))
+    return float(1.0 - np.var(r - X @ coef) / var) if var > 0 else 0.0
 
 
 # ---------------------------------------------------------------------------- pipeline
@@ -356,7 +384,7 @@ def _regression(log_path, robot: Robot, opts: EstimateOptions, baseline: Baselin
     prep = prepare(log, opts.preprocess)
     if baseline is None:
         reg = build_regression(prep, robot)
-        check_torque_plausible(log, robot, reg)
+        check_torque_plausible(log, robot, reg, opts.friction)
         return log, prep, reg, None
     blog = read_checked(baseline.log, robot, opts.topic)
     bprep = prepare(blog, dataclasses.replace(opts.preprocess, window_s=None, cutoff_hz=prep.cutoff_hz))

@@ -135,3 +135,17 @@ def synthetic_log(path: Path, run: Run, sc, seed: int, spec: Degradation | None 
 def theta_true(kind: str, mass_kg: float, com_m) -> np.ndarray:
     load = Payload.point_mass(mass_kg, com_m) if mass_kg > 0 else None
     return ParameterMap.for_kind(kind).theta_of(load)
+
+
+def coloured_log(path: Path, run: Run, seed: int, *, rho_per_ms: float = 0.995, std_Nm: float = 0.05) -> None:
+    """``run``'s log with AR(1) torque noise (``rho`` per millisecond, stationary std ``std_Nm``)
+    added before :func:`degrade` (white noise 0.1 N m, quantisation 0.037 N m, offsets, repeats,
+    jitter): the coloured-noise calibration set of the error bars."""
+    from scipy import signal
+
+    rng = np.random.default_rng(seed)
+    clean = read_log(run.log, 6)
+    drive = rng.standard_normal((len(clean.t) + 2000, 6)) * std_Nm * np.sqrt(1 - rho_per_ms**2)
+    ar = signal.lfilter([1.0], [1.0, -rho_per_ms], drive, axis=0)[2000:]
+    out, _ = degrade(clean.t, clean.q, clean.tau + ar, clean.qd, rng)
+    write_log(path, out["t"], out["q"], out["tau"], out["qd"])

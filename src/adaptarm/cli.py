@@ -501,9 +501,9 @@ def _add_estimate(sub) -> None:
     _add_baseline_args(s, required=False)
     s.add_argument(
         "--covariance",
-        default="stationary",
-        choices=["stationary", "hac"],
-        help="error-bar sandwich: stationary per-joint noise (default) or prewhitened HAC of the scores",
+        default="hac",
+        choices=["hac", "stationary"],
+        help="error-bar sandwich: prewhitened HAC of the scores (default) or stationary per-joint noise",
     )
     s.set_defaults(func=cmd_estimate)
 

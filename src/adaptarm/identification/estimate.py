@@ -24,7 +24,7 @@ from adaptarm.identification.baseline import Baseline, align, difference_regress
 from adaptarm.identification.logs import JointLog, read_log
 from adaptarm.identification.preprocess import PreprocessOptions, options_record, prepare
 from adaptarm.identification.regression import Regression, build_regression
-from adaptarm.identification.uncertainty import COVARIANCE_METHOD, COVARIANCES, covariance
+from adaptarm.identification.uncertainty import COVARIANCE_METHOD, COVARIANCES, HAC_METHOD, covariance
 from adaptarm.identification.verdicts import judge
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.robots import Robot
@@ -74,9 +74,11 @@ class EstimateOptions:
     preprocess : PreprocessOptions
     friction : bool
         Also estimate per-joint corrections to the model's viscous and Coulomb friction.
-    covariance : {"stationary", "hac"}
-        The error bars' sandwich (:mod:`.uncertainty`): stationary per-joint noise with a
-        flat-top lag window (default), or the scores' HAC with VAR(1) prewhitening.
+    covariance : {"hac", "stationary"}
+        The error bars' sandwich (:mod:`.uncertainty`): the scores' HAC with VAR(1)
+        prewhitening (default: the better coverage of the truth on the calibration sets of
+        ``docs/identification.md``), or stationary per-joint noise with a flat-top lag window
+        (a bar that varies less between logs, but covers too little).
     topic : str, optional
         The ``sensor_msgs/JointState`` topic of a ROS bag (default: the only one).
     """
@@ -88,7 +90,7 @@ class EstimateOptions:
     forgetting: float | None = None
     preprocess: PreprocessOptions = field(default_factory=PreprocessOptions)
     friction: bool = False
-    covariance: str = "stationary"
+    covariance: str = "hac"
     topic: str | None = None
 
     def __post_init__(self):
@@ -336,9 +338,7 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baselin
     )
     record["uncertainty"] = {
         "method": "sandwich of the method's own estimate, "
-        + (
-            COVARIANCE_METHOD if opts.covariance == "stationary" else "HAC of the scores, VAR(1) prewhitening"
-        ),
+        + (COVARIANCE_METHOD if opts.covariance == "stationary" else HAC_METHOD),
         "bandwidth_samples": bw,
         "std_inflation_over_white": inflation[:p].tolist(),
         "covers": "measurement noise (white or coloured); not model or torque-scale errors (see verdict)",
@@ -436,7 +436,7 @@ def _ratio(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.where(np.isfinite(b) & (b > 0), a / np.where(b > 0, b, 1.0), np.nan)
 
 
-def method_covariance(A, fit: M.Fit, w, forgetting: float, method: str = "stationary", vif=None):
+def method_covariance(A, fit: M.Fit, w, forgetting: float, method: str = "hac", vif=None):
     """``(cov, std, std_white, bandwidth)`` of one method's own estimate.
 
     WLS and RPEM (no forgetting) weigh every sample alike; RLS with forgetting ``lambda`` is

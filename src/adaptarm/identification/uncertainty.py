@@ -30,6 +30,7 @@ __all__ = [
     "COVARIANCE_METHOD",
     "covariance",
     "COVARIANCES",
+    "HAC_METHOD",
     "hac_covariance",
     "noise_covariance",
     "politis_lag",
@@ -39,7 +40,8 @@ COVARIANCE_METHOD = (
     "stationary-noise sandwich: per-joint residual autocovariances, flat-top (trapezoid) lag window of "
     "Politis & Romano (1995) with the empirical bandwidth rule of Politis (2003)"
 )
-COVARIANCES = ("stationary", "hac")
+COVARIANCES = ("hac", "stationary")
+HAC_METHOD = "HAC of the scores: Bartlett kernel, Andrews (1991) AR(1) bandwidth, VAR(1) prewhitening (Andrews & Monahan 1992)"
 
 
 def politis_lag(e: np.ndarray, K: int = 5, c: float = 2.0) -> int:
@@ -68,7 +70,7 @@ def noise_covariance(
     bandwidth: float | None = None,
     sample_weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Sandwich covariance for noise that is stationary per joint (the default of ``estimate``).
+    """Sandwich covariance for noise that is stationary per joint (``--covariance stationary``).
 
     ``Cov = H^-1 S H^-1`` with ``S = sum_l k(l/L) sum_k A_k^T W G(l) W A_{k-l}`` and
     ``G(l) = diag_j (1/M) sum_k e_j(k) e_j(k-l)``: the residual's autocovariance is estimated
@@ -182,11 +184,11 @@ def covariance(
     e: np.ndarray,
     w: np.ndarray,
     *,
-    method: str = "stationary",
+    method: str = "hac",
     sample_weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """The sandwich of ``method``: ``"stationary"`` (:func:`noise_covariance`, the default) or
-    ``"hac"`` (:func:`hac_covariance` with VAR(1) prewhitening, the 0.1 default)."""
+    """The sandwich of ``method``: ``"hac"`` (:func:`hac_covariance` with VAR(1) prewhitening, the
+    default) or ``"stationary"`` (:func:`noise_covariance`)."""
     if method == "hac":
         return hac_covariance(A, e, w, prewhiten=True, sample_weights=sample_weights)
     return noise_covariance(A, e, w, sample_weights=sample_weights)

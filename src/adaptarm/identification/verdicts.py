@@ -92,7 +92,7 @@ def nested_model_test(
     com_m: np.ndarray,
     offsets: bool,
     friction: bool,
-    cov_method: str = "stationary",
+    cov_method: str = "hac",
 ) -> dict | None:
     """Test the reported parameter set against the next richer one (see the module notes).
 
@@ -179,7 +179,7 @@ def joint_agreement(
     offsets: bool,
     friction: bool,
     weights: np.ndarray,
-    cov_method: str = "stationary",
+    cov_method: str = "hac",
     joint_names: list[str] | None = None,
 ) -> dict | None:
     """Refit the payload's torque on each joint alone and test that the joints agree.

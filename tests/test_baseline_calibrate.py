@@ -193,3 +193,23 @@ def test_current_columns_with_torque_constants(runs, tmp_path):
     np.testing.assert_allclose(a["theta_hat"], b["theta_hat"], rtol=1e-6, atol=1e-8)
     with pytest.raises(Exception, match="torque_constant_Nm_per_A"):
         estimate(cur, with_friction(ur5(), 1.1), OPTS)
+
+
+def test_drake_rotor_inertia_becomes_armature(tmp_path):
+    text = ur5_urdf().read_text()
+    tr = (
+        '<transmission name="t2"><joint name="shoulder_lift_joint"/>'
+        '<actuator name="m2"><drake:rotor_inertia value="0.0002"/><drake:gear_ratio value="100"/></actuator>'
+        "</transmission>"
+    )
+    text = text.replace("</robot>", tr + "</robot>")
+    text = text.replace("<robot ", '<robot xmlns:drake="http://drake.mit.edu" ', 1)
+    urdf = tmp_path / "ur5_drake.urdf"
+    urdf.write_text(text)
+    robot = load_robot(str(urdf), "tool0")
+    np.testing.assert_allclose(robot.model.armature, [0, 2.0, 0, 0, 0, 0])  # 2e-4 kg m^2 x 100^2
+    f = tmp_path / "r.toml"
+    f.write_text(f'[robot]\nurdf = "{urdf.name}"\ntool_frame = "tool0"\narmature_kgm2 = [0, 1, 0, 0, 0, 0]\n')
+    np.testing.assert_allclose(load_robot(str(f)).model.armature, [0, 1, 0, 0, 0, 0])  # the key wins
+    plain = load_robot(str(ur5_urdf()), "tool0")
+    np.testing.assert_allclose(plain.model.armature, 0.0)

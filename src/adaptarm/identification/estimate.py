@@ -127,8 +127,12 @@ def load_robot(spec: str, tool_frame: str | None = None) -> Robot:
     from adaptarm.model import robots
 
     path = Path(spec)
-    if spec.endswith(".urdf"):
-        return robots.from_urdf(path, tool_frame=tool_frame)
+    if spec.endswith(".urdf"):  # through the robot-file path, so that Drake's rotor inertia is read too
+        from adaptarm.scenario.build import build_robot
+        from adaptarm.scenario.scenarios import from_dict
+
+        table = {"urdf": str(path.resolve())} | ({"tool_frame": tool_frame} if tool_frame else {})
+        return build_robot(from_dict({"robot": table}, source=str(path)))
     if spec.endswith(".toml"):
         from adaptarm.scenario.build import build_robot
         from adaptarm.scenario.scenarios import from_dict, read_toml

@@ -132,11 +132,14 @@ def build_robot(sc: Scenario) -> Robot:
 
         fm = FrictionModel.from_table(table, robot.n)
         robot = dataclasses.replace(robot, friction=fm.active, friction_model=fm)
-    return _with_drive(robot, rs, src)
+    return _with_drive(robot, rs, src, resolve_input(sc, rs.urdf) if rs.urdf else None)
 
 
-def _with_drive(robot: Robot, rs, src: str | None) -> Robot:
-    """``robot.armature_kgm2`` into the model, ``torque_scale`` / ``torque_constant_Nm_per_A`` kept."""
+def _with_drive(robot: Robot, rs, src: str | None, urdf: Path | None = None) -> Robot:
+    """``robot.armature_kgm2`` (else the URDF's Drake rotor inertia) into the model;
+    ``torque_scale`` / ``torque_constant_Nm_per_A`` kept in ``robot.drive``."""
+    from adaptarm.model.robots.drake import drake_armature
+
     drive = {}
     for key in ("torque_scale", "armature_kgm2", "torque_constant_Nm_per_A"):
         v = getattr(rs, key)
@@ -148,6 +151,8 @@ def _with_drive(robot: Robot, rs, src: str | None) -> Robot:
                 )
             drive[key] = arr
     armature = drive.pop("armature_kgm2", None)
+    if armature is None and urdf is not None:
+        armature = drake_armature(urdf, robot.joint_names)
     if armature is not None:
         import pinocchio as pin
 

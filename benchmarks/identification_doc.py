@@ -23,7 +23,7 @@ import ident_support as S  # noqa: E402
 
 from adaptarm.cli import main as cli  # noqa: E402
 from adaptarm.identification.estimate import EstimateOptions, estimate  # noqa: E402
-from adaptarm.identification.logs import Degradation  # noqa: E402
+from adaptarm.identification.logs import Degradation, degrade, read_log, write_log  # noqa: E402
 from adaptarm.identification.preprocess import PreprocessOptions  # noqa: E402
 
 COM = (0.0, 0.0, 0.1)
@@ -31,6 +31,235 @@ COM = (0.0, 0.0, 0.1)
 
 def fmt(x, s):
     return f"{x:.4f} ± {s:.4f}"
+
+
+NAMES = ["m_kg", "mcx_kgm", "mcy_kgm", "mcz_kgm"]
+
+
+def coverage_rows(label: str, e: np.ndarray, s_: np.ndarray) -> str:
+    """One table row: coverage at 1 and 2 sigma, median bar / errors' spread, bar max / min."""
+    cells = [
+        f"{np.mean(np.abs(e[:, i]) <= s_[:, i]):.0%}, {np.mean(np.abs(e[:, i]) <= 2 * s_[:, i]):.0%}, "
+        f"{np.median(s_[:, i]) / e[:, i].std():.2f}, {s_[:, i].max() / s_[:, i].min():.1f}"
+        for i in range(len(NAMES))
+    ]
+    return f"| {label} | " + " | ".join(cells) + " |"
+
+
+HEADER = [
+    "| logs, error bar | "
+    + " | ".join(f"{nm}: 1σ, 2σ coverage, bar/spread, bar max/min" for nm in NAMES)
+    + " |",
+    "|---|" + "---|" * len(NAMES),
+]
+
+
+def calibration_section(tmp: Path, sims: dict) -> list[str]:
+    """40 seeded logs (white noise), whole 20 s and first 10 s, both covariances and the white bar."""
+    keys = list(sims)
+    variants = {
+        "20 s": dict(window=None),
+        "first 10 s": dict(window=(0.0, 10.0)),
+    }
+    errs = {(k, c): [] for k in variants for c in ("hac", "stationary")}
+    stds = {key: [] for key in errs}
+    whites = {k: [] for k in variants}
+    for seed in range(40):
+        (res, sc), m, c = sims[keys[seed % 4]]
+        log = tmp / "cal.csv"
+        S.synthetic_log(log, res, sc, seed=1000 + seed)
+        scale = 1.0 + np.random.default_rng(seed).uniform(-0.1, 0.1, 6)
+        mdl = S.with_friction(S.ur5(), scale)
+        for k, v in variants.items():
+            for cov in ("hac", "stationary"):
+                o = EstimateOptions(
+                    params="mass_com",
+                    offsets=True,
+                    covariance=cov,
+                    preprocess=PreprocessOptions(window_s=v["window"]),
+                )
+                r = estimate(log, mdl, o).record
+                errs[(k, cov)].append(np.array(r["theta_hat"]) - S.theta_true("mass_first_moment", m, c))
+                stds[(k, cov)].append(r["theta_std"])
+                if cov == "hac":
+                    whites[k].append(r["theta_std_white_residuals"])
+    lines = [
+        "## Calibration of `theta_std` (40 seeded logs, white torque noise)",
+        "",
+        "Each log: one of the four runs above, its own degradation seed, and its own model friction",
+        "error (×(1 + U(-0.1, 0.1)) per joint), estimated with `--params mass_com --offsets`.",
+        "Coverage is of the truth (|error| <= 1 or 2 std); nominal is 68 % and 95 %. `hac` is the",
+        "default (`--covariance hac`: HAC of the scores, VAR(1) prewhitening); `stationary` is",
+        "`--covariance stationary`; the white-noise bar is what a recursive estimator's covariance",
+        "would claim.",
+        "",
+        *HEADER,
+    ]
+    for (k, cov), e in errs.items():
+        lines.append(coverage_rows(f"{k}, {cov}", np.array(e), np.array(stds[(k, cov)])))
+    for k in variants:
+        lines.append(coverage_rows(f"{k}, white noise", np.array(errs[(k, "hac")]), np.array(whites[k])))
+    return lines + [""]
+
+
+def coloured_section(tmp: Path, sims: dict) -> list[str]:
+    """The calibration set of tests/test_coverage.py: coloured torque noise and quantisation."""
+    keys = [k for k in sims if not k.startswith("0.3")]
+    errs = {"hac": [], "stationary": []}
+    stds = {"hac": [], "stationary": []}
+    for seed in range(30):
+        (res, _sc), m, c = sims[keys[seed % 3]]
+        log = tmp / "col.csv"
+        S.coloured_log(log, res, seed=500 + seed)
+        mdl = S.with_friction(S.ur5(), 1.0 + np.random.default_rng(seed).uniform(-0.1, 0.1, 6))
+        for cov in errs:
+            r = estimate(log, mdl, EstimateOptions(params="mass_com", offsets=True, covariance=cov)).record
+            errs[cov].append(np.array(r["theta_hat"]) - S.theta_true("mass_first_moment", m, c))
+            stds[cov].append(r["theta_std"])
+    lines = [
+        "## Calibration with coloured noise (30 seeded logs, `tests/test_coverage.py`)",
+        "",
+        "As above on three runs (1.0 kg at 0.1 m, no load, 0.7 kg off-axis), with AR(1) torque noise",
+        "(0.05 N m, correlation time 0.2 s) added before the degradation (white 0.1 N m,",
+        "quantisation 0.037 N m, offsets, repeats, jitter).",
+        "",
+        *HEADER,
+    ]
+    for cov in errs:
+        lines.append(coverage_rows(f"20 s, {cov}", np.array(errs[cov]), np.array(stds[cov])))
+    return lines + [
+        "",
+        "Why neither bar is exactly nominal (measured on fixed designs with known noise, 200 draws):",
+        "the residual is zero-phase filtered and kept at ten times its cut-off, so it is strongly",
+        "correlated over tens of samples with an oscillating autocorrelation; a kernel estimate of its",
+        "long-run variance from a few hundred samples is biased low (by 5-15 % in the error bar even",
+        "with the true noise instead of residuals), and the fit takes a further 5-15 % of the",
+        "low-frequency noise out of the residuals it is computed from. VAR(1) prewhitening of the",
+        "scores over-corrects: its recolouring `(I - Phi)^-1` with `Phi` near its 0.97 cap inflates",
+        "the bar above the errors' spread and makes it vary between logs of one trajectory; the",
+        "stationary sandwich estimates the per-joint residual autocovariance (flat-top window) and",
+        "varies less but covers too little. The default stays the prewhitened HAC: it is the one whose",
+        "coverage of the truth is nearer nominal on these sets.",
+        "",
+    ]
+
+
+def verdict_section(tmp: Path, sims: dict, model) -> list[str]:
+    """The verdict on typical cases (same log as the ablations below)."""
+    keys = list(sims)
+    (res, sc), m, c = sims[keys[0]]
+    log = tmp / "ver.csv"
+    S.synthetic_log(log, res, sc, seed=7)
+    scaled = tmp / "scaled.csv"
+    lg = read_log(log, 6)
+    write_log(scaled, lg.t, lg.q, lg.tau * np.array([1.0, 1.15, 0.85, 1.15, 1.0, 1.0]))
+    rows = [
+        ("1.0 kg at 0.1 m, `--params mass_com`", log, EstimateOptions(params="mass_com", offsets=True)),
+        (
+            "same, `--params mass` (load assumed at the flange)",
+            log,
+            EstimateOptions(params="mass", offsets=True),
+        ),
+        (
+            "same, `--params mass --com-m 0 0 0.1`",
+            log,
+            EstimateOptions(params="mass", offsets=True, com_m=(0.0, 0.0, 0.1)),
+        ),
+        ("same, `--params full`", log, EstimateOptions(params="full", offsets=True)),
+        (
+            "torques of joints 2-4 scaled by 1.15, 0.85, 1.15, `--params mass_com`",
+            scaled,
+            EstimateOptions(params="mass_com", offsets=True),
+        ),
+    ]
+    lines = [
+        "## Verdicts (`estimate.json` `verdict`, `--strict` exits 1 unless `ok`)",
+        "",
+        "| case | mass [kg] | verdict | test statistics |",
+        "|---|---|---|---|",
+    ]
+    for label, path, o in rows:
+        r = estimate(path, model, o).record
+        t = r["tests"]
+        stats = []
+        if t["joint_agreement"] and t["joint_agreement"]["p_value"] is not None:
+            stats.append(
+                f"joints: chi2 {t['joint_agreement']['wald']:.3g}, p {t['joint_agreement']['p_value']:.2g}"
+            )
+        if t["nested_model"]:
+            n = t["nested_model"]
+            stats.append(f"vs {n['richer']}: chi2 {n['wald']:.3g} ({n['dof']} dof), p {n['p_value']:.2g}")
+        flagged = sum(w.startswith("unidentifiable") for w in r["warnings"])
+        if flagged:
+            stats.append(f"{flagged} parameters unidentifiable")
+        lines.append(
+            f"| {label} | {fmt(r['theta_hat'][0], r['theta_std'][0])} | {r['verdict']} | {'; '.join(stats)} |"
+        )
+    return lines + [""]
+
+
+def baseline_section(tmp: Path, sims: dict) -> list[str]:
+    """--baseline with a wrong arm model, and calibrate with a known mass."""
+    import dataclasses
+
+    import pinocchio as pin
+
+    from adaptarm.identification.baseline import Baseline
+    from adaptarm.identification.calibrate import calibrate
+
+    keys = list(sims)
+    logs = {}
+    scale = np.array([1.0, 1.15, 0.85, 1.15, 1.0, 1.0])
+    for i, k in enumerate((keys[0], keys[1], keys[3])):
+        (res, sc), _m, _c = sims[k]
+        clean = read_log(res.log, 6)
+        cols, _ = degrade(clean.t, clean.q, clean.tau, clean.qd, np.random.default_rng(70 + i))
+        t = cols["t"] + (1.2345 if i == 1 else 0.0)
+        logs[k] = tmp / f"b{i}.csv"
+        write_log(logs[k], t, cols["q"], cols["tau"])
+        logs[k + " scaled"] = tmp / f"b{i}s.csv"
+        write_log(logs[k + " scaled"], t, cols["q"], cols["tau"] / scale)
+    robot = S.ur5()
+    wrong = pin.Model(robot.bare_model)
+    for j in range(1, wrong.njoints):
+        f = 1.1 if j % 2 else 0.9
+        inertia = wrong.inertias[j]
+        wrong.inertias[j] = pin.Inertia(inertia.mass * f, inertia.lever, inertia.inertia * f)
+    wrong = dataclasses.replace(robot, model=wrong, _bare_model=wrong)
+    o = EstimateOptions(params="mass_com", offsets=True)
+    base = Baseline(str(logs[keys[1]]))
+    with_b = estimate(logs[keys[0]], wrong, o, base).record
+    without = estimate(logs[keys[0]], wrong, o).record
+    cal = calibrate(logs[keys[0] + " scaled"], Baseline(str(logs[keys[1] + " scaled"])), robot, 1.0)
+    robot_cal = dataclasses.replace(robot, drive={"torque_scale": cal.torque_scale})
+    second = estimate(
+        logs[keys[3] + " scaled"], robot_cal, o, Baseline(str(logs[keys[1] + " scaled"]))
+    ).record
+    raw = estimate(logs[keys[3] + " scaled"], robot, o, Baseline(str(logs[keys[1] + " scaled"]))).record
+    b = with_b["baseline"]
+    sc_ = ", ".join(
+        f"{x:.4f} ± {e:.4f}" if np.isfinite(e) else f"{x:.4f} (kept)"
+        for x, e in zip(cal.record["torque_scale"], cal.record["torque_scale_std"], strict=True)
+    )
+    return [
+        "## Baseline differencing and calibration with a known mass",
+        "",
+        "Logs of the 1.0 kg, unloaded and 0.7 kg runs, degraded as above; the unloaded one on a clock",
+        "shifted by 1.2345 s. Arm model: link masses and inertias alternately ×1.1 and ×0.9, no friction.",
+        "",
+        "| estimate | mass [kg] | verdict |",
+        "|---|---|---|",
+        f"| 1.0 kg, wrong arm model, no baseline | {fmt(without['theta_hat'][0], without['theta_std'][0])} | {without['verdict']} |",
+        f"| 1.0 kg, wrong arm model, `--baseline` | {fmt(with_b['theta_hat'][0], with_b['theta_std'][0])} | {with_b['verdict']} |",
+        f"| 0.7 kg, torque scales 1.15 / 0.85 / 1.15 on joints 2-4, `--baseline` | {fmt(raw['theta_hat'][0], raw['theta_std'][0])} | {raw['verdict']} |",
+        f"| same, with the factors of `calibrate` (1.0 kg run) | {fmt(second['theta_hat'][0], second['theta_std'][0])} | {second['verdict']} |",
+        "",
+        f"Alignment: offset {b['time_offset_s']:.4f} s (the clock shift, plus the few ms the loaded arm",
+        f"lags its reference more than the unloaded one), rms position difference {b['rms_motion_difference_rad']:.4f} rad.",
+        f"`calibrate` (com estimated): torque_scale [{sc_}] for true [1, 1.15, 0.85, 1.15, 1, 1];",
+        f"centre of mass ({', '.join(f'{x:.4f}' for x in cal.record['com_m'])}) m.",
+        "",
+    ]
 
 
 def main() -> None:
@@ -48,6 +277,15 @@ def main() -> None:
         "stamp jitter, no velocity columns). The estimator's model has the plant's friction ×1.1.",
         "The plant friction's values (`tests/ident_support.py`, `PLANT_SIGMOID`) are of plausible size",
         "for a UR5, not a published identification; the model's sigmoid amplitudes are 10 % off.",
+        "",
+        "**What the error bar covers.** `theta_std` is the spread the estimate would have over",
+        "repeated logs of the same motion with new measurement noise, white or coloured (a sandwich",
+        "covariance of the method's own estimate: WLS, RPEM, or RLS with its forgetting weights). It",
+        "does not cover a wrong model (a centre of mass the parameter set cannot express, missing",
+        "friction, wrong link inertias) or wrong torque scales: those bias the number by more than",
+        "the bar. The verdicts test for them (`joints_disagree`, `model_inadequate`,",
+        "`unidentifiable`), `--baseline` cancels the arm model's errors, and `adaptarm calibrate`",
+        "fits the torque scales with a known mass.",
         "",
     ]
     with tempfile.TemporaryDirectory() as tmp:
@@ -115,58 +353,12 @@ def main() -> None:
             f"one estimate (20 k rows, all three methods) {np.median(walls):.2f} s (median).",
             "",
         ]
-        # calibration: each log estimated on its whole length and on its first 10 s, with and
-        # without prewhitening of the HAC error bars
-        keys = list(sims)
-        variants = {
-            "20 s": dict(window=None, prewhiten=True),
-            "20 s, no prewhitening": dict(window=None, prewhiten=False),
-            "first 10 s": dict(window=(0.0, 10.0), prewhiten=True),
-            "first 10 s, no prewhitening": dict(window=(0.0, 10.0), prewhiten=False),
-        }
-        errs = {k: [] for k in variants}
-        stds = {k: [] for k in variants}
-        whites = {k: [] for k in variants}
-        for seed in range(40):
-            (res, sc), m, c = sims[keys[seed % 4]]
-            log = tmp / "cal.csv"
-            S.synthetic_log(log, res, sc, seed=1000 + seed)
-            scale = 1.0 + np.random.default_rng(seed).uniform(-0.1, 0.1, 6)
-            mdl = S.with_friction(S.ur5(), scale)
-            for k, v in variants.items():
-                o = EstimateOptions(
-                    params="mass_com",
-                    offsets=True,
-                    prewhiten=v["prewhiten"],
-                    preprocess=PreprocessOptions(window_s=v["window"]),
-                )
-                r = estimate(log, mdl, o).record
-                errs[k].append(np.array(r["theta_hat"]) - S.theta_true("mass_first_moment", m, c))
-                stds[k].append(r["theta_std"])
-                whites[k].append(r["theta_std_white_residuals"])
-        names = ["m_kg", "mcx_kgm", "mcy_kgm", "mcz_kgm"]
-        lines += [
-            "## Calibration of `theta_std` (40 seeded logs)",
-            "",
-            "Each log: one of the four runs above, its own degradation seed, and its own model friction",
-            "error (×(1 + U(-0.1, 0.1)) per joint), estimated with `--params mass_com --offsets`.",
-            "Criterion of issue 15: coverage (|error| <= 2 std) >= 85 % and median std <= 3× the",
-            "empirical std of the errors. Default error bars: HAC with VAR(1) prewhitening. The",
-            "white-noise error bar is what a recursive estimator's covariance would claim.",
-            "",
-            "| logs | error bar | " + " | ".join(f"{nm} coverage, std ratio" for nm in names) + " |",
-            "|---|---|" + "---|" * len(names),
-        ]
-        for k in variants:
-            e, sd, wh = np.array(errs[k]), np.array(stds[k]), np.array(whites[k])
-            rows = [("HAC", sd)] + ([("white noise", wh)] if "no prewhitening" not in k else [])
-            for label, s_ in rows:
-                cells = [
-                    f"{np.mean(np.abs(e[:, i]) <= 2 * s_[:, i]):.0%}, {np.median(s_[:, i]) / e[:, i].std():.2f}"
-                    for i in range(len(names))
-                ]
-                lines.append(f"| {k} | {label} | " + " | ".join(cells) + " |")
+        lines += calibration_section(tmp, sims)
+        lines += coloured_section(tmp, sims)
+        lines += verdict_section(tmp, sims, model)
+        lines += baseline_section(tmp, sims)
         # ablations on the 1 kg case
+        keys = list(sims)
         (res, sc), m, c = sims[keys[0]]
         log = tmp / "abl.csv"
         S.synthetic_log(log, res, sc, seed=7)

@@ -17,6 +17,7 @@ __all__ = [
     "cmd_animate",
     "cmd_bench",
     "cmd_compare",
+    "cmd_calibrate",
     "cmd_estimate",
     "cmd_excite",
     "cmd_inspect",
@@ -487,8 +488,23 @@ def cmd_estimate(args) -> int:
     if args.com_m is not None and not all(math.isfinite(x) and abs(x) <= 10.0 for x in args.com_m):
         raise ConfigError("--com-m", f"must be three finite numbers within +-10 m, got {args.com_m}")
     com = tuple(args.com_m) if args.com_m else (0.0, 0.0, 0.0)
-    opts = EstimateOptions(args.params, methods, args.offsets, com, args.forgetting, pre, args.friction)
-    est = estimate(args.log, robot, opts)
+    opts = EstimateOptions(
+        args.params,
+        methods,
+        args.offsets,
+        com,
+        args.forgetting,
+        pre,
+        args.friction,
+        args.covariance,
+        args.topic,
+    )
+    base = None
+    if args.baseline:
+        from adaptarm.identification.baseline import Baseline
+
+        base = Baseline(args.baseline, args.baseline_tolerance_rad)
+    est = estimate(args.log, robot, opts, base)
     jpath, ppath = write_outputs(est, args.out)
     for w in est.record["warnings"]:
         print(f"adaptarm: warning: {w}", file=sys.stderr)
@@ -498,12 +514,15 @@ def cmd_estimate(args) -> int:
             diff = ", ".join(f"{d:+.2f}" for d in m["difference_from_wls_in_std"])
             print(f"  {name}: theta {[round(x, 5) for x in m['theta_hat']]} ({diff} std from wls)")
     print(f"  wrote {jpath} and {ppath}")
-    return 0
+    return 1 if args.strict and est.record["verdict"] != "ok" else 0
 
 
 def _add_estimate(sub) -> None:
     s = sub.add_parser("estimate", help="estimate the payload from a joint log (docs/logs.md)")
-    s.add_argument("log", help="the log CSV: time_s, q*_rad, [qd*_rad_s], tau*_Nm")
+    s.add_argument(
+        "log", help="the log: CSV (time_s, q*_rad, [qd*_rad_s], tau*_Nm), JointState CSV or ROS bag"
+    )
+    s.add_argument("--topic", help="ROS bag: the sensor_msgs/JointState topic (default: the only one)")
     s.add_argument(
         "--robot", required=True, help="built-in robot name, URDF file or robot TOML ([robot] table)"
     )
@@ -535,7 +554,66 @@ def _add_estimate(sub) -> None:
     )
     s.add_argument("--max-gap-s", type=float, help="largest gap resampled over (default max(25 T, 25 ms))")
     s.add_argument("--forgetting", type=float, help="RLS forgetting factor per kept sample")
+    s.add_argument("--strict", action="store_true", help="exit 1 when the verdict is not ok")
+    _add_baseline_args(s, required=False)
+    s.add_argument(
+        "--covariance",
+        default="hac",
+        choices=["hac", "stationary"],
+        help="error-bar sandwich: prewhitened HAC of the scores (default) or stationary per-joint noise",
+    )
     s.set_defaults(func=cmd_estimate)
+
+
+def _add_baseline_args(s, *, required: bool) -> None:
+    s.add_argument(
+        "--baseline",
+        required=required,
+        metavar="UNLOADED.csv",
+        help="unloaded run of the same trajectory: its torque is subtracted (arm-model errors cancel)",
+    )
+    s.add_argument(
+        "--baseline-tolerance-rad",
+        type=float,
+        default=0.05,
+        help="largest rms position difference of the two runs after alignment (default 0.05 rad)",
+    )
+
+
+def cmd_calibrate(args) -> int:
+    from adaptarm.identification.baseline import Baseline
+    from adaptarm.identification.calibrate import calibrate, write_calibration
+    from adaptarm.identification.estimate import load_robot
+    from adaptarm.output.outputs import StagedDir
+
+    StagedDir(args.out)  # refuses an unusable --out before the work
+    robot = load_robot(args.robot, args.tool_frame)
+    base = Baseline(args.baseline, args.baseline_tolerance_rad)
+    cal = calibrate(args.log, base, robot, args.known_mass_kg, args.known_com_m)
+    toml, jpath = write_calibration(cal, args.robot, args.tool_frame, args.out)
+    print(cal.summary())
+    print(f"  wrote {toml} and {jpath}")
+    return 0
+
+
+def _add_calibrate(sub) -> None:
+    s = sub.add_parser(
+        "calibrate", help="per-joint torque-scale factors from a loaded and an unloaded run with a known mass"
+    )
+    s.add_argument("log", help="the loaded run's log CSV")
+    s.add_argument("--robot", required=True, help="built-in robot name, URDF file or robot TOML")
+    s.add_argument("--known-mass-kg", type=float, required=True, help="the mass of the load carried")
+    s.add_argument(
+        "--known-com-m",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        help="its centre of mass (default: estimated)",
+    )
+    s.add_argument("--tool-frame", help="model frame the payload is fixed to")
+    s.add_argument("--out", required=True, help="output folder for robot.toml and calibration.json")
+    _add_baseline_args(s, required=True)
+    s.set_defaults(func=cmd_calibrate)
 
 
 def cmd_excite(args) -> int:
@@ -606,6 +684,7 @@ _EXTRA_COMMANDS: list = [
     _add_animate,
     _add_inspect,
     _add_estimate,
+    _add_calibrate,
     _add_excite,
 ]
 

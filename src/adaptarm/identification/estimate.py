@@ -16,13 +16,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.identification import methods as M
+from adaptarm.identification.baseline import Baseline, align, difference_regression
 from adaptarm.identification.logs import JointLog, read_log
 from adaptarm.identification.preprocess import PreprocessOptions, options_record, prepare
 from adaptarm.identification.regression import Regression, build_regression
-from adaptarm.identification.uncertainty import hac_covariance
+from adaptarm.identification.uncertainty import COVARIANCE_METHOD, COVARIANCES, HAC_METHOD, covariance
+from adaptarm.identification.verdicts import judge
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.robots import Robot
 
@@ -32,11 +35,16 @@ __all__ = [
     "Estimate",
     "estimate",
     "EstimateOptions",
+    "FRICTION_SHARE",
+    "friction_share",
     "LIMIT_MARGIN_RAD",
     "load_robot",
     "MAX_SPEED_RAD_S",
     "PARAMS",
+    "read_checked",
     "plot_estimate",
+    "method_covariance",
+    "VIF_SINGULAR",
     "VIF_WARN",
     "with_tool_frame",
     "write_outputs",
@@ -44,6 +52,7 @@ __all__ = [
 
 PARAMS = {"mass": "mass", "mass_com": "mass_first_moment", "full": "full"}
 VIF_WARN = 100.0
+VIF_SINGULAR = 1e12  # beyond this the parameter is not determined by the data at all
 
 
 @dataclass(frozen=True)
@@ -65,8 +74,13 @@ class EstimateOptions:
     preprocess : PreprocessOptions
     friction : bool
         Also estimate per-joint corrections to the model's viscous and Coulomb friction.
-    prewhiten : bool
-        VAR(1) prewhitening of the HAC error bars (:mod:`.uncertainty`).
+    covariance : {"hac", "stationary"}
+        The error bars' sandwich (:mod:`.uncertainty`): the scores' HAC with VAR(1)
+        prewhitening (default: the better coverage of the truth on the calibration sets of
+        ``docs/identification.md``), or stationary per-joint noise with a flat-top lag window
+        (a bar that varies less between logs, but covers too little).
+    topic : str, optional
+        The ``sensor_msgs/JointState`` topic of a ROS bag (default: the only one).
     """
 
     params: str = "mass"
@@ -76,7 +90,8 @@ class EstimateOptions:
     forgetting: float | None = None
     preprocess: PreprocessOptions = field(default_factory=PreprocessOptions)
     friction: bool = False
-    prewhiten: bool = True
+    covariance: str = "hac"
+    topic: str | None = None
 
     def __post_init__(self):
         if self.params not in PARAMS:
@@ -84,6 +99,10 @@ class EstimateOptions:
         for m in self.methods:
             if m not in M.METHODS:
                 raise ConfigError("--method", f"must be one of {', '.join(M.METHODS)} or all, got {m!r}")
+        if self.covariance not in COVARIANCES:
+            raise ConfigError(
+                "--covariance", f"must be one of {', '.join(COVARIANCES)}, got {self.covariance!r}"
+            )
         if not self.methods:
             raise ConfigError("--method", "no method given")
         if self.forgetting is not None and not (0 < self.forgetting <= 1):
@@ -108,8 +127,12 @@ def load_robot(spec: str, tool_frame: str | None = None) -> Robot:
     from adaptarm.model import robots
 
     path = Path(spec)
-    if spec.endswith(".urdf"):
-        return robots.from_urdf(path, tool_frame=tool_frame)
+    if spec.endswith(".urdf"):  # through the robot-file path, so that Drake's rotor inertia is read too
+        from adaptarm.scenario.build import build_robot
+        from adaptarm.scenario.scenarios import from_dict
+
+        table = {"urdf": str(path.resolve())} | ({"tool_frame": tool_frame} if tool_frame else {})
+        return build_robot(from_dict({"robot": table}, source=str(path)))
     if spec.endswith(".toml"):
         from adaptarm.scenario.build import build_robot
         from adaptarm.scenario.scenarios import from_dict, read_toml
@@ -194,12 +217,17 @@ def check_motion_plausible(log: JointLog, robot: Robot) -> None:
             )
 
 
-def check_torque_plausible(log: JointLog, robot: Robot, reg: Regression | None = None) -> None:
+def check_torque_plausible(
+    log: JointLog, robot: Robot, reg: Regression | None = None, friction: bool = False
+) -> None:
     """Refuse torques that cannot be in N m for this model (a unit slip of 1000, say).
 
     Checks per joint: no sample above three times the effort limit; and wherever the model's
     nominal torque has an RMS above 1 N m, the measured torque's RMS within a factor 5 of it
     and not anti-correlated with it (correlation below -0.5: a flipped sign or joint order).
+    A joint whose excess torque is friction the model lacks (the residual follows ``qd`` and
+    ``sign(qd)``, :func:`friction_share` above :data:`FRICTION_SHARE`) is accepted with
+    ``friction`` (``--friction`` estimates it) and otherwise refused with a hint naming friction.
     """
     lim = np.asarray(robot.torque_limits_Nm)
     over = np.abs(log.tau) > 3 * lim
@@ -228,12 +256,33 @@ def check_torque_plausible(log: JointLog, robot: Robot, reg: Regression | None =
                 )
             ratio = rms_meas[j] / rms_nom[j]
             if not 0.2 <= ratio <= 5.0:
+                share = friction_share(reg, j)
+                if share >= FRICTION_SHARE and friction:
+                    continue
+                cause = (
+                    f"the excess follows qd and sign(qd) ({100 * share:.0f} % of it): the model lacks this "
+                    "joint's friction; give [robot.friction] or estimate it with --friction"
+                    if share >= FRICTION_SHARE
+                    else "wrong units (kN m? mN m?), joint order or robot model"
+                )
                 raise ConfigError(
                     f"column tau{j + 1}_Nm",
                     f"RMS {rms_meas[j]:.4g} N m is {ratio:.3g}x the model's gravity and inertia "
-                    f"torque ({rms_nom[j]:.4g} N m): wrong units (kN m? mN m?), joint order or robot model",
+                    f"torque ({rms_nom[j]:.4g} N m): {cause}",
                     log.source,
                 )
+
+
+FRICTION_SHARE = 0.8  # the excess torque is friction when qd and sign(qd) explain this share of it
+
+
+def friction_share(reg: Regression, j: int) -> float:
+    """Share of joint ``j``'s residual variance explained by ``[1, qd, tanh(qd / eps)]`` (R^2)."""
+    r = reg.residual[:, j]  # filtered like the friction columns
+    X = np.column_stack([np.ones(len(r)), reg.friction_columns[:, j, :]])
+    coef, *_ = np.linalg.lstsq(X, r, rcond=None)
+    var = float(np.var(r))
+    return float(1.0 - np.var(r - X @ coef) / var) if var > 0 else 0.0
 
 
 # ---------------------------------------------------------------------------- pipeline
@@ -257,10 +306,10 @@ class Estimate:
         return self.running
 
     def summary(self) -> str:
-        """``mass 1.012 ± 0.021 kg (wls, 19.6 s, cond 41)``."""
+        """``mass 1.012 ± 0.021 kg [ok], com (...) m (wls, 19.6 s, cond 41)``: the verdict in brackets."""
         r = self.record
         th, sd = r["theta_hat"], r["theta_std"]
-        parts = [f"mass {_pm(th[0], sd[0])} kg"]
+        parts = [f"mass {_pm(th[0], sd[0])} kg [{r.get('verdict', 'ok')}]"]
         d = r.get("derived") or {}
         if "com_m" in d and d["com_m"] is not None:
             c, cs = d["com_m"], d["com_std_m"]
@@ -288,55 +337,171 @@ def _derived(x: np.ndarray, cov: np.ndarray, kind: str) -> dict[str, Any]:
     return {"com_m": c.tolist(), "com_std_m": np.sqrt(np.maximum(np.diag(cc), 0.0)).tolist()}
 
 
-def estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions | None = None) -> Estimate:
+def estimate(
+    log_path: str | Path, robot: Robot, opts: EstimateOptions | None = None, baseline: Baseline | None = None
+) -> Estimate:
     """Estimate the payload carried in the log at ``log_path`` (see the module notes).
+
+    With ``baseline``, the torque of an unloaded run of the same trajectory is subtracted
+    (:mod:`.baseline`) and the arm model's dynamics are not used.
 
     Runs with one BLAS thread: the matrices are small and threads only contend.
     """
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        return _estimate(log_path, robot, opts or EstimateOptions())
+        return _estimate(log_path, robot, opts or EstimateOptions(), baseline)
 
 
-def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Estimate:
+def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baseline=None) -> Estimate:
     wall = time.perf_counter()
-    log = read_log(log_path, robot.n)
-    check_motion_plausible(log, robot)
-    check_torque_plausible(log, robot)
-    prep = prepare(log, opts.preprocess)
-    reg = build_regression(prep, robot)
-    check_torque_plausible(log, robot, reg)
+    log, prep, reg, base_rec = _regression(log_path, robot, opts, baseline)
     kind = PARAMS[opts.params]
     pmap = ParameterMap.for_kind(kind, point_m=np.asarray(opts.com_m, float))
     p = pmap.p
     wfit, pmap, A = M.fit_wls(reg, pmap, opts.offsets, opts.friction)
     check_identifiable(A, wfit.weights, wfit.names, opts, log.source)
     b = reg.residual - reg.Y10 @ pmap.pi0
-    cov, cov_white, bw = hac_covariance(A, wfit.residual, wfit.weights, prewhiten=opts.prewhiten)
-    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    std_white = np.sqrt(np.maximum(np.diag(cov_white), 0.0))
-    inflation = std / np.maximum(std_white, 1e-300)
     Ms = A.shape[0]
-    duration = Ms * reg.sample_period_s
     forgetting = opts.forgetting or (1.0 - 1.0 / Ms)
     fits = {"wls": wfit}
     for m in opts.methods:
         if m != "wls":
             fits[m] = M.fit_recursive(m, A, b, wfit.weights, forgetting=forgetting if m == "rls" else 1.0)
-    running = fits.get("rls")
-    main = fits[opts.methods[0]]
-    names = wfit.names
-    cond = M.weighted_condition_number(A, wfit.weights, A.shape[2])  # all unknowns, offsets too
     vif = M.variance_inflation(A, wfit.weights, p)
+    covs = {
+        k: method_covariance(A, f, wfit.weights, forgetting, opts.covariance, vif) for k, f in fits.items()
+    }
+    main = fits[opts.methods[0]]
+    cov, std, std_white, bw = covs[main.method]
+    inflation = std / np.maximum(std_white, 1e-300)
+    names = wfit.names
+    record = _base_record(
+        log_path, log, robot, opts, main, names, p, std, std_white, vif, A, wfit, reg.sample_period_s
+    )
+    record["uncertainty"] = {
+        "method": "sandwich of the method's own estimate, "
+        + (COVARIANCE_METHOD if opts.covariance == "stationary" else HAC_METHOD),
+        "bandwidth_samples": bw,
+        "std_inflation_over_white": inflation[:p].tolist(),
+        "covers": "measurement noise (white or coloured); not model or torque-scale errors (see verdict)",
+    }
+    record["derived"] = _derived(main.x, cov, kind)
+    record["preprocessing"] = {"options": options_record(opts.preprocess), "steps": prep.steps}
+    record["methods"] = {
+        k: {
+            "theta_hat": f.x[:p].tolist(),
+            "theta_std": covs[k][1][:p].tolist(),
+            "difference_from_wls_in_std": _ratio(f.x[:p] - wfit.x[:p], std[:p]).tolist(),
+            "notes": f.notes,
+        }
+        for k, f in fits.items()
+    }
+    if base_rec is not None:
+        record["baseline"] = base_rec
+    _extras(record, kind, pmap, main, std, p, robot.n, opts)
+    v = judge(
+        reg,
+        pmap,
+        main.x,
+        std,
+        names,
+        p,
+        com_m=opts.com_m,
+        offsets=opts.offsets,
+        friction=opts.friction,
+        cov_method=opts.covariance,
+        weights=wfit.weights,
+        arm_mass_kg=float(pin.computeTotalMass(robot.bare_model)),
+        joint_names=list(robot.joint_names),
+    )
+    record["verdict"], record["tests"] = v.verdict, v.tests
+    record["warnings"] = record["warnings"] + v.warnings
+    record["wall_time_s"] = time.perf_counter() - wall
+    return Estimate(record, reg, fits, fits.get("rls"), inflation, (A, b), forgetting)
+
+
+def _regression(log_path, robot: Robot, opts: EstimateOptions, baseline: Baseline | None = None):
+    """Read, check and prepare the log; its filtered regression (and the baseline's record)."""
+    log = read_checked(log_path, robot, opts.topic)
+    prep = prepare(log, opts.preprocess)
+    if baseline is None:
+        reg = build_regression(prep, robot)
+        check_torque_plausible(log, robot, reg, opts.friction)
+        return log, prep, reg, None
+    blog = read_checked(baseline.log, robot, opts.topic)
+    bprep = prepare(blog, dataclasses.replace(opts.preprocess, window_s=None, cutoff_hz=prep.cutoff_hz))
+    al = align(prep, bprep, baseline.tolerance_rad, str(baseline.log))
+    prep, reg = difference_regression(prep, al, robot)
+    return log, prep, reg, al.record(str(baseline.log), baseline.tolerance_rad)
+
+
+def read_checked(log_path, robot: Robot, topic: str | None = None) -> JointLog:
+    """The log with the robot file's ``torque_scale`` applied, checked for plausible motion and torque.
+
+    A ROS bag (:mod:`.ros`) is read from ``topic``; a CSV by :func:`.logs.read_log`.
+    """
+    from adaptarm.identification.ros import is_bag, read_bag
+
+    if is_bag(Path(log_path)):
+        log = read_bag(log_path, robot.joint_names, topic)
+    else:
+        log = read_log(
+            log_path,
+            robot.n,
+            torque_constant_Nm_per_A=robot.drive.get("torque_constant_Nm_per_A"),
+            joint_names=robot.joint_names,
+        )
+    scale = robot.drive.get("torque_scale")
+    if scale is not None:
+        log = dataclasses.replace(log, tau=log.tau * scale)
+    check_motion_plausible(log, robot)
+    check_torque_plausible(log, robot)
+    return log
+
+
+def _std(cov: np.ndarray, vif: np.ndarray | None = None) -> np.ndarray:
+    """Standard errors: ``sqrt(diag cov)``; ``inf`` where that is not a positive finite number.
+
+    A parameter whose variance inflation is beyond :data:`VIF_SINGULAR` is not determined by
+    the data at all: its error bar is ``inf`` too (never a spurious 0).
+    """
+    d = np.diag(cov)
+    std = np.sqrt(np.where(np.isfinite(d) & (d > 0), d, np.inf))
+    if vif is not None:
+        k = len(vif)
+        std[:k] = np.where(np.isfinite(vif) & (vif < VIF_SINGULAR), std[:k], np.inf)
+    return std
+
+
+def _ratio(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.isfinite(b) & (b > 0), a / np.where(b > 0, b, 1.0), np.nan)
+
+
+def method_covariance(A, fit: M.Fit, w, forgetting: float, method: str = "hac", vif=None):
+    """``(cov, std, std_white, bandwidth)`` of one method's own estimate.
+
+    WLS and RPEM (no forgetting) weigh every sample alike; RLS with forgetting ``lambda`` is
+    the WLS estimate with sample weights ``lambda^(M-1-k)``, and its sandwich uses them.
+    """
+    Ms = A.shape[0]
+    sw = forgetting ** np.arange(Ms - 1, -1, -1.0) if fit.method == "rls" else None
+    cov, white, bw = covariance(A, fit.residual, w, method=method, sample_weights=sw)
+    return cov, _std(cov, vif), _std(white, vif), bw
+
+
+def _base_record(log_path, log, robot, opts, main, names, p, std, std_white, vif, A, wfit, period_s):
+    """The record's fields that say what was fitted to what."""
+    cond = M.weighted_condition_number(A, wfit.weights, A.shape[2])  # all unknowns, offsets too
     warnings = [
         f"parameter {names[i]} is poorly excited (variance inflation {vif[i]:.3g} > {VIF_WARN:g}): "
         "excite the arm more (adaptarm excite) or estimate fewer parameters"
         for i in range(p)
         if not vif[i] <= VIF_WARN
     ]
-    res_rms = np.sqrt(np.mean(main.residual**2, axis=0))
-    record: dict[str, Any] = {
+    Ms = A.shape[0]
+    return {
         "log": str(log_path),
         "robot": robot.name,
         "tool_joint": robot.joint_names[robot.tool_joint_id - 1],
@@ -348,51 +513,37 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions) -> Esti
         "method": main.method,
         "samples_used": int(Ms),
         "rows_in_log": len(log.t),
-        "duration_s": float(duration),
-        "residual_rms_Nm": res_rms.tolist(),
+        "duration_s": float(Ms * period_s),
+        "residual_rms_Nm": np.sqrt(np.mean(main.residual**2, axis=0)).tolist(),
         "condition_number": cond,
         "variance_inflation": vif.tolist(),
-        "uncertainty": {
-            "method": "HAC sandwich, Bartlett kernel, Andrews (1991) AR(1) bandwidth"
-            + (", VAR(1) prewhitening (Andrews & Monahan 1992)" if opts.prewhiten else ""),
-            "bandwidth_samples": bw,
-            "std_inflation_over_white": inflation[:p].tolist(),
-        },
-        "derived": _derived(main.x, cov, kind),
         "warnings": warnings,
         "notes": main.notes + (wfit.notes if main is not wfit else []),
-        "preprocessing": {"options": options_record(opts.preprocess), "steps": prep.steps},
         "nominal_model": {
             "inverse_dynamics": "pinocchio computeJointTorqueRegressor (RNEA) + armature, no payload",
             "friction": bool(robot.friction),
             "viscous_friction_Nms": np.asarray(robot.viscous_friction_Nms).tolist(),
             "coulomb_friction_Nm": np.asarray(robot.coulomb_friction_Nm).tolist(),
         },
-        "methods": {
-            k: {
-                "theta_hat": f.x[:p].tolist(),
-                "difference_from_wls_in_std": ((f.x[:p] - wfit.x[:p]) / std[:p]).tolist(),
-                "notes": f.notes,
-            }
-            for k, f in fits.items()
-        },
     }
+
+
+def _extras(record, kind, pmap, main, std, p, n, opts) -> None:
+    """Offsets and friction corrections, when estimated."""
     if kind == "mass_first_moment":
         record["pi0_inertia_about_tool_origin"] = pmap.pi0[4:].tolist()
     k = p
     if opts.offsets:
-        record["offsets_Nm"] = main.x[k : k + robot.n].tolist()
-        record["offsets_std_Nm"] = std[k : k + robot.n].tolist()
-        k += robot.n
+        record["offsets_Nm"] = main.x[k : k + n].tolist()
+        record["offsets_std_Nm"] = std[k : k + n].tolist()
+        k += n
     if opts.friction:
         record["friction_corrections"] = {
-            "viscous_Nms": main.x[k : k + 2 * robot.n : 2].tolist(),
-            "viscous_std_Nms": std[k : k + 2 * robot.n : 2].tolist(),
-            "coulomb_Nm": main.x[k + 1 : k + 2 * robot.n : 2].tolist(),
-            "coulomb_std_Nm": std[k + 1 : k + 2 * robot.n : 2].tolist(),
+            "viscous_Nms": main.x[k : k + 2 * n : 2].tolist(),
+            "viscous_std_Nms": std[k : k + 2 * n : 2].tolist(),
+            "coulomb_Nm": main.x[k + 1 : k + 2 * n : 2].tolist(),
+            "coulomb_std_Nm": std[k + 1 : k + 2 * n : 2].tolist(),
         }
-    record["wall_time_s"] = time.perf_counter() - wall
-    return Estimate(record, reg, fits, running, inflation, (A, b), forgetting)
 
 
 # ---------------------------------------------------------------------------- outputs

@@ -91,7 +91,6 @@ STILL_LONG = {
     "base/schema.py coerce",
     "identification/estimate.py _estimate",
     "identification/preprocess.py prepare",
-    "model/robots/urdf.py from_urdf",
     "sim/loop.py simulate",
     "sim/loop.py _run_python",
     "sim/native.py run_plan",

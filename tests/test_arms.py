@@ -280,10 +280,10 @@ def test_ambiguous_tool_frame_is_refused_with_the_candidates(tmp_path):
         match=r"robot.tool_frame: .*2 leaf links \(ee_link, tool0\).*one of: wrist_3_link, ee_link, tool0",
     ):
         robots.from_urdf(erd_urdf(UR5_URDF))
-    with pytest.raises(
-        ConfigError, match=r"panda_leftfinger.*one of: panda_link7, panda_link8, panda_hand, panda_hand_tcp"
-    ):
-        robots.from_urdf(erd_urdf(PANDA_URDF))
+    # The Panda's leaves are its two fingers and panda_hand_tcp: one end of the arm chain.
+    panda = robots.from_urdf(erd_urdf(PANDA_URDF))
+    tcp = robots.from_urdf(erd_urdf(PANDA_URDF), tool_frame="panda_hand_tcp")
+    assert panda.tool_placement.isApprox(tcp.tool_placement) and panda.tool_joint_id == tcp.tool_joint_id
     # One leaf, not a finger: the default is unambiguous.
     assert robots.from_urdf(_two_link(tmp_path)).tool_joint_id == 2
 
@@ -460,7 +460,7 @@ def test_inspect_urdf_with_mimic_and_missing_effort_and_writes_a_runnable_starte
     out = capsys.readouterr().out
     assert "joint 'jf2' mimics 'jf1'" in out
     assert "joint 'jf1' has no effort limit" in out
-    assert "no unambiguous default tool frame" in out
+    assert "> tool" in out  # the fingers f1, f2 are not ends of the arm chain
     # A robot TOML locks the fingers and picks the tool; the starter scenario then runs.
     robot_toml = tmp_path / "arm.toml"
     robot_toml.write_text('[robot]\nurdf = "t.urdf"\ntool_frame = "tool"\nlocked_joints = {jf1 = 0.01}\n')

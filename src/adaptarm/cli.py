@@ -77,7 +77,7 @@ def cmd_run(args) -> int:
     else:
         sc = scenarios.load(args.file, overrides)
     setup = build.build(sc)
-    record = scenario_record(sc)
+    record = scenario_record(sc, setup.plant.name)
     out = Path(args.out) if args.out else Path("runs") / sc.name
     staged = StagedDir(out)  # refuses an unusable --out before the simulation runs
     if args.log:

@@ -17,7 +17,19 @@ from adaptarm.base.errors import ConfigError
 
 __all__ = ["coerce", "key", "KINDS", "markdown_rows", "parse_section"]
 
-KINDS = ("float", "int", "bool", "str", "floats", "vector", "matrix", "changes", "joint_values", "friction")
+KINDS = (
+    "float",
+    "int",
+    "bool",
+    "str",
+    "floats",
+    "vector",
+    "matrix",
+    "changes",
+    "joint_values",
+    "friction",
+    "names",
+)
 
 
 def key(
@@ -119,6 +131,13 @@ def coerce(key: str, meta: dict, v: Any, source: str) -> Any:
         if not isinstance(v, dict):
             raise _err(key, "expected a table {joint_name = value, ...}", source)
         return {str(k): _number(f"{key}.{k}", x, source) for k, x in v.items()}
+    if kind == "names":  # {name = "text"}: package folders, xacro arguments
+        if not isinstance(v, dict):
+            raise _err(key, 'expected a table {name = "value", ...}', source)
+        bad = [k for k, x in v.items() if not isinstance(x, (str, bool, int, float))]
+        if bad:
+            raise _err(f"{key}.{bad[0]}", "expected a string, number or boolean", source)
+        return {str(k): (str(x).lower() if isinstance(x, bool) else str(x)) for k, x in v.items()}
     if kind == "friction":
         if isinstance(v, bool):
             return v

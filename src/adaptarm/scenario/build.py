@@ -113,6 +113,8 @@ def build_robot(sc: Scenario) -> Robot:
             locked_joints=rs.locked_joints or None,
             gravity_m_s2=gravity,
             friction=bool(rs.friction),
+            package_dirs={k: resolve_input(sc, v) for k, v in rs.package_dirs.items()} or None,
+            xacro_args=rs.xacro_args or None,
         )
         if rs.friction is True and not robot.friction_model.active:
             raise ConfigError(
@@ -127,12 +129,26 @@ def build_robot(sc: Scenario) -> Robot:
             raise ConfigError("robot.tool_frame", "applies to URDF robots (robot.urdf) only", src)
         options = {"friction": True} if rs.friction is True else {}
         robot = robots.get(rs.name, gravity_m_s2=gravity, **options)
+        if rs.torque_limits_Nm:
+            robot = _override_torque_limits(robot, rs.torque_limits_Nm, src)
     if table is not None:
         from adaptarm.model.robots.friction import FrictionModel
 
         fm = FrictionModel.from_table(table, robot.n)
         robot = dataclasses.replace(robot, friction=fm.active, friction_model=fm)
     return robot
+
+
+def _override_torque_limits(robot: Robot, limits: list, src: str | None) -> Robot:
+    """A built-in robot with ``robot.torque_limits_Nm`` in place of its published limits."""
+    tau = np.asarray(limits, float)
+    if tau.shape != (robot.n,) or np.any(tau <= 0):
+        raise ConfigError(
+            "robot.torque_limits_Nm",
+            f"{robot.name} has {robot.n} joints; expected {robot.n} positive values, got {len(limits)}",
+            src,
+        )
+    return dataclasses.replace(robot, torque_limits_Nm=tau)
 
 
 def _with_joints(

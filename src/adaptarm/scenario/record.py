@@ -15,7 +15,7 @@ from typing import Any
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.scenario import registry, scenarios
-from adaptarm.scenario.build import input_files
+from adaptarm.scenario.build import input_files, resolve_input
 from adaptarm.scenario.loaders import read_json
 
 __all__ = ["FORMAT", "inputs_of", "load_record", "scenario_record", "sha256_file"]
@@ -43,12 +43,20 @@ def inputs_of(sc: scenarios.Scenario) -> dict[str, dict[str, str]]:
     return out
 
 
-def scenario_record(sc: scenarios.Scenario) -> dict[str, Any]:
-    """The JSON object written as ``scenario.json``."""
+def scenario_record(sc: scenarios.Scenario, robot_name: str | None = None) -> dict[str, Any]:
+    """The JSON object written as ``scenario.json``.
+
+    For a robot file, ``robot.name`` records ``robot_name`` (the loaded robot's name, e.g. the
+    URDF's ``<robot name>``), not the built-in default; :func:`load_record` drops it again.
+    """
     inputs = inputs_of(sc)
     raw = sc.to_dict()
     if "robot.urdf" in inputs:
         raw["robot"]["urdf"] = inputs["robot.urdf"]["path"]
+        raw["robot"]["name"] = robot_name or Path(inputs["robot.urdf"]["path"]).name
+        raw["robot"]["package_dirs"] = {
+            k: str(resolve_input(sc, v)) for k, v in raw["robot"].get("package_dirs", {}).items()
+        }
     if "reference.file" in inputs:
         raw["reference"]["file"] = inputs["reference.file"]["path"]
     source = str(Path(sc.source).resolve()) if sc.source else ""
@@ -69,6 +77,8 @@ def load_record(run_dir: str | Path) -> scenarios.Scenario:
     inputs = raw.pop("inputs", {})
     if not isinstance(source, str) or not isinstance(inputs, dict):
         raise ConfigError("scenario.json", "source must be a string and inputs an object", str(path))
+    if isinstance(raw.get("robot"), dict) and raw["robot"].get("urdf"):
+        raw["robot"] = {k: v for k, v in raw["robot"].items() if k != "name"}  # the file's robot name
     est, ctrl = raw.get("estimator"), raw.get("controller")
     if isinstance(est, dict) and isinstance(ctrl, dict) and isinstance(est.get("type", "auto"), str):
         # Records written before [estimator] became a tagged union hold every estimator key;

@@ -38,8 +38,16 @@ class RobotSection:
 
     name: str = _f("puma600", "str", "", "Built-in robot (see `adaptarm robots`).", choices=ROBOT_NAMES)
     urdf: str = _f(
-        "", "str", "path", "URDF file to load instead of a built-in robot (relative to the scenario file)."
+        "",
+        "str",
+        "path",
+        "Robot file to load instead of a built-in robot (relative to the scenario file): URDF, xacro, "
+        "MJCF (.xml/.mjcf) or SDF.",
     )
+    package_dirs: dict = _f(
+        {}, "names", "path", 'xacro: ROS package folders, e.g. {ur_description = "../ur_description"}.'
+    )
+    xacro_args: dict = _f({}, "names", "", 'xacro: values of <xacro:arg>, e.g. {hand = "true"}.')
     tool_frame: str = _f(
         "",
         "str",
@@ -47,7 +55,10 @@ class RobotSection:
         "URDF frame where payloads attach (default: the only leaf link; refused, with the candidates, when ambiguous).",
     )
     torque_limits_Nm: list = _f(
-        [], "vector", "N m", "Actuator torque limits for a URDF without effort limits."
+        [],
+        "vector",
+        "N m",
+        "Actuator torque limits: for a file without effort limits, or overriding any robot's.",
     )
     locked_joints: dict = _f(
         {},
@@ -474,7 +485,7 @@ def reference_markdown() -> str:
         "`floats` a number or a list of numbers (one per joint); `vector` a list of numbers; `matrix` a number",
         "(times identity), a list (diagonal) or a list of lists; `changes` a list of tables;",
         "`joint_values` a table of joint name = value (rad for revolute, m for prismatic joints);",
-        "`friction` true/false or a table (see `robot.friction`).",
+        "`friction` true/false or a table (see `robot.friction`); `names` a table of name = text.",
         "",
     ]
     return "\n".join(lines)

@@ -24,8 +24,8 @@ from adaptarm.model import robots
 from adaptarm.model.payload import inertia_problem
 from adaptarm.model.robots.urdf import (
     UrdfInfo,
-    _limits,
     home_pose,
+    joint_limits,
     load_urdf_model,
     parse_urdf,
     tool_frame_candidates,
@@ -283,7 +283,7 @@ def inspect_urdf(
 
     with _w.catch_warnings():
         _w.simplefilter("ignore")
-        limits = _limits(model, info, continuous, path.name)
+        limits = joint_limits(model, info, continuous, path.name)
     home = home_pose(limits)
     effort = np.array(
         [model.effortLimit[model.joints[j].idx_v] for j in range(1, model.njoints) if model.joints[j].nv > 0]
@@ -291,10 +291,10 @@ def inspect_urdf(
     candidates = tool_frame_candidates(model, info)
     chosen = tool_frame
     if chosen is None:
-        from adaptarm.model.robots.urdf import _default_tool_frame
+        from adaptarm.model.robots.urdf import default_tool_frame
 
         try:
-            chosen = _default_tool_frame(model, info)
+            chosen = default_tool_frame(model, info)
         except ConfigError:
             chosen = None
     damping, coulomb = np.array(model.damping), np.array(model.friction)

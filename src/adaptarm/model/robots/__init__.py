@@ -16,8 +16,10 @@ from adaptarm.model.robots.dh import (
     mdh_forward_kinematics,
 )
 from adaptarm.model.robots.friction import FrictionModel
+from adaptarm.model.robots.loader import from_file
 from adaptarm.model.robots.robot import Robot
-from adaptarm.model.robots.urdf import from_urdf
+
+from_urdf = from_file  # the 0.1 name: every file type goes through the same loader
 
 _BUILTIN: dict[str, Callable[..., Robot]] = {
     "puma600": puma600,
@@ -68,6 +70,7 @@ __all__ = [
     "build_mdh_model",
     "dh_forward_kinematics",
     "egeland3",
+    "from_file",
     "from_urdf",
     "get",
     "iiwa14",

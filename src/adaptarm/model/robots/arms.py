@@ -22,8 +22,8 @@ import numpy as np
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.model.robots.friction import GAZ2019_PANDA, FrictionModel
+from adaptarm.model.robots.loader import from_file as from_urdf
 from adaptarm.model.robots.robot import Robot
-from adaptarm.model.robots.urdf import from_urdf
 
 __all__ = [
     "erd_urdf",

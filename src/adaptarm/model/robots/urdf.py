@@ -1,4 +1,4 @@
-"""Build a :class:`Robot` from a URDF file with Pinocchio's URDF parser.
+"""Read a URDF file with Pinocchio's URDF parser (the :class:`Robot` is built by ``loader.from_file``).
 
 What a URDF may contain, and what happens to it:
 
@@ -37,17 +37,22 @@ import numpy as np
 import pinocchio as pin
 
 from adaptarm.base.errors import ConfigError
-from adaptarm.model.robots.friction import FrictionModel
-from adaptarm.model.robots.robot import Robot, check_link_inertias
 
 __all__ = [
-    "from_urdf",
+    "arm_ends",
+    "default_tool_frame",
+    "finish_model",
+    "gripper_lock_value",
     "home_pose",
+    "info_from_model",
+    "joint_limits",
     "load_urdf_model",
     "lock_joints",
+    "mimic_groups",
     "parse_urdf",
     "SUPPORTED",
     "tool_frame_candidates",
+    "TOOL_FRAME_HOW",
     "UrdfInfo",
     "UrdfJoint",
     "UrdfLink",
@@ -71,6 +76,8 @@ class UrdfJoint:
     mimic: str | None = None
     damping: float = 0.0
     friction: float = 0.0
+    multiplier: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass
@@ -88,6 +95,8 @@ class UrdfInfo:
     file: str
     joints: dict[str, UrdfJoint] = field(default_factory=dict)
     links: dict[str, UrdfLink] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)  # what the loader did on its own (printed)
+    auto_locked: dict[str, float] = field(default_factory=dict)  # joints the loader locked itself
 
     @property
     def leaves(self) -> list[str]:
@@ -172,6 +181,8 @@ def parse_urdf(text: str, file: str = "URDF") -> tuple[UrdfInfo, ET.Element]:
             mimic=mim.get("joint") if mim is not None else None,
             damping=_float(dyn, "damping", 0.0, what + " dynamics", file),
             friction=_float(dyn, "friction", 0.0, what + " dynamics", file),
+            multiplier=_float(mim, "multiplier", 1.0, what + " mimic", file),
+            offset=_float(mim, "offset", 0.0, what + " mimic", file),
         )
     return info, root
 
@@ -206,6 +217,7 @@ def validate_urdf(info: UrdfInfo) -> None:
             v = getattr(j, key)
             if v is not None and not math.isfinite(v):
                 raise ConfigError("robot.urdf", f"{file}: joint {j.name!r} has a non-finite {key} limit")
+    _validate_mimics(info)
     for link in info.links.values():
         if link.mass_kg is None:
             continue
@@ -226,6 +238,68 @@ def validate_urdf(info: UrdfInfo) -> None:
                 "robot.urdf",
                 f"{where} has an inertia that is not positive definite (smallest eigenvalue {eig[0]:.3g} kg m^2)",
             )
+
+
+def _validate_mimics(info: UrdfInfo) -> None:
+    """A mimic of a missing or fixed joint, or of another mimic joint (a chain), is refused."""
+    for j in info.joints.values():
+        if not j.mimic:
+            continue
+        primary = info.joints.get(j.mimic)
+        if primary is None:
+            raise ConfigError(
+                "robot.urdf",
+                f"{info.file}: joint {j.name!r} mimics {j.mimic!r}, which is not a joint of the file",
+            )
+        if primary.type not in ("revolute", "continuous", "prismatic"):
+            raise ConfigError(
+                "robot.urdf",
+                f"{info.file}: joint {j.name!r} mimics {j.mimic!r}, a {primary.type} joint with no coordinate",
+            )
+        if primary.mimic:
+            raise ConfigError(
+                "robot.urdf",
+                f"{info.file}: mimic chain {j.name!r} -> {primary.name!r} -> {primary.mimic!r}: a mimic joint "
+                f"must mimic an independent joint (make {j.name!r} mimic {primary.mimic!r})",
+            )
+
+
+def info_from_model(model: pin.Model, file: str) -> UrdfInfo:
+    """The link/joint facts of a model built from another format (MJCF, SDF).
+
+    Links are the body frames; each body's mass is that of its joint's body when the frame is
+    the joint's first body, else the frame's own inertia.
+    """
+    info = UrdfInfo(name=model.name, file=file)
+    frames = model.frames
+    first_body: set[int] = set()
+    for fid, f in enumerate(frames):
+        if f.type != pin.FrameType.BODY:
+            continue
+        parent = frames[f.parentFrame]
+        if parent.type == pin.FrameType.JOINT and f.parentJoint not in first_body:
+            first_body.add(f.parentJoint)
+            inertia = model.inertias[f.parentJoint]
+        else:
+            inertia = f.inertia
+        info.links[f.name] = UrdfLink(f.name, float(inertia.mass), np.array(inertia.inertia))
+        if parent.type in (pin.FrameType.JOINT, pin.FrameType.FIXED_JOINT) and fid > 0:
+            up = frames[parent.parentFrame]
+            kind = "fixed"
+            if parent.type == pin.FrameType.JOINT:
+                jm = model.joints[parent.parentJoint]
+                kind = "prismatic" if "JointModelP" in jm.shortname() else "revolute"
+            info.joints[parent.name] = UrdfJoint(parent.name, kind, up.name, f.name)
+        elif fid > 0:
+            info.joints[f"{parent.name}->{f.name}"] = UrdfJoint(
+                f"{parent.name}->{f.name}", "fixed", parent.name, f.name
+            )
+    for f in frames:  # MJCF sites: massless leaf links on their body (the attachment points)
+        if f.type == pin.FrameType.OP_FRAME and frames[f.parentFrame].type == pin.FrameType.BODY:
+            info.links[f.name] = UrdfLink(f.name, 0.0, np.zeros((3, 3)))
+            body = frames[f.parentFrame].name
+            info.joints[f"{body}->{f.name}"] = UrdfJoint(f"{body}->{f.name}", "fixed", body, f.name)
+    return info
 
 
 def _continuous_to_revolute(root: ET.Element) -> list[str]:
@@ -272,24 +346,40 @@ def tool_frame_candidates(model: pin.Model, info: UrdfInfo) -> list[str]:
     ]
 
 
-def _default_tool_frame(model: pin.Model, info: UrdfInfo) -> str:
-    moving_leaves = [
+TOOL_FRAME_HOW = "set robot.tool_frame in the scenario, or pass --tool-frame NAME to adaptarm inspect"
+
+
+def arm_ends(model: pin.Model, info: UrdfInfo) -> list[str]:
+    """Leaf links moved by a joint that are not fingers: the candidate ends of the arm chain."""
+    return [
+        leaf
+        for leaf in info.leaves
+        if model.existFrame(leaf)
+        and model.frames[model.getFrameId(leaf)].parentJoint > 0
+        and not info.is_finger(leaf)
+    ]
+
+
+def default_tool_frame(model: pin.Model, info: UrdfInfo) -> str:
+    """The one end of the arm chain (:func:`arm_ends`); none or several are refused with the candidates."""
+    ends = arm_ends(model, info)
+    if len(ends) == 1:
+        return ends[0]
+    moving = [
         leaf
         for leaf in info.leaves
         if model.existFrame(leaf) and model.frames[model.getFrameId(leaf)].parentJoint > 0
     ]
-    if len(moving_leaves) == 1 and not info.is_finger(moving_leaves[0]):
-        return moving_leaves[0]
     why = (
-        f"it has {len(moving_leaves)} leaf links ({', '.join(moving_leaves)})"
-        if len(moving_leaves) != 1
-        else f"its only leaf link {moving_leaves[0]!r} is a finger"
+        f"it has {len(ends)} leaf links ({', '.join(ends)}) that are not fingers"
+        if ends
+        else f"its {len(moving)} leaf links ({', '.join(moving)}) are all fingers"
     )
     cands = tool_frame_candidates(model, info)
     raise ConfigError(
         "robot.tool_frame",
-        f"{info.file} has no unambiguous attach point for the payload: {why}; set robot.tool_frame "
-        f"to one of: {', '.join(cands) if cands else '(no candidate found)'}",
+        f"{info.file} has no unambiguous attach point for the payload: {why}; {TOOL_FRAME_HOW}, one of: "
+        f"{', '.join(cands) if cands else '(no candidate found)'}",
     )
 
 
@@ -330,7 +420,7 @@ def lock_joints(
         raise ConfigError("robot.locked_joints", f"Pinocchio cannot lock {sorted(locked)}: {exc}") from None
 
 
-def _limits(model: pin.Model, info: UrdfInfo, continuous: set[str], robot_name: str) -> np.ndarray:
+def joint_limits(model: pin.Model, info: UrdfInfo, continuous: set[str], robot_name: str) -> np.ndarray:
     rows = []
     for j in range(1, model.njoints):
         jm = model.joints[j]
@@ -358,148 +448,114 @@ def home_pose(limits: np.ndarray) -> np.ndarray:
     return np.where((lo <= 0.0) & (hi >= 0.0), 0.0, mid)
 
 
-def load_urdf_model(
-    path: str | Path, *, locked_joints: Mapping[str, float] | None = None, gravity_m_s2: float | None = None
-) -> tuple[pin.Model, UrdfInfo, set[str]]:
-    """Parse, validate and build (mimic honoured, continuous mapped, joints locked)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError("robot.urdf", f"file not found: {path}")
+def gripper_lock_value(joint: UrdfJoint) -> tuple[float, str]:
+    """Where a gripper joint is locked by default, and the name of that value.
+
+    A prismatic finger is locked at its upper limit ("open": the fingers of the URDFs of the
+    field open along +axis); a revolute gripper joint at 0 rad when 0 is inside its limits
+    (the "zero" position, open for Robotiq's 2F grippers), else at its lower limit.
+    """
+    lo = joint.lower if joint.lower is not None else 0.0
+    hi = joint.upper if joint.upper is not None else 0.0
+    if joint.type == "prismatic":
+        return hi, "open (upper limit)"
+    if lo <= 0.0 <= hi or joint.type == "continuous":
+        return 0.0, "zero"
+    return lo, "lower limit"
+
+
+def mimic_groups(info: UrdfInfo) -> dict[str, list[str]]:
+    """Primary joint -> the joints that mimic it."""
+    groups: dict[str, list[str]] = {}
+    for j in info.joints.values():
+        if j.mimic:
+            groups.setdefault(j.mimic, []).append(j.name)
+    return groups
+
+
+def _mimic_value(info: UrdfInfo, mimic: str, primary_value: float) -> float:
+    j = info.joints[mimic]
+    v = j.multiplier * primary_value + j.offset
+    lo = j.lower if j.lower is not None and j.type != "continuous" else -math.inf
+    hi = j.upper if j.upper is not None and j.type != "continuous" else math.inf
+    return float(min(max(v, lo), hi)) if lo < hi else v
+
+
+def _build_with_mimic_fallback(xml: str, info: UrdfInfo, locked: Mapping[str, float]) -> pin.Model:
+    """``buildModelFromXML(mimic=True)``; refused, ``mimic=False`` with each mimic group locked.
+
+    Pinocchio 4.1 visits a link's child joints alphabetically and refuses a mimic joint
+    visited before its primary (Robotiq's ``left_inner_knuckle_joint`` before ``finger_joint``).
+    Then every mimic group (primary and mimics) is locked: the primary at ``locked[primary]``
+    or :func:`gripper_lock_value`, each mimic at ``multiplier * q_primary + offset``.
+    """
     try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise ConfigError("robot.urdf", f"{path.name} is not a UTF-8 text file") from None
+        return pin.buildModelFromXML(xml, mimic=True)
+    except (RuntimeError, ValueError) as exc:
+        groups = mimic_groups(info)
+        if not groups:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ConfigError("robot.urdf", f"cannot parse {info.file}: {first}") from None
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    try:
+        model = pin.buildModelFromXML(xml, mimic=False)
+    except (RuntimeError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError("robot.urdf", f"cannot parse {info.file}: {first}") from None
+    parts = []
+    for primary, mimics in groups.items():
+        if primary in locked:
+            value, label = float(locked[primary]), "robot.locked_joints"
+        else:
+            value, label = gripper_lock_value(info.joints[primary])
+        info.auto_locked[primary] = value
+        for m in mimics:
+            info.auto_locked[m] = _mimic_value(info, m, value)
+        parts.append(f"{primary} at {value:g} ({label}) with {', '.join(mimics)}")
+    info.notes.append(
+        f"Pinocchio refuses the mimic joints ({why}); loaded with mimic=False and locked the mimic "
+        f"groups: {'; '.join(parts)}"
+    )
+    return model
+
+
+def load_urdf_model(
+    path: str | Path,
+    *,
+    locked_joints: Mapping[str, float] | None = None,
+    gravity_m_s2: float | None = None,
+    text: str | None = None,
+) -> tuple[pin.Model, UrdfInfo, set[str]]:
+    """Parse, validate and build (mimic honoured or locked, continuous mapped, joints locked).
+
+    ``text`` is the URDF when it does not come from ``path`` itself (an expanded xacro).
+    """
+    path = Path(path)
+    if text is None:
+        if not path.is_file():
+            raise ConfigError("robot.urdf", f"file not found: {path}")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            raise ConfigError("robot.urdf", f"{path.name} is not a UTF-8 text file") from None
     info, root = parse_urdf(text, path.name)
     validate_urdf(info)
     continuous = set(_continuous_to_revolute(root))
-    try:
-        model = pin.buildModelFromXML(ET.tostring(root, encoding="unicode"), mimic=True)
-    except (RuntimeError, ValueError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError("robot.urdf", f"cannot parse {path.name}: {first}") from None
-    if locked_joints:
+    locked = dict(locked_joints or {})
+    model = _build_with_mimic_fallback(ET.tostring(root, encoding="unicode"), info, locked)
+    locked = {**info.auto_locked, **{k: v for k, v in locked.items() if k not in info.auto_locked}}
+    if locked:
         mimic_of = {j.name: j.mimic for j in info.joints.values() if j.mimic}
-        model = lock_joints(model, locked_joints, path.name, mimic_of)
+        model = lock_joints(model, locked, path.name, mimic_of)
+    finish_model(model, path.name, gravity_m_s2)
+    return model, info, continuous
+
+
+def finish_model(model: pin.Model, file: str, gravity_m_s2: float | None) -> None:
+    """Refuse a model without movable joints; set gravity along ``-z`` (in place)."""
     if model.nv == 0:
-        raise ConfigError("robot.urdf", f"{path.name} has no movable joints")
+        raise ConfigError("robot.urdf", f"{file} has no movable joints")
     if gravity_m_s2 is not None:
         if not (math.isfinite(gravity_m_s2) and gravity_m_s2 >= 0):
             raise ConfigError("robot.gravity_m_s2", f"must be a finite number >= 0, got {gravity_m_s2}")
         model.gravity = pin.Motion(np.array([0.0, 0.0, -float(gravity_m_s2)]), np.zeros(3))
-    return model, info, continuous
-
-
-def from_urdf(
-    path: str | Path,
-    *,
-    tool_frame: str | None = None,
-    name: str | None = None,
-    torque_limits_Nm=None,
-    rated_payload_kg: float = 0.0,
-    locked_joints: Mapping[str, float] | None = None,
-    gravity_m_s2: float | None = None,
-    friction_model: FrictionModel | None = None,
-    friction: bool = False,
-    poses: Mapping[str, np.ndarray] | None = None,
-    description: str | None = None,
-    source: str | None = None,
-) -> Robot:
-    """Load a serial arm from URDF.
-
-    Parameters
-    ----------
-    path : path-like
-        The URDF file.
-    tool_frame : str, optional
-        Name of the link or frame where payloads attach. Without it, the single leaf link is
-        used; more than one leaf, or a finger, is refused with the list of candidates.
-    torque_limits_Nm : array_like, optional
-        Overrides the URDF ``effort`` limits (needed when the URDF gives none).
-    locked_joints : mapping, optional
-        Joint name -> value (rad or m) to freeze (``pinocchio.buildReducedModel``).
-    gravity_m_s2 : float, optional
-        Gravity along ``-z`` (default 9.81).
-    friction_model : FrictionModel, optional
-        Replaces the URDF's ``<dynamics damping friction>`` (which fill ``viscous_coulomb``).
-    friction : bool
-        Whether the plant applies the friction model.
-    poses : mapping, optional
-        Named poses [rad or m]; each is checked against the limits. Default: ``home`` (and
-        ``zero`` if it lies within the limits).
-    """
-    path = Path(path)
-    model, info, continuous = load_urdf_model(path, locked_joints=locked_joints, gravity_m_s2=gravity_m_s2)
-    robot_name = name or model.name or path.stem
-    if tool_frame is None:
-        tool_frame = _default_tool_frame(model, info)
-    if not model.existFrame(tool_frame):
-        cands = tool_frame_candidates(model, info)
-        raise ConfigError(
-            "robot.tool_frame",
-            f"no frame named {tool_frame!r} in {path.name}; candidates: {', '.join(cands) or '(none)'}",
-        )
-    frame = model.frames[model.getFrameId(tool_frame)]
-    joint_id, placement = frame.parentJoint, frame.placement
-    if joint_id == 0:
-        raise ConfigError("robot.tool_frame", f"{tool_frame!r} is fixed to the base")
-    if model.joints[joint_id].nv == 0:
-        raise ConfigError(
-            "robot.tool_frame", f"{tool_frame!r} moves with mimic joint {model.names[joint_id]!r}"
-        )
-    limits = _limits(model, info, continuous, robot_name)
-    n = model.nv
-    if torque_limits_Nm is None:
-        tau = np.array(
-            [
-                model.effortLimit[model.joints[j].idx_v]
-                for j in range(1, model.njoints)
-                if model.joints[j].nv > 0
-            ]
-        )
-        names = [model.names[j] for j in range(1, model.njoints) if model.joints[j].nv > 0]
-        missing = [nm for nm, t in zip(names, tau, strict=True) if not (math.isfinite(t) and t > 0)]
-        if missing:
-            raise ConfigError(
-                "robot.torque_limits_Nm",
-                f"{path.name} gives no positive effort limit for {', '.join(missing)}; "
-                f"set robot.torque_limits_Nm ({n} values)",
-            )
-    else:
-        tau = np.asarray(torque_limits_Nm, float)
-        if tau.shape != (n,) or np.any(~np.isfinite(tau)) or np.any(tau <= 0):
-            raise ConfigError("robot.torque_limits_Nm", f"expected {n} positive values")
-    if friction_model is None:
-        damping, coulomb = np.array(model.damping), np.array(model.friction)
-        if np.any(damping != 0) or np.any(coulomb != 0):
-            friction_model = FrictionModel.create(
-                "viscous_coulomb",
-                n,
-                viscous_Nms_per_rad=damping,
-                coulomb_Nm=coulomb,
-                source=f"{path.name} <dynamics damping friction>",
-            )
-        else:
-            friction_model = FrictionModel.none(n)
-    check_link_inertias(model, path.name)
-    if poses is None:
-        home = home_pose(limits)
-        poses = {"home": home}
-        if np.allclose(home, 0.0):
-            poses["zero"] = np.zeros(n)
-    robot = Robot(
-        name=robot_name,
-        model=model,
-        tool_joint_id=int(joint_id),
-        tool_placement=placement,
-        position_limits_rad=limits,
-        torque_limits_Nm=tau,
-        poses=dict(poses),
-        friction=friction,
-        friction_model=friction_model,
-        rated_payload_kg=rated_payload_kg,
-        description=description or f"URDF {path.name}",
-        source=source or str(path),
-    )
-    for key, q in robot.poses.items():
-        robot.check_configuration(f"robot pose {key!r}", q)
-    return robot

@@ -1,5 +1,7 @@
 """Robot models: known gravity values, poses, the DH builder, URDF, immutability."""
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -164,3 +166,216 @@ def test_urdf_errors_are_clear(tmp_path):
     ok.write_text(URDF)
     with pytest.raises(ConfigError, match="no frame named 'nope'"):
         robots.from_urdf(ok, tool_frame="nope")
+
+
+# ---------------------------------------------------------------- robot files as they come
+FIX = Path(__file__).resolve().parent / "fixtures" / "robots"
+XACRO = FIX / "xacro_ws" / "arm3_description" / "urdf" / "arm3.urdf.xacro"
+Q3 = np.array([0.3, -0.4, 0.9])
+
+
+def _arm3():
+    return robots.from_file(FIX / "arm3.urdf")
+
+
+def test_xacro_with_find_include_and_args_gives_the_urdf_arm():
+    """$(find arm3_description) resolves by the ancestor holding package.xml; args change the tool."""
+    urdf, xacro = _arm3(), robots.from_file(XACRO)
+    assert xacro.name == "arm3_xacro" and xacro.joint_names == urdf.joint_names
+    np.testing.assert_allclose(xacro.mass_matrix(Q3), urdf.mass_matrix(Q3), atol=1e-14)
+    np.testing.assert_allclose(xacro.gravity(Q3), urdf.gravity(Q3), atol=1e-12)
+    np.testing.assert_allclose(xacro.tool_position(Q3), urdf.tool_position(Q3), atol=1e-14)
+    np.testing.assert_allclose(xacro.viscous_friction_Nms, [0.5, 0.5, 0.5])
+    longer = robots.from_file(XACRO, xacro_args={"tool_length": "0.35"})
+    # The tool moves 0.15 m further along link3's z axis.
+    pose = urdf.tool_pose(Q3)
+    np.testing.assert_allclose(
+        longer.tool_position(Q3) - urdf.tool_position(Q3), pose.rotation[:, 2] * 0.15, atol=1e-12
+    )
+    with pytest.raises(ConfigError, match=r"robot.tool_frame: .*\(tool0, camera_mount\).*--tool-frame"):
+        robots.from_file(XACRO, xacro_args={"camera": True})
+
+
+def test_xacro_packages_resolve_explicit_then_ancestor_then_environment(tmp_path, monkeypatch):
+    from adaptarm.model.robots.xacro_files import find_package
+
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    here = tmp_path / "ws" / "pkg_a" / "urdf"
+    here.mkdir(parents=True)
+    (tmp_path / "ws" / "pkg_a" / "package.xml").write_text("<package><name>pkg_a</name></package>")
+    named = tmp_path / "ws" / "pkg_b"  # an ancestor named after the package, no package.xml
+    (named / "x").mkdir(parents=True)
+    elsewhere = tmp_path / "elsewhere" / "pkg_a"
+    elsewhere.mkdir(parents=True)
+    assert find_package("pkg_a", here / "a.xacro") == here.parent
+    assert find_package("pkg_b", named / "x" / "b.xacro") == named
+    assert find_package("pkg_a", here / "a.xacro", {"pkg_a": elsewhere}) == elsewhere
+    with pytest.raises(ConfigError, match=r"needs ROS package 'pkg_c'.*robot.package_dirs = \{pkg_c ="):
+        find_package("pkg_c", here / "a.xacro")
+    ros = tmp_path / "ros" / "src" / "pkg_c"
+    ros.mkdir(parents=True)
+    (ros / "package.xml").write_text("<package><name>pkg_c</name></package>")
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(tmp_path / "ros"))
+    assert find_package("pkg_c", here / "a.xacro") == ros
+    monkeypatch.delenv("ROS_PACKAGE_PATH")
+    ament = tmp_path / "install" / "share" / "pkg_c"
+    ament.mkdir(parents=True)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path / "install"))
+    assert find_package("pkg_c", here / "a.xacro") == ament
+
+
+def test_xacro_outside_its_package_needs_package_dirs(tmp_path, monkeypatch):
+    import shutil
+
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    copy = tmp_path / "arm3.urdf.xacro"
+    shutil.copy(XACRO, copy)
+    with pytest.raises(ConfigError, match="needs ROS package 'arm3_description'"):
+        robots.from_file(copy)
+    r = robots.from_file(copy, package_dirs={"arm3_description": XACRO.parents[1]})
+    np.testing.assert_allclose(r.mass_matrix(Q3), _arm3().mass_matrix(Q3), atol=1e-14)
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(XACRO.parents[2]))
+    assert robots.from_file(copy).n == 3
+
+
+def test_mjcf_reads_armature_damping_frictionloss_and_actuator_force_ranges():
+    urdf, mj = _arm3(), robots.from_file(FIX / "arm3.xml")
+    assert mj.joint_names == urdf.joint_names and mj.name == "arm3_mjcf"
+    # Rotor inertia adds to the diagonal of M: M_mjcf = M_urdf + diag(armature).
+    np.testing.assert_allclose(
+        mj.mass_matrix(Q3), urdf.mass_matrix(Q3) + np.diag([0.1, 0.1, 0.05]), atol=1e-12
+    )
+    np.testing.assert_allclose(mj.gravity(Q3), urdf.gravity(Q3), atol=1e-12)
+    np.testing.assert_allclose(mj.tool_position(Q3), urdf.tool_position(Q3), atol=1e-12)  # site tool0
+    np.testing.assert_allclose(mj.torque_limits_Nm, [80.0, 80.0, 40.0])  # elbow: gear 2 x 20 N
+    np.testing.assert_allclose(mj.viscous_friction_Nms, [0.5, 0.5, 0.5])
+    np.testing.assert_allclose(mj.coulomb_friction_Nm, [0.2, 0.2, 0.2])
+
+
+def test_mjcf_without_actuators_asks_for_torque_limits(tmp_path):
+    text = (FIX / "arm3.xml").read_text()
+    bare = text[: text.index("<actuator>")] + "</mujoco>\n"
+    path = tmp_path / "bare.mjcf"
+    path.write_text(bare)
+    with pytest.raises(ConfigError, match=r"no positive effort limit for shoulder_pan, shoulder_lift, elbow"):
+        robots.from_file(path)
+    assert list(robots.from_file(path, torque_limits_Nm=[1, 2, 3]).torque_limits_Nm) == [1, 2, 3]
+
+
+def test_sdf_is_read_or_refused_in_one_line():
+    if pin.WITH_SDFORMAT:  # pragma: no cover - the PyPI pin wheels have no SDFormat
+        sdf = robots.from_file(FIX / "arm3.sdf")
+        np.testing.assert_allclose(sdf.mass_matrix(Q3), _arm3().mass_matrix(Q3), atol=1e-12)
+        return
+    with pytest.raises(ConfigError, match=r"^robot.urdf: arm3.sdf: .*without SDFormat") as err:
+        robots.from_file(FIX / "arm3.sdf")
+    assert "\n" not in str(err.value)
+
+
+def test_unknown_file_type_is_refused(tmp_path):
+    path = tmp_path / "arm.dae"
+    path.write_text("<COLLADA/>")
+    with pytest.raises(ConfigError, match=r"unknown robot file type '.dae'.*\.urdf, \.xacro"):
+        robots.from_file(path)
+
+
+def test_mimic_before_its_primary_loads_with_the_gripper_locked():
+    """Pinocchio refuses a mimic visited before its primary; the group is locked instead."""
+    with pytest.raises((RuntimeError, ValueError), match="mimic"):
+        pin.buildModelFromUrdf(str(FIX / "arm3_mimic_gripper.urdf"), mimic=True)
+    with pytest.warns(UserWarning, match=r"mimic=False and locked .*finger_joint at 0 \(zero\)"):
+        r = robots.from_file(FIX / "arm3_mimic_gripper.urdf")
+    assert r.joint_names == ("shoulder_pan", "shoulder_lift", "elbow") and not r.has_mimic
+    arm = _arm3()
+    # The gripper's 0.5 + 2 x (0.05 + 0.03) kg ride on link3.
+    assert sum(i.mass for i in r.model.inertias) == pytest.approx(
+        sum(i.mass for i in arm.model.inertias) + 0.66
+    )
+    # Locked at finger_joint = 0.4: the mimics follow multiplier * 0.4 (+1 left, -1 right).
+    with pytest.warns(UserWarning, match=r"finger_joint at 0.4 \(robot.locked_joints\)"):
+        closed = robots.from_file(FIX / "arm3_mimic_gripper.urdf", locked_joints={"finger_joint": 0.4})
+    data = closed.model.createData()
+    pin.framesForwardKinematics(closed.model, data, np.zeros(3))
+    base = data.oMf[closed.model.getFrameId("gripper_base")]
+    for link, angle in (("left_inner_knuckle", 0.4), ("right_outer_knuckle", -0.4)):
+        rel = base.actInv(data.oMf[closed.model.getFrameId(link)]).rotation
+        np.testing.assert_allclose(rel, pin.AngleAxis(angle, np.array([1.0, 0, 0])).matrix(), atol=1e-12)
+
+
+def _mimic_variant(tmp_path, old, new):
+    text = (FIX / "arm3_mimic_gripper.urdf").read_text()
+    assert old in text
+    path = tmp_path / "variant.urdf"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+def test_a_mimic_chain_or_a_mimic_of_a_missing_joint_is_refused_naming_the_joints(tmp_path):
+    chain = _mimic_variant(
+        tmp_path,
+        '<mimic joint="finger_joint" multiplier="-1" offset="0"/></joint>\n  <joint name="ab_right',
+        '<mimic joint="a_left_inner_knuckle_joint" multiplier="-1" offset="0"/></joint>\n  <joint name="ab_right',
+    )
+    with pytest.raises(
+        ConfigError,
+        match="mimic chain 'aa_right_outer_knuckle_joint' -> 'a_left_inner_knuckle_joint' -> 'finger_joint'",
+    ):
+        robots.from_file(chain)
+    missing = _mimic_variant(tmp_path, '<mimic joint="finger_joint"', '<mimic joint="thumb_joint"')
+    with pytest.raises(
+        ConfigError, match="'a_left_inner_knuckle_joint' mimics 'thumb_joint', which is not a joint"
+    ):
+        robots.from_file(missing)
+
+
+def test_links_without_inertials_on_the_moving_chain_are_refused_naming_them():
+    with pytest.raises(ConfigError, match=r"links link1, link2, link3 moved by a joint have no <inertial>"):
+        robots.from_file(FIX / "arm3_no_inertials.urdf")
+
+
+def test_a_singular_mass_matrix_is_refused_naming_the_joints(tmp_path):
+    text = (FIX / "arm3.urdf").read_text()
+    # A massless tip: link3 weighs nothing, so the elbow moves no mass.
+    start = text.index('<link name="link3">')
+    tip = (
+        text[:start]
+        + '<link name="link3"><inertial><mass value="0"/><inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+        + text[text.index("</link>", start) + 7 :]
+    )
+    (tmp_path / "tip.urdf").write_text(tip)
+    with pytest.raises(
+        ConfigError, match=r"mass matrix is singular at the home pose .*joints elbow move no mass"
+    ):
+        robots.from_file(tmp_path / "tip.urdf")
+    # A zero joint axis: the elbow turns about nothing.
+    axis = text.replace(
+        '<origin xyz="0 0 0.3"/><axis xyz="0 1 0"/>', '<origin xyz="0 0 0.3"/><axis xyz="0 0 0"/>'
+    )
+    assert axis != text
+    (tmp_path / "axis.urdf").write_text(axis)
+    with pytest.raises(ConfigError, match=r"singular at the home pose .*joints elbow move no mass"):
+        robots.from_file(tmp_path / "axis.urdf")
+
+
+def test_an_ambiguous_tool_frame_is_refused_with_the_candidates_and_how_to_choose():
+    with pytest.raises(
+        ConfigError,
+        match=r"robot.tool_frame: .*2 leaf links \(tool0, camera_mount\).*set robot.tool_frame .*--tool-frame NAME.*"
+        r"one of: link3, camera_mount, tool0",
+    ):
+        robots.from_file(FIX / "arm3_two_tools.urdf")
+    assert robots.from_file(FIX / "arm3_two_tools.urdf", tool_frame="tool0").n == 3
+
+
+def test_builtin_robots_take_torque_limit_overrides_or_refuse_them():
+    from adaptarm.scenario import build, scenarios
+
+    sc = scenarios.from_dict({"robot": {"name": "puma560", "torque_limits_Nm": [90, 90, 90, 10, 10, 10]}})
+    np.testing.assert_allclose(build.build_robot(sc).torque_limits_Nm, [90, 90, 90, 10, 10, 10])
+    bad = scenarios.from_dict({"robot": {"name": "puma560", "torque_limits_Nm": [90, 90]}})
+    with pytest.raises(
+        ConfigError, match=r"robot.torque_limits_Nm: puma560 has 6 joints; expected 6 positive"
+    ):
+        build.build_robot(bad)

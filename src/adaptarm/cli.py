@@ -45,6 +45,9 @@ def cmd_robots(args) -> int:
 
     from adaptarm.model import robots
 
+    if args.path:
+        print(robots.file_of(args.path))
+        return 0
     fmt = lambda v: ", ".join(f"{x:g}" for x in np.round(np.degrees(v), 2))  # noqa: E731
     for name in robots.names():
         r = robots.get(name)
@@ -170,6 +173,12 @@ def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="adaptarm", description="Payload-adaptive control of robot manipulators.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("robots", help="list the built-in robots and their named poses")
+    s.add_argument(
+        "--path",
+        metavar="NAME",
+        help="print the path of a robot file: a built-in's URDF (ur5, panda, iiwa14) or an "
+        "example-robot-data file such as xarm7",
+    )
     s.set_defaults(func=cmd_robots)
     s = sub.add_parser("run", help="simulate one scenario file")
     s.add_argument("file", nargs="?", help="scenario TOML file")
@@ -369,23 +378,43 @@ def _add_animate(sub) -> None:
 
 def cmd_inspect(args) -> int:
     from adaptarm.output.io import atomic_write_text
-    from adaptarm.tools.inspection import inspect, starter_scenario
+    from adaptarm.tools.inspection import inspect, starter_scenario, starter_sweep
 
-    ins = inspect(args.robot)
-    sys.stdout.write(ins.text())
-    if args.scenario_out:
-        out = Path(args.scenario_out)
-        atomic_write_text(out, starter_scenario(ins, out))
+    if args.sweep_out and not args.scenario_out:
+        raise ConfigError("--sweep-out", "needs --scenario-out (the sweep's base scenario)")
+    ins = inspect(args.robot, tool_frame=args.tool_frame)
+    text = sweep = None
+    try:
+        if args.scenario_out and not ins.refused:  # refuses before anything is written
+            out = Path(args.scenario_out)
+            text = starter_scenario(ins, out)
+            sweep = starter_sweep(ins, out, Path(args.sweep_out)) if args.sweep_out else None
+    finally:
+        sys.stdout.write(ins.text())  # with the starter's notes (friction, locked grippers)
+    if ins.refused:
+        raise ConfigError("robot", f"cannot be simulated: {ins.refused}")
+    if text is not None:
+        atomic_write_text(out, text)
         print(f"wrote {out} (run it with: adaptarm run {out})")
+        if sweep is not None:
+            atomic_write_text(Path(args.sweep_out), sweep)
+            print(f"wrote {args.sweep_out} (run it with: adaptarm sweep {args.sweep_out})")
     return 0
 
 
 def _add_inspect(sub) -> None:
     s = sub.add_parser(
-        "inspect", help="joints, frames, mass, home pose, gravity load and warnings of a robot or URDF"
+        "inspect",
+        help="joints, frames, mass, home pose, gravity load and warnings of a robot or robot file",
     )
-    s.add_argument("robot", help="a built-in name, a URDF file or a TOML file with a [robot] table")
+    s.add_argument(
+        "robot", help="a built-in name, a robot file (.urdf, .xacro, .xml/.mjcf, .sdf) or a TOML with [robot]"
+    )
+    s.add_argument("--tool-frame", metavar="NAME", help="the frame where payloads attach (when ambiguous)")
     s.add_argument("--scenario-out", metavar="FILE.toml", help="also write a starter scenario for this robot")
+    s.add_argument(
+        "--sweep-out", metavar="FILE.toml", help="also write a payload sweep (0 to the rated payload) over it"
+    )
     s.set_defaults(func=cmd_inspect)
 
 

@@ -9,7 +9,7 @@ from adaptarm.base.errors import ConfigError
 from adaptarm.model.robots import Robot
 from adaptarm.model.robots.robot import mimic_forward_dynamics
 
-__all__ = ["Plant", "check_friction_step"]
+__all__ = ["friction_step_limit_s", "Plant", "check_friction_step"]
 
 
 class Plant:
@@ -78,6 +78,18 @@ class Plant:
         v += a2
 
 
+def friction_step_limit_s(plant: Robot) -> float:
+    """The longest stable RK4 step under the plant's friction [s] (``inf`` without friction).
+
+    ``2.78 / max_i(slope_i / M_ii)`` at the middle of the joint ranges (see
+    :func:`check_friction_step`).
+    """
+    lim = np.clip(plant.position_limits_rad, -np.pi, np.pi)  # continuous joints have no limits
+    m = np.diag(plant.mass_matrix(np.mean(lim, axis=1)))
+    rate = float(np.max(plant.friction_model.max_slope_Nms_per_rad() / m))
+    return 2.78 / rate if rate > 0 else float("inf")
+
+
 def check_friction_step(plant: Robot, h: float) -> None:
     """Refuse an RK4 step that the friction model makes unstable.
 
@@ -85,12 +97,7 @@ def check_friction_step(plant: Robot, h: float) -> None:
     smoothed Coulomb, ``a b / 4`` for the sigmoid); with inertia ``M_ii`` the joint's rate
     ``slope / M_ii`` must stay inside RK4's real-axis stability limit 2.78 / h.
     """
-    lim = np.clip(plant.position_limits_rad, -np.pi, np.pi)  # continuous joints have no limits
-    m = np.diag(plant.mass_matrix(np.mean(lim, axis=1)))
-    rate = float(np.max(plant.friction_model.max_slope_Nms_per_rad() / m))
-    if rate <= 0:
-        return
-    h_max = 2.78 / rate
+    h_max = friction_step_limit_s(plant)
     if h > h_max:
         raise ConfigError(
             "simulation.plant_step_s",

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from adaptarm.base.errors import ConfigError
-from adaptarm.model.robots.arms import iiwa14, panda, ur5
+from adaptarm.model.robots.arms import iiwa14, panda, robot_file, ur5
 from adaptarm.model.robots.builtin import egeland3, puma560, puma560_3, puma600
 from adaptarm.model.robots.dh import (
     DHLink,
@@ -30,6 +30,11 @@ _BUILTIN: dict[str, Callable[..., Robot]] = {
     "panda": panda,
     "iiwa14": iiwa14,
 }
+
+
+def file_of(name: str):
+    """Path of the robot file behind ``name`` (:func:`adaptarm.model.robots.arms.robot_file`)."""
+    return robot_file(name)
 
 
 def names() -> tuple[str, ...]:
@@ -70,6 +75,7 @@ __all__ = [
     "build_mdh_model",
     "dh_forward_kinematics",
     "egeland3",
+    "file_of",
     "from_file",
     "from_urdf",
     "get",

@@ -35,6 +35,7 @@ __all__ = [
     "MODELS",
     "panda",
     "PANDA_URDF",
+    "robot_file",
     "ur5",
     "UR5_URDF",
 ]
@@ -60,6 +61,30 @@ def example_robot_data_dir() -> Path:
 
 def example_robot_data_version() -> str:
     return importlib.metadata.version(_ERD)
+
+
+def robot_file(name: str) -> Path:
+    """The file behind ``name``: a built-in's URDF, or an ``example-robot-data`` URDF.
+
+    ``name`` is ``ur5``, ``panda``, ``iiwa14``, a URDF's stem in example-robot-data (``xarm7``
+    gives ``xarm_description/urdf/xarm7.urdf``) or a path inside it. ``adaptarm robots --path``
+    prints it, so that tutorials never need to know where packages are installed.
+    """
+    builtin = {"iiwa14": IIWA14_URDF, "ur5": UR5_URDF, "panda": PANDA_URDF}
+    if name in builtin:
+        return builtin[name] if isinstance(builtin[name], Path) else erd_urdf(builtin[name])
+    if "/" in name:
+        return erd_urdf(name)
+    found = sorted(example_robot_data_dir().glob(f"*/urdf/{name}.urdf")) or sorted(
+        example_robot_data_dir().glob(f"**/{name}.urdf")
+    )
+    if not found:
+        raise ConfigError(
+            "--path",
+            f"no robot file named {name!r}: give ur5, panda, iiwa14 or a URDF name of {_ERD} "
+            "(puma600, puma560, puma560-3 and egeland3 are built from DH tables, without a file)",
+        )
+    return found[0]
 
 
 def erd_urdf(relative: str) -> Path:

@@ -19,8 +19,8 @@ What a URDF may contain, and what happens to it:
 * ``locked_joints = {name: value}`` freezes joints at ``value`` (rad or m) with Pinocchio's
   ``buildReducedModel``; their bodies join the parent link.
 * ``<dynamics damping friction>`` fill a ``viscous_coulomb`` friction model.
-* ``<inertial>`` is validated at load: finite numbers, positive mass, positive-definite
-  inertia; a bad link is a :class:`ConfigError` naming it. Only an all-zero ``<inertial>``
+* ``<inertial>`` is validated at load: finite numbers, positive mass, positive-semidefinite
+  inertia (zero moments: a point mass); a bad link is a :class:`ConfigError` naming it. Only an all-zero ``<inertial>``
   (mass and inertia 0, a massless placeholder link) is accepted without them.
 """
 
@@ -233,7 +233,7 @@ def validate_urdf(info: UrdfInfo) -> None:
                 "mass (give both as zero, or remove the <inertial>, for a massless link)",
             )
         eig = np.linalg.eigvalsh(link.inertia)
-        if eig[0] <= 0:
+        if eig[0] < -1e-12 * max(1.0, abs(eig[-1])):  # zero is a point mass or a thin rod: allowed
             raise ConfigError(
                 "robot.urdf",
                 f"{where} has an inertia that is not positive definite (smallest eigenvalue {eig[0]:.3g} kg m^2)",

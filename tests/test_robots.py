@@ -1,5 +1,7 @@
 """Robot models: known gravity values, poses, the DH builder, URDF, immutability."""
 
+import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -185,7 +187,7 @@ def test_xacro_with_find_include_and_args_gives_the_urdf_arm():
     np.testing.assert_allclose(xacro.mass_matrix(Q3), urdf.mass_matrix(Q3), atol=1e-14)
     np.testing.assert_allclose(xacro.gravity(Q3), urdf.gravity(Q3), atol=1e-12)
     np.testing.assert_allclose(xacro.tool_position(Q3), urdf.tool_position(Q3), atol=1e-14)
-    np.testing.assert_allclose(xacro.viscous_friction_Nms, [0.5, 0.5, 0.5])
+    np.testing.assert_allclose(xacro.viscous_friction_Nms, [0.1, 0.1, 0.1])
     longer = robots.from_file(XACRO, xacro_args={"tool_length": "0.35"})
     # The tool moves 0.15 m further along link3's z axis.
     pose = urdf.tool_pose(Q3)
@@ -250,8 +252,8 @@ def test_mjcf_reads_armature_damping_frictionloss_and_actuator_force_ranges():
     np.testing.assert_allclose(mj.gravity(Q3), urdf.gravity(Q3), atol=1e-12)
     np.testing.assert_allclose(mj.tool_position(Q3), urdf.tool_position(Q3), atol=1e-12)  # site tool0
     np.testing.assert_allclose(mj.torque_limits_Nm, [80.0, 80.0, 40.0])  # elbow: gear 2 x 20 N
-    np.testing.assert_allclose(mj.viscous_friction_Nms, [0.5, 0.5, 0.5])
-    np.testing.assert_allclose(mj.coulomb_friction_Nm, [0.2, 0.2, 0.2])
+    np.testing.assert_allclose(mj.viscous_friction_Nms, [0.1, 0.1, 0.1])
+    np.testing.assert_allclose(mj.coulomb_friction_Nm, [0.02, 0.02, 0.02])
 
 
 def test_mjcf_without_actuators_asks_for_torque_limits(tmp_path):
@@ -379,3 +381,187 @@ def test_builtin_robots_take_torque_limit_overrides_or_refuse_them():
         ConfigError, match=r"robot.torque_limits_Nm: puma560 has 6 joints; expected 6 positive"
     ):
         build.build_robot(bad)
+
+
+# ---------------------------------------------------------------- inspect and its starters
+STARTER_FILES = [
+    "arm3.urdf",
+    "xacro_ws/arm3_description/urdf/arm3.urdf.xacro",
+    "arm3.xml",
+    "arm3_mimic_gripper.urdf",
+]
+
+
+def _inspect(args, capsys):
+    from adaptarm.cli import main
+
+    code = main(["inspect", *map(str, args)])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.mark.parametrize("name", STARTER_FILES)
+def test_the_starter_of_every_file_type_runs_unedited_with_every_controller(name, tmp_path, capsys):
+    from adaptarm.scenario import build, scenarios
+
+    starter = tmp_path / "starter.toml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the mimic fallback warns; inspect prints it as a note
+        code, out, _ = _inspect([FIX / name, "--scenario-out", starter], capsys)
+    assert code == 0 and starter.is_file()
+    sc = scenarios.load(starter)
+    assert sc.reference.type == "quintic" and sc.robot.tool_frame
+    for controller in scenarios.CONTROLLERS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = build.run(sc.with_overrides({"controller.type": controller, "simulation.duration_s": 0.6}))
+        assert res.status == "ok", (name, controller, res.message)
+        assert np.abs(res.q[-1] - res.q[0]).max() > 0.05  # the arm moved (a quintic, not a hold)
+
+
+def test_inspect_locks_the_mimic_gripper_and_says_so(tmp_path, capsys):
+    starter = tmp_path / "s.toml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code, out, _ = _inspect([FIX / "arm3_mimic_gripper.urdf", "--scenario-out", starter], capsys)
+    assert code == 0
+    assert re.search(
+        r"note: Pinocchio refuses the mimic joints .*locked the mimic groups: finger_joint at 0", out
+    )
+    assert "> grasp_frame" in out and "joints (3 coordinates)" in out
+    text = starter.read_text()
+    assert 'locked_joints = {"finger_joint" = 0}' in text and 'tool_frame = "grasp_frame"' in text
+
+
+def test_inspect_locks_prismatic_fingers_open_for_the_starter(tmp_path, capsys):
+    from adaptarm.model.robots.arms import PANDA_URDF, erd_urdf
+    from adaptarm.scenario import build, scenarios
+
+    starter = tmp_path / "panda.toml"
+    code, out, _ = _inspect([erd_urdf(PANDA_URDF), "--scenario-out", starter], capsys)
+    assert code == 0
+    assert (
+        "gripper joints locked for the starter (robot.locked_joints): panda_finger_joint1 at 0.04 (open"
+        in out
+    )
+    sc = scenarios.load(starter, {"simulation.duration_s": 0.3})
+    assert sc.robot.locked_joints == {"panda_finger_joint1": 0.04}
+    assert build.build_robot(sc).n == 7
+
+
+def test_inspect_refuses_in_its_first_line_and_writes_no_starter(tmp_path, capsys):
+    starter = tmp_path / "s.toml"
+    code, out, err = _inspect([FIX / "arm3_no_inertials.urdf", "--scenario-out", starter], capsys)
+    assert code == 2 and not starter.exists()
+    assert out.splitlines()[0].startswith(
+        "CANNOT BE SIMULATED: arm3_no_inertials.urdf: links link1, link2, link3"
+    )
+    assert err.count("\n") == 1 and err.startswith("adaptarm: error: robot: cannot be simulated")
+    ok_code, ok_out, _ = _inspect([FIX / "arm3.urdf"], capsys)
+    assert ok_code == 0 and ok_out.startswith("robot arm3 (")
+
+
+def test_inspect_refuses_an_ambiguous_tool_frame_and_takes_tool_frame(tmp_path, capsys):
+    starter = tmp_path / "s.toml"
+    code, out, err = _inspect([FIX / "arm3_two_tools.urdf", "--scenario-out", starter], capsys)
+    assert code == 2 and not starter.exists()
+    assert re.search(r"--tool-frame NAME.*one of: link3, camera_mount, tool0", err) and err.count("\n") == 1
+    code, out, _ = _inspect(
+        [FIX / "arm3_two_tools.urdf", "--tool-frame", "tool0", "--scenario-out", starter], capsys
+    )
+    assert code == 0 and 'tool_frame = "tool0"' in starter.read_text()
+
+
+def test_friction_is_on_when_the_starter_runs_with_it_and_off_said_so_when_not(tmp_path, capsys):
+    from adaptarm.scenario import build, scenarios
+
+    on, off = tmp_path / "on.toml", tmp_path / "off.toml"
+    code, out, _ = _inspect([FIX / "arm3.urdf", "--scenario-out", on], capsys)
+    assert code == 0 and "note: friction on in the starter" in out
+    sc = scenarios.load(on)
+    robot = build.build_robot(sc)
+    assert robot.friction and np.allclose(robot.coulomb_friction_Nm, 0.02)
+    # The step keeps RK4 inside its stability limit under the file's friction.
+    from adaptarm.sim.plant import friction_step_limit_s
+
+    assert (sc.simulation.plant_step_s or sc.simulation.sample_period_s) < friction_step_limit_s(robot)
+    # Coulomb 10 N m: the friction-free controllers fail with it, so the starter leaves it off.
+    code, out, _ = _inspect([FIX / "arm3_sticky.urdf", "--scenario-out", off], capsys)
+    assert code == 0 and re.search(
+        r"note: friction OFF in the starter: .*a trial run ended '\w+' \(payload", out
+    )
+    sc_off = scenarios.load(off)
+    assert sc_off.robot.friction is False and build.run(sc_off).status == "ok"
+    from adaptarm.tools.inspection import inspect_file, starter_scenario
+
+    forced = tmp_path / "forced.toml"
+    forced.write_text(starter_scenario(inspect_file(FIX / "arm3_sticky.urdf"), forced, trial=False))
+    sc_on = scenarios.load(forced)
+    assert isinstance(sc_on.robot.friction, dict) and build.run(sc_on).status != "ok"
+    # Coulomb 10 N m smoothed over 1e-3 rad/s needs h < 2 us: the starter widens the smoothing
+    # to the smallest value stable at T / 10 (RK4's limit 2.78 M_ii / (B + Fc / s), 90 % of it).
+    sticky = build.build_robot(sc_on)
+    assert sc_on.simulation.plant_step_s == pytest.approx(1e-4)
+    assert sticky.friction_model.coulomb_smoothing_rad_s.min() > 1e-3
+    assert 1e-4 < friction_step_limit_s(sticky) < 1e-4 / 0.85
+
+
+def test_long_joint_names_keep_the_inspect_table_aligned(capsys):
+    code, out, _ = _inspect([FIX / "arm3_long_names.urdf"], capsys)
+    assert code == 0
+    lines = out.splitlines()
+    start = lines.index("joints (3 coordinates):") + 1
+    rows = lines[start : start + 4]
+    cols = {row.index(" revolute") for row in rows[1:]}
+    assert len(cols) == 1 and rows[0].index("type") == cols.pop() + 1  # one column for every row
+
+
+def test_a_payload_sweep_in_three_commands(tmp_path, monkeypatch, capsys):
+    """inspect --scenario-out --sweep-out, run, sweep: 0 to the payload range, every run ok."""
+    import json
+
+    from adaptarm.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["inspect", str(XACRO), "--scenario-out", "arm.toml", "--sweep-out", "sweep.toml"]) == 0
+    out = capsys.readouterr().out
+    top = float(re.search(r"payload range of the starter sweep: 0 to ([\d.]+) kg", out).group(1))
+    assert main(["run", "arm.toml", "--out", "run"]) == 0
+    record = json.loads((tmp_path / "run" / "scenario.json").read_text())
+    assert record["robot"]["name"] == "arm3_xacro"  # the file's robot, not the built-in default
+    assert main(["run", "--from", "run", "--out", "again"]) == 0
+    assert main(["sweep", "sweep.toml", "--out", "sw", "--workers", "1"]) == 0
+    sweep_out = capsys.readouterr().out
+    assert "status: ok 5" in sweep_out
+    from adaptarm.studies.sweep import load_sweep
+
+    masses = load_sweep(tmp_path / "sweep.toml").grid["payload.mass_kg"]
+    assert masses[0] == 0.0 and masses[-1] == pytest.approx(top) and len(masses) == 5
+
+
+def test_payload_range_is_the_largest_load_the_limits_hold():
+    """At the returned mass the worst joint uses <= 50 % of its limit; 10 % more would not fit."""
+    from adaptarm.tools.inspection import PAYLOAD_TORQUE_SHARE, payload_range
+
+    r = _arm3()
+    poses = [np.zeros(3), Q3]
+    m, how = payload_range(r.model, "tool0", poses, r.torque_limits_Nm)
+    assert "not" not in how and m > 0
+
+    def share(mass):
+        loaded = r.with_payload(Payload.point_mass(mass))
+        return max(np.max(np.abs(loaded.gravity(q)) / r.torque_limits_Nm) for q in poses)
+
+    arm_mass = sum(i.mass for i in r.model.inertias)
+    assert share(m) <= PAYLOAD_TORQUE_SHARE + 1e-12
+    assert m == pytest.approx(arm_mass / 3, rel=0.05) or share(m * 1.1) > PAYLOAD_TORQUE_SHARE
+
+
+def test_robots_path_prints_a_file_a_tutorial_can_use(capsys):
+    from adaptarm.cli import main
+
+    assert main(["robots", "--path", "xarm7"]) == 0
+    path = Path(capsys.readouterr().out.strip())
+    assert path.name == "xarm7.urdf" and path.is_file()
+    assert main(["robots", "--path", "puma600"]) == 2
+    assert "built from DH tables" in capsys.readouterr().err

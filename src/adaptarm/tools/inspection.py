@@ -614,32 +614,35 @@ def starter_scenario(ins: Inspection, out_path: str | Path, *, trial: bool = Tru
     status, why = _trial(text, out_path)
     if status == "ok":
         ins.notes.append(
-            "friction on in the starter (the file's damping and friction); its trial run ended ok"
+            "friction on in the starter (the file's damping and friction); its trial runs (0 kg and the starter's payload) ended ok"
         )
         return text
     off = _starter_text(ins, out_path, friction=False)
     status_off, _ = _trial(off, out_path)
     if status_off != "ok":
         ins.notes.append(
-            f"friction on in the starter; its trial run ended {status!r} ({why}), and without friction too"
+            f"friction on in the starter; a trial run ended {status!r} ({why}), and without friction too"
         )
         return text
     ins.notes.append(
-        f"friction OFF in the starter: with the file's damping and friction its trial run ended {status!r} "
+        f"friction OFF in the starter: with the file's damping and friction a trial run ended {status!r} "
         f"({why}); the controllers do not model friction (docs/robots.md, 'Starter scenarios')"
     )
     return off
 
 
 def _trial(text: str, out_path: Path) -> tuple[str, str]:
-    """Status and message of one run of a starter's text (as if written at ``out_path``)."""
+    """Status and message of the starter's runs with its payload and with none (the sweep's ends)."""
     import tomllib
 
     from adaptarm.scenario import build, scenarios
 
     sc = scenarios.from_dict(tomllib.loads(text), source=str(out_path.resolve()))
-    res = build.run(sc)
-    return res.status, (res.message or "").split("\n")[0]
+    for mass in (sc.payload.mass_kg, 0.0):  # the two ends of the starter sweep
+        res = build.run(sc.with_overrides({"payload.mass_kg": mass}))
+        if res.status != "ok":
+            return res.status, f"payload {mass:g} kg: " + (res.message or "").split("\n")[0]
+    return "ok", ""
 
 
 def _starter_text(ins: Inspection, out_path: Path, *, friction: bool) -> str:

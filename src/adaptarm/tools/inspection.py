@@ -390,7 +390,7 @@ def _file_friction_text(model: pin.Model, kind: str) -> tuple[str, bool]:
     what = "<dynamics>" if kind in ("urdf", "xacro") else "joint damping and frictionloss"
     return (
         f"viscous_coulomb from {what}: damping {damping.tolist()} N m s/rad, friction {coulomb.tolist()} N m "
-        "(on in the starter: robot.friction = true)",
+        "(a starter turns it on when its trial runs end ok with it)",
         True,
     )
 
@@ -566,7 +566,11 @@ def _robot_lines(ins: Inspection, out_path: Path, friction: bool) -> list[str]:
     if ins.builtin:
         return [f'name = "{ins.builtin}"']
     here = out_path.resolve().parent
-    rel = lambda p: Path(os.path.relpath(Path(p).resolve(), here)).as_posix()  # noqa: E731
+
+    def rel(p) -> str:  # relative to the scenario, unless that climbs out of three folders
+        r = Path(os.path.relpath(Path(p).resolve(), here)).as_posix()
+        return Path(p).resolve().as_posix() if r.startswith("../../../") else r
+
     lines = [
         f'urdf = "{rel(ins.urdf)}"',
         f'tool_frame = "{ins.tool_frame}"   # candidates: {", ".join(ins.candidates)}',

@@ -68,7 +68,9 @@ def test_tutorial_runs_as_printed(path, tmp_path, monkeypatch):
                 text=True,
                 timeout=900,
             )
-            assert res.returncode == 0, f"{path.name} block {i + 1}:\n{body}\n{res.stdout[-2000:]}\n{res.stderr}"
+            assert res.returncode == 0, (
+                f"{path.name} block {i + 1}:\n{body}\n{res.stdout[-2000:]}\n{res.stderr}"
+            )
         elif lang == "python":
             before = _files(work)
             exec(compile(body, f"{path.name} block {i + 1}", "exec"), namespace)

@@ -565,3 +565,28 @@ def test_robots_path_prints_a_file_a_tutorial_can_use(capsys):
     assert path.name == "xarm7.urdf" and path.is_file()
     assert main(["robots", "--path", "puma600"]) == 2
     assert "built from DH tables" in capsys.readouterr().err
+
+
+def test_inspect_passes_xacro_args_and_package_dirs_into_the_starter(tmp_path, monkeypatch, capsys):
+    import shutil
+
+    from adaptarm.scenario import build, scenarios
+
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    monkeypatch.chdir(tmp_path)
+    shutil.copy(XACRO, tmp_path / "arm.urdf.xacro")  # outside its package: $(find) needs the folder
+    pkg = XACRO.parents[1]
+    args = ["arm.urdf.xacro", "--xacro-arg", "camera=true", "--package-dir", f"arm3_description={pkg}"]
+    code, _, err = _inspect([*args, "--scenario-out", "s.toml"], capsys)
+    assert code == 2 and "(tool0, camera_mount)" in err  # the argument took effect
+    code, out, _ = _inspect([*args, "--tool-frame", "tool0", "--scenario-out", "s.toml"], capsys)
+    assert code == 0
+    sc = scenarios.load(tmp_path / "s.toml", {"simulation.duration_s": 0.3})
+    assert sc.robot.xacro_args == {"camera": "true"}
+    assert Path(sc.robot.package_dirs["arm3_description"]).is_absolute() or (
+        (tmp_path / sc.robot.package_dirs["arm3_description"]).resolve() == pkg.resolve()
+    )
+    assert build.run(sc).status == "ok"
+    code, _, err = _inspect(["arm.urdf.xacro", "--xacro-arg", "camera"], capsys)
+    assert code == 2 and "--xacro-arg: expected NAME=VALUE" in err

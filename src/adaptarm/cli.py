@@ -382,7 +382,12 @@ def cmd_inspect(args) -> int:
 
     if args.sweep_out and not args.scenario_out:
         raise ConfigError("--sweep-out", "needs --scenario-out (the sweep's base scenario)")
-    ins = inspect(args.robot, tool_frame=args.tool_frame)
+    ins = inspect(
+        args.robot,
+        tool_frame=args.tool_frame,
+        xacro_args=_name_values(args.xacro_arg, "--xacro-arg"),
+        package_dirs=_name_values(args.package_dir, "--package-dir"),
+    )
     text = sweep = None
     try:
         if args.scenario_out and not ins.refused:  # refuses before anything is written
@@ -402,6 +407,16 @@ def cmd_inspect(args) -> int:
     return 0
 
 
+def _name_values(items: list[str] | None, flag: str) -> dict[str, str]:
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ConfigError(flag, f"expected NAME=VALUE, got {item!r}")
+        out[name] = value
+    return out
+
+
 def _add_inspect(sub) -> None:
     s = sub.add_parser(
         "inspect",
@@ -411,6 +426,15 @@ def _add_inspect(sub) -> None:
         "robot", help="a built-in name, a robot file (.urdf, .xacro, .xml/.mjcf, .sdf) or a TOML with [robot]"
     )
     s.add_argument("--tool-frame", metavar="NAME", help="the frame where payloads attach (when ambiguous)")
+    s.add_argument(
+        "--xacro-arg", action="append", metavar="NAME=VALUE", help="a <xacro:arg> value (repeatable)"
+    )
+    s.add_argument(
+        "--package-dir",
+        action="append",
+        metavar="NAME=PATH",
+        help="a ROS package's folder, for xacro $(find)",
+    )
     s.add_argument("--scenario-out", metavar="FILE.toml", help="also write a starter scenario for this robot")
     s.add_argument(
         "--sweep-out", metavar="FILE.toml", help="also write a payload sweep (0 to the rated payload) over it"

@@ -475,19 +475,36 @@ def _payload(ins: Inspection, model: pin.Model, tool: str, effort: np.ndarray) -
 inspect_urdf = inspect_file  # the 0.1 name
 
 
-def inspect(spec: str, *, tool_frame: str | None = None) -> Inspection:
-    """Inspect a built-in name, a robot file or a robot TOML (a ``[robot]`` table)."""
+def inspect(
+    spec: str,
+    *,
+    tool_frame: str | None = None,
+    xacro_args: dict | None = None,
+    package_dirs: dict | None = None,
+) -> Inspection:
+    """Inspect a built-in name, a robot file or a robot TOML (a ``[robot]`` table).
+
+    ``tool_frame``, ``xacro_args`` and ``package_dirs`` (relative paths: from the working
+    folder) apply to a robot file; a starter written from the inspection keeps them.
+    """
+    file_options = {"tool_frame": tool_frame, "xacro_args": xacro_args, "package_dirs": package_dirs}
     if spec in robots.names():
-        if tool_frame:
-            raise ConfigError("--tool-frame", "applies to robot files only (a built-in robot has its tool)")
+        given = [k for k, v in file_options.items() if v]
+        if given:
+            raise ConfigError(
+                f"--{given[0].replace('_', '-')}", "applies to robot files only, not to a built-in"
+            )
         return inspect_builtin(spec)
     path = Path(spec)
     if path.suffix.lower() == ".toml":
+        if xacro_args or package_dirs:
+            raise ConfigError("--xacro-arg", "give robot.xacro_args / robot.package_dirs in the TOML file")
         return _inspect_toml(path, tool_frame)
-    if path.suffix.lower() in (".urdf", ".xacro", ".xml", ".mjcf", ".sdf"):
+    if path.name.lower().endswith(".xacro") or path.suffix.lower() in (".urdf", ".xml", ".mjcf", ".sdf"):
         if not path.is_file():
             raise ConfigError("ROBOT", f"file not found: {path}")
-        return inspect_file(path, tool_frame=tool_frame)
+        dirs = {k: Path(v).resolve() for k, v in (package_dirs or {}).items()}
+        return inspect_file(path, tool_frame=tool_frame, xacro_args=xacro_args, package_dirs=dirs)
     raise ConfigError(
         "ROBOT",
         f"{spec!r} is not a built-in robot ({', '.join(robots.names())}), a robot file (.urdf, .xacro, "

@@ -291,10 +291,14 @@ def test_mimic_before_its_primary_loads_with_the_gripper_locked():
         r = robots.from_file(FIX / "arm3_mimic_gripper.urdf")
     assert r.joint_names == ("shoulder_pan", "shoulder_lift", "elbow") and not r.has_mimic
     arm = _arm3()
-    # The gripper's 0.5 + 2 x (0.05 + 0.03) kg ride on link3.
+    # The gripper's 0.5 + 2 x (0.05 + 0.03) kg and the camera mount's 0.2 kg ride on link3.
     assert sum(i.mass for i in r.model.inertias) == pytest.approx(
-        sum(i.mass for i in arm.model.inertias) + 0.66
+        sum(i.mass for i in arm.model.inertias) + 0.66 + 0.2
     )
+    # The arm chain ends at the gripper (its grasp_frame), not on the camera branch beside it.
+    assert r.tool_placement.isApprox(
+        r.model.frames[r.model.getFrameId("grasp_frame")].placement
+    ) and r.tool_joint_id == r.model.getJointId("elbow")
     # Locked at finger_joint = 0.4: the mimics follow multiplier * 0.4 (+1 left, -1 right).
     with pytest.warns(UserWarning, match=r"finger_joint at 0.4 \(robot.locked_joints\)"):
         closed = robots.from_file(FIX / "arm3_mimic_gripper.urdf", locked_joints={"finger_joint": 0.4})

@@ -42,6 +42,7 @@ __all__ = [
     "arm_ends",
     "default_tool_frame",
     "finish_model",
+    "gripper_bases",
     "gripper_lock_value",
     "home_pose",
     "info_from_model",
@@ -349,15 +350,54 @@ def tool_frame_candidates(model: pin.Model, info: UrdfInfo) -> list[str]:
 TOOL_FRAME_HOW = "set robot.tool_frame in the scenario, or pass --tool-frame NAME to adaptarm inspect"
 
 
+def gripper_bases(info: UrdfInfo) -> list[str]:
+    """Links that carry a gripper: the parents (not fingers themselves) of its joints.
+
+    A gripper joint moves a finger (:meth:`UrdfInfo.is_finger`) or is mimicked.
+    """
+    mimicked = {j.mimic for j in info.joints.values() if j.mimic}
+    out: list[str] = []
+    for j in info.joints.values():
+        if j.type == "fixed" or not (j.name in mimicked or info.is_finger(j.child)):
+            continue
+        if not info.is_finger(j.parent) and j.parent not in out:
+            out.append(j.parent)
+    return out
+
+
+def _descendants(info: UrdfInfo, link: str) -> list[str]:
+    children = {}
+    for j in info.joints.values():
+        children.setdefault(j.parent, []).append(j.child)
+    out, todo = [], [link]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
+
+
 def arm_ends(model: pin.Model, info: UrdfInfo) -> list[str]:
-    """Leaf links moved by a joint that are not fingers: the candidate ends of the arm chain."""
-    return [
-        leaf
-        for leaf in info.leaves
-        if model.existFrame(leaf)
-        and model.frames[model.getFrameId(leaf)].parentJoint > 0
-        and not info.is_finger(leaf)
-    ]
+    """The candidate ends of the arm chain.
+
+    With a gripper, the arm chain ends at its base link (:func:`gripper_bases`): the base, or
+    the non-finger leaf links below it (a TCP frame such as the Panda's ``panda_hand_tcp``), so
+    that camera or sensor branches beside the gripper are not ends. Without one: the leaf
+    links moved by a joint that are not fingers.
+    """
+    moving = lambda link: model.existFrame(link) and model.frames[model.getFrameId(link)].parentJoint > 0  # noqa: E731
+    leaves = set(info.leaves)
+    bases = [b for b in gripper_bases(info) if moving(b)]
+    if bases:
+        below = [
+            link
+            for b in bases
+            for link in _descendants(info, b)
+            if link in leaves and not info.is_finger(link)
+        ]
+        ends = [link for link in below if moving(link)] or bases
+        return list(dict.fromkeys(ends))
+    return [leaf for leaf in info.leaves if moving(leaf) and not info.is_finger(leaf)]
 
 
 def default_tool_frame(model: pin.Model, info: UrdfInfo) -> str:

@@ -261,11 +261,11 @@ def from_file(
             warnings.warn(note, stacklevel=2)
     model = loaded.model
     robot_name = name or model.name or path.stem.split(".")[0]
-    joint_id, placement = _tool(model, loaded.info, tool_frame)
     limits = joint_limits(model, loaded.info, loaded.continuous, robot_name)
     problem = simulability_problem(loaded, home_pose(limits))
-    if problem:
+    if problem:  # before the tool frame: a file that cannot be simulated says so first
         raise ConfigError("robot.urdf", problem)
+    joint_id, placement = _tool(model, loaded.info, tool_frame)
     if poses is None:
         home = home_pose(limits)
         poses = {"home": home, **({"zero": np.zeros(model.nv)} if np.allclose(home, 0.0) else {})}

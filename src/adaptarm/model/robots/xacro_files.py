@@ -16,6 +16,8 @@ arguments (``<xacro:arg>``) come from ``args`` (``robot.xacro_args = {hand = "tr
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import re
 import xml.etree.ElementTree as ET
@@ -77,7 +79,8 @@ def find_package(pkg: str, start: Path, package_dirs: Mapping[str, str | Path] |
         raise ConfigError(
             "robot.package_dirs",
             f"{Path(start).name} needs ROS package {pkg!r}, found in no ancestor folder, ROS_PACKAGE_PATH "
-            f'or AMENT_PREFIX_PATH; set robot.package_dirs = {{{pkg} = "path/to/{pkg}"}}',
+            f'or AMENT_PREFIX_PATH; set robot.package_dirs = {{{pkg} = "path/to/{pkg}"}} '
+            f"(adaptarm inspect: --package-dir {pkg}=PATH)",
         )
     return found.resolve()
 
@@ -109,8 +112,10 @@ def expand_xacro(
         for _ in range(64):  # one more package per pass; a file needs only a few
             packages.reset()  # xacrodoc's own search (rospkg) is replaced by find_package
             packages.update_package_cache(found)
+            chatter = io.StringIO()  # xacro prints its warnings to stderr: kept out of the one-line errors
             try:
-                doc = XacroDoc.from_file(path, walk_up=False, subargs=subargs, resolve_packages=False)
+                with contextlib.redirect_stderr(chatter):
+                    doc = XacroDoc.from_file(path, walk_up=False, subargs=subargs, resolve_packages=False)
                 return doc.to_urdf_string()
             except Exception as exc:  # xacro raises XacroException or plain Exception subclasses
                 missing = _MISSING.search(str(exc))

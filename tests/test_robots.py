@@ -254,6 +254,9 @@ def test_mjcf_reads_armature_damping_frictionloss_and_actuator_force_ranges():
     np.testing.assert_allclose(mj.torque_limits_Nm, [80.0, 80.0, 40.0])  # elbow: gear 2 x 20 N
     np.testing.assert_allclose(mj.viscous_friction_Nms, [0.1, 0.1, 0.1])
     np.testing.assert_allclose(mj.coulomb_friction_Nm, [0.02, 0.02, 0.02])
+    # Keyframes are named poses; "home" is the home pose; one outside the limits is dropped.
+    np.testing.assert_allclose(mj.home_pose, [0.1, -0.2, 0.3])
+    assert set(mj.poses) == {"home", "zero"}
 
 
 def test_mjcf_without_actuators_asks_for_torque_limits(tmp_path):

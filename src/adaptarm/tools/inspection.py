@@ -35,7 +35,6 @@ from adaptarm.model.robots.urdf import (
     UrdfInfo,
     default_tool_frame,
     gripper_lock_value,
-    home_pose,
     joint_limits,
     mimic_groups,
     parse_urdf,
@@ -415,7 +414,7 @@ def inspect_file(
     with _w.catch_warnings():
         _w.simplefilter("ignore")
         limits = joint_limits(model, info, continuous, path.name)
-    home = home_pose(limits)
+    home = loaded.named_poses(limits)["home"]
     effort = np.array(
         [model.effortLimit[model.joints[j].idx_v] for j in range(1, model.njoints) if model.joints[j].nv > 0]
     )
@@ -520,7 +519,17 @@ def _inspect_toml(path: Path, tool_frame: str | None) -> Inspection:
         raise ConfigError("robot", "the TOML file has no [robot] table", str(path))
     rs = scenarios.from_dict({"robot": raw["robot"]}, source=str(path)).robot
     if not rs.urdf:
-        return inspect_builtin(rs.name)
+        ins = inspect_builtin(rs.name)
+        if rs.torque_limits_Nm:
+            if len(rs.torque_limits_Nm) != ins.n or min(rs.torque_limits_Nm) <= 0:
+                raise ConfigError(
+                    "robot.torque_limits_Nm",
+                    f"{rs.name} has {ins.n} joints; expected {ins.n} positive values",
+                    str(path),
+                )
+            ins.effort_limits_Nm = np.asarray(rs.torque_limits_Nm, float)
+            ins.robot_options["torque_limits_Nm"] = list(rs.torque_limits_Nm)
+        return ins
     here = lambda p: Path(p) if Path(p).is_absolute() else path.parent / p  # noqa: E731
     ins = inspect_file(
         here(rs.urdf),
@@ -581,7 +590,8 @@ def _check_starter(ins: Inspection) -> None:
 
 def _robot_lines(ins: Inspection, out_path: Path, friction: bool) -> list[str]:
     if ins.builtin:
-        return [f'name = "{ins.builtin}"']
+        extra = ins.robot_options.get("torque_limits_Nm")
+        return [f'name = "{ins.builtin}"'] + ([f"torque_limits_Nm = {_toml_list(extra)}"] if extra else [])
     here = out_path.resolve().parent
 
     def rel(p) -> str:  # relative to the scenario, unless that climbs out of three folders

@@ -70,6 +70,19 @@ class LoadedModel:
     continuous: set[str]
     format: str  # urdf, xacro, mjcf, sdf
     notes: list[str] = field(default_factory=list)
+    poses: dict[str, np.ndarray] = field(default_factory=dict)  # named poses of the file (MJCF keyframes)
+
+    def named_poses(self, limits: np.ndarray) -> dict[str, np.ndarray]:
+        """``home`` (the file's, else :func:`home_pose`), ``zero`` when inside the limits, the file's poses.
+
+        A pose of the file outside the limits (or of another length, after locking) is dropped.
+        """
+        lo, hi = limits[:, 0], limits[:, 1]
+        inside = lambda q: q.shape == lo.shape and bool(np.all((q >= lo - 1e-9) & (q <= hi + 1e-9)))  # noqa: E731
+        own = {k: np.asarray(q, float) for k, q in self.poses.items() if inside(np.asarray(q, float))}
+        home = own.pop("home", home_pose(limits))
+        zero = np.zeros(len(lo))
+        return {"home": home, **({"zero": zero} if inside(zero) and "zero" not in own else {}), **own}
 
 
 def file_format(path: Path) -> str:
@@ -115,11 +128,13 @@ def load_robot_model(
             path, locked_joints=locked_joints, gravity_m_s2=gravity_m_s2, text=text
         )
         return LoadedModel(model, info, continuous, kind, list(info.notes))
-    model, info, notes = load_mjcf_model(path) if kind == "mjcf" else load_sdf_model(path)
+    model, info, notes, poses = load_mjcf_model(path) if kind == "mjcf" else load_sdf_model(path)
     if locked_joints:
+        keep = [model.names[j] not in locked_joints for j in range(1, model.njoints)]
+        poses = {k: q[np.array(keep)] for k, q in poses.items()}
         model = lock_joints(model, locked_joints, path.name)
     finish_model(model, path.name, gravity_m_s2)
-    return LoadedModel(model, info, set(), kind, notes)
+    return LoadedModel(model, info, set(), kind, notes, poses)
 
 
 def simulability_problem(loaded: LoadedModel, q: np.ndarray) -> str | None:
@@ -262,13 +277,12 @@ def from_file(
     model = loaded.model
     robot_name = name or model.name or path.stem.split(".")[0]
     limits = joint_limits(model, loaded.info, loaded.continuous, robot_name)
-    problem = simulability_problem(loaded, home_pose(limits))
+    file_poses = loaded.named_poses(limits)
+    problem = simulability_problem(loaded, file_poses["home"])
     if problem:  # before the tool frame: a file that cannot be simulated says so first
         raise ConfigError("robot.urdf", problem)
     joint_id, placement = _tool(model, loaded.info, tool_frame)
-    if poses is None:
-        home = home_pose(limits)
-        poses = {"home": home, **({"zero": np.zeros(model.nv)} if np.allclose(home, 0.0) else {})}
+    poses = file_poses if poses is None else poses
     check_link_inertias(model, path.name)
     robot = Robot(
         name=robot_name,

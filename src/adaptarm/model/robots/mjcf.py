@@ -11,6 +11,7 @@ limits come from MuJoCo's own compiler (``mujoco.MjModel``), per joint
 ``forcelimited``), else the joint's ``actuatorfrcrange``, else, for a ``motor`` (fixed gain,
 no bias) with ``ctrlrange``, ``|gear * gain| * max|ctrlrange|``.
 
+Named ``<keyframe>`` poses become the robot's named poses (a ``home`` key is the home pose).
 A joint without any of these has no effort limit (``robot.torque_limits_Nm`` must give it).
 Without the ``mujoco`` package (extra ``mujoco``) no limit is read, and ``inspect`` says so.
 """
@@ -25,7 +26,7 @@ import pinocchio as pin
 from adaptarm.base.errors import ConfigError
 from adaptarm.model.robots.urdf import UrdfInfo, info_from_model
 
-__all__ = ["is_mjcf", "load_mjcf_model", "mjcf_torque_limits"]
+__all__ = ["is_mjcf", "load_mjcf_model", "mjcf_keyframes", "mjcf_torque_limits"]
 
 
 def is_mjcf(path: Path, head: str) -> bool:
@@ -40,17 +41,39 @@ def _motor_limit(m, a: int) -> float:
     return 0.0
 
 
-def mjcf_torque_limits(path: Path, joint_names: list[str]) -> tuple[np.ndarray, str]:
-    """Per-joint torque limits [N m] from MuJoCo's compiled model (0 where none), and a note."""
+def _compiled(path: Path):
+    """MuJoCo's compiled model of ``path``, or ``None`` without the ``mujoco`` package."""
     try:
         import mujoco
     except ImportError:
-        return np.zeros(len(joint_names)), "mujoco is not installed: no actuator limits read"
+        return None
     try:
-        m = mujoco.MjModel.from_xml_path(str(path))
+        return mujoco.MjModel.from_xml_path(str(path))
     except Exception as exc:  # mujoco raises ValueError with the compiler's message
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError("robot.urdf", f"MuJoCo cannot compile {path.name}: {first}") from None
+
+
+def mjcf_keyframes(m, joint_names: list[str]) -> dict[str, np.ndarray]:
+    """Named ``<keyframe><key qpos>`` poses, in the order of ``joint_names`` [rad or m]."""
+    import mujoco
+
+    adr = [int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]) for n in joint_names]
+    out = {}
+    for k in range(m.nkey):
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_KEY, k)
+        if name:
+            out[name] = np.array([m.key_qpos[k, a] for a in adr])
+    return out
+
+
+def mjcf_torque_limits(path: Path, joint_names: list[str], m=None) -> tuple[np.ndarray, str]:
+    """Per-joint torque limits [N m] from MuJoCo's compiled model (0 where none), and a note."""
+    m = _compiled(path) if m is None else m
+    if m is None:
+        return np.zeros(len(joint_names)), "mujoco is not installed: no actuator limits read"
+    import mujoco
+
     out = np.zeros(len(joint_names))
     for i, name in enumerate(joint_names):
         jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
@@ -70,8 +93,8 @@ def mjcf_torque_limits(path: Path, joint_names: list[str]) -> tuple[np.ndarray, 
     return out, "torque limits from the MJCF actuators (forcerange x gear)"
 
 
-def load_mjcf_model(path: Path) -> tuple[pin.Model, UrdfInfo, list[str]]:
-    """Pinocchio model (effort limits from the actuators), the link/joint facts and notes."""
+def load_mjcf_model(path: Path) -> tuple[pin.Model, UrdfInfo, list[str], dict[str, np.ndarray]]:
+    """Pinocchio model (effort limits from the actuators), the link/joint facts, notes and keyframes."""
     try:
         model = pin.buildModelFromMJCF(str(path))
     except (RuntimeError, ValueError) as exc:
@@ -85,10 +108,14 @@ def load_mjcf_model(path: Path) -> tuple[pin.Model, UrdfInfo, list[str]]:
                 "slide joint; adaptarm simulates fixed-base serial arms (remove free/ball joints)",
             )
     names = [model.names[j] for j in range(1, model.njoints)]
-    tau, note = mjcf_torque_limits(path, names)
+    compiled = _compiled(path)
+    tau, note = mjcf_torque_limits(path, names, compiled)
+    keys = mjcf_keyframes(compiled, names) if compiled is not None else {}
     for j in range(1, model.njoints):
         model.effortLimit[model.joints[j].idx_v] = tau[j - 1]
     notes = [note]
     if np.any(model.armature):
         notes.append(f"armature (rotor inertia) from the MJCF: {np.round(model.armature, 6).tolist()} kg m^2")
-    return model, info_from_model(model, path.name), notes
+    if keys:
+        notes.append(f"named poses from the MJCF keyframes: {', '.join(keys)}")
+    return model, info_from_model(model, path.name), notes, keys

@@ -37,7 +37,7 @@ def _root_link(path: Path) -> str:
     return link.get("name", "")
 
 
-def load_sdf_model(path: Path) -> tuple[pin.Model, UrdfInfo, list[str]]:
+def load_sdf_model(path: Path) -> tuple[pin.Model, UrdfInfo, list[str], dict]:
     """The Pinocchio model of an SDF file (refused when Pinocchio has no SDF support)."""
     if not sdf_supported():
         raise ConfigError(
@@ -52,4 +52,4 @@ def load_sdf_model(path: Path) -> tuple[pin.Model, UrdfInfo, list[str]]:
     except (RuntimeError, ValueError) as exc:  # pragma: no cover - needs an SDFormat build
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError("robot.urdf", f"cannot parse {path.name}: {first}") from None
-    return model, info_from_model(model, path.name), []  # pragma: no cover
+    return model, info_from_model(model, path.name), [], {}  # pragma: no cover

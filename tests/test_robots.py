@@ -597,3 +597,21 @@ def test_inspect_passes_xacro_args_and_package_dirs_into_the_starter(tmp_path, m
     assert build.run(sc).status == "ok"
     code, _, err = _inspect(["arm.urdf.xacro", "--xacro-arg", "camera"], capsys)
     assert code == 2 and "--xacro-arg: expected NAME=VALUE" in err
+
+
+def test_a_moving_link_whose_inertial_sits_on_a_fixed_child_is_simulated(tmp_path):
+    """UR's ROS 2 files put some inertials on fixed children: the rigid body has its mass."""
+    text = (FIX / "arm3.urdf").read_text()
+    start = text.index('<link name="link3">')
+    end = text.index("</link>", start) + len("</link>")
+    inertial = text[start + len('<link name="link3">') : end - len("</link>")]
+    moved = (
+        text[:start]
+        + '<link name="link3"/>\n  <link name="link3_inertia">'
+        + inertial
+        + '</link>\n  <joint name="link3_inertia_joint" type="fixed"><parent link="link3"/>'
+        '<child link="link3_inertia"/></joint>' + text[end:]
+    )
+    (tmp_path / "moved.urdf").write_text(moved)
+    r = robots.from_file(tmp_path / "moved.urdf", tool_frame="tool0")
+    np.testing.assert_allclose(r.mass_matrix(Q3), _arm3().mass_matrix(Q3), atol=1e-14)

@@ -14,7 +14,8 @@ Every format goes through the same checks before a :class:`Robot` exists: joint 
 limits, inertials, effort limits, the tool frame, and two that make a model impossible to
 simulate, refused with the links or joints named:
 
-* a link moved by a joint that has no ``<inertial>`` at all (ABB's IRB 140 of rtb-data);
+* a link moved by a joint whose rigid body (the link and its fixed children) has no
+  ``<inertial>`` at all (ABB's IRB 140 of rtb-data);
 * a singular joint-space inertia matrix ``M(q_home)`` (Featherstone 2008, eq. 6.2: the
   forward dynamics ``qdd = M^-1 (tau - h)`` needs ``M`` positive definite): a zero joint axis,
   or a massless tip with no rotor inertia. The joints named are those of the eigenvectors of
@@ -140,11 +141,16 @@ def load_robot_model(
 def simulability_problem(loaded: LoadedModel, q: np.ndarray) -> str | None:
     """Why the model cannot be simulated (one line naming links or joints), or ``None``."""
     model, info = loaded.model, loaded.info
+    body: dict[int, list[str]] = {}  # joint -> the links of its rigid body (fixed children merged)
+    for f in model.frames:
+        if f.type == pin.FrameType.BODY and f.name in info.links:
+            body.setdefault(int(f.parentJoint), []).append(f.name)
     missing = []
     for j in range(1, model.njoints):
         joint = info.joints.get(model.names[j])
-        if model.joints[j].nv > 0 and joint is not None and joint.child in info.links:
-            if info.links[joint.child].mass_kg is None:
+        links = body.get(j, [])
+        if model.joints[j].nv > 0 and joint is not None and links:
+            if all(info.links[link].mass_kg is None for link in links):
                 missing.append(joint.child)
     if missing:
         return (

@@ -619,12 +619,16 @@ def main(argv: list[str] | None = None) -> int:
     else:
         previous = None
     try:  # from the first import on, so that Ctrl-C or SIGTERM at start-up also ends in one line
-        warnings.filterwarnings("ignore", message=r".*published value kept.*")
+        # A loader's note (a mimic group locked, ...) is one line, as errors are, and said once
+        # (a sweep loads the robot file for every run).
+        formatwarning, warnings.formatwarning = warnings.formatwarning, _one_line_warning
         from threadpoolctl import threadpool_limits
 
         args = make_parser().parse_args(argv)
         # adaptarm's matrices are tiny: BLAS threads only spin and steal cores from workers.
-        with threadpool_limits(limits=1):
+        with threadpool_limits(limits=1), warnings.catch_warnings():
+            warnings.simplefilter("once", UserWarning)
+            warnings.filterwarnings("ignore", message=r".*published value kept.*")
             return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"adaptarm: error: {exc}", file=sys.stderr)
@@ -642,6 +646,12 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if "formatwarning" in locals():
+            warnings.formatwarning = formatwarning
+
+
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"adaptarm: warning: {message}\n"
 
 
 def _s(t: float | None) -> str:

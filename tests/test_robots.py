@@ -423,7 +423,7 @@ def test_the_starter_of_every_file_type_runs_unedited_with_every_controller(name
             warnings.simplefilter("ignore")
             res = build.run(sc.with_overrides({"controller.type": controller, "simulation.duration_s": 0.6}))
         assert res.status == "ok", (name, controller, res.message)
-        assert np.abs(res.q[-1] - res.q[0]).max() > 0.05  # the arm moved (a quintic, not a hold)
+        assert np.abs(res.q[-1] - res.q[0]).max() > 0.02  # the arm moved (a quintic, not a hold)
 
 
 def test_inspect_locks_the_mimic_gripper_and_says_so(tmp_path, capsys):
@@ -504,7 +504,10 @@ def test_friction_is_on_when_the_starter_runs_with_it_and_off_said_so_when_not(t
     forced = tmp_path / "forced.toml"
     forced.write_text(starter_scenario(inspect_file(FIX / "arm3_sticky.urdf"), forced, trial=False))
     sc_on = scenarios.load(forced)
-    assert isinstance(sc_on.robot.friction, dict) and build.run(sc_on).status != "ok"
+    ends = [
+        build.run(sc_on.with_overrides({"payload.mass_kg": m})).status for m in (sc_on.payload.mass_kg, 0.0)
+    ]
+    assert isinstance(sc_on.robot.friction, dict) and set(ends) != {"ok"}  # the trial's verdict, reproduced
     # Coulomb 10 N m smoothed over 1e-3 rad/s needs h < 2 us: the starter widens the smoothing
     # to the smallest value stable at T / 10 (RK4's limit 2.78 M_ii / (B + Fc / s), 90 % of it).
     sticky = build.build_robot(sc_on)
@@ -547,7 +550,7 @@ def test_a_payload_sweep_in_three_commands(tmp_path, monkeypatch, capsys):
 
 
 def test_payload_range_is_the_largest_load_the_limits_hold():
-    """At the returned mass the worst joint uses <= 50 % of its limit; 10 % more would not fit."""
+    """At the returned mass the worst joint uses <= PAYLOAD_TORQUE_SHARE of its limit; 10 % more would not."""
     from adaptarm.tools.inspection import PAYLOAD_TORQUE_SHARE, payload_range
 
     r = _arm3()
@@ -615,3 +618,13 @@ def test_a_moving_link_whose_inertial_sits_on_a_fixed_child_is_simulated(tmp_pat
     (tmp_path / "moved.urdf").write_text(moved)
     r = robots.from_file(tmp_path / "moved.urdf", tool_frame="tool0")
     np.testing.assert_allclose(r.mass_matrix(Q3), _arm3().mass_matrix(Q3), atol=1e-14)
+
+
+def test_docs_state_the_starter_constants_of_the_code():
+    from adaptarm.tools.inspection import PAYLOAD_TORQUE_SHARE, TARGET_RANGE_SHARE, TARGET_STEP_MAX_RAD
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "robots.md").read_text()
+    assert f"`PAYLOAD_TORQUE_SHARE` = {PAYLOAD_TORQUE_SHARE * 100:.0f} %" in doc
+    assert (
+        f"min({TARGET_RANGE_SHARE * 100:.0f} % of the range, {np.degrees(TARGET_STEP_MAX_RAD):.0f}°)" in doc
+    )

@@ -53,9 +53,13 @@ __all__ = [
     "PAYLOAD_TORQUE_SHARE",
     "starter_scenario",
     "starter_sweep",
+    "TARGET_RANGE_SHARE",
+    "TARGET_STEP_MAX_RAD",
 ]
 
-PAYLOAD_TORQUE_SHARE = 0.5  # the share of each effort limit a payload's holding torque may take
+PAYLOAD_TORQUE_SHARE = 0.8  # the share of each effort limit the holding torque may take (the rest: motion)
+TARGET_RANGE_SHARE = 0.1  # the starter moves each joint by this share of its range ...
+TARGET_STEP_MAX_RAD = math.radians(20.0)  # ... at most 20 deg (a continuous joint: 20 deg)
 
 
 @dataclass
@@ -713,7 +717,7 @@ def _starter_text(ins: Inspection, out_path: Path, *, friction: bool) -> str:
     names = [j.name for j in ins.joints_independent]
     lines.append(
         "target_joints = {" + ", ".join(f'"{n}" = {v:.6g}' for n, v in zip(names, target, strict=True)) + "}"
-        "   # rad or m: home + min(20 % of the range, 45 deg), inside the limits"
+        "   # rad or m: home + min(10 % of the range, 20 deg), inside the limits"
     )
     lines += [
         "move_time_s = 2.0",
@@ -835,9 +839,9 @@ def _target(ins: Inspection) -> np.ndarray:
     out = []
     for q, j in zip(ins.home, ins.joints_independent, strict=True):
         if math.isinf(j.lower) or math.isinf(j.upper):
-            out.append(q + np.pi / 6)
+            out.append(q + TARGET_STEP_MAX_RAD)
             continue
-        step = min(0.2 * (j.upper - j.lower), np.pi / 4)
+        step = min(TARGET_RANGE_SHARE * (j.upper - j.lower), TARGET_STEP_MAX_RAD)
         t = q + step if q + step <= j.upper else q - step
         out.append(min(max(t, j.lower), j.upper))
     return np.array(out)

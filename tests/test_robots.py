@@ -628,3 +628,23 @@ def test_docs_state_the_starter_constants_of_the_code():
     assert (
         f"min({TARGET_RANGE_SHARE * 100:.0f} % of the range, {np.degrees(TARGET_STEP_MAX_RAD):.0f}°)" in doc
     )
+
+
+def test_the_deepest_end_is_the_tool_frame_and_inspect_says_so(tmp_path, capsys):
+    """UR's ROS 2 files: ft_frame on wrist_3_link, tool0 below flange: tool0 ends the chain."""
+    text = (FIX / "arm3.urdf").read_text()
+    old = '<joint name="tool_joint" type="fixed"><parent link="link3"/>'
+    assert old in text
+    ros2 = text.replace(old, '<joint name="tool_joint" type="fixed"><parent link="flange"/>').replace(
+        "</robot>",
+        '  <link name="flange"/><joint name="flange_joint" type="fixed"><parent link="link3"/>'
+        '<child link="flange"/></joint>\n  <link name="ft_frame"/><joint name="ft_joint" type="fixed">'
+        '<parent link="link3"/><child link="ft_frame"/></joint>\n</robot>',
+    )
+    (tmp_path / "ros2.urdf").write_text(ros2)
+    r = robots.from_file(tmp_path / "ros2.urdf")
+    np.testing.assert_allclose(r.tool_position(Q3), _arm3().tool_position(Q3), atol=1e-14)
+    code, out, _ = _inspect([tmp_path / "ros2.urdf"], capsys)
+    assert (
+        code == 0 and "note: tool frame tool0: the deepest of the arm chain's ends (tool0, ft_frame)" in out
+    )

@@ -33,6 +33,7 @@ from adaptarm.model.robots.loader import LoadedModel, load_robot_model, simulabi
 from adaptarm.model.robots.urdf import (
     TOOL_FRAME_HOW,
     UrdfInfo,
+    arm_ends,
     default_tool_frame,
     gripper_lock_value,
     joint_limits,
@@ -428,6 +429,12 @@ def inspect_file(
             chosen = default_tool_frame(model, info)
         except ConfigError as exc:
             chosen, problem = None, str(exc).split(": ", 1)[1]
+        ends = arm_ends(model, info)
+        if chosen is not None and len(ends) > 1:
+            loaded.notes.append(
+                f"tool frame {chosen}: the deepest of the arm chain's ends ({', '.join(ends)}); "
+                "--tool-frame NAME picks another"
+            )
     friction, in_file = _file_friction_text(model, loaded.format)
     if loaded.format in ("urdf", "xacro"):
         warnings = _urdf_warnings(info)

@@ -40,6 +40,7 @@ from adaptarm.base.errors import ConfigError
 
 __all__ = [
     "arm_ends",
+    "deepest_end",
     "default_tool_frame",
     "finish_model",
     "gripper_bases",
@@ -400,18 +401,35 @@ def arm_ends(model: pin.Model, info: UrdfInfo) -> list[str]:
     return [leaf for leaf in info.leaves if moving(leaf) and not info.is_finger(leaf)]
 
 
+def deepest_end(info: UrdfInfo, ends: list[str]) -> str | None:
+    """The end farthest from the root in joints (fixed ones count), or ``None`` on a tie.
+
+    ROS-Industrial files hang ``tool0`` below ``flange`` and sensor frames such as UR's
+    ``ft_frame`` on the last link itself: the chain's end is the deepest one.
+    """
+    depth = {e: len(info.chain_to(e)) for e in ends}
+    top = max(depth.values())
+    deepest = [e for e, d in depth.items() if d == top]
+    return deepest[0] if len(deepest) == 1 else None
+
+
 def default_tool_frame(model: pin.Model, info: UrdfInfo) -> str:
-    """The one end of the arm chain (:func:`arm_ends`); none or several are refused with the candidates."""
+    """The one end of the arm chain (:func:`arm_ends`, :func:`deepest_end` among several).
+
+    None, or several equally deep, are refused with the candidates and how to choose.
+    """
     ends = arm_ends(model, info)
     if len(ends) == 1:
         return ends[0]
+    if ends and deepest_end(info, ends):
+        return deepest_end(info, ends)
     moving = [
         leaf
         for leaf in info.leaves
         if model.existFrame(leaf) and model.frames[model.getFrameId(leaf)].parentJoint > 0
     ]
     why = (
-        f"it has {len(ends)} leaf links ({', '.join(ends)}) that are not fingers"
+        f"it has {len(ends)} leaf links ({', '.join(ends)}) that are not fingers, equally deep"
         if ends
         else f"its {len(moving)} leaf links ({', '.join(moving)}) are all fingers"
     )

@@ -87,9 +87,7 @@ def _long_functions(limit: int) -> list[str]:
 
 
 # Being split (issue 21); this list may only shrink.
-STILL_LONG = {
-    "model/robots/urdf.py from_urdf",
-}
+STILL_LONG = {}
 
 
 def test_no_function_in_src_is_longer_than_80_lines():

@@ -46,6 +46,9 @@ def cmd_robots(args) -> int:
 
     from adaptarm.model import robots
 
+    if args.path:
+        print(robots.file_of(args.path))
+        return 0
     fmt = lambda v: ", ".join(f"{x:g}" for x in np.round(np.degrees(v), 2))  # noqa: E731
     for name in robots.names():
         r = robots.get(name)
@@ -81,7 +84,7 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / sc.name
     _check_io(args, sc, out)  # no output is an input, before anything is built or written
     setup = build.build(sc)
-    record = scenario_record(sc)
+    record = scenario_record(sc, setup.plant.name)
     staged = StagedDir(out)  # refuses an unusable --out before the simulation runs
     if args.log:
         check_output_file(args.log, "--log")
@@ -182,6 +185,12 @@ def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="adaptarm", description="Payload-adaptive control of robot manipulators.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("robots", help="list the built-in robots and their named poses")
+    s.add_argument(
+        "--path",
+        metavar="NAME",
+        help="print the path of a robot file: a built-in's URDF (ur5, panda, iiwa14) or an "
+        "example-robot-data file such as xarm7",
+    )
     s.set_defaults(func=cmd_robots)
     s = sub.add_parser("run", help="simulate one scenario file")
     s.add_argument("file", nargs="?", help="scenario TOML file")
@@ -414,28 +423,72 @@ def _add_animate(sub) -> None:
 def cmd_inspect(args) -> int:
     from adaptarm.model.robots.robot import MAX_COORDINATES
     from adaptarm.output.io import atomic_write_text
-    from adaptarm.tools.inspection import inspect, starter_scenario
+    from adaptarm.tools.inspection import inspect, starter_scenario, starter_sweep
 
-    ins = inspect(args.robot)
-    sys.stdout.write(ins.text())
-    if args.scenario_out:
-        out = Path(args.scenario_out)
-        atomic_write_text(out, starter_scenario(ins, out))
+    if args.sweep_out and not args.scenario_out:
+        raise ConfigError("--sweep-out", "needs --scenario-out (the sweep's base scenario)")
+    ins = inspect(
+        args.robot,
+        tool_frame=args.tool_frame,
+        xacro_args=_name_values(args.xacro_arg, "--xacro-arg"),
+        package_dirs=_name_values(args.package_dir, "--package-dir"),
+    )
+    text = sweep = None
+    try:
+        if args.scenario_out and not ins.refused:  # refuses before anything is written
+            out = Path(args.scenario_out)
+            text = starter_scenario(ins, out)
+            sweep = starter_sweep(ins, out, Path(args.sweep_out)) if args.sweep_out else None
+    finally:
+        sys.stdout.write(ins.text())  # with the starter's notes (friction, locked grippers)
+    if ins.refused:
+        raise ConfigError("robot", f"cannot be simulated: {ins.refused}")
+    if text is not None:
+        atomic_write_text(out, text)
         print(f"wrote {out} (run it with: adaptarm run {out})")
         if ins.n > MAX_COORDINATES:
             print(
                 f"adaptarm: warning: {ins.n} joint coordinates: `adaptarm run` refuses more than {MAX_COORDINATES}",
                 file=sys.stderr,
             )
+        if sweep is not None:
+            atomic_write_text(Path(args.sweep_out), sweep)
+            print(f"wrote {args.sweep_out} (run it with: adaptarm sweep {args.sweep_out})")
     return 0
+
+
+def _name_values(items: list[str] | None, flag: str) -> dict[str, str]:
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ConfigError(flag, f"expected NAME=VALUE, got {item!r}")
+        out[name] = value
+    return out
 
 
 def _add_inspect(sub) -> None:
     s = sub.add_parser(
-        "inspect", help="joints, frames, mass, home pose, gravity load and warnings of a robot or URDF"
+        "inspect",
+        help="joints, frames, mass, home pose, gravity load and warnings of a robot or robot file",
     )
-    s.add_argument("robot", help="a built-in name, a URDF file or a TOML file with a [robot] table")
+    s.add_argument(
+        "robot", help="a built-in name, a robot file (.urdf, .xacro, .xml/.mjcf, .sdf) or a TOML with [robot]"
+    )
+    s.add_argument("--tool-frame", metavar="NAME", help="the frame where payloads attach (when ambiguous)")
+    s.add_argument(
+        "--xacro-arg", action="append", metavar="NAME=VALUE", help="a <xacro:arg> value (repeatable)"
+    )
+    s.add_argument(
+        "--package-dir",
+        action="append",
+        metavar="NAME=PATH",
+        help="a ROS package's folder, for xacro $(find)",
+    )
     s.add_argument("--scenario-out", metavar="FILE.toml", help="also write a starter scenario for this robot")
+    s.add_argument(
+        "--sweep-out", metavar="FILE.toml", help="also write a payload sweep (0 to the rated payload) over it"
+    )
     s.set_defaults(func=cmd_inspect)
 
 
@@ -776,14 +829,18 @@ def main(argv: list[str] | None = None) -> int:
     else:
         previous = None
     try:  # from the first import on, so that Ctrl-C or SIGTERM at start-up also ends in one line
-        warnings.filterwarnings("ignore", message=r".*published value kept.*")
+        # A loader's note (a mimic group locked, ...) is one line, as errors are, and said once
+        # (a sweep loads the robot file for every run).
+        formatwarning, warnings.formatwarning = warnings.formatwarning, _one_line_warning
         from threadpoolctl import threadpool_limits
 
         args = make_parser().parse_args(argv)
         # adaptarm's matrices are tiny: BLAS threads only spin and steal cores from workers.
         if args.command != "run":  # run checks once its scenario names every input
             _check_io(args)
-        with threadpool_limits(limits=1):
+        with threadpool_limits(limits=1), warnings.catch_warnings():
+            warnings.simplefilter("once", UserWarning)
+            warnings.filterwarnings("ignore", message=r".*published value kept.*")
             code = int(args.func(args) or 0)
         sys.stdout.flush()  # inside the handlers: `adaptarm ... | head` closing the pipe is not a traceback
         return code
@@ -806,6 +863,12 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if "formatwarning" in locals():
+            warnings.formatwarning = formatwarning
+
+
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"adaptarm: warning: {message}\n"
 
 
 def _s(t: float | None) -> str:

@@ -17,7 +17,19 @@ from adaptarm.base.errors import ConfigError
 
 __all__ = ["coerce", "key", "KINDS", "markdown_rows", "parse_section"]
 
-KINDS = ("float", "int", "bool", "str", "floats", "vector", "matrix", "changes", "joint_values", "friction")
+KINDS = (
+    "float",
+    "int",
+    "bool",
+    "str",
+    "floats",
+    "vector",
+    "matrix",
+    "changes",
+    "joint_values",
+    "friction",
+    "names",
+)
 
 
 def key(
@@ -184,6 +196,16 @@ def _changes(key: str, meta: dict, v: Any, source: str) -> list[dict[str, float]
     return out
 
 
+def _names(key: str, meta: dict, v: Any, source: str) -> dict[str, str]:
+    """``{name = "text"}``: package folders, xacro arguments (numbers and booleans as text)."""
+    if not isinstance(v, dict):
+        raise _err(key, 'expected a table {name = "value", ...}', source)
+    bad = [k for k, x in v.items() if not isinstance(x, (str, bool, int, float))]
+    if bad:
+        raise _err(f"{key}.{bad[0]}", "expected a string, number or boolean", source)
+    return {str(k): (str(x).lower() if isinstance(x, bool) else str(x)) for k, x in v.items()}
+
+
 _COERCE = {
     "str": _str,
     "bool": _bool,
@@ -195,6 +217,7 @@ _COERCE = {
     "joint_values": _joint_values,
     "friction": _friction,
     "changes": _changes,
+    "names": _names,
 }
 
 

@@ -126,7 +126,9 @@ def supports(plan) -> Support:
         and plan.torque_limits == "clip"
         and getattr(plan.controller, "clipped_torque", None) == "applied"
     ):
-        reason = 'the native loop does not predict with the applied torque (estimator.clipped_torque = "applied")'
+        reason = (
+            'the native loop does not predict with the applied torque (estimator.clipped_torque = "applied")'
+        )
     return Support(reason)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from adaptarm.base.errors import ConfigError
-from adaptarm.model.robots.arms import iiwa14, panda, ur5
+from adaptarm.model.robots.arms import iiwa14, panda, robot_file, ur5
 from adaptarm.model.robots.builtin import egeland3, puma560, puma560_3, puma600
 from adaptarm.model.robots.dh import (
     DHLink,
@@ -16,8 +16,10 @@ from adaptarm.model.robots.dh import (
     mdh_forward_kinematics,
 )
 from adaptarm.model.robots.friction import FrictionModel
+from adaptarm.model.robots.loader import from_file
 from adaptarm.model.robots.robot import Robot
-from adaptarm.model.robots.urdf import from_urdf
+
+from_urdf = from_file  # the 0.1 name: every file type goes through the same loader
 
 _BUILTIN: dict[str, Callable[..., Robot]] = {
     "puma600": puma600,
@@ -28,6 +30,11 @@ _BUILTIN: dict[str, Callable[..., Robot]] = {
     "panda": panda,
     "iiwa14": iiwa14,
 }
+
+
+def file_of(name: str):
+    """Path of the robot file behind ``name`` (:func:`adaptarm.model.robots.arms.robot_file`)."""
+    return robot_file(name)
 
 
 def names() -> tuple[str, ...]:
@@ -68,6 +75,8 @@ __all__ = [
     "build_mdh_model",
     "dh_forward_kinematics",
     "egeland3",
+    "file_of",
+    "from_file",
     "from_urdf",
     "get",
     "iiwa14",

@@ -85,10 +85,15 @@ def cmd_run(args) -> int:
     res = setup.run()
     m = res.metrics()
     with staged:
-        res.to_csv(staged.path / "timeseries.csv")
+        series = res.write_timeseries(staged.path / f"timeseries.{args.series_format}", args.series_format)
         atomic_write_json(staged.path / "metrics.json", m)
         atomic_write_json(staged.path / "scenario.json", record)
-        res.plot(staged.path / "response.png", title=f"{sc.name}: {res.controller_name} on {res.robot.name}")
+        wrote = [series.name, "metrics.json"]
+        if args.plot:
+            res.plot(
+                staged.path / "response.png", title=f"{sc.name}: {res.controller_name} on {res.robot.name}"
+            )
+            wrote.append("response.png")
     if args.log:
         _write_run_log(args.log, res, sc)
     err = m["max_abs_tracking_error_deg"] or []
@@ -113,7 +118,7 @@ def cmd_run(args) -> int:
             f"adaptarm: warning: torque {verb} in {counts} samples per joint (limits {limits} N m)",
             file=sys.stderr,
         )
-    print(f"  wrote {out}/timeseries.csv, metrics.json, response.png (wall {m['wall_time_s']:.2f} s)")
+    print(f"  wrote {out}/{', '.join(wrote)} (wall {m['wall_time_s']:.2f} s)")
     if res.status != "ok":
         print(f"adaptarm: {res.message}", file=sys.stderr)
         return 1
@@ -185,6 +190,19 @@ def make_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--log", metavar="FILE.csv", help="also write the measurement as a joint log (docs/logs.md)"
+    )
+    s.add_argument(
+        "--plot",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="draw response.png (default on; --no-plot skips matplotlib entirely)",
+    )
+    s.add_argument(
+        "--format",
+        dest="series_format",
+        choices=["csv", "npz", "parquet"],
+        default="csv",
+        help="time-series file: timeseries.csv (default), .npz, or .parquet (needs pyarrow)",
     )
     s.set_defaults(func=cmd_run)
     s = sub.add_parser("reproduce", help="run the paper reproductions and write report.md / report.html")

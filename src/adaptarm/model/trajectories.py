@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from scipy.linalg import expm
 
 from adaptarm.base.errors import ConfigError, check_array
 
@@ -229,6 +228,8 @@ class ReferenceModel(_Base):
             a[:, 0, 1] = 1.0
             a[:, 1, 0], a[:, 1, 1], a[:, 1, 2] = -w2, -c, w2
             a[:, 2, 3] = 1.0
+            from scipy.linalg import expm  # imported here: SciPy costs 0.3 s of start-up
+
             phi = np.stack([expm(ai * dt) for ai in a])
             if len(self._cache) < 4096:
                 self._cache[key] = phi

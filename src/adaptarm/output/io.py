@@ -5,22 +5,27 @@ A crash or Ctrl-C leaves either the old file or the complete new one, never a tr
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from adaptarm.output.outputs import check_output_file, file_mode, os_error
 
-__all__ = ["atomic_savefig", "atomic_write_bytes", "atomic_write_json", "atomic_write_text"]
+__all__ = ["atomic_file", "atomic_savefig", "atomic_write_bytes", "atomic_write_json", "atomic_write_text"]
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically, with mode ``0666`` less the umask.
+@contextlib.contextmanager
+def atomic_file(path: Path) -> Iterator[BinaryIO]:
+    """A binary file that appears at ``path`` only when the ``with`` block ends without error.
 
-    A failure of the file system (read-only, full, not a folder) is a one-line
-    :class:`~adaptarm.base.errors.ConfigError` naming the path; the old file, if any, is untouched.
+    Written to a temporary file in the same folder with mode ``0666`` less the umask, flushed,
+    synced and renamed into place. A failure of the file system (read-only, full, not a
+    folder) is a one-line :class:`~adaptarm.base.errors.ConfigError` naming the path; the old
+    file, if any, is untouched, and no temporary file is left.
     """
     path = Path(path)
     check_output_file(path, str(path))
@@ -31,7 +36,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             os.fchmod(f.fileno(), file_mode())
-            f.write(data)
+            yield f
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -41,6 +46,12 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_file`)."""
+    with atomic_file(path) as f:
+        f.write(data)
 
 
 def atomic_write_text(path: Path, text: str) -> None:

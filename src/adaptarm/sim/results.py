@@ -118,10 +118,10 @@ class SimResult:
             m["estimate_within_2pct_after_s"] = self.estimate_within_after_s()
         return m
 
-    def columns(self) -> tuple[list[str], np.ndarray]:
-        """Column names and the (N, k) table written by :meth:`to_csv`."""
+    def column_blocks(self) -> tuple[list[str], list[np.ndarray]]:
+        """Column names and the arrays behind them, side by side (no copy of the table)."""
         n = self.q.shape[1]
-        names, cols = ["t_s"], [self.t[:, None]]
+        names, blocks = ["t_s"], [self.t]
         for label, arr in (
             ("q_rad", self.q),
             ("qd_rad_s", self.qd),
@@ -130,23 +130,76 @@ class SimResult:
             ("tau_Nm", self.tau),
         ):
             names += [f"{label}_{i + 1}" for i in range(n)]
-            cols.append(arr)
+            blocks.append(arr)
         for name, arr in self.signals.items():
             flat = arr.reshape(len(self.t), -1)
             if flat.shape[1] == 1:
                 names.append(name)
             else:
                 names += [f"{name}_{i + 1}" for i in range(flat.shape[1])]
-            cols.append(flat)
-        return names, np.hstack(cols) if cols else np.zeros((0, 0))
+            blocks.append(flat)
+        return names, blocks
 
-    def to_csv(self, path: str | Path | None = None) -> str:
-        """Write the time series as CSV (atomically, if ``path`` is given); return the text."""
-        from adaptarm.output.tables import csv_text, write_csv
+    def columns(self) -> tuple[list[str], np.ndarray]:
+        """Column names and the (N, k) table written by :meth:`to_csv` (a new array)."""
+        names, blocks = self.column_blocks()
+        return names, np.hstack([b.reshape(len(self.t), -1) for b in blocks])
 
-        names, table = self.columns()
-        rows = ([f"{x:.10g}" for x in row] for row in table)
-        return csv_text(names, rows) if path is None else write_csv(path, names, rows)
+    def to_csv(self, path: str | Path | None = None) -> str | Path:
+        """The time series as CSV: streamed to ``path`` atomically (returns the path), else the text.
+
+        Every cell is ``%.10g``; the file is written a chunk of rows at a time, so it costs no
+        second copy of the arrays.
+        """
+        from adaptarm.output.tables import csv_text, write_numeric_csv
+
+        names, blocks = self.column_blocks()
+        if path is not None:
+            return write_numeric_csv(path, names, blocks)
+        table = np.hstack([b.reshape(len(self.t), -1) for b in blocks])
+        return csv_text(names, ([f"{x:.10g}" for x in row] for row in table))
+
+    def to_npz(self, path: str | Path) -> Path:
+        """The time series as a NumPy ``.npz`` archive (one array per column name), atomically."""
+        from adaptarm.output.io import atomic_file
+
+        names, blocks = self.column_blocks()
+        arrays, k = {}, 0
+        for b in blocks:
+            flat = b.reshape(len(self.t), -1)
+            for j in range(flat.shape[1]):
+                arrays[names[k]] = flat[:, j]
+                k += 1
+        path = Path(path)
+        with atomic_file(path) as f:
+            np.savez(f, **arrays)
+        return path
+
+    def to_parquet(self, path: str | Path) -> Path:
+        """The time series as an Apache Parquet file (needs ``pyarrow``), atomically."""
+        from adaptarm.base.errors import ConfigError
+        from adaptarm.output.io import atomic_file
+
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise ConfigError("--format", "parquet needs pyarrow: pip install 'adaptarm[parquet]'") from None
+        names, blocks = self.column_blocks()
+        cols = [c for b in blocks for c in b.reshape(len(self.t), -1).T]
+        path = Path(path)
+        with atomic_file(path) as f:
+            pq.write_table(pa.table(dict(zip(names, cols, strict=True))), f)
+        return path
+
+    def write_timeseries(self, path: str | Path, fmt: str = "csv") -> Path:
+        """Write the time series in ``fmt`` (``"csv"``, ``"npz"`` or ``"parquet"``)."""
+        writers = {"csv": self.to_csv, "npz": self.to_npz, "parquet": self.to_parquet}
+        if fmt not in writers:
+            from adaptarm.base.errors import ConfigError
+
+            raise ConfigError("--format", f"must be one of {', '.join(writers)}, got {fmt!r}")
+        return Path(writers[fmt](path))
 
     def plot(self, path: str | Path | None = None, *, title: str | None = None):
         """Joint tracking, errors, torques and (if any) parameter estimates; returns the figure."""

@@ -200,6 +200,10 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         _native_rows(result, name, robot, plant, ref, duration, number)
     result["runs_per_s_per_core"] = runs_per_s_per_core()
     result["table4"] = table4()
+    from adaptarm.studies.user_costs import cli_costs, memory_cost
+
+    result["cli"] = cli_costs()
+    result["memory"] = memory_cost()
     return result
 
 
@@ -465,6 +469,18 @@ def summary(result: dict[str, Any]) -> str:
             out.append(
                 f"  runs/s/core ({backend}, computed torque, 5 s at 1 kHz, puma560): {rps[backend]:.2f}"
             )
+    if "cli" in result:
+        c = result["cli"]
+        out.append(
+            f"  adaptarm run ({c['backend']}, {c['scenario']}): {c['run_plot_s']:.2f} s with the plot, "
+            f"{c['run_no_plot_s']:.2f} s with --no-plot; the API's simulate {c['api_s']:.3f} s"
+        )
+    if "memory" in result:
+        m = result["memory"]
+        out.append(
+            f"  60 s run with its CSV and metrics: peak RSS +{m['peak_rss_mib_60s']:.1f} MiB "
+            f"for {m['arrays_mib_60s']:.1f} MiB of arrays ({m['peak_over_arrays']:.2f}x)"
+        )
     out.append(table4_markdown(result["table4"]))
     return "\n".join(out)
 

@@ -35,7 +35,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_continuous_lyapunov
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.base.schema import key
@@ -56,6 +55,8 @@ def lyapunov_P(a_m: np.ndarray, q: np.ndarray) -> np.ndarray:
     """P solving ``A_m^T P + P A_m = -Q`` (eq. 13); raises if A_m is not Hurwitz or P not SPD."""
     if np.any(np.linalg.eigvals(a_m).real >= 0):
         raise ConfigError("controller.damping_ratio", "the reference model is not asymptotically stable")
+    from scipy.linalg import solve_continuous_lyapunov  # imported here: SciPy costs 0.3 s of start-up
+
     p = solve_continuous_lyapunov(a_m.T, -q)
     p = 0.5 * (p + p.T)
     if np.linalg.eigvalsh(p)[0] <= 0:

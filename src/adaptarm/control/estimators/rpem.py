@@ -18,7 +18,6 @@ normalised size is below ``dead_zone`` leave the estimate unchanged.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
 from adaptarm.base.errors import ConfigError, check_array
 from adaptarm.control.estimators.base import CovarianceEstimator
@@ -47,6 +46,12 @@ def spd(field: str, value, size: int, *, semidefinite: bool = False) -> np.ndarr
     if not semidefinite and eig[0] <= 0:
         raise ConfigError(field, f"must be positive definite (eigenvalue {eig[0]:.3g})")
     return arr
+
+
+def _lapack_dposv():
+    from scipy.linalg.lapack import dposv
+
+    return dposv
 
 
 class RPEMEstimator(CovarianceEstimator):
@@ -125,6 +130,8 @@ class RPEMEstimator(CovarianceEstimator):
         self.dead_zone = float(dead_zone)
         self.track_information = bool(track_information)
         self.p = p
+        # LAPACK's Cholesky solve for p > 1; imported only then (SciPy costs 0.3 s of start-up)
+        self._dposv = _lapack_dposv() if p > 1 else None
         self.reset()
 
     def reset(self, m: int | None = None) -> None:
@@ -178,7 +185,7 @@ class RPEMEstimator(CovarianceEstimator):
             ppsi = P @ psi  # (p, m)
             s = psi.T @ ppsi
             s += self.W  # Psi^T P Psi + W
-            _, kt, info = _dposv(s, ppsi.T)  # S K^T = (P Psi)^T, eq. (9)
+            _, kt, info = self._dposv(s, ppsi.T)  # S K^T = (P Psi)^T, eq. (9)
             if info != 0:  # S not numerically SPD: fall back to a general solve
                 kt = np.linalg.solve(s, ppsi.T)
             self.K[:] = kt.T

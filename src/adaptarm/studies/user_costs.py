@@ -1,0 +1,129 @@
+"""What a user waits for and what a run costs in memory: the ``cli`` and ``memory`` rows of ``adaptarm bench``.
+
+- ``cli``: the wall time of ``adaptarm run`` (a fresh process, as a user types it) with and
+  without the figure, against the API's :func:`~adaptarm.sim.loop.simulate` of the same
+  scenario in this process (puma560, computed torque, 5 s at 1 kHz, native when built).
+- ``memory``: the peak resident memory of a 60 s run that writes its time series and metrics,
+  above the process's baseline after the imports, against the bytes of the arrays it writes.
+
+Both are measured in child processes, so that this process's imports and caches do not count.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["SCENARIO_TOML", "cli_costs", "memory_cost"]
+
+SCENARIO_TOML = """\
+name = "bench-cli"
+[robot]
+name = "puma560"
+[payload]
+mass_kg = 1.0
+[reference]
+type = "sines"
+[controller]
+type = "computed_torque"
+[simulation]
+duration_s = {duration_s}
+sample_period_s = 0.001
+plant_step_s = 0.001
+backend = "{backend}"
+"""
+
+
+def _backend() -> str:
+    from adaptarm.sim import native
+
+    return "native" if native.available() else "python"
+
+
+def _write_scenario(folder: Path, duration_s: float) -> Path:
+    path = folder / "bench-cli.toml"
+    path.write_text(SCENARIO_TOML.format(duration_s=duration_s, backend=_backend()))
+    return path
+
+
+def _cli_wall_s(scenario: Path, out: Path, *extra: str) -> float:
+    cmd = [sys.executable, "-m", "adaptarm.cli", "run", str(scenario), "--out", str(out), *extra]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def cli_costs(repeat: int = 3) -> dict[str, Any]:
+    """Best-of-``repeat`` wall times of ``adaptarm run`` with and without the plot, and of the API."""
+    from adaptarm.scenario import build, scenarios
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        sc_path = _write_scenario(folder, 5.0)
+        setup = build.build(scenarios.load(sc_path))
+        api = min(_timed(setup.run) for _ in range(repeat))
+        plot = min(_cli_wall_s(sc_path, folder / "a") for _ in range(repeat))
+        no_plot = min(_cli_wall_s(sc_path, folder / "b", "--no-plot") for _ in range(repeat))
+    return {
+        "scenario": "puma560, computed torque, 5 s at 1 kHz",
+        "backend": _backend(),
+        "run_plot_s": plot,
+        "run_no_plot_s": no_plot,
+        "api_s": api,
+        "run_no_plot_over_api": no_plot / api,
+        "run_plot_over_api": plot / api,
+    }
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+_MEMORY_CHILD = """
+import json, resource, sys
+from pathlib import Path
+from adaptarm.scenario import build, scenarios
+from adaptarm.output.io import atomic_write_json
+sc = scenarios.load(sys.argv[1])
+setup = build.build(sc)
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+res = setup.run()
+out = Path(sys.argv[2]); out.mkdir()
+res.to_csv(out / "timeseries.csv")
+atomic_write_json(out / "metrics.json", res.metrics())
+names, blocks = res.column_blocks()
+arrays = sum(b.nbytes for b in blocks)
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"base_kib": base, "peak_kib": peak, "arrays_bytes": arrays}))
+"""
+
+
+def memory_cost(duration_s: float = 60.0) -> dict[str, Any]:
+    """Peak RSS above the baseline of a ``duration_s`` run with its CSV and metrics, in MiB."""
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        sc_path = _write_scenario(folder, duration_s)
+        out = subprocess.run(
+            [sys.executable, "-c", _MEMORY_CHILD, str(sc_path), str(folder / "run")],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+    m = json.loads(out.stdout.strip().splitlines()[-1])
+    peak = (m["peak_kib"] - m["base_kib"]) / 1024
+    arrays = m["arrays_bytes"] / 2**20
+    return {
+        "duration_s": duration_s,
+        "backend": _backend(),
+        "peak_rss_mib_60s": peak,
+        "arrays_mib_60s": arrays,
+        "peak_over_arrays": peak / arrays,
+        "note": "peak RSS above the process's baseline after build; outputs: timeseries.csv and metrics.json",
+    }

@@ -12,7 +12,7 @@ NATIVE_SRC := $(shell find cpp -name '*.cpp' -o -name '*.hpp' -o -name 'CMakeLis
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,mujoco,distributed,robots,parquet]'
+	$(BIN)/python -m pip install -q -e '.[test,mujoco,distributed,robots,dataframes,viz]'
 	touch $(STAMP)
 
 # The native core (cpp/): built against the pin wheel installed above (hence no build

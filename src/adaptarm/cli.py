@@ -369,19 +369,62 @@ def _add_sweep(sub) -> None:
     s.set_defaults(func=cmd_bench)
 
 
-def cmd_animate(args) -> int:
-    from adaptarm.tools.animate import animate
+class _Progress:
+    """A tqdm bar on stderr for work that can take over 2 s; silent when stderr is not a terminal.
 
-    path = animate(args.run_dir, args.out, max_frames=args.frames)
+    Called as ``progress(done, total)``; ``close()`` ends the bar.
+    """
+
+    def __init__(self, desc: str, unit: str = "step") -> None:
+        self.desc, self.unit, self.bar = desc, unit, None
+        self.enabled = _progress_enabled()
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.desc, unit=self.unit, file=sys.stderr, leave=False)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def cmd_animate(args) -> int:
+    progress = _Progress("animate", "frame")
+    try:
+        if args.three_d:
+            from adaptarm.tools.view3d import write_3d
+
+            out = args.out or str(Path(args.run_dir) / "animation.html")
+            path, drawn = write_3d(args.run_dir, out, max_frames=args.frames or 250, progress=progress)
+            print(f"wrote {path} (3D, the arm drawn with {drawn}; open it in a browser)")
+            return 0
+        from adaptarm.tools.animate import animate
+
+        path = animate(args.run_dir, args.out, max_frames=args.frames or 100, progress=progress)
+    finally:
+        progress.close()
     print(f"wrote {path}")
     return 0
 
 
 def _add_animate(sub) -> None:
-    s = sub.add_parser("animate", help="stick-figure animation of a run written by `adaptarm run`")
+    s = sub.add_parser("animate", help="animation of a run written by `adaptarm run` (2D GIF, or 3D HTML)")
     s.add_argument("run_dir", help="folder written by `adaptarm run`")
-    s.add_argument("--out", help="output .gif (default RUN_DIR/animation.gif) or .mp4 (needs ffmpeg)")
-    s.add_argument("--frames", type=_positive_int, default=100, help="number of frames (default 100)")
+    s.add_argument(
+        "--out",
+        help="output .gif (default RUN_DIR/animation.gif) or .mp4 (needs ffmpeg); with --3d an .html page",
+    )
+    s.add_argument(
+        "--3d", dest="three_d", action="store_true", help="a self-contained 3D HTML page (MeshCat)"
+    )
+    s.add_argument(
+        "--frames", type=_positive_int, default=None, help="number of frames (default 100; 250 with --3d)"
+    )
     s.set_defaults(func=cmd_animate)
 
 

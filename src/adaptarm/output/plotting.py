@@ -5,11 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib as mpl
+import numpy as np
 from matplotlib.figure import Figure
 
 from adaptarm.base.units import DEG_PER_RAD
 
-__all__ = ["figure", "plot_result", "save", "STYLE"]
+__all__ = ["figure", "parameter_unit", "PARAMETER_UNITS", "plot_result", "save", "STYLE"]
 
 STYLE = {
     "figure.dpi": 110,
@@ -48,33 +49,97 @@ def save(fig, path: str | Path | None) -> None:
         atomic_savefig(fig, Path(path), dpi=110)
 
 
-def plot_result(result, path=None, *, title: str | None = None):
-    """Standard four-panel figure of a :class:`~adaptarm.sim.results.SimResult`."""
-    has_theta = "theta_hat" in result.signals
-    rows = 4 if has_theta else 3
-    fig, axes = figure(rows, 1, sharex=True)
-    ax = axes[:, 0]
-    t = result.t
+PARAMETER_UNITS = (("_kgm", "kg m"), ("_kg", "kg"), ("I", "kg m²"))
+
+
+def parameter_unit(name: str) -> str:
+    """The unit of a payload parameter by its name (``m_kg`` -> kg, ``mcx_kgm`` -> kg m, ``Ixx`` -> kg m²)."""
+    for key, unit in PARAMETER_UNITS:
+        if name.endswith(key) or (key == "I" and name.startswith("I")):
+            return unit
+    return "-"
+
+
+def _joint_labels(result) -> list[str]:
+    names = getattr(result.robot, "joint_names", None)
     n = result.q.shape[1]
-    colors = mpl.rcParams["axes.prop_cycle"].by_key()["color"]
-    for i in range(n):
+    return list(names) if names is not None and len(names) == n else [f"joint {i + 1}" for i in range(n)]
+
+
+def _legend(ax, title: str | None = None) -> None:
+    """A legend outside the panel, on its right, so that it never covers a curve."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, title=title, title_fontsize=7)
+
+
+def _plot_tracking(ax, result, labels, colors) -> None:
+    prismatic = np.asarray(getattr(result.robot, "prismatic", np.zeros(len(labels), bool)), bool)
+    scale = np.where(prismatic, 1.0, DEG_PER_RAD)
+    t = result.t
+    for i, label in enumerate(labels):
         c = colors[i % len(colors)]
-        ax[0].plot(t, result.q[:, i] * DEG_PER_RAD, color=c, label=f"q{i + 1}")
-        ax[0].plot(t, result.q_ref[:, i] * DEG_PER_RAD, color=c, ls="--", lw=0.8)
-        ax[1].plot(t, result.error[:, i] * DEG_PER_RAD, color=c, label=f"joint {i + 1}")
-        ax[2].plot(t, result.tau[:, i], color=c, label=f"tau{i + 1}")
-    ax[0].set_ylabel("joint angle [deg]")
-    ax[0].legend(ncol=min(n, 6), fontsize=7, title="solid: plant, dashed: reference", title_fontsize=7)
-    ax[1].set_ylabel("error q_ref - q [deg]")
-    ax[2].set_ylabel("torque [N m]")
-    if has_theta:
-        th, tr = result.signals["theta_hat"], result.signals["theta_true"]
-        for i, name in enumerate(result.parameter_names):
+        unit = " [m]" if prismatic[i] and not prismatic.all() else ""
+        ax[0].plot(t, result.q[:, i] * scale[i], color=c, label=label + unit)
+        ax[0].plot(t, result.q_ref[:, i] * scale[i], color=c, ls="--", lw=0.8)
+        ax[1].plot(t, result.error[:, i] * scale[i], color=c, label=label)
+    unit = "m" if prismatic.all() else ("deg" if not prismatic.any() else "deg or m")
+    ax[0].set_ylabel(f"joint position [{unit}]")
+    _legend(ax[0], title="solid: plant\ndashed: reference")
+    ax[1].set_ylabel(f"error q_ref - q [{unit}]")
+    _legend(ax[1])
+
+
+def _plot_torque(ax, result, labels, colors) -> None:
+    """Torques with their limits (dashed); the limits of joints far from them do not set the scale."""
+    tau = result.tau
+    limits = np.asarray(result.robot.torque_limits_Nm, float)
+    peak = np.max(np.abs(tau), axis=0) if len(tau) else np.zeros(len(labels))
+    for i, label in enumerate(labels):
+        c = colors[i % len(colors)]
+        ax.plot(result.t, tau[:, i], color=c, label=label)
+    near = np.isfinite(limits) & (peak >= 0.5 * limits)
+    for i in range(len(labels)):
+        if np.isfinite(limits[i]) and limits[i] > 0:
             c = colors[i % len(colors)]
-            ax[3].plot(t, th[:, i], color=c, label=f"{name} estimate")
-            ax[3].plot(t, tr[:, i], color=c, ls=":", lw=1.0)
-        ax[3].set_ylabel("parameter")
-        ax[3].legend(fontsize=7, ncol=min(len(result.parameter_names), 5))
+            for sign in (1.0, -1.0):
+                ax.axhline(sign * limits[i], color=c, ls=(0, (4, 3)), lw=0.7, alpha=0.8)
+    top = max(float(np.max(peak, initial=0.0)), float(np.max(limits[near], initial=0.0))) * 1.12
+    if top > 0 and np.isfinite(top):
+        ax.set_ylim(-top, top)
+    ax.set_ylabel("torque [N m]")
+    _legend(ax, title="dashed: limits")
+
+
+def _plot_estimates(axes, result, groups, colors) -> None:
+    th, tr = result.signals["theta_hat"], result.signals["theta_true"]
+    for ax, (unit, idx) in zip(axes, groups.items(), strict=True):
+        for k, i in enumerate(idx):
+            c = colors[k % len(colors)]
+            name = result.parameter_names[i]
+            ax.plot(result.t, th[:, i], color=c, label=f"{name} estimate")
+            ax.plot(result.t, tr[:, i], color=c, ls=":", lw=1.2)
+        ax.set_ylabel(f"estimate [{unit}]")
+        _legend(ax, title="dotted: true")
+
+
+def plot_result(result, path=None, *, title: str | None = None):
+    """The standard figure of a :class:`~adaptarm.sim.results.SimResult`.
+
+    Panels: joint positions against the reference, tracking errors, torques with their
+    limits, and (for an adaptive run) the estimates beside the true payload, one panel per
+    unit. Joints carry the robot's joint names; every axis has its unit.
+    """
+    groups: dict[str, list[int]] = {}
+    if "theta_hat" in result.signals:
+        for i, name in enumerate(result.parameter_names):
+            groups.setdefault(parameter_unit(name), []).append(i)
+    fig, axes = figure(3 + len(groups), 1, sharex=True, width=8.5)
+    ax = axes[:, 0]
+    labels = _joint_labels(result)
+    colors = mpl.rcParams["axes.prop_cycle"].by_key()["color"]
+    _plot_tracking(ax, result, labels, colors)
+    _plot_torque(ax[2], result, labels, colors)
+    if groups:
+        _plot_estimates(ax[3:], result, groups, colors)
     ax[-1].set_xlabel("time [s]")
     fig.suptitle(title or f"{result.controller_name} on {result.robot.name}", fontsize=10)
     save(fig, path)

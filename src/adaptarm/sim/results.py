@@ -15,7 +15,7 @@ from adaptarm.sim.metrics import peak_abs, relative_band_entry_time_s, rms, sett
 __all__ = ["SimResult"]
 
 
-@dataclass
+@dataclass(repr=False)
 class SimResult:
     """Output of :func:`adaptarm.sim.loop.simulate`.
 
@@ -118,6 +118,84 @@ class SimResult:
             m["estimate_within_2pct_after_s"] = self.estimate_within_after_s()
         return m
 
+    def __repr__(self) -> str:
+        n = self.q.shape[1] if self.q.ndim == 2 else 0
+        span = f"{self.t[-1] - self.t[0]:.3g} s" if len(self.t) else "0 s"
+        est = ""
+        if "theta_hat" in self.signals and len(self.t):
+            est = ", theta_hat_final=" + np.array2string(self.signals["theta_hat"][-1], precision=4)
+        return (
+            f"<SimResult {self.controller_name} on {self.robot.name}: {self.status}, {len(self.t)} samples "
+            f"over {span}, {n} joints{est}>"
+        )
+
+    def _repr_html_(self) -> str:
+        """A notebook's view: the summary table and the standard figure (an inline PNG)."""
+        import base64
+        import html
+        import io
+
+        m = self.metrics()
+        keys = ("status", "message", "robot", "controller", "samples", "sample_period_s", "backend")
+        rows = [(k, m.get(k)) for k in keys if m.get(k) not in (None, "")]
+        labels = list(getattr(self.robot, "joint_names", ())) or [str(i + 1) for i in range(self.q.shape[1])]
+        per_joint = ("max_abs_tracking_error_deg", "rms_tracking_error_deg", "peak_abs_torque_Nm")
+        head = "".join(f"<th>{html.escape(j)}</th>" for j in labels)
+        joint_rows = "".join(
+            f"<tr><td>{k}</td>" + "".join(f"<td>{v:.4g}</td>" for v in m[k]) + "</tr>"
+            for k in per_joint
+            if m.get(k)
+        )
+        summary = "".join(f"<tr><td>{k}</td><td>{html.escape(str(v))}</td></tr>" for k, v in rows)
+        if m.get("theta_hat_final") is not None:
+            for name, est, true in zip(
+                self.parameter_names, m["theta_hat_final"], m["theta_true"], strict=True
+            ):
+                summary += f"<tr><td>{html.escape(name)}</td><td>{est:.5g} (true {true:.5g})</td></tr>"
+        buf = io.BytesIO()
+        fig = self.plot()
+        fig.savefig(buf, format="png", dpi=80)
+        img = base64.b64encode(buf.getvalue()).decode("ascii")
+        return (
+            f"<div><table>{summary}</table><table><tr><th></th>{head}</tr>{joint_rows}</table>"
+            f'<img src="data:image/png;base64,{img}" alt="response of {html.escape(self.robot.name)}"/></div>'
+        )
+
+    def to_pandas(self):
+        """The time series as a :class:`pandas.DataFrame` indexed by ``t_s``.
+
+        Columns are named by quantity, unit and the robot's joint name (``q_rad[shoulder]``);
+        controller signals keep their names (``theta_hat[m_kg]`` for the estimates).
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            from adaptarm.base.errors import ConfigError
+
+            raise ConfigError("to_pandas", "needs pandas: pip install 'adaptarm[dataframes]'") from None
+        joints = list(getattr(self.robot, "joint_names", ())) or [str(i + 1) for i in range(self.q.shape[1])]
+        cols: dict[str, np.ndarray] = {}
+        for label, arr in (
+            ("q_rad", self.q),
+            ("qd_rad_s", self.qd),
+            ("q_ref_rad", self.q_ref),
+            ("qd_ref_rad_s", self.qd_ref),
+            ("tau_Nm", self.tau),
+        ):
+            for j, name in enumerate(joints):
+                cols[f"{label}[{name}]"] = arr[:, j]
+        for name, arr in self.signals.items():
+            flat = arr.reshape(len(self.t), -1)
+            names = (
+                self.parameter_names
+                if name.startswith("theta") and flat.shape[1] == len(self.parameter_names)
+                else ()
+            )
+            for k in range(flat.shape[1]):
+                sub = names[k] if names else str(k + 1)
+                cols[name if flat.shape[1] == 1 and not names else f"{name}[{sub}]"] = flat[:, k]
+        return pd.DataFrame(cols, index=pd.Index(self.t, name="t_s"))
+
     def column_blocks(self) -> tuple[list[str], list[np.ndarray]]:
         """Column names and the arrays behind them, side by side (no copy of the table)."""
         n = self.q.shape[1]
@@ -184,7 +262,9 @@ class SimResult:
             import pyarrow as pa
             import pyarrow.parquet as pq
         except ImportError:
-            raise ConfigError("--format", "parquet needs pyarrow: pip install 'adaptarm[parquet]'") from None
+            raise ConfigError(
+                "--format", "parquet needs pyarrow: pip install 'adaptarm[dataframes]'"
+            ) from None
         names, blocks = self.column_blocks()
         cols = [c for b in blocks for c in b.reshape(len(self.t), -1).T]
         path = Path(path)

@@ -200,10 +200,11 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         _native_rows(result, name, robot, plant, ref, duration, number)
     result["runs_per_s_per_core"] = runs_per_s_per_core()
     result["table4"] = table4()
-    from adaptarm.studies.user_costs import cli_costs, memory_cost
+    from adaptarm.studies.user_costs import animate_cost, cli_costs, memory_cost
 
     result["cli"] = cli_costs()
     result["memory"] = memory_cost()
+    result["animate"] = animate_cost()
     return result
 
 
@@ -480,6 +481,11 @@ def summary(result: dict[str, Any]) -> str:
         out.append(
             f"  60 s run with its CSV and metrics: peak RSS +{m['peak_rss_mib_60s']:.1f} MiB "
             f"for {m['arrays_mib_60s']:.1f} MiB of arrays ({m['peak_over_arrays']:.2f}x)"
+        )
+    if "animate" in result:
+        a = result["animate"]
+        out.append(
+            f"  animate: {a['frames']} GIF frames in {a['wall_s']:.2f} s ({a['frames_per_s']:.1f} frames/s)"
         )
     out.append(table4_markdown(result["table4"]))
     return "\n".join(out)

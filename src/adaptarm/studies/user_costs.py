@@ -3,6 +3,7 @@
 - ``cli``: the wall time of ``adaptarm run`` (a fresh process, as a user types it) with and
   without the figure, against the API's :func:`~adaptarm.sim.loop.simulate` of the same
   scenario in this process (puma560, computed torque, 5 s at 1 kHz, native when built).
+- ``animate``: frames per second of the 2D GIF of ``adaptarm animate`` (100 frames).
 - ``memory``: the peak resident memory of a 60 s run that writes its time series and metrics,
   above the process's baseline after the imports, against the bytes of the arrays it writes.
 
@@ -19,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SCENARIO_TOML", "cli_costs", "memory_cost"]
+__all__ = ["SCENARIO_TOML", "animate_cost", "cli_costs", "memory_cost"]
 
 SCENARIO_TOML = """\
 name = "bench-cli"
@@ -127,3 +128,30 @@ def memory_cost(duration_s: float = 60.0) -> dict[str, Any]:
         "peak_over_arrays": peak / arrays,
         "note": "peak RSS above the process's baseline after build; outputs: timeseries.csv and metrics.json",
     }
+
+
+def animate_cost(frames: int = 100) -> dict[str, Any]:
+    """Frames per second of ``adaptarm animate`` (the GIF) for a 5 s run.
+
+    Timed as the CLI a user runs, in child processes: the difference between ``frames`` and 10
+    frames removes the start-up (imports, reading the run) from the rate.
+    """
+    from adaptarm.output.io import atomic_write_json
+    from adaptarm.scenario import build, scenarios
+    from adaptarm.scenario.record import scenario_record
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        sc = scenarios.load(_write_scenario(folder, 5.0))
+        res = build.build(sc).run()
+        run = folder / "run"
+        run.mkdir()
+        res.to_csv(run / "timeseries.csv")
+        atomic_write_json(run / "scenario.json", scenario_record(sc))
+        walls = {}
+        for n in (10, frames):
+            cmd = [sys.executable, "-m", "adaptarm.cli", "animate", str(run), "--frames", str(n)]
+            cmd += ["--out", str(folder / f"a{n}.gif")]
+            walls[n] = _timed(lambda cmd=cmd: subprocess.run(cmd, check=True, capture_output=True))
+    rate = (frames - 10) / max(walls[frames] - walls[10], 1e-9)
+    return {"frames": frames, "wall_s": walls[frames], "frames_per_s": rate, "format": "gif"}

@@ -14,9 +14,9 @@ import numpy as np
 import pinocchio as pin
 
 from adaptarm.base.errors import ConfigError
-from adaptarm.output.outputs import check_output_file, os_error
+from adaptarm.output.outputs import check_output_file
 
-__all__ = ["animate"]
+__all__ = ["animate", "load_run"]
 
 
 def _read_timeseries(path: Path, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -57,7 +57,7 @@ def _read_timeseries(path: Path, n: int) -> tuple[np.ndarray, np.ndarray, np.nda
     return data[:, 0], data[:, 1 : n + 1], data[:, n + 1 :]
 
 
-def _load_run(run_dir: Path):
+def load_run(run_dir: Path):
     from adaptarm.scenario.build import build_payload, build_robot
     from adaptarm.scenario.record import load_record
 
@@ -84,24 +84,12 @@ def _points(robot, q: np.ndarray) -> np.ndarray:
     return np.array(pts)
 
 
-def animate(
-    run_dir: str | Path, out: str | Path | None = None, *, fps: int = 20, max_frames: int = 100, dpi: int = 72
-) -> Path:
-    """Write a GIF (or MP4, if ffmpeg is available) of the run; returns its path."""
-    import matplotlib.animation as animation
-
+def _stick_figure(sc, robot, t, pts, ref_tool, frames, dpi: int):
+    """The figure, its static background, and the per-frame artists of the two views."""
     from adaptarm.output.plotting import figure
 
-    run_dir = Path(run_dir)
-    out = Path(out) if out else run_dir / "animation.gif"
-    if out.suffix not in (".gif", ".mp4"):
-        raise ConfigError("--out", f"expected a .gif or .mp4 file, got {out.name}")
-    sc, robot, t, q, q_ref, carried = _load_run(run_dir)
-    check_output_file(out)
-    frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
-    pts = np.array([_points(robot, q[k]) for k in frames])
-    ref_tool = np.array([_points(robot, q_ref[k])[-1] for k in frames])
-    fig, axes = figure(1, 2, width=9.0, height_per_row=4.2)
+    fig, axes = figure(1, 2, width=10.0, height_per_row=4.2)
+    fig.set_dpi(dpi)
     views = (
         (axes[0, 0], (0, 2), "side view: x [m]", "z [m]"),
         (axes[0, 1], (0, 1), "top view: x [m]", "y [m]"),
@@ -114,42 +102,131 @@ def animate(
         ax.set_aspect("equal")
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)
-        (links,) = ax.plot([], [], "o-", lw=3, color="0.25", ms=5, label="links")
-        (path,) = ax.plot([], [], "-", lw=1, color="tab:blue", label="tool path")
-        (refp,) = ax.plot([], [], "x", ms=9, mew=2, color="tab:red", label="reference tool point")
-        (load,) = ax.plot([], [], "s", ms=11, color="tab:orange", label="payload")
+        style = {"animated": True}
+        (links,) = ax.plot([], [], "o-", lw=3, color="0.25", ms=5, label="links", **style)
+        (path,) = ax.plot([], [], "-", lw=1, color="tab:blue", label="tool path", **style)
+        (refp,) = ax.plot([], [], "x", ms=9, mew=2, color="tab:red", label="reference tool point", **style)
+        (load,) = ax.plot([], [], "s", ms=11, color="tab:orange", label="payload", **style)
         artists.append((ax, i, j, links, path, refp, load))
-    axes[0, 0].legend(loc="lower left", fontsize=7)
-    stamp = fig.suptitle("")
+    # the legend sits outside the views, under them, so that it never covers the arm
+    fig.legend(handles=[a for a in artists[0][3:]], loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.subplots_adjust(bottom=0.2, top=0.88, wspace=0.25)
+    stamp = fig.text(0.5, 0.95, "", ha="center", fontsize=10, animated=True)
+    return fig, artists, stamp
 
-    def draw(f):
-        for _ax, i, j, links, path, refp, load in artists:
+
+def _frames(sc, robot, t, pts, ref_tool, carried, frames, dpi: int, progress=None):
+    """RGB frames drawn by blitting: the axes once, then only the moving artists per frame."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
+
+    fig, artists, stamp = _stick_figure(sc, robot, t, pts, ref_tool, frames, dpi)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for f in range(len(frames)):
+        canvas.restore_region(background)
+        for ax, i, j, links, path, refp, load in artists:
             p = pts[f]
             links.set_data(p[:, i], p[:, j])
             path.set_data(pts[: f + 1, -1, i], pts[: f + 1, -1, j])
             refp.set_data([ref_tool[f, i]], [ref_tool[f, j]])
-            if carried[frames[f]]:
-                load.set_data([p[-1, i]], [p[-1, j]])
-            else:
-                load.set_data([], [])
+            load.set_data(([p[-1, i]], [p[-1, j]]) if carried[frames[f]] else ([], []))
+            for artist in (path, links, refp, load):
+                ax.draw_artist(artist)
         stamp.set_text(f"{sc.name}: {robot.name}, t = {t[frames[f]]:.2f} s")
-        return []
+        fig.draw_artist(stamp)
+        images.append(
+            Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba()).convert("RGB")
+        )
+        if progress is not None:
+            progress(f + 1, len(frames))
+    return images
 
-    anim = animation.FuncAnimation(fig, draw, frames=len(frames), blit=False)
-    out.parent.mkdir(parents=True, exist_ok=True)
+
+def _save_gif(images, out: Path, fps: int) -> None:
+    """One palette for the whole GIF (from the first and last frames), mapped without dithering.
+
+    A figure has few colours; quantising every frame on its own costs most of the time.
+    """
+    from PIL import Image
+
+    from adaptarm.output.io import atomic_file
+
+    w, h = images[0].size
+    sample = Image.new("RGB", (w, 2 * h))
+    sample.paste(images[0], (0, 0))
+    sample.paste(images[-1], (0, h))
+    palette = sample.quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+    frames = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+    with atomic_file(out) as f:
+        frames[0].save(
+            f, format="GIF", save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0
+        )
+
+
+def _save_mp4(images, out: Path, fps: int) -> None:
+    import matplotlib.animation as animation
+
+    if not animation.FFMpegWriter.isAvailable():
+        raise ConfigError("--out", "writing .mp4 needs ffmpeg on the PATH; use a .gif instead")
+    import subprocess
+
+    w, h = images[0].size
     tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
-    if out.suffix == ".gif":
-        writer = animation.PillowWriter(fps=fps)
-        kwargs = {"dpi": dpi}
-    else:
-        if not animation.FFMpegWriter.isAvailable():
-            raise ConfigError("--out", "writing .mp4 needs ffmpeg on the PATH; use a .gif instead")
-        writer = animation.FFMpegWriter(fps=fps)
-        kwargs = {"dpi": dpi}
+    cmd = ["ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}"]
+    cmd += [
+        "-r",
+        str(fps),
+        "-i",
+        "-",
+        "-pix_fmt",
+        "yuv420p",
+        "-vf",
+        "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+        str(tmp),
+    ]
     try:
-        anim.save(tmp, writer=writer, **kwargs)
+        subprocess.run(cmd, input=b"".join(im.tobytes() for im in images), check=True, capture_output=True)
         tmp.replace(out)
-    except OSError as exc:
+    except (OSError, subprocess.CalledProcessError) as exc:
         tmp.unlink(missing_ok=True)
-        raise os_error("--out", out, exc) from None
+        raise ConfigError("--out", f"ffmpeg could not write {out}: {exc}") from None
+
+
+def animate(
+    run_dir: str | Path,
+    out: str | Path | None = None,
+    *,
+    fps: int = 20,
+    max_frames: int = 100,
+    dpi: int = 72,
+    progress=None,
+) -> Path:
+    """Write a GIF (or MP4, if ffmpeg is available) of the run; returns its path.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        A folder written by ``adaptarm run``.
+    out : str or Path, optional
+        ``.gif`` or ``.mp4`` (default ``RUN_DIR/animation.gif``).
+    fps, max_frames, dpi : int
+        Frame rate, number of frames (evenly spaced over the run) and resolution.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each frame.
+    """
+    run_dir = Path(run_dir)
+    out = Path(out) if out else run_dir / "animation.gif"
+    if out.suffix not in (".gif", ".mp4"):
+        raise ConfigError("--out", f"expected a .gif, .mp4 (or, with --3d, .html) file, got {out.name}")
+    sc, robot, t, q, q_ref, carried = load_run(run_dir)
+    check_output_file(out)
+    frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
+    pts = np.array([_points(robot, q[k]) for k in frames])
+    ref_tool = np.array([_points(robot, q_ref[k])[-1] for k in frames])
+    images = _frames(sc, robot, t, pts, ref_tool, carried, frames, dpi, progress)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    (_save_gif if out.suffix == ".gif" else _save_mp4)(images, out, fps)
     return out

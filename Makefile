@@ -3,26 +3,25 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-NATIVE := $(VENV)/.native-installed
-NATIVE_SRC := $(shell find cpp -name '*.cpp' -o -name '*.hpp' -o -name 'CMakeLists.txt' -o -name '*.py' -o -name 'pyproject.toml' | grep -v '^cpp/build/')
+NATIVE_SRC := CMakeLists.txt $(shell find cpp -name '*.cpp' -o -name '*.hpp' -o -name 'CMakeLists.txt' -o -name '*.py' | grep -v '^cpp/build/')
+BUILD_DEPS := 'scikit-build-core>=0.10' 'nanobind>=2.0' 'pin>=3.0' cmeel-eigen cmeel-urdfdom-headers
+EXTRAS := test,mujoco,distributed,robots,dataframes,viz
 
 .PHONY: install run test lint bench fuzz clean
 
-# Idempotent: re-installs only when pyproject.toml changes.
-$(STAMP): pyproject.toml
+# One pip install, the same path as `pip install .`: scikit-build-core builds the native core
+# (cpp/) and installs it with the Python package (editable: src/ is used in place). The build
+# tools are installed first and the build is not isolated, so that it compiles against the
+# same pin wheel the package runs on, in the persistent build/ folder: a re-install after a
+# C++ change recompiles only what changed.
+$(STAMP): pyproject.toml $(NATIVE_SRC)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,mujoco,distributed,robots,dataframes,viz]'
+	$(BIN)/python -m pip install -q $(BUILD_DEPS)
+	$(BIN)/python -m pip install -q --no-build-isolation -e '.[$(EXTRAS)]'
 	touch $(STAMP)
 
-# The native core (cpp/): built against the pin wheel installed above (hence no build
-# isolation), in the persistent cpp/build/ so that a re-install recompiles only what changed.
-$(NATIVE): $(STAMP) $(NATIVE_SRC)
-	$(BIN)/python -m pip install -q 'scikit-build-core>=0.10' 'nanobind>=2.0' cmeel-eigen cmeel-urdfdom-headers
-	$(BIN)/python -m pip install -q --no-build-isolation ./cpp
-	touch $(NATIVE)
-
-install: $(STAMP) $(NATIVE)
+install: $(STAMP)
 
 run: install
 	$(BIN)/adaptarm reproduce --out results

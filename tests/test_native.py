@@ -305,7 +305,7 @@ def test_allocation_counter_binary(tmp_path):
 
     from adaptarm.model import robots
 
-    exe = Path(adaptarm_native.__file__).parent / "bin" / "alloc_test"
+    exe = Path(adaptarm_native._core.__file__).parent / "bin" / "alloc_test"
     model = tmp_path / "puma560.txt"
     model.write_text(robots.get("puma560").model.saveToString())
     out = subprocess.run([str(exe), str(model)], capture_output=True, text=True, timeout=120)
@@ -324,7 +324,7 @@ def test_cpp_example_runs_the_egeland_scenario(tmp_path, name):
     sc = scenarios.load(scenario_dir() / f"{name}.toml")
     rp = build.build(sc.with_overrides({"simulation.backend": "python"})).run()
     native.export_case(build.build(sc), tmp_path / "case")
-    exe = Path(adaptarm_native.__file__).parent / "bin" / "egeland_example"
+    exe = Path(adaptarm_native._core.__file__).parent / "bin" / "egeland_example"
     out = subprocess.run([str(exe), str(tmp_path / "case")], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
     lines = dict(ln.split(" ", 1) for ln in out.stdout.splitlines())

@@ -617,6 +617,10 @@ def _on_sigterm(signum, frame) -> None:
     raise Terminated()
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"adaptarm: warning: {message}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
@@ -628,6 +632,7 @@ def main(argv: list[str] | None = None) -> int:
         previous = None
     try:  # from the first import on, so that Ctrl-C or SIGTERM at start-up also ends in one line
         warnings.filterwarnings("ignore", message=r".*published value kept.*")
+        warnings.formatwarning = _one_line_warning
         from threadpoolctl import threadpool_limits
 
         args = make_parser().parse_args(argv)

@@ -15,6 +15,7 @@ Backends: ``"python"``, ``"native"`` (an error if the scenario has no native twi
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
@@ -69,10 +70,22 @@ def _robot_reason(robot: Robot, role: str) -> str | None:
     return None
 
 
+_told_missing = False  # the missing extension is reported once per process
+
+
+def _missing_extension() -> str:
+    """The reason for the fallback; the first time, also a warning that says what happens."""
+    global _told_missing
+    if not _told_missing:
+        _told_missing = True
+        warnings.warn(f"{IMPORT_ERROR}: every run uses the python backend", RuntimeWarning, stacklevel=3)
+    return IMPORT_ERROR
+
+
 def unsupported_reason(plant: Robot, controller: Controller) -> str | None:
     """Why ``(plant, controller)`` cannot run natively, or ``None`` when it can."""
     if _native is None:
-        return IMPORT_ERROR
+        return _missing_extension()
     if type(controller) not in _TWINS:
         return (
             f"controller {type(controller).__name__} ({controller.name!r}) has no native twin "

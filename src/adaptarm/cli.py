@@ -331,6 +331,19 @@ def cmd_bench(args) -> int:
     for out in (args.json, args.markdown):
         if out:
             check_output_file(out, "--json" if out == args.json else "--markdown")
+    if args.montecarlo:
+        from adaptarm.studies.montecarlo import montecarlo
+
+        mc = montecarlo(runs=args.runs)
+        print(
+            f"montecarlo: {mc['runs']} runs on {mc['workers']} workers in {mc['wall_s']:.1f} s "
+            f"({mc['runs_per_s']:.1f} runs/s; floor bound {mc['floor_bound_runs_per_s']:.1f}); "
+            f"goal 300 s {'met' if mc['goal_met'] else 'not met'}"
+        )
+        if args.json:
+            write_json(Path(args.json), {"montecarlo": mc})
+            print(f"wrote {args.json}")
+        return 0
     result = run_bench(quick=args.quick)
     print(summary(result))
     if args.markdown:
@@ -365,6 +378,12 @@ def _add_sweep(sub) -> None:
     s = sub.add_parser("bench", help="per-step cost of every controller and of the simulator")
     s.add_argument("--quick", action="store_true", help="shorter runs (under a minute)")
     s.add_argument("--json", help="write all figures as JSON to this file")
+    s.add_argument(
+        "--montecarlo",
+        action="store_true",
+        help="only the payload Monte Carlo (10,000 Egeland runs on puma560, 2 workers; minutes)",
+    )
+    s.add_argument("--runs", type=_positive_int, default=10_000, help="Monte Carlo runs (default 10000)")
     s.add_argument("--markdown", help="write the tables of docs/performance.md to this file")
     s.set_defaults(func=cmd_bench)
 

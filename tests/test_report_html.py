@@ -81,6 +81,34 @@ def test_report_html_renders_with_visible_figures(report, tmp_path):
     assert "Egeland (1987)" in report.read_text()
 
 
+def test_report_html_has_contents_and_no_clipped_figure_text(report, tmp_path):
+    chrome = _chromium()
+    base = [chrome, *CHROME_FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run(
+        [*base, "--dump-dom", report.as_uri()], capture_output=True, text=True, timeout=120
+    ).stdout
+    heads = re.findall(r"<h2 id=\"([^\"]+)\"", dom)
+    toc = re.findall(r'<nav class="toc">(.*?)</nav>', dom, flags=re.S)
+    assert heads and len(toc) == 1
+    assert all(f'href="#{h}"' in toc[0] for h in heads), (heads, toc)
+    m = re.search(r'data-texts-clipped="(\d+)"', dom)
+    assert m and m.group(1) == "0", "a figure's title runs past the image's edge"
+
+
+def test_the_title_fitter_wraps_what_would_be_clipped():
+    from adaptarm.output.plotting import figure, fit_titles, text_extents_px
+
+    fig, ax = figure(1, 1, width=3.0)
+    fig.suptitle("a title that is much wider than a three-inch figure can show at this font size, by far")
+    ax[0, 0].set_title("and an axes title that is also too long for its panel")
+    from adaptarm.output.plotting import SAVE_DPI
+
+    width = fig.bbox.width * SAVE_DPI / fig.dpi
+    assert any(b - a > width for a, b in text_extents_px(fig))  # before: wider than the image
+    fit_titles(fig)
+    assert all(b - a <= width for a, b in text_extents_px(fig))
+
+
 def test_report_html_is_self_contained(report):
     html = report.read_text()
     assert "http://" not in html and "https://" not in html

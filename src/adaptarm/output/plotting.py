@@ -10,7 +10,17 @@ from matplotlib.figure import Figure
 
 from adaptarm.base.units import DEG_PER_RAD
 
-__all__ = ["figure", "parameter_unit", "PARAMETER_UNITS", "plot_result", "save", "STYLE"]
+__all__ = [
+    "figure",
+    "fit_titles",
+    "parameter_unit",
+    "PARAMETER_UNITS",
+    "plot_result",
+    "save",
+    "SAVE_DPI",
+    "STYLE",
+    "text_extents_px",
+]
 
 STYLE = {
     "figure.dpi": 110,
@@ -40,13 +50,70 @@ def figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height_per_row
     return fig, axes
 
 
+SAVE_DPI = 110
+
+
+def _renderer(fig):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = fig.canvas if hasattr(fig.canvas, "get_renderer") else FigureCanvasAgg(fig)
+    return canvas.get_renderer()
+
+
+def _texts(fig):
+    """The texts a reader reads: the figure's own, titles, axis labels and legend entries."""
+    texts = list(fig.texts)
+    for leg in fig.legends:
+        texts += [*leg.get_texts(), leg.get_title()]
+    for ax in fig.axes:
+        texts += [ax.title, ax.xaxis.label, ax.yaxis.label]
+        leg = ax.get_legend()
+        if leg is not None:
+            texts += [*leg.get_texts(), leg.get_title()]
+    return [t for t in texts if t.get_visible() and t.get_text().strip()]
+
+
+def fit_titles(fig, margin_px: float = 2.0) -> None:
+    """Wrap every text wider than the figure (titles above all) onto more lines until it fits.
+
+    A title longer than its figure is otherwise clipped at both edges of the saved image.
+    """
+    import textwrap
+
+    width = fig.bbox.width
+    for text in _texts(fig):
+        for _ in range(6):
+            box = text.get_window_extent(_renderer(fig))
+            if box.width <= width - 2 * margin_px:
+                break
+            flat = " ".join(text.get_text().split())
+            chars = max(12, int(len(flat) * (width - 2 * margin_px) / box.width * 0.92))
+            text.set_text(textwrap.fill(flat, chars))
+
+
+def text_extents_px(fig) -> list[tuple[float, float]]:
+    """Left and right edge, in saved-image pixels, of every text drawn on the figure."""
+    renderer = _renderer(fig)
+    scale = SAVE_DPI / fig.dpi
+    return [(b.x0 * scale, b.x1 * scale) for b in (t.get_window_extent(renderer) for t in _texts(fig))]
+
+
 def save(fig, path: str | Path | None) -> None:
-    """Save atomically (if ``path``)."""
+    """Fit the titles, lay out, and save atomically (if ``path``).
+
+    The PNG carries the horizontal extents of its texts (``adaptarm:text_extents_px``), so that
+    a reader of the image (the report's browser test) can check that no title is clipped.
+    """
     if path is not None:
+        import json
+
         from adaptarm.output.io import atomic_savefig
 
+        fit_titles(fig)
         fig.tight_layout()
-        atomic_savefig(fig, Path(path), dpi=110)
+        fit_titles(fig)
+        extents = json.dumps([[round(a, 1), round(b, 1)] for a, b in text_extents_px(fig)])
+        atomic_savefig(fig, Path(path), dpi=SAVE_DPI, metadata={"adaptarm:text_extents_px": extents})
 
 
 PARAMETER_UNITS = (("_kgm", "kg m"), ("_kg", "kg"), ("I", "kg m²"))

@@ -85,12 +85,41 @@ def write_report(out_dir: Path, sections: list[Section], wall_time_s: float) -> 
     body = []
     for s in sections:
         body += [f"## {s.title}", "", s.markdown, ""]
-    md = "\n".join(header + body)
+    md = "\n".join(header + table_of_contents(body) + body)
     md_path = out_dir / "report.md"
     atomic_write_text(md_path, md)
     html_path = out_dir / "report.html"
     atomic_write_text(html_path, markdown_to_html(md, out_dir))
     return md_path, html_path
+
+
+def slug(title: str) -> str:
+    """The anchor of a heading: lower case, words joined by hyphens."""
+    return re.sub(r"[^a-z0-9]+", "-", title.lower()).strip("-")
+
+
+def table_of_contents(lines: list[str]) -> list[str]:
+    """A markdown list of links to the ``##`` and ``###`` headings of ``lines``."""
+    out = ["**Contents**", ""]
+    for line in lines:
+        m = re.match(r"^(#{2,3}) (.+)$", line)
+        if m:
+            indent = "  " * (len(m.group(1)) - 2)
+            out.append(f"{indent}- [{m.group(2)}](#{slug(m.group(2))})")
+    return [*out, ""]
+
+
+def _figure_html(alt: str, path: Path, caption: str | None) -> str:
+    """An embedded figure: alt text for the image, a caption of its own, the texts' extents."""
+    from PIL import Image
+
+    data = base64.b64encode(path.read_bytes()).decode()
+    with Image.open(path) as im:
+        extents = im.info.get("adaptarm:text_extents_px", "[]")
+    return (
+        f"<figure><img alt='{html.escape(alt)}' data-text-extents='{html.escape(extents)}' "
+        f"src='data:image/png;base64,{data}'><figcaption>{_inline(caption or alt)}</figcaption></figure>"
+    )
 
 
 _CSS = """
@@ -99,7 +128,8 @@ color:#222;line-height:1.45} table{border-collapse:collapse;margin:0.8em 0;font-
 th,td{border:1px solid #ccc;padding:3px 8px;text-align:right} th{background:#f3f3f3} td:first-child{text-align:left}
 img{max-width:100%;border:1px solid #eee;margin:0.5em 0} h1{border-bottom:2px solid #333}
 h2{border-bottom:1px solid #aaa;margin-top:2em} code{background:#f4f4f4;padding:0 3px}
-.meta{color:#555;font-size:0.9em}
+.meta{color:#555;font-size:0.9em} figcaption{color:#444;font-size:0.9em;max-width:60em}
+nav.toc{background:#fafafa;border:1px solid #ddd;padding:0.5em 1.5em;margin:1em 0} nav.toc ul{margin:0.2em 0}
 """
 
 
@@ -133,18 +163,26 @@ def markdown_to_html(md: str, base: Path) -> str:
         if line.startswith("#"):
             flush()
             level = len(line) - len(line.lstrip("#"))
-            out.append(f"<h{level}>{_inline(line[level:].strip())}</h{level}>")
+            title = line[level:].strip()
+            out.append(f"<h{level} id='{slug(title)}'>{_inline(title)}</h{level}>")
+        elif line == "**Contents**":
+            flush()
+            i += 2  # the blank line after the label
+            items = []
+            while i < len(lines) and lines[i].lstrip().startswith("- ["):
+                m = re.match(r"^( *)- \[(.+)\]\(#(.+)\)$", lines[i])
+                cls = " class='sub'" if m.group(1) else ""
+                items.append(f"<li{cls}><a href='#{m.group(3)}'>{_inline(m.group(2))}</a></li>")
+                i += 1
+            out.append("<nav class='toc'><strong>Contents</strong><ul>" + "".join(items) + "</ul></nav>")
+            continue
         elif line.startswith("!["):
             flush()
-            m = re.match(r"!\[(.*?)\]\((.*?)\)", line)
+            m = re.match(r'!\[(.*?)\]\((\S*?)(?: "(.*)")?\)', line)
             if m:
                 p = base / m.group(2)
                 if p.is_file():
-                    data = base64.b64encode(p.read_bytes()).decode()
-                    out.append(
-                        f"<figure><img alt='{html.escape(m.group(1))}' src='data:image/png;base64,{data}'>"
-                        f"<figcaption>{_inline(m.group(1))}</figcaption></figure>"
-                    )
+                    out.append(_figure_html(m.group(1), p, m.group(3)))
                 else:
                     out.append(f"<p><em>missing figure {html.escape(m.group(2))}</em></p>")
         elif line.startswith("|"):
@@ -174,7 +212,15 @@ def markdown_to_html(md: str, base: Path) -> str:
     out.append(
         "<script>window.addEventListener('load',function(){var a=Array.prototype.slice.call(document.images);"
         "document.body.setAttribute('data-images-loaded',a.filter(function(i){return i.complete&&"
-        "i.naturalWidth>0;}).length+'/'+a.length);});</script>"
+        "i.naturalWidth>0;}).length+'/'+a.length);"
+        # a text of a figure is clipped when it reaches past the image's own edges
+        "var clipped=a.filter(function(i){var e=JSON.parse(i.getAttribute('data-text-extents')||'[]');"
+        "return e.some(function(x){return x[0]<0||x[1]>i.naturalWidth;});}).length;"
+        "document.body.setAttribute('data-texts-clipped',String(clipped));"
+        "var caps=Array.prototype.slice.call(document.querySelectorAll('figure')).filter(function(f){"
+        "var im=f.querySelector('img'),c=f.querySelector('figcaption');return c&&im&&c.textContent.trim()"
+        "!==im.alt.trim();}).length;document.body.setAttribute('data-captions',caps+'/'+"
+        "document.querySelectorAll('figure').length);});</script>"
     )
     out.append("</body></html>")
     return "\n".join(out)

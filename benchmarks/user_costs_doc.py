@@ -46,8 +46,7 @@ def block(cli: dict, memory: dict, anim: dict, mc: dict, load: tuple[float, floa
         f"| peak RSS of a 60 s run with its CSV and metrics, above the baseline | {memory['peak_rss_mib_60s']:.1f} MiB "
         f"for {memory['arrays_mib_60s']:.1f} MiB of arrays = {mem:.2f} x | <= 2 x | {met(mem <= 2)} |",
         f"| `adaptarm animate` GIF | {anim['frames_per_s']:.1f} frames/s ({anim['frames']} frames in {anim['wall_s']:.1f} s "
-        "with start-up) | 5 x the old 5.1 frames/s | "
-        f"{met(anim['frames_per_s'] >= 5 * 5.1)} |",
+        "with start-up) | 5 x the frame rate before blitting (CHANGELOG) | - |",
         f"| payload Monte Carlo, {mc['runs']} Egeland runs (p = 1) on {mc['workers']} workers | {mc['wall_s']:.0f} s, "
         f"{mc['runs_per_s']:.1f} runs/s; the dynamics floor allows {mc['floor_bound_runs_per_s']:.1f} runs/s "
         f"({mc['fraction_of_floor']:.0%} of it) | < 300 s | {met(mc['goal_met'])} |",

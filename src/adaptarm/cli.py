@@ -91,10 +91,15 @@ def cmd_run(args) -> int:
     res = setup.run()
     m = res.metrics()
     with staged:
-        res.to_csv(staged.path / "timeseries.csv")
+        series = res.write_timeseries(staged.path / f"timeseries.{args.series_format}", args.series_format)
         atomic_write_json(staged.path / "metrics.json", m)
         atomic_write_json(staged.path / "scenario.json", record)
-        res.plot(staged.path / "response.png", title=f"{sc.name}: {res.controller_name} on {res.robot.name}")
+        wrote = [series.name, "metrics.json"]
+        if args.plot:
+            res.plot(
+                staged.path / "response.png", title=f"{sc.name}: {res.controller_name} on {res.robot.name}"
+            )
+            wrote.append("response.png")
     if args.log:
         _write_run_log(args.log, res, sc)
     err = m["max_abs_tracking_error_deg"] or []
@@ -119,7 +124,7 @@ def cmd_run(args) -> int:
             f"adaptarm: warning: torque {verb} in {counts} samples per joint (limits {limits} N m)",
             file=sys.stderr,
         )
-    print(f"  wrote {out}/timeseries.csv, metrics.json, response.png (wall {m['wall_time_s']:.2f} s)")
+    print(f"  wrote {out}/{', '.join(wrote)} (wall {m['wall_time_s']:.2f} s)")
     code = exit_code(res.status)
     if code:
         print(f"adaptarm: {res.message}", file=sys.stderr)
@@ -206,6 +211,19 @@ def make_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--log", metavar="FILE.csv", help="also write the measurement as a joint log (docs/logs.md)"
+    )
+    s.add_argument(
+        "--plot",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="draw response.png (default on; --no-plot skips matplotlib entirely)",
+    )
+    s.add_argument(
+        "--format",
+        dest="series_format",
+        choices=["csv", "npz", "parquet"],
+        default="csv",
+        help="time-series file: timeseries.csv (default), .npz, or .parquet (needs pyarrow)",
     )
     s.set_defaults(func=cmd_run)
     s = sub.add_parser("reproduce", help="run the paper reproductions and write report.md / report.html")
@@ -362,6 +380,19 @@ def cmd_bench(args) -> int:
     for out in (args.json, args.markdown):
         if out:
             check_output_file(out, "--json" if out == args.json else "--markdown")
+    if args.montecarlo:
+        from adaptarm.studies.montecarlo import montecarlo
+
+        mc = montecarlo(runs=args.runs)
+        print(
+            f"montecarlo: {mc['runs']} runs on {mc['workers']} workers in {mc['wall_s']:.1f} s "
+            f"({mc['runs_per_s']:.1f} runs/s; floor bound {mc['floor_bound_runs_per_s']:.1f}); "
+            f"goal 300 s {'met' if mc['goal_met'] else 'not met'}"
+        )
+        if args.json:
+            write_json(Path(args.json), {"montecarlo": mc})
+            print(f"wrote {args.json}")
+        return 0
     result = run_bench(quick=args.quick)
     print(summary(result))
     if args.markdown:
@@ -400,23 +431,72 @@ def _add_sweep(sub) -> None:
     s = sub.add_parser("bench", help="per-step cost of every controller and of the simulator")
     s.add_argument("--quick", action="store_true", help="shorter runs (under a minute)")
     s.add_argument("--json", help="write all figures as JSON to this file")
+    s.add_argument(
+        "--montecarlo",
+        action="store_true",
+        help="only the payload Monte Carlo (10,000 Egeland runs on puma560, 2 workers; minutes)",
+    )
+    s.add_argument("--runs", type=_positive_int, default=10_000, help="Monte Carlo runs (default 10000)")
     s.add_argument("--markdown", help="write the tables of docs/performance.md to this file")
     s.set_defaults(func=cmd_bench)
 
 
-def cmd_animate(args) -> int:
-    from adaptarm.tools.animate import animate
+class _Progress:
+    """A tqdm bar on stderr for work that can take over 2 s; silent when stderr is not a terminal.
 
-    path = animate(args.run_dir, args.out, max_frames=args.frames)
+    Called as ``progress(done, total)``; ``close()`` ends the bar.
+    """
+
+    def __init__(self, desc: str, unit: str = "step") -> None:
+        self.desc, self.unit, self.bar = desc, unit, None
+        self.enabled = _progress_enabled()
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.desc, unit=self.unit, file=sys.stderr, leave=False)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def cmd_animate(args) -> int:
+    progress = _Progress("animate", "frame")
+    try:
+        if args.three_d:
+            from adaptarm.tools.view3d import write_3d
+
+            out = args.out or str(Path(args.run_dir) / "animation.html")
+            path, drawn = write_3d(args.run_dir, out, max_frames=args.frames or 250, progress=progress)
+            print(f"wrote {path} (3D, the arm drawn with {drawn}; open it in a browser)")
+            return 0
+        from adaptarm.tools.animate import animate
+
+        path = animate(args.run_dir, args.out, max_frames=args.frames or 100, progress=progress)
+    finally:
+        progress.close()
     print(f"wrote {path}")
     return 0
 
 
 def _add_animate(sub) -> None:
-    s = sub.add_parser("animate", help="stick-figure animation of a run written by `adaptarm run`")
+    s = sub.add_parser("animate", help="animation of a run written by `adaptarm run` (2D GIF, or 3D HTML)")
     s.add_argument("run_dir", help="folder written by `adaptarm run`")
-    s.add_argument("--out", help="output .gif (default RUN_DIR/animation.gif) or .mp4 (needs ffmpeg)")
-    s.add_argument("--frames", type=_positive_int, default=100, help="number of frames (default 100)")
+    s.add_argument(
+        "--out",
+        help="output .gif (default RUN_DIR/animation.gif) or .mp4 (needs ffmpeg); with --3d an .html page",
+    )
+    s.add_argument(
+        "--3d", dest="three_d", action="store_true", help="a self-contained 3D HTML page (MeshCat)"
+    )
+    s.add_argument(
+        "--frames", type=_positive_int, default=None, help="number of frames (default 100; 250 with --3d)"
+    )
     s.set_defaults(func=cmd_animate)
 
 
@@ -819,6 +899,10 @@ def _on_sigterm(signum, frame) -> None:
     raise Terminated()
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"adaptarm: warning: {message}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
@@ -865,10 +949,6 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
         if "formatwarning" in locals():
             warnings.formatwarning = formatwarning
-
-
-def _one_line_warning(message, category, filename, lineno, line=None) -> str:
-    return f"adaptarm: warning: {message}\n"
 
 
 def _s(t: float | None) -> str:

@@ -86,13 +86,8 @@ def _long_functions(limit: int) -> list[str]:
     return out
 
 
-# Being split (issue 21); this list may only shrink.
-STILL_LONG = {}
-
-
 def test_no_function_in_src_is_longer_than_80_lines():
-    long = [f.split(":")[0] + " " + f.split(" ")[1] for f in _long_functions(MAX_FUNCTION_LINES)]
-    assert sorted(set(long) - STILL_LONG) == []
+    assert _long_functions(MAX_FUNCTION_LINES) == []
 
 
 def test_the_function_counter_sees_a_long_function(tmp_path, monkeypatch):

@@ -90,23 +90,12 @@ def simulate(
         ``status`` and ``flags`` are judged over the whole run (:func:`adaptarm.sim.verdict.judge`);
         a ``"diverged"`` run's logs stop at the offending sample.
     """
-    if torque_limits not in TORQUE_LIMIT_MODES:
-        raise ConfigError(
-            "simulation.torque_limits",
-            f"must be one of {', '.join(TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
-        )
+    _check_choices(torque_limits, backend)
     check_simulate_arguments(  # types and values, before any work (adaptarm.sim.arguments)
         plant, controller, reference, duration_s=duration_s, sample_period_s=sample_period_s,
         plant_step_s=plant_step_s, measurement=measurement, q0_rad=q0_rad, qd0_rad_s=qd0_rad_s,
         events=events, rng=rng, pre_roll_s=pre_roll_s, max_speed_rad_s=max_speed_rad_s,
     )  # fmt: skip
-    if backend != "python":
-        from adaptarm.sim import native
-
-        if backend not in native.BACKENDS:
-            raise ConfigError(
-                "simulation.backend", f"must be one of {', '.join(native.BACKENDS)}, got {backend!r}"
-            )
     plan = plan_loop(
         plant,
         controller,
@@ -126,6 +115,8 @@ def simulate(
         tracking_tolerance_rad=tracking_tolerance_rad,
         settling_window_s=settling_window_s,
     )
+    from adaptarm.sim import native
+
     backend_reason = None if backend == "python" else native.supports(plan).reason
     if backend == "native" and backend_reason is not None:
         raise ConfigError("simulation.backend", f"native: {backend_reason}")
@@ -135,6 +126,19 @@ def simulate(
         why = f": {backend_reason}" if backend_reason else ""
         raise ConfigError("simulation.backend", f"export_dir needs the native loop{why}")
     return _PythonLoop(plan).run(backend_reason)
+
+
+def _check_choices(torque_limits: str, backend: str) -> None:
+    """The two keyword choices of :func:`simulate`, each a one-line error naming its key."""
+    from adaptarm.sim.native import BACKENDS
+
+    if torque_limits not in TORQUE_LIMIT_MODES:
+        raise ConfigError(
+            "simulation.torque_limits",
+            f"must be one of {', '.join(TORQUE_LIMIT_MODES)}, got {torque_limits!r}",
+        )
+    if backend not in BACKENDS:
+        raise ConfigError("simulation.backend", f"must be one of {', '.join(BACKENDS)}, got {backend!r}")
 
 
 class _PythonLoop:

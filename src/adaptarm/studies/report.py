@@ -140,6 +140,39 @@ def _inline(text: str) -> str:
     return t
 
 
+def _table_html(lines: list[str], i: int, out: list[str]) -> int:
+    """Render the pipe table starting at line ``i`` into ``out``; return the line after it."""
+    rows = []
+    while i < len(lines) and lines[i].startswith("|"):
+        rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
+        i += 1
+    out.append("<table>")
+    for k, row in enumerate(rows):
+        if k == 1 and all(set(c) <= set("-: ") for c in row):
+            continue
+        tag = "th" if k == 0 else "td"
+        out.append("<tr>" + "".join(f"<{tag}>{_inline(c)}</{tag}>" for c in row) + "</tr>")
+    out.append("</table>")
+    return i
+
+
+# Records how many figures decoded, how many have a text past their edges and how many have a
+# caption of their own, for the headless-browser test and for readers.
+_LOAD_SCRIPT = (
+    "<script>window.addEventListener('load',function(){var a=Array.prototype.slice.call(document.images);"
+    "document.body.setAttribute('data-images-loaded',a.filter(function(i){return i.complete&&"
+    "i.naturalWidth>0;}).length+'/'+a.length);"
+    # a text of a figure is clipped when it reaches past the image's own edges
+    "var clipped=a.filter(function(i){var e=JSON.parse(i.getAttribute('data-text-extents')||'[]');"
+    "return e.some(function(x){return x[0]<0||x[1]>i.naturalWidth;});}).length;"
+    "document.body.setAttribute('data-texts-clipped',String(clipped));"
+    "var caps=Array.prototype.slice.call(document.querySelectorAll('figure')).filter(function(f){"
+    "var im=f.querySelector('img'),c=f.querySelector('figcaption');return c&&im&&c.textContent.trim()"
+    "!==im.alt.trim();}).length;document.body.setAttribute('data-captions',caps+'/'+"
+    "document.querySelectorAll('figure').length);});</script>"
+)
+
+
 def markdown_to_html(md: str, base: Path) -> str:
     """Render the report's markdown subset (headings, paragraphs, tables, images) to HTML.
 
@@ -187,17 +220,7 @@ def markdown_to_html(md: str, base: Path) -> str:
                     out.append(f"<p><em>missing figure {html.escape(m.group(2))}</em></p>")
         elif line.startswith("|"):
             flush()
-            rows = []
-            while i < len(lines) and lines[i].startswith("|"):
-                rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
-                i += 1
-            out.append("<table>")
-            for k, row in enumerate(rows):
-                if k == 1 and all(set(c) <= set("-: ") for c in row):
-                    continue
-                tag = "th" if k == 0 else "td"
-                out.append("<tr>" + "".join(f"<{tag}>{_inline(c)}</{tag}>" for c in row) + "</tr>")
-            out.append("</table>")
+            i = _table_html(lines, i, out)
             continue
         elif not line.strip():
             flush()
@@ -208,20 +231,7 @@ def markdown_to_html(md: str, base: Path) -> str:
             para.append(line)
         i += 1
     flush()
-    # Records how many figures decoded, for the headless-browser test and for readers.
-    out.append(
-        "<script>window.addEventListener('load',function(){var a=Array.prototype.slice.call(document.images);"
-        "document.body.setAttribute('data-images-loaded',a.filter(function(i){return i.complete&&"
-        "i.naturalWidth>0;}).length+'/'+a.length);"
-        # a text of a figure is clipped when it reaches past the image's own edges
-        "var clipped=a.filter(function(i){var e=JSON.parse(i.getAttribute('data-text-extents')||'[]');"
-        "return e.some(function(x){return x[0]<0||x[1]>i.naturalWidth;});}).length;"
-        "document.body.setAttribute('data-texts-clipped',String(clipped));"
-        "var caps=Array.prototype.slice.call(document.querySelectorAll('figure')).filter(function(f){"
-        "var im=f.querySelector('img'),c=f.querySelector('figcaption');return c&&im&&c.textContent.trim()"
-        "!==im.alt.trim();}).length;document.body.setAttribute('data-captions',caps+'/'+"
-        "document.querySelectorAll('figure').length);});</script>"
-    )
+    out.append(_LOAD_SCRIPT)
     out.append("</body></html>")
     return "\n".join(out)
 

@@ -81,8 +81,10 @@ class _PayloadAdaptive:
         velocity_filter_cutoff_hz: float,
         name: str,
         gamma_length_m: float | None = DEFAULT_GAIN_LENGTH_M,
+        freeze_while_clipped: bool = True,
     ) -> None:
         p = parameter_map.p
+        self.freeze_while_clipped = bool(freeze_while_clipped)  # skip adaptation after a clipped torque
         self.robot, self.parameter_map, self.name = model_robot, parameter_map, name
         self.theta0 = np.zeros(p) if theta0 is None else np.asarray(theta0, float)
         if self.theta0.shape != (p,):
@@ -184,8 +186,8 @@ class SlotineLi(_PayloadAdaptive):
             velocity_filter_cutoff_hz,
             name,
             gamma_length_m,
+            freeze_while_clipped,
         )
-        self.freeze_while_clipped = bool(freeze_while_clipped)  # skip adaptation after a clipped torque
         self.lam = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kd = positive_gains("controller.kd_Nms_per_rad", kd_Nms_per_rad, n)
 
@@ -296,8 +298,8 @@ class CraigHsuSastry(_PayloadAdaptive):
             velocity_filter_cutoff_hz,
             name,
             gamma_length_m,
+            freeze_while_clipped,
         )
-        self.freeze_while_clipped = bool(freeze_while_clipped)  # skip adaptation after a clipped torque
         self.psi = positive_gains("controller.lambda_per_s", lambda_per_s, n)
         self.kp = positive_gains("controller.kp_per_s2", kp_per_s2, n)
         self.kv = positive_gains("controller.kd_per_s", kd_per_s, n)

@@ -86,7 +86,20 @@ def _fmt(v, nd=3):
 
 
 def _table(rows: list[dict], cols: list[tuple[str, str, int]]) -> str:
-    return markdown_table([c[1] for c in cols], ([_fmt(r[c[0]], c[2]) for c in cols] for r in rows))
+    """A markdown table; a per-joint column (its header holds ``{j}``) becomes one column per joint."""
+    heads, cells = [], [[] for _ in rows]
+    for key, head, digits in cols:
+        if "{j}" in head:
+            n = max((len(r[key]) for r in rows if isinstance(r[key], (list, tuple))), default=0)
+            heads += [head.format(j=j + 1) for j in range(n)]
+            for row, r in zip(cells, rows, strict=True):
+                vals = list(r[key]) if isinstance(r[key], (list, tuple)) else []
+                row += [_fmt(v, digits) for v in vals] + ["-"] * (n - len(vals))
+        else:
+            heads.append(head)
+            for row, r in zip(cells, rows, strict=True):
+                row.append(_fmt(r[key], digits))
+    return markdown_table(heads, cells)
 
 
 def _clipped_sentence(rows: list[dict]) -> str:
@@ -177,8 +190,8 @@ PAPER_COLUMNS = [
     ("z_settling_2pct_s", "z0 2 % settling [s]", 3),
     ("z_max_dev_after_0p3s_mm", "max abs(z0 - 1 m), t >= 0.3 s [mm]", 2),
     ("max_tracking_error_deg", "max tracking error [deg]", 2),
-    ("peak_torque_Nm", "peak torque j1, j2, j3 [N m]", 0),
-    ("saturated_samples", "samples over the limit j1, j2, j3", 0),
+    ("peak_torque_Nm", "peak torque j{j} [N m]", 0),
+    ("saturated_samples", "samples over the limit j{j}", 0),
     ("step_median_us", "median step [us]", 1),
     ("backend", "backend of the step timing", 0),
 ]
@@ -227,8 +240,10 @@ def _load_change(fig_dir: Path) -> list[dict]:
     ax[0, 0].plot(lc.t, lc.signals["theta_true"][:, 0], "k:", label="true load")
     ax[0, 0].set_ylabel("mass [kg]")
     ax[0, 0].legend()
-    ax[1, 0].plot(lc.t, lc.error * DEG_PER_RAD)
+    for j in range(lc.error.shape[1]):
+        ax[1, 0].plot(lc.t, lc.error[:, j] * DEG_PER_RAD, label=f"joint {j + 1}")
     ax[1, 0].set_ylabel("tracking error [deg]")
+    ax[1, 0].legend(fontsize=7, ncol=lc.error.shape[1])
     ax[1, 0].set_xlabel("time [s]")
     fig.suptitle(
         "Egeland, beyond the paper: 2 kg picked up at 0.5 s and dropped at 2.5 s during motion (V > 0)"
@@ -319,9 +334,9 @@ def _markdown(rows: list[dict], lc_rows: list[dict], id_rows: list[dict]) -> lis
         "ignores the T^2 u / 2 term, which the estimator then attributes to the load. The exact",
         "predictor (last row, an option beyond the paper) removes most of that bias.",
         "",
-        "![Figs. 3-6](figures/egeland_figs3-6.png)",
+        '![Figs. 3-6](figures/egeland_figs3-6.png "Figs. 3-6 of the paper redone: the tip height stepping from 0.8 m to 1.0 m (top) and the mass estimate (bottom), measuring position only (solid) or position and velocity (dashed); look at how far the position-only estimate overshoots the true 2 kg.")',
         "",
-        "![robustness](figures/egeland_robustness.png)",
+        '![robustness](figures/egeland_robustness.png "The mass estimate under measurement noise, from a 5 kg initial guess, and with the exact predictor (dotted: the true 2 kg); look at how quickly and how smoothly each variant settles on the true load.")',
         "",
     ]
     return md + _markdown_beyond(lc_rows, id_rows)
@@ -344,7 +359,7 @@ def _markdown_beyond(lc_rows: list[dict], id_rows: list[dict]) -> list[str]:
             ],
         ),
         "",
-        "![load change](figures/egeland_load_change.png)",
+        '![load change](figures/egeland_load_change.png "A 2 kg load picked up at 0.5 s and dropped at 2.5 s while the arm moves: the estimate (top) follows each change, and the tracking error per joint (bottom) shows the transient each change costs.")',
         "",
         "### Beyond the paper: mass and first moment (p = 4) on the PUMA 560",
         "",
@@ -368,7 +383,7 @@ def _markdown_beyond(lc_rows: list[dict], id_rows: list[dict]) -> list[str]:
             ],
         ),
         "",
-        "![identifiability](figures/egeland_identifiability.png)",
+        '![identifiability](figures/egeland_identifiability.png "Mass and first-moment estimates with and without exciting motion, and the condition number of the accumulated information: at rest the first moment is poorly identifiable.")',
     ]
 
 

@@ -605,25 +605,33 @@ def _command_md(command: str, rows: dict, results: dict, out_dir: Path) -> list[
         "",
         *peaks,
         "",
-        f"![{title}, the paper's setup](figures/{fig_name})",
+        f"![{title}, the paper's setup](figures/{fig_name} \"{title} under the paper's setup: joint 2 against the command and the reference model, the errors, the torques and Delta K_r of joint 3; look at how closely the joint follows the reference model at each load.\")",
         "",
     ]
 
 
 def _other_arms_md(arms: list[dict]) -> list[str]:
+    """One row per arm and command, one column per joint for the errors and for the torques."""
+    n = max((len(r["max_error_deg"] or []) for r in arms), default=0)
+    head = [f"max error j{j + 1} [deg]" for j in range(n)] + [f"peak torque j{j + 1} [N m]" for j in range(n)]
     md = [
         "### Beyond the paper: the same controller on other arms",
         "",
         "Unchanged design (same gains; K_y, K_r from each arm's own inertia at the midway pose), scenario",
-        "settings (3 s pre-roll, torque unlimited).",
+        "settings (3 s pre-roll, torque unlimited); '-' where an arm has fewer joints.",
         "",
-        "| robot | command | load [kg] | status | max error per joint [deg] | peak torque per joint [N m] |",
-        "|---|---|---|---|---|---|",
+        "| robot | command | load [kg] | status | " + " | ".join(head) + " |",
+        "|---|---|---|---|" + "---|" * len(head),
     ]
     for r in arms:
-        err = "-" if not r["max_error_deg"] else ", ".join(f"{x:.3f}" for x in r["max_error_deg"])
-        pk = "-" if not r["peak_torque_Nm"] else ", ".join(f"{x:.0f}" for x in r["peak_torque_Nm"])
-        md.append(f"| {r['robot']} | {r['command']} | {r['load_kg']:g} | {r['status']} | {err} | {pk} |")
+        err = [f"{x:.3f}" for x in r["max_error_deg"] or []]
+        pk = [f"{x:.0f}" for x in r["peak_torque_Nm"] or []]
+        cells = err + ["-"] * (n - len(err)) + pk + ["-"] * (n - len(pk))
+        md.append(
+            f"| {r['robot']} | {r['command']} | {r['load_kg']:g} | {r['status']} | "
+            + " | ".join(cells)
+            + " |"
+        )
     return [*md, ""]
 
 
@@ -639,9 +647,7 @@ def _stability_md(out_dir: Path) -> tuple[list[str], dict]:
         "reading), with F, F', M and M' scaled together and the sample period varied. Cells marked unstable",
         f"diverged or exceeded {UNSTABLE_DEG:g} deg. {int(stable.sum())} of {stable.size} cells are stable.",
         "",
-        stability_sentences(maps),
-        "",
-        "![stability map](figures/kim_shin_stability.png)",
+        "![stability map](figures/kim_shin_stability.png \"One panel per command and load: each cell is the largest error over the three joints [deg] for a scale on the gains F, F', M, M' (rows) and a sample period (columns), colour on a log scale; cells marked unstable diverged or exceeded the threshold. Look along the scale-1 row for the chosen gains.\")",
         "",
     ]
     return md, maps

@@ -93,6 +93,12 @@ def test_report_html_has_contents_and_no_clipped_figure_text(report, tmp_path):
     assert all(f'href="#{h}"' in toc[0] for h in heads), (heads, toc)
     m = re.search(r'data-texts-clipped="(\d+)"', dom)
     assert m and m.group(1) == "0", "a figure's title runs past the image's edge"
+    caps = re.search(r'data-captions="(\d+)/(\d+)"', dom)
+    assert caps and int(caps.group(2)) >= 4 and caps.group(1) == caps.group(2), (
+        "a caption only repeats the alt text"
+    )
+    for alt, cap in re.findall(r'<img alt="([^"]*)".*?<figcaption>(.*?)</figcaption>', dom, flags=re.S):
+        assert len(cap) > 60 and cap.rstrip().endswith("."), cap  # a sentence, not a label
 
 
 def test_the_title_fitter_wraps_what_would_be_clipped():

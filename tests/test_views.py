@@ -158,3 +158,22 @@ def test_animate_3d_refuses_a_non_html_out(run_dir, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0] and ".html" in err[0]
     assert not list(tmp_path.iterdir())
+
+
+def test_the_estimate_has_notebook_views(tmp_path):
+    from adaptarm.identification.estimate import EstimateOptions, estimate, load_robot
+
+    run = tmp_path / "run"
+    log = tmp_path / "log.csv"
+    sc = ["run", str(ROOT / "scenarios" / "egeland-velocity.toml"), "--out", str(run), "--no-plot"]
+    assert main([*sc, "--log", str(log), "--set", "measurement.torque_noise_std_Nm=0.05"]) == 0
+    est = estimate(log, load_robot("egeland3"), EstimateOptions(params="mass", methods=("wls", "rls")))
+    text = repr(est)
+    assert text.startswith("<Estimate of egeland3: mass ") and "\n" not in text
+    df = est.to_pandas()
+    assert list(df.columns) == ["method", "parameter", "estimate", "std"]
+    assert set(df["method"]) == {"wls", "rls"} and set(df["parameter"]) == {"m_kg"}
+    wls = df[df["method"] == "wls"].iloc[0]
+    assert wls["estimate"] == est.record["theta_hat"][0] and wls["std"] == est.record["theta_std"][0]
+    page = est._repr_html_()
+    assert "<table>" in page and f"{est.record['theta_hat'][0]:.6g}" in page

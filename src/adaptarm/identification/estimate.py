@@ -305,6 +305,40 @@ class Estimate:
             self.running = M.fit_recursive("rls", A, b, self.fits["wls"].weights, forgetting=self.forgetting)
         return self.running
 
+    def __repr__(self) -> str:
+        return f"<Estimate of {self.record.get('robot', '?')}: {self.summary()}>"
+
+    def to_pandas(self):
+        """One row per method and parameter: ``method``, ``parameter``, ``estimate``, ``std``."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ConfigError("to_pandas", "needs pandas: pip install 'adaptarm[dataframes]'") from None
+        r = self.record
+        rows = [
+            {"method": method, "parameter": name, "estimate": x, "std": s}
+            for method, m in r.get("methods", {r["method"]: r}).items()
+            for name, x, s in zip(r["parameter_names"], m["theta_hat"], m["theta_std"], strict=True)
+        ]
+        return pd.DataFrame(rows, columns=["method", "parameter", "estimate", "std"])
+
+    def _repr_html_(self) -> str:
+        """A notebook's view: the verdict, each parameter with its error bar, the warnings."""
+        import html
+
+        r = self.record
+        rows = "".join(
+            f"<tr><td>{html.escape(n)}</td><td>{x:.6g}</td><td>{s:.2g}</td></tr>"
+            for n, x, s in zip(r["parameter_names"], r["theta_hat"], r["theta_std"], strict=True)
+        )
+        warns = "".join(f"<li>{html.escape(w)}</li>" for w in r.get("warnings", []))
+        return (
+            f"<div><p><strong>{html.escape(r.get('verdict', 'ok'))}</strong>: {html.escape(self.summary())}</p>"
+            f"<table><tr><th>parameter</th><th>estimate</th><th>std</th></tr>{rows}</table>"
+            + (f"<ul>{warns}</ul>" if warns else "")
+            + "</div>"
+        )
+
     def summary(self) -> str:
         """``mass 1.012 ± 0.021 kg [ok], com (...) m (wls, 19.6 s, cond 41)``: the verdict in brackets."""
         r = self.record

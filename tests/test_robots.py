@@ -648,3 +648,16 @@ def test_the_deepest_end_is_the_tool_frame_and_inspect_says_so(tmp_path, capsys)
     assert (
         code == 0 and "note: tool frame tool0: the deepest of the arm chain's ends (tool0, ft_frame)" in out
     )
+
+
+def test_a_jaw_gripper_is_locked_and_ends_the_arm_chain(tmp_path, capsys):
+    """SO-101 (example-robot-data): the moving jaw is a finger; the tool is the gripper's frame."""
+    from adaptarm.model.robots.arms import robot_file
+
+    path = robot_file("so101")
+    code, out, _ = _inspect([path, "--scenario-out", tmp_path / "s.toml"], capsys)
+    assert code == 0
+    assert (
+        "> gripper_frame_link" in out
+        and "gripper joints locked for the starter (robot.locked_joints): gripper" in out
+    )

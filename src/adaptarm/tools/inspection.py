@@ -316,7 +316,7 @@ def gripper_joints(loaded: LoadedModel, keep: set[str]) -> dict[str, tuple[float
     """Movable gripper joints of a model and where to lock them: joint -> (value, its name).
 
     A gripper joint is the primary of a mimic group or a joint whose child link is a finger
-    (:meth:`UrdfInfo.is_finger`: named finger/knuckle/gripper_jaw, moved by a mimic joint, or a
+    (:meth:`UrdfInfo.is_finger`: named finger/jaw/knuckle, moved by a mimic joint, or a
     mimicked prismatic joint). Joints in ``keep`` are left alone; a model of only gripper
     joints is left alone too (it is a gripper, not an arm with one).
     """

@@ -16,7 +16,7 @@ simulate, refused with the links or joints named:
 
 * a link moved by a joint whose rigid body (the link and its fixed children) has no
   ``<inertial>`` at all (ABB's IRB 140 of rtb-data);
-* a singular joint-space inertia matrix ``M(q_home)`` (Featherstone 2008, eq. 6.2: the
+* a singular joint-space inertia matrix ``M(q_home)`` (Featherstone 2008, ch. 6, CRBA; the
   forward dynamics ``qdd = M^-1 (tau - h)`` needs ``M`` positive definite): a zero joint axis,
   or a massless tip with no rotor inertia. The joints named are those of the eigenvectors of
   the eigenvalues below ``1e-10 * lambda_max``.

@@ -62,7 +62,7 @@ __all__ = [
 ]
 
 SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
-_FINGER_WORDS = ("finger", "gripper_jaw", "knuckle")
+_FINGER_WORDS = ("finger", "jaw", "knuckle")
 
 
 @dataclass

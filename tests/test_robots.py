@@ -344,7 +344,7 @@ def test_links_without_inertials_on_the_moving_chain_are_refused_naming_them():
         robots.from_file(FIX / "arm3_no_inertials.urdf")
 
 
-def test_a_singular_mass_matrix_is_refused_naming_the_joints(tmp_path):
+def test_a_singular_mass_matrix_is_refused_naming_the_joints(tmp_path, capsys):
     text = (FIX / "arm3.urdf").read_text()
     # A massless tip: link3 weighs nothing, so the elbow moves no mass.
     start = text.index('<link name="link3">')
@@ -358,6 +358,9 @@ def test_a_singular_mass_matrix_is_refused_naming_the_joints(tmp_path):
         ConfigError, match=r"mass matrix is singular at the home pose .*joints elbow move no mass"
     ):
         robots.from_file(tmp_path / "tip.urdf")
+    code, out, _ = _inspect([tmp_path / "tip.urdf", "--scenario-out", tmp_path / "s.toml"], capsys)
+    assert code == 2 and not (tmp_path / "s.toml").exists()
+    assert re.match(r"CANNOT BE SIMULATED: tip.urdf: the mass matrix is singular .*joints elbow", out)
     # A zero joint axis: the elbow turns about nothing.
     axis = text.replace(
         '<origin xyz="0 0 0.3"/><axis xyz="0 1 0"/>', '<origin xyz="0 0 0.3"/><axis xyz="0 0 0"/>'

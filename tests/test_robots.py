@@ -664,3 +664,23 @@ def test_a_jaw_gripper_is_locked_and_ends_the_arm_chain(tmp_path, capsys):
         "> gripper_frame_link" in out
         and "gripper joints locked for the starter (robot.locked_joints): gripper" in out
     )
+
+
+def test_a_prismatic_arm_gets_a_quintic_move_in_metres(tmp_path, capsys):
+    """No more 'hold' for sliders: target_joints moves the slider by 10 % of its travel."""
+    from adaptarm.scenario import build, scenarios
+
+    text = (FIX / "arm3.urdf").read_text()
+    old = '<joint name="elbow" type="revolute">'
+    assert old in text
+    slider = text.replace(old, '<joint name="elbow" type="prismatic">').replace(
+        '<origin xyz="0 0 0.3"/><axis xyz="0 1 0"/><limit lower="-2.5" upper="2.5"',
+        '<origin xyz="0 0 0.3"/><axis xyz="0 0 1"/><limit lower="0.0" upper="0.2"',
+    )
+    (tmp_path / "slider.urdf").write_text(slider)
+    code, _, _ = _inspect([tmp_path / "slider.urdf", "--scenario-out", tmp_path / "s.toml"], capsys)
+    assert code == 0
+    sc = scenarios.load(tmp_path / "s.toml")
+    assert sc.reference.type == "quintic"
+    assert sc.reference.target_joints["elbow"] == pytest.approx(0.0 + 0.02)  # home (0 m) + 10 % of 0.2 m
+    assert build.run(sc.with_overrides({"simulation.duration_s": 0.5})).status == "ok"

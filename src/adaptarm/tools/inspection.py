@@ -843,12 +843,14 @@ def _first_pose(name: str) -> str:
 
 
 def _target(ins: Inspection) -> np.ndarray:
+    """The starter's target: each joint moved by min(10 % of its range, 20 deg); a slider by 10 %."""
     out = []
     for q, j in zip(ins.home, ins.joints_independent, strict=True):
         if math.isinf(j.lower) or math.isinf(j.upper):
             out.append(q + TARGET_STEP_MAX_RAD)
             continue
-        step = min(TARGET_RANGE_SHARE * (j.upper - j.lower), TARGET_STEP_MAX_RAD)
+        step = TARGET_RANGE_SHARE * (j.upper - j.lower)
+        step = step if j.kind == "prismatic" else min(step, TARGET_STEP_MAX_RAD)
         t = q + step if q + step <= j.upper else q - step
         out.append(min(max(t, j.lower), j.upper))
     return np.array(out)

@@ -344,7 +344,7 @@ def test_links_without_inertials_on_the_moving_chain_are_refused_naming_them():
         robots.from_file(FIX / "arm3_no_inertials.urdf")
 
 
-def test_a_singular_mass_matrix_is_refused_naming_the_joints(tmp_path):
+def test_a_singular_mass_matrix_is_refused_naming_the_joints(tmp_path, capsys):
     text = (FIX / "arm3.urdf").read_text()
     # A massless tip: link3 weighs nothing, so the elbow moves no mass.
     start = text.index('<link name="link3">')
@@ -358,6 +358,9 @@ def test_a_singular_mass_matrix_is_refused_naming_the_joints(tmp_path):
         ConfigError, match=r"mass matrix is singular at the home pose .*joints elbow move no mass"
     ):
         robots.from_file(tmp_path / "tip.urdf")
+    code, out, _ = _inspect([tmp_path / "tip.urdf", "--scenario-out", tmp_path / "s.toml"], capsys)
+    assert code == 2 and not (tmp_path / "s.toml").exists()
+    assert re.match(r"CANNOT BE SIMULATED: tip.urdf: the mass matrix is singular .*joints elbow", out)
     # A zero joint axis: the elbow turns about nothing.
     axis = text.replace(
         '<origin xyz="0 0 0.3"/><axis xyz="0 1 0"/>', '<origin xyz="0 0 0.3"/><axis xyz="0 0 0"/>'
@@ -648,3 +651,36 @@ def test_the_deepest_end_is_the_tool_frame_and_inspect_says_so(tmp_path, capsys)
     assert (
         code == 0 and "note: tool frame tool0: the deepest of the arm chain's ends (tool0, ft_frame)" in out
     )
+
+
+def test_a_jaw_gripper_is_locked_and_ends_the_arm_chain(tmp_path, capsys):
+    """SO-101 (example-robot-data): the moving jaw is a finger; the tool is the gripper's frame."""
+    from adaptarm.model.robots.arms import robot_file
+
+    path = robot_file("so101")
+    code, out, _ = _inspect([path, "--scenario-out", tmp_path / "s.toml"], capsys)
+    assert code == 0
+    assert (
+        "> gripper_frame_link" in out
+        and "gripper joints locked for the starter (robot.locked_joints): gripper" in out
+    )
+
+
+def test_a_prismatic_arm_gets_a_quintic_move_in_metres(tmp_path, capsys):
+    """No more 'hold' for sliders: target_joints moves the slider by 10 % of its travel."""
+    from adaptarm.scenario import build, scenarios
+
+    text = (FIX / "arm3.urdf").read_text()
+    old = '<joint name="elbow" type="revolute">'
+    assert old in text
+    slider = text.replace(old, '<joint name="elbow" type="prismatic">').replace(
+        '<origin xyz="0 0 0.3"/><axis xyz="0 1 0"/><limit lower="-2.5" upper="2.5"',
+        '<origin xyz="0 0 0.3"/><axis xyz="0 0 1"/><limit lower="0.0" upper="0.2"',
+    )
+    (tmp_path / "slider.urdf").write_text(slider)
+    code, _, _ = _inspect([tmp_path / "slider.urdf", "--scenario-out", tmp_path / "s.toml"], capsys)
+    assert code == 0
+    sc = scenarios.load(tmp_path / "s.toml")
+    assert sc.reference.type == "quintic"
+    assert sc.reference.target_joints["elbow"] == pytest.approx(0.0 + 0.02)  # home (0 m) + 10 % of 0.2 m
+    assert build.run(sc.with_overrides({"simulation.duration_s": 0.5})).status == "ok"

@@ -362,7 +362,7 @@ def gripper_joints(loaded: LoadedModel, keep: set[str]) -> dict[str, tuple[float
     """Movable gripper joints of a model and where to lock them: joint -> (value, its name).
 
     A gripper joint is the primary of a mimic group or a joint whose child link is a finger
-    (:meth:`UrdfInfo.is_finger`: named finger/knuckle/gripper_jaw, moved by a mimic joint, or a
+    (:meth:`UrdfInfo.is_finger`: named finger/jaw/knuckle, moved by a mimic joint, or a
     mimicked prismatic joint). Joints in ``keep`` are left alone; a model of only gripper
     joints is left alone too (it is a gripper, not an arm with one).
     """
@@ -889,12 +889,14 @@ def _first_pose(name: str) -> str:
 
 
 def _target(ins: Inspection) -> np.ndarray:
+    """The starter's target: each joint moved by min(10 % of its range, 20 deg); a slider by 10 %."""
     out = []
     for q, j in zip(ins.home, ins.joints_independent, strict=True):
         if math.isinf(j.lower) or math.isinf(j.upper):
             out.append(q + TARGET_STEP_MAX_RAD)
             continue
-        step = min(TARGET_RANGE_SHARE * (j.upper - j.lower), TARGET_STEP_MAX_RAD)
+        step = TARGET_RANGE_SHARE * (j.upper - j.lower)
+        step = step if j.kind == "prismatic" else min(step, TARGET_STEP_MAX_RAD)
         t = q + step if q + step <= j.upper else q - step
         out.append(min(max(t, j.lower), j.upper))
     return np.array(out)

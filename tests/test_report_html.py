@@ -97,7 +97,7 @@ def test_report_html_has_contents_and_no_clipped_figure_text(report, tmp_path):
     assert caps and int(caps.group(2)) >= 4 and caps.group(1) == caps.group(2), (
         "a caption only repeats the alt text"
     )
-    for alt, cap in re.findall(r'<img alt="([^"]*)".*?<figcaption>(.*?)</figcaption>', dom, flags=re.S):
+    for _alt, cap in re.findall(r'<img alt="([^"]*)".*?<figcaption>(.*?)</figcaption>', dom, flags=re.S):
         assert len(cap) > 60 and cap.rstrip().endswith("."), cap  # a sentence, not a label
 
 

@@ -172,6 +172,12 @@ MEMORY = [
     Attack("memory and time", "inspect a 1000-link chain (runs)", _inspect_chain(1000), 0),
     Attack("memory and time", "inspect a 300-link chain (runs)", _inspect_chain(300), 0),
     Attack("memory and time", "run a 200-link chain", _run_chain, mentions="at most"),
+    Attack(
+        "memory and time",
+        "inspect a 5000-link chain (a C stack overflow)",
+        _inspect_chain(5000),
+        mentions="links",
+    ),
     Attack("memory and time", "a 17 MiB URDF", _huge_urdf, mentions="larger than"),
     Attack(
         "memory and time",

@@ -1,6 +1,7 @@
 """Checks of a URDF's XML before Pinocchio builds it, and urdfdom's own reasons in the one line.
 
-- :func:`check_tree`: unique link and joint names, joints between existing links, one root,
+- :func:`check_tree`: at most :data:`MAX_LINKS` links (deeper trees overflow the C stack of
+  urdfdom's and Pinocchio's recursive parsers: a 5000-link chain ends in a segfault), unique link and joint names, joints between existing links, one root,
   no link with two parents, no cycle (urdfdom would say only "not a valid URDF model", or,
   for a cycle, build a model without the looped joints).
 - :func:`check_magnitudes`: every number a URDF gives is finite and of a physical magnitude
@@ -23,7 +24,7 @@ from typing import Any
 
 from adaptarm.base.errors import ConfigError
 
-__all__ = ["BOUNDS", "check_magnitudes", "check_tree", "urdfdom_reasons"]
+__all__ = ["BOUNDS", "check_magnitudes", "check_tree", "MAX_LINKS", "urdfdom_reasons"]
 
 # (element, attribute) -> (largest magnitude, unit); values are also required to be finite
 BOUNDS: dict[tuple[str, str], tuple[float, str]] = {
@@ -75,8 +76,17 @@ def check_magnitudes(root: ET.Element, file: str) -> None:
                 raise ConfigError("robot.urdf", f"{where} is {text!r}: an axis needs a non-zero direction")
 
 
+MAX_LINKS = 2000  # urdfdom and Pinocchio recurse once per level: a 5000-link chain overflows the C stack
+
+
 def check_tree(root: ET.Element, file: str) -> None:
-    """Refuse duplicate names, joints to missing links, a link with two parents and cycles."""
+    """Refuse more than :data:`MAX_LINKS` links, duplicate names, joints to missing links, a link
+    with two parents and cycles."""
+    count = len(root.findall("link"))
+    if count > MAX_LINKS:
+        raise ConfigError(
+            "robot.urdf", f"{file} has {count} links; adaptarm reads URDFs of at most {MAX_LINKS} links"
+        )
     links: set[str] = set()
     for el in root.findall("link"):
         name = el.get("name", "")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -356,7 +357,13 @@ def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
     path = Path(path)
     raw = read_toml(path)
     _apply_overrides(raw, overrides or {}, str(path))
-    return from_dict(raw, source=str(path))
+    try:
+        return from_dict(raw, source=str(path))
+    except ConfigError as exc:  # a bad value the user gave by --set is not blamed on the file alone
+        key = next((k for k in overrides or {} if re.match(rf"{re.escape(k)}(\Z|[.\[])", exc.field)), None)
+        if key is None or exc.source != str(path):
+            raise
+        raise ConfigError(exc.field, exc.problem, f"{path} (the override {key})") from None
 
 
 def _apply_overrides(raw: dict, overrides: dict[str, Any], source: str) -> None:

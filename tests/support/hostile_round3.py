@@ -386,6 +386,7 @@ UNCLEAR = [
     Attack("unclear messages", "URDF: a 2-vector origin (urdfdom's reason)", _urdf_error('origin xyz="0.5 0 0"', 'origin xyz="0.5 0"'), mentions="0.5 0"),
     Attack("unclear messages", "estimate --method all --params full --offsets --friction", _estimate_with("--method", "all", "--params", "full", "--offsets", "--friction"), mentions="--params full"),
     Attack("unclear messages", "1e308 in --start-deg", lambda w, o: ["excite", "ur5", "--out", str(w / "e.csv"), "--start-deg", "1e308", "0", "0", "0", "0", "0"], mentions="1e+308"),
+    Attack("unclear messages", "a bad --set value is named as the override", _run_set("payload.mass_kg=-1.0"), mentions="the override payload.mass_kg"),
     Attack("unclear messages", "a bad value in RUN_DIR/scenario.json", _record(lambda r: r["reference"].update(start_deg=[999.0, 0.0, 0.0])), mentions="scenario.json"),
     Attack("unclear messages", "run --from format .../999", _record(lambda r: r.update(format="adaptarm.scenario-record/999")), mentions="format"),
     Attack("unclear messages", "animate --out x.mp4 without ffmpeg", lambda w, o: ["animate", str(_make_run(w)), "--out", str(w / "x.mp4"), "--frames", "2"], 0 if _FFMPEG else 2, mentions="" if _FFMPEG else "ffmpeg"),

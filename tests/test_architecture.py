@@ -16,10 +16,21 @@ SRC = ROOT / "src" / "adaptarm"
 LINT = Path(sys.executable).with_name("lint-imports")
 
 
+# lint-imports on the tree found on PYTHONPATH: an editable install's import hook (which maps
+# `adaptarm` to this checkout ahead of sys.path) is dropped first, so a copy can be linted.
+_LINT = (
+    "import sys\n"
+    "sys.meta_path[:] = [f for f in sys.meta_path if not type(f).__module__.startswith('_editable')]\n"
+    "from importlinter.cli import lint_imports_command\n"
+    "sys.argv[0] = 'lint-imports'\n"
+    "sys.exit(lint_imports_command())\n"
+)
+
+
 def _lint(src_root: Path, cwd: Path) -> subprocess.CompletedProcess:
     env = {"PATH": str(LINT.parent), "PYTHONPATH": str(src_root)}
     return subprocess.run(
-        [str(LINT), "--config", str(cwd / "pyproject.toml"), "--no-cache"],
+        [sys.executable, "-c", _LINT, str(cwd / "pyproject.toml"), "--no-cache"],
         cwd=cwd,
         env=env,
         capture_output=True,

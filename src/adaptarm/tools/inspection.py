@@ -397,11 +397,10 @@ def payload_range(
     loaded.inertias[frame.parentJoint] = loaded.inertias[frame.parentJoint] + frame.placement.act(
         pin.Inertia(1.0, np.zeros(3), np.zeros((3, 3)))
     )
-    d0, d1 = model.createData(), loaded.createData()
     best = math.inf
-    for q in poses:
-        g0 = pin.computeGeneralizedGravity(model, d0, q)
-        g1 = pin.computeGeneralizedGravity(loaded, d1, q) - g0
+    for q in poses:  # g(q) without a pinocchio.Data: its nv^3 tensors would not fit a long chain
+        g0 = gravity_torque(model, q)
+        g1 = gravity_torque(loaded, q) - g0
         for a, b, lim in zip(g0, g1, effort, strict=True):
             room = PAYLOAD_TORQUE_SHARE * lim - abs(a)
             if abs(b) > 1e-12:

@@ -36,7 +36,7 @@ import pinocchio as pin
 from adaptarm.base.errors import ConfigError
 from adaptarm.model.robots.friction import FrictionModel
 from adaptarm.model.robots.mjcf import is_mjcf, load_mjcf_model
-from adaptarm.model.robots.robot import Robot, check_link_inertias
+from adaptarm.model.robots.robot import MAX_COORDINATES, Robot, check_link_inertias
 from adaptarm.model.robots.sdf import load_sdf_model
 from adaptarm.model.robots.urdf import (
     UrdfInfo,
@@ -159,6 +159,8 @@ def simulability_problem(loaded: LoadedModel, q: np.ndarray) -> str | None:
                 "ve" if len(missing) > 1 else "s"
             )
         )
+    if model.nv > MAX_COORDINATES:  # a pinocchio.Data alone would cost nv^3 memory; run refuses it anyway
+        return None
     m = pin.crba(model, model.createData(), np.asarray(q, float))
     m = np.triu(m) + np.triu(m, 1).T
     eig, vec = np.linalg.eigh(m)

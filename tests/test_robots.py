@@ -12,6 +12,7 @@ from adaptarm.base.errors import ConfigError
 from adaptarm.model import robots
 from adaptarm.model.payload import Payload
 from adaptarm.model.robots.dh import DHLink, build_dh_model, dh_forward_kinematics
+from adaptarm.sim.verdict import is_failure
 
 DEG = np.pi / 180
 
@@ -367,8 +368,10 @@ def test_a_singular_mass_matrix_is_refused_naming_the_joints(tmp_path, capsys):
     )
     assert axis != text
     (tmp_path / "axis.urdf").write_text(axis)
-    with pytest.raises(ConfigError, match=r"singular at the home pose .*joints elbow move no mass"):
-        robots.from_file(tmp_path / "axis.urdf")
+    with pytest.raises(
+        ConfigError, match=r"joint 'elbow' <axis xyz> is '0 0 0': an axis needs a non-zero direction"
+    ):
+        robots.from_file(tmp_path / "axis.urdf")  # refused by the file's own checks, before the mass matrix
 
 
 def test_an_ambiguous_tool_frame_is_refused_with_the_candidates_and_how_to_choose():
@@ -425,7 +428,7 @@ def test_the_starter_of_every_file_type_runs_unedited_with_every_controller(name
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = build.run(sc.with_overrides({"controller.type": controller, "simulation.duration_s": 0.6}))
-        assert res.status == "ok", (name, controller, res.message)
+        assert not is_failure(res.status), (name, controller, res.message)  # exit 0: ok, limited, unsettled
         assert np.abs(res.q[-1] - res.q[0]).max() > 0.02  # the arm moved (a quintic, not a hold)
 
 
@@ -487,8 +490,15 @@ def test_friction_is_on_when_the_starter_runs_with_it_and_off_said_so_when_not(t
 
     on, off = tmp_path / "on.toml", tmp_path / "off.toml"
     code, out, _ = _inspect([FIX / "arm3.urdf", "--scenario-out", on], capsys)
-    assert code == 0 and "note: friction on in the starter" in out
-    sc = scenarios.load(on)
+    # on when its trial runs do not fail with it; else off, and the note says which run failed and how
+    assert code == 0 and re.search(
+        r"note: friction (on in the starter|OFF in the starter: .*trial run ended)", out
+    )
+    from adaptarm.tools.inspection import inspect_file, starter_scenario
+
+    with_friction = tmp_path / "with.toml"
+    with_friction.write_text(starter_scenario(inspect_file(FIX / "arm3.urdf"), with_friction, trial=False))
+    sc = scenarios.load(with_friction)
     robot = build.build_robot(sc)
     assert robot.friction and np.allclose(robot.coulomb_friction_Nm, 0.02)
     # The step keeps RK4 inside its stability limit under the file's friction.
@@ -501,8 +511,7 @@ def test_friction_is_on_when_the_starter_runs_with_it_and_off_said_so_when_not(t
         r"note: friction OFF in the starter: .*a trial run ended '\w+' \(payload", out
     )
     sc_off = scenarios.load(off)
-    assert sc_off.robot.friction is False and build.run(sc_off).status == "ok"
-    from adaptarm.tools.inspection import inspect_file, starter_scenario
+    assert sc_off.robot.friction is False and not is_failure(build.run(sc_off).status)
 
     forced = tmp_path / "forced.toml"
     forced.write_text(starter_scenario(inspect_file(FIX / "arm3_sticky.urdf"), forced, trial=False))
@@ -510,7 +519,9 @@ def test_friction_is_on_when_the_starter_runs_with_it_and_off_said_so_when_not(t
     ends = [
         build.run(sc_on.with_overrides({"payload.mass_kg": m})).status for m in (sc_on.payload.mass_kg, 0.0)
     ]
-    assert isinstance(sc_on.robot.friction, dict) and set(ends) != {"ok"}  # the trial's verdict, reproduced
+    assert isinstance(sc_on.robot.friction, dict) and any(
+        map(is_failure, ends)
+    )  # the trial's verdict, reproduced
     # Coulomb 10 N m smoothed over 1e-3 rad/s needs h < 2 us: the starter widens the smoothing
     # to the smallest value stable at T / 10 (RK4's limit 2.78 M_ii / (B + Fc / s), 90 % of it).
     sticky = build.build_robot(sc_on)
@@ -600,7 +611,7 @@ def test_inspect_passes_xacro_args_and_package_dirs_into_the_starter(tmp_path, m
     assert Path(sc.robot.package_dirs["arm3_description"]).is_absolute() or (
         (tmp_path / sc.robot.package_dirs["arm3_description"]).resolve() == pkg.resolve()
     )
-    assert build.run(sc).status == "ok"
+    assert not is_failure(build.run(sc).status)
     code, _, err = _inspect(["arm.urdf.xacro", "--xacro-arg", "camera"], capsys)
     assert code == 2 and "--xacro-arg: expected NAME=VALUE" in err
 
@@ -683,4 +694,4 @@ def test_a_prismatic_arm_gets_a_quintic_move_in_metres(tmp_path, capsys):
     sc = scenarios.load(tmp_path / "s.toml")
     assert sc.reference.type == "quintic"
     assert sc.reference.target_joints["elbow"] == pytest.approx(0.0 + 0.02)  # home (0 m) + 10 % of 0.2 m
-    assert build.run(sc.with_overrides({"simulation.duration_s": 0.5})).status == "ok"
+    assert not is_failure(build.run(sc.with_overrides({"simulation.duration_s": 0.5})).status)

@@ -151,7 +151,7 @@ def test_bag_errors_are_one_line(log, tmp_path, capsys):
     [
         ("0.0,1.0,2.0\n0.1,1.1,2.1\n", "is data, not a header"),
         ("time_s,q01_rad\n0,0\n", "name it q1_rad"),
-        ("time_s," + "x" * 140000 + "\n0,0\n", "unreadable"),
+        ("time_s," + "x" * 140000 + "\n0,0\n", "not a CSV row"),
     ],
 )
 def test_odd_files_give_one_line_errors(text, expect, tmp_path, capsys):

@@ -68,7 +68,9 @@ def test_the_figure_names_joints_draws_torque_limits_and_labels_units(adaptive_r
 def test_repr_is_one_short_line(adaptive_run):
     text = repr(adaptive_run)
     assert "\n" not in text and len(text) < 300 and "array(" not in text
-    assert text.startswith("<SimResult egeland_pv on puma560: ok, ")
+    assert text.startswith(
+        f"<SimResult egeland_pv on puma560: {adaptive_run.status}, 501 samples over 1 s, 6 joints"
+    )
 
 
 def test_repr_html_has_the_summary_the_joints_and_the_figure(adaptive_run):

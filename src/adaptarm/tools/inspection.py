@@ -701,7 +701,7 @@ def starter_scenario(ins: Inspection, out_path: str | Path, *, trial: bool = Tru
     status, why = _trial(text, out_path)
     if status == "ok":
         ins.notes.append(
-            "friction on in the starter (the file's damping and friction); its trial runs (0 kg and the starter's payload) ended ok"
+            "friction on in the starter (the file's damping and friction); its trial runs (0 kg and the starter's payload) did not fail"
         )
         return text
     off = _starter_text(ins, out_path, friction=False)
@@ -719,15 +719,17 @@ def starter_scenario(ins: Inspection, out_path: str | Path, *, trial: bool = Tru
 
 
 def _trial(text: str, out_path: Path) -> tuple[str, str]:
-    """Status and message of the starter's runs with its payload and with none (the sweep's ends)."""
+    """The first failing status (and why) of the starter's runs with its payload and with none (the
+    sweep's ends); ``"ok"`` when neither fails (a torque-limited or still-converging run is a run)."""
     import tomllib
 
     from adaptarm.scenario import build, scenarios
+    from adaptarm.sim.verdict import is_failure
 
     sc = scenarios.from_dict(tomllib.loads(text), source=str(out_path.resolve()))
     for mass in (sc.payload.mass_kg, 0.0):  # the two ends of the starter sweep
         res = build.run(sc.with_overrides({"payload.mass_kg": mass}))
-        if res.status != "ok":
+        if is_failure(res.status):
             return res.status, f"payload {mass:g} kg: " + (res.message or "").split("\n")[0]
     return "ok", ""
 

@@ -72,7 +72,12 @@ def check_magnitudes(root: ET.Element, file: str) -> None:
                 if abs(v) > cap:
                     shown = f" {unit}" if unit else ""
                     raise ConfigError("robot.urdf", f"{where} is {v:.6g}{shown}: beyond +-{cap:g}{shown}")
-            if (el.tag, attr) == ("axis", "xyz") and values and not any(values):
+            moving = parents.get(el) is not None and parents[el].get("type") not in (
+                "fixed",
+                "floating",
+                None,
+            )
+            if (el.tag, attr) == ("axis", "xyz") and values and not any(values) and moving:
                 raise ConfigError("robot.urdf", f"{where} is {text!r}: an axis needs a non-zero direction")
 
 

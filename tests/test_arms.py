@@ -15,6 +15,7 @@ from adaptarm.model.robots.arms import PANDA_URDF, UR5_URDF, erd_urdf
 from adaptarm.model.robots.dh import MDHLink, build_mdh_model, mdh_forward_kinematics
 from adaptarm.model.robots.friction import GAZ2019_PANDA, FrictionModel
 from adaptarm.scenario import build, scenarios
+from adaptarm.sim.verdict import is_failure
 
 ROOT = Path(__file__).resolve().parents[1]
 H = np.pi / 2
@@ -468,7 +469,9 @@ def test_inspect_urdf_with_mimic_and_missing_effort_and_writes_a_runnable_starte
     assert main(["inspect", str(robot_toml), "--scenario-out", str(starter)]) == 0
     sc = scenarios.load(starter, {"simulation.duration_s": 0.5})
     res = build.run(sc)
-    assert res.status == "ok" and res.q.shape[1] == 2
+    assert (
+        not is_failure(res.status) and res.q.shape[1] == 2
+    )  # a run (exit 0), its estimate may still be settling
 
 
 def test_robots_command_lists_source_rated_payload_poses_and_limits(capsys):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -179,3 +180,49 @@ def test_the_estimate_has_notebook_views(tmp_path):
     assert wls["estimate"] == est.record["theta_hat"][0] and wls["std"] == est.record["theta_std"][0]
     page = est._repr_html_()
     assert "<table>" in page and f"{est.record['theta_hat'][0]:.6g}" in page
+
+
+def _stderr_through_a_terminal(args: list[str], cwd: Path) -> tuple[int, str]:
+    """Run the CLI with stderr on a pseudo-terminal (as a user sees it); its exit code and stderr."""
+    import os
+    import pty
+    import sys
+
+    import fcntl
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a terminal has a size
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "adaptarm.cli", *args], cwd=cwd, stdout=subprocess.DEVNULL, stderr=slave
+    )
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 65536)
+        except OSError:  # the child closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(master)
+    return proc.wait(), b"".join(chunks).decode("utf-8", "replace")
+
+
+@pytest.mark.parametrize("command", ["excite", "animate"])
+def test_long_commands_show_progress_on_a_terminal_and_nothing_otherwise(command, run_dir, tmp_path):
+    if command == "excite":
+        args = ["excite", "egeland3", "--duration-s", "4", "--iterations", "3", "--out", "t.csv"]
+        unit = "iteration"
+    else:
+        args = ["animate", str(run_dir), "--out", "a.gif", "--frames", "8"]
+        unit = "frame"
+    code, err = _stderr_through_a_terminal(args, tmp_path)
+    assert code == 0, err
+    assert command in err and unit in err  # the tqdm bar: "excite: 100%|...| 3/3 [...iteration/s]"
+    quiet = subprocess.run(
+        [sys.executable, "-m", "adaptarm.cli", *args], cwd=tmp_path, capture_output=True, text=True
+    )
+    assert quiet.returncode == 0 and unit not in quiet.stderr  # not a terminal: silent

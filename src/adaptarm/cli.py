@@ -753,7 +753,7 @@ def cmd_excite(args) -> int:
     import numpy as np
 
     from adaptarm.identification.estimate import load_robot
-    from adaptarm.identification.excitation import design, trajectory_rows, write_trajectory
+    from adaptarm.identification.excitation import trajectory_rows, write_trajectory
     from adaptarm.output.outputs import check_output_file
 
     check_output_file(args.out)
@@ -769,7 +769,26 @@ def cmd_excite(args) -> int:
         q0 = np.array(robot.poses[args.pose])
     else:
         q0 = None
-    res = design(
+    progress = _Progress("excite", "iteration")
+    try:
+        res = _design(args, robot, q0, progress)
+    finally:
+        progress.close()
+    write_trajectory(args.out, res.trajectory, args.sample_period_s)
+    print(
+        f"wrote {args.out}: {args.duration_s:g} s Fourier excitation ({args.harmonics} harmonics) for "
+        f"--params {args.params}; regressor condition number {res.condition_number:.3g} "
+        f"(random start {res.condition_number_initial:.3g}, {res.iterations} iterations)"
+    )
+    return 0
+
+
+def _design(args, robot, q0, progress):
+    import numpy as np
+
+    from adaptarm.identification.excitation import design
+
+    return design(
         robot,
         duration_s=args.duration_s,
         params=args.params,
@@ -781,14 +800,8 @@ def cmd_excite(args) -> int:
         max_acceleration_rad_s2=args.max_acceleration_rad_s2,
         iterations=args.iterations,
         rng=np.random.default_rng(args.seed),
+        progress=progress,
     )
-    write_trajectory(args.out, res.trajectory, args.sample_period_s)
-    print(
-        f"wrote {args.out}: {args.duration_s:g} s Fourier excitation ({args.harmonics} harmonics) for "
-        f"--params {args.params}; regressor condition number {res.condition_number:.3g} "
-        f"(random start {res.condition_number_initial:.3g}, {res.iterations} iterations)"
-    )
-    return 0
 
 
 def _add_excite(sub) -> None:

@@ -190,8 +190,12 @@ def design(
     samples: int = 60,
     iterations: int = 30,
     rng: np.random.Generator | None = None,
+    progress=None,
 ) -> ExcitationResult:
-    """Optimise a Fourier excitation for the payload parameters ``params`` (see the module notes)."""
+    """Optimise a Fourier excitation for the payload parameters ``params`` (see the module notes).
+
+    ``progress(done, total)``, if given, is called after each optimiser iteration.
+    """
     if params not in PARAM_KINDS:
         raise ConfigError("--params", f"must be one of {', '.join(PARAM_KINDS)}, got {params!r}")
     check_design_options(
@@ -225,7 +229,14 @@ def design(
 
     z0 = rng.standard_normal(n_free)
     c0 = float(np.exp(cost(z0)))
-    sol = minimize(cost, z0, method="L-BFGS-B", options={"maxiter": iterations, "eps": 1e-4})
+    done = [0]
+
+    def step(_z):
+        done[0] += 1
+        if progress is not None:
+            progress(min(done[0], iterations), iterations)
+
+    sol = minimize(cost, z0, method="L-BFGS-B", options={"maxiter": iterations, "eps": 1e-4}, callback=step)
     best = feasible(sol.x)
     q, qd, qdd, _ = best.sample_many(t_opt)
     cond = scaled_condition(stacked_regressor(reg, q, qd, qdd, offsets))

@@ -184,12 +184,11 @@ def test_the_estimate_has_notebook_views(tmp_path):
 
 def _stderr_through_a_terminal(args: list[str], cwd: Path) -> tuple[int, str]:
     """Run the CLI with stderr on a pseudo-terminal (as a user sees it); its exit code and stderr."""
+    import fcntl
     import os
     import pty
-    import sys
-
-    import fcntl
     import struct
+    import sys
     import termios
 
     master, slave = pty.openpty()

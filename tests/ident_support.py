@@ -149,3 +149,21 @@ def coloured_log(path: Path, run: Run, seed: int, *, rho_per_ms: float = 0.995, 
     ar = signal.lfilter([1.0], [1.0, -rho_per_ms], drive, axis=0)[2000:]
     out, _ = degrade(clean.t, clean.q, clean.tau + ar, clean.qd, rng)
     write_log(path, out["t"], out["q"], out["tau"], out["qd"])
+
+
+def excite_ur5(path: Path, *, duration_s: float = 20.0) -> Path:
+    """``adaptarm excite`` of the UR5 for ``mass_com`` from :data:`START` (6 iterations), into ``path``."""
+    start = [f"{x:.6f}" for x in np.degrees(START)]
+    argv = [
+        "excite",
+        *ur5_cli(),
+        "--duration-s",
+        f"{duration_s:g}",
+        "--out",
+        str(path),
+        "--params",
+        "mass_com",
+    ]
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(argv + ["--iterations", "6", "--start-deg", *start]) == 0
+    return path

@@ -15,7 +15,7 @@ import tomllib
 import numpy as np
 import pinocchio as pin
 import pytest
-from ident_support import START, simulate, ur5, ur5_urdf, with_friction
+from ident_support import excite_ur5, simulate, ur5, ur5_urdf, with_friction
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.cli import main
@@ -32,10 +32,7 @@ OPTS = EstimateOptions(params="mass_com", offsets=True)
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     d = tmp_path_factory.mktemp("baseline")
-    traj = d / "traj.csv"
-    start = [f"{x:.6f}" for x in np.degrees(START)]
-    argv = ["excite", str(ur5_urdf()), "--tool-frame", "tool0", "--duration-s", "20", "--out", str(traj)]
-    assert main(argv + ["--params", "mass_com", "--iterations", "6", "--start-deg", *start]) == 0
+    traj = excite_ur5(d / "traj.csv")
     out = {"dir": d}
     cases = {
         "loaded": (1.0, (0.0, 0.0, 0.1)),

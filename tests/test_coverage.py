@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ident_support import START, coloured_log, simulate, theta_true, ur5, ur5_cli, with_friction
+from ident_support import coloured_log, excite_ur5, simulate, theta_true, ur5, with_friction
 
-from adaptarm.cli import main
 from adaptarm.identification.estimate import EstimateOptions, estimate
 
 CASES = {"1.0": (1.0, (0.0, 0.0, 0.1)), "0.0": (0.0, (0.0, 0.0, 0.1)), "0.7": (0.7, (0.03, -0.02, 0.06))}
@@ -23,10 +22,7 @@ N_LOGS = 30
 @pytest.fixture(scope="module")
 def calibration_set(tmp_path_factory):
     d = tmp_path_factory.mktemp("coverage")
-    traj = d / "traj.csv"
-    start = [f"{x:.6f}" for x in np.degrees(START)]
-    argv = ["excite", *ur5_cli(), "--duration-s", "20", "--out", str(traj), "--params", "mass_com"]
-    assert main(argv + ["--iterations", "6", "--start-deg", *start]) == 0
+    traj = excite_ur5(d / "traj.csv")
     runs = [(simulate(traj, mass_kg=m, com_m=c)[0], m, c) for m, c in CASES.values()]
     out = {"stationary": ([], []), "hac": ([], [])}
     for seed in range(N_LOGS):

@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 import pytest
-from ident_support import START, simulate, synthetic_log, ur5, ur5_cli, with_friction
+from ident_support import excite_ur5, simulate, synthetic_log, ur5, ur5_cli, with_friction
 
 from adaptarm.cli import main
 from adaptarm.identification.estimate import EstimateOptions, estimate
@@ -25,10 +25,7 @@ SCALES = np.array([1.0, 1.15, 0.85, 1.15, 1.0, 1.0])  # +-15 % torque-scale erro
 def logs(tmp_path_factory):
     """Degraded logs of 1.0 kg at 0.1 m, of no payload, and the 1.0 kg log with wrong torque scales."""
     d = tmp_path_factory.mktemp("verdicts")
-    traj = d / "traj.csv"
-    start = [f"{x:.6f}" for x in np.degrees(START)]
-    argv = ["excite", *ur5_cli(), "--duration-s", "20", "--out", str(traj), "--params", "mass_com"]
-    assert main(argv + ["--iterations", "6", "--start-deg", *start]) == 0
+    traj = excite_ur5(d / "traj.csv")
     out = {}
     for key, m in (("1.0", 1.0), ("0.0", 0.0)):
         run, sc = simulate(traj, mass_kg=m, com_m=COM)

@@ -33,7 +33,7 @@ from scipy.optimize import minimize_scalar
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.identification.preprocess import Prepared
-from adaptarm.identification.regression import COULOMB_SMOOTHING_RAD_S, Regression, nominal_and_regressor
+from adaptarm.identification.regression import Regression, filtered_regression, nominal_and_regressor
 from adaptarm.model.robots import Robot
 
 __all__ = ["align", "Alignment", "Baseline", "DEFAULT_TOLERANCE_RAD", "difference_regression"]
@@ -144,14 +144,5 @@ def difference_regression(loaded: Prepared, al: Alignment, robot: Robot) -> tupl
     tau_l, Y = nominal_and_regressor(robot, prep.q, prep.qd, prep.qdd)
     tau_b, _ = nominal_and_regressor(robot, al.q, al.qd, al.qdd)
     expected = al.tau + (tau_l - tau_b)  # the unloaded arm along the loaded motion, to first order
-    f = prep.filter
-    reg = Regression(
-        t=f.trim(prep.t),
-        residual=f.apply(prep.tau - expected),
-        Y10=f.apply(Y),
-        nominal_torque=f.trim(expected),
-        measured_torque=f.trim(prep.tau),
-        sample_period_s=prep.sample_period_s * f.decimate,
-        friction_columns=f.apply(np.stack([prep.qd, np.tanh(prep.qd / COULOMB_SMOOTHING_RAD_S)], axis=2)),
-    )
+    reg = filtered_regression(prep, expected, Y)
     return prep, reg

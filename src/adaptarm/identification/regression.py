@@ -24,7 +24,7 @@ from adaptarm.model.regressor import PayloadRegressor
 from adaptarm.model.robots import Robot
 from adaptarm.model.robots.friction import DEFAULT_COULOMB_SMOOTHING_RAD_S as COULOMB_SMOOTHING_RAD_S
 
-__all__ = ["build_regression", "nominal_and_regressor", "Regression"]
+__all__ = ["build_regression", "filtered_regression", "nominal_and_regressor", "Regression"]
 
 
 @dataclass
@@ -74,6 +74,12 @@ def nominal_and_regressor(robot: Robot, q, qd, qdd) -> tuple[np.ndarray, np.ndar
 def build_regression(prep: Prepared, robot: Robot) -> Regression:
     """Residual torque and payload regressor of a prepared log, filtered identically."""
     tau_nom, Y = nominal_and_regressor(robot, prep.q, prep.qd, prep.qdd)
+    return filtered_regression(prep, tau_nom, Y)
+
+
+def filtered_regression(prep: Prepared, tau_nom: np.ndarray, Y: np.ndarray) -> Regression:
+    """``prep.tau - tau_nom`` and ``Y`` through the prepared filter (the expected torque ``tau_nom``
+    may be the model's or, with a baseline, the unloaded run's)."""
     f = prep.filter
     return Regression(
         t=f.trim(prep.t),

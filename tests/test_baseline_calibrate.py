@@ -74,6 +74,7 @@ def test_baseline_cancels_a_wrong_arm_model(runs):
     # the loaded arm lags its reference a few ms more than the unloaded one: the best offset holds it
     assert abs(r["baseline"]["time_offset_s"] - SHIFT_S) < 0.02
     assert r["baseline"]["rms_motion_difference_rad"] < 0.02
+    assert r["verdict"] == "ok", r["warnings"]  # the arm model's errors are gone with the baseline
     without = estimate(runs["loaded"], wrong, OPTS).record  # the same model without the baseline
     assert abs(without["theta_hat"][0] - 1.0) > 5 * abs(r["theta_hat"][0] - 1.0)
 

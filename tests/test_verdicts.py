@@ -64,7 +64,7 @@ def test_mass_only_on_an_offset_load_is_model_inadequate_naming_mass_com(logs, m
     (msg,) = [w for w in r["warnings"] if w.startswith("model_inadequate")]
     assert "--params mass_com" in msg and "0.100 m from --com-m" in msg
     nested = r["tests"]["nested_model"]
-    assert nested["dof"] == 3 and nested["p_value"] < 1e-10
+    assert nested["dof"] == 3 and nested["p_value"] < 1e-10 and nested["residual_reduction"] > 0.5
     np.testing.assert_allclose(
         np.array(nested["theta_richer"][1:4]) / nested["theta_richer"][0], COM, atol=0.01
     )

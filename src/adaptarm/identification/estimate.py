@@ -375,6 +375,7 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baselin
         weights=wfit.weights,
         arm_mass_kg=float(pin.computeTotalMass(robot.bare_model)),
         joint_names=list(robot.joint_names),
+        residual=wfit.residual,
     )
     record["verdict"], record["tests"] = v.verdict, v.tests
     record["warnings"] = record["warnings"] + v.warnings

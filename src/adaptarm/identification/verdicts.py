@@ -14,7 +14,9 @@ with the estimate's sandwich covariance, so that coloured residuals do not make 
 ``model_inadequate``
     The next richer parameter set (``mass`` -> ``mass_com`` -> ``full``) is fitted and the
     restriction that gives the reported set is tested: for ``mass``, ``h = m c0`` (3 dof);
-    for ``mass_com``, ``I_o = point-mass inertia of (m, h)`` (6 dof, delta method).
+    for ``mass_com``, ``I_o = point-mass inertia of (m, h)`` (6 dof, delta method). It fires
+    when the test rejects and the richer set also removes :data:`MATERIAL_REDUCTION` of the
+    weighted residual sum of squares (a long log makes immaterial differences significant).
 ``unidentifiable``
     A parameter whose error bar exceeds half of ``max(|value|, physical scale)``: the
     physical scale is ``m_ref``, ``m_ref l`` and ``m_ref l^2`` for mass, first moment and
@@ -44,6 +46,7 @@ __all__ = [
     "joint_agreement",
     "judge",
     "JOINT_TOLERANCE",
+    "MATERIAL_REDUCTION",
     "nested_model_test",
     "physical_scales",
     "SEEN_FRACTION",
@@ -55,6 +58,7 @@ __all__ = [
 
 ALPHA = 1e-3  # test level: one false alarm in a thousand clean logs
 SEEN_FRACTION = 0.01  # a joint sees the payload when its payload torque is 1 % of the largest one
+MATERIAL_REDUCTION = 0.1  # a richer set must also remove 10 % of the weighted residual sum of squares
 JOINT_TOLERANCE = 0.03  # a joint is named when its payload differs by more than 3 % (and 3 sigma)
 TOOL_LENGTH_M = 0.1  # the length scale of a payload's centre-of-mass offset and radius of gyration
 VERDICTS = ("ok", "joints_disagree", "model_inadequate", "unidentifiable")
@@ -83,7 +87,7 @@ def _fit(reg: Regression, pmap: ParameterMap, offsets: bool, friction: bool, cov
     x, w = M.wls(A, b)
     e = b - A @ x
     cov, _, _ = covariance(A, e, w, method=cov_method)
-    return x, cov, w
+    return x, cov, e
 
 
 def nested_model_test(
@@ -93,16 +97,20 @@ def nested_model_test(
     offsets: bool,
     friction: bool,
     cov_method: str = "hac",
+    residual: np.ndarray | None = None,
+    weights: np.ndarray | None = None,
 ) -> dict | None:
     """Test the reported parameter set against the next richer one (see the module notes).
 
     Returns ``None`` for ``full`` (nothing richer), else a dict with ``richer``, ``wald``,
-    ``dof``, ``p_value``, ``fires`` and what the richer model finds (``message``).
+    ``dof``, ``p_value``, the share of the reported fit's weighted residual sum of squares the
+    richer set removes (``residual_reduction``, from ``residual`` and ``weights``), ``fires``
+    and what the richer model finds (``message``).
     """
     if kind not in RICHER:
         return None
     richer = RICHER[kind]
-    x, cov, _ = _fit(reg, ParameterMap.for_kind(richer), offsets, friction, cov_method)
+    x, cov, e_rich = _fit(reg, ParameterMap.for_kind(richer), offsets, friction, cov_method)
     m, h = float(x[0]), x[1:4]
     if kind == "mass":
         c0 = np.asarray(com_m, float)
@@ -125,15 +133,24 @@ def nested_model_test(
             + "] kg m^2"
         )
     W, pval = _wald(r, R, cov)
+    reduction = None
+    if residual is not None:
+        w = np.ones(residual.shape[1]) if weights is None else weights
+        ssr, ssr_rich = float(np.sum(w * residual**2)), float(np.sum(w * e_rich**2))
+        reduction = 1.0 - ssr_rich / ssr if ssr > 0 else 0.0
+    material = reduction is None or reduction > MATERIAL_REDUCTION
     return {
         "richer": CLI_NAME[richer],
         "wald": W,
         "dof": len(r),
         "p_value": pval,
-        "fires": bool(pval < ALPHA),
+        "residual_reduction": reduction,
+        "fires": bool(pval < ALPHA and material),
         "message": (
             f"model_inadequate: --params {CLI_NAME[richer]} explains the residuals significantly better "
-            f"(Wald chi2 = {W:.4g} on {len(r)} dof, p = {pval:.2g}): it finds {finds}; "
+            f"(Wald chi2 = {W:.4g} on {len(r)} dof, p = {pval:.2g}"
+            + (f", {100 * reduction:.0f} % less residual" if reduction is not None else "")
+            + f"): it finds {finds}; "
             f"rerun with --params {CLI_NAME[richer]}"
         ),
         "theta_richer": x[: 4 if richer == "mass_first_moment" else 10].tolist(),
@@ -292,9 +309,11 @@ def judge(
     weights: np.ndarray,
     arm_mass_kg: float,
     joint_names: list[str],
+    residual: np.ndarray | None = None,
 ) -> Verdicts:
     """All three tests on one estimate; the verdict is the first that fires (module notes)."""
-    nested = nested_model_test(reg, pmap.kind, np.asarray(com_m, float), offsets, friction, cov_method)
+    com = np.asarray(com_m, float)
+    nested = nested_model_test(reg, pmap.kind, com, offsets, friction, cov_method, residual, weights)
     if nested is not None and nested["fires"]:  # judge the joints with the model that fits
         rich = ParameterMap.for_kind(RICHER[pmap.kind])
         pi_hat = rich.dynamic_parameters(np.asarray(nested["theta_richer"]))

@@ -195,3 +195,35 @@ def test_friction_missing_from_the_model_is_named_and_estimated(log, tmp_path, c
     # the plant's own sigmoid friction (up to 1.2 N m) is missing from the model too
     assert abs(fr["coulomb_Nm"][0] - fc) < 1.5 and abs(fr["viscous_Nms"][0] - fv) < 0.25 * fv
     assert abs(r["theta_hat"][0] - 1.0) < 0.03
+
+
+def test_columns_map_file(log, tmp_path, capsys):
+    path, robot = log
+    ref = estimate(path, robot, OPTS).record
+    lg = read_log(path, 6)
+    theirs = ["stamp"] + [f"pos{j}" for j in range(6)] + [f"trq{j}" for j in range(6)]
+    odd = tmp_path / "odd.csv"
+    np.savetxt(
+        odd,
+        np.hstack([lg.t[:, None], lg.q, lg.tau]),
+        delimiter=",",
+        header=",".join(theirs),
+        comments="",
+        fmt="%.10g",
+    )
+    ours = ["time_s"] + [f"q{j + 1}_rad" for j in range(6)] + [f"tau{j + 1}_Nm" for j in range(6)]
+    cmap = tmp_path / "map.toml"
+    cmap.write_text("[columns]\n" + "".join(f'{o} = "{t}"\n' for o, t in zip(ours, theirs, strict=True)))
+    from adaptarm.identification.logs import read_column_map
+
+    a = estimate(
+        odd, robot, EstimateOptions(params="mass_com", offsets=True, columns=read_column_map(cmap))
+    ).record
+    np.testing.assert_allclose(a["theta_hat"], ref["theta_hat"], rtol=1e-9)
+    cmap.write_text('[columns]\nq1_rad = "nope"\n')
+    assert (
+        main(["estimate", str(odd), "--robot", "ur5", "--columns", str(cmap), "--out", str(tmp_path / "p")])
+        == 2
+    )
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "--columns q1_rad" in err and "'nope'" in err

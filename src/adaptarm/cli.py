@@ -441,6 +441,7 @@ def cmd_estimate(args) -> int:
         args.friction,
         args.covariance,
         args.topic,
+        _column_map(args.columns),
     )
     base = None
     if args.baseline:
@@ -508,6 +509,12 @@ def _add_estimate(sub) -> None:
     s.set_defaults(func=cmd_estimate)
 
 
+def _column_map(path: str | None) -> dict | None:
+    from adaptarm.identification.logs import read_column_map
+
+    return read_column_map(path) if path else None
+
+
 def _add_baseline_args(s, *, required: bool) -> None:
     s.add_argument(
         "--baseline",
@@ -521,6 +528,11 @@ def _add_baseline_args(s, *, required: bool) -> None:
         default=0.05,
         help="largest rms position difference of the two runs after alignment (default 0.05 rad)",
     )
+    s.add_argument(
+        "--columns",
+        metavar="MAP.toml",
+        help='[columns] table: adaptarm name = "the log\'s column" (docs/logs.md)',
+    )
 
 
 def cmd_calibrate(args) -> int:
@@ -532,7 +544,9 @@ def cmd_calibrate(args) -> int:
     StagedDir(args.out)  # refuses an unusable --out before the work
     robot = load_robot(args.robot, args.tool_frame)
     base = Baseline(args.baseline, args.baseline_tolerance_rad)
-    cal = calibrate(args.log, base, robot, args.known_mass_kg, args.known_com_m)
+    cal = calibrate(
+        args.log, base, robot, args.known_mass_kg, args.known_com_m, columns=_column_map(args.columns)
+    )
     toml, jpath = write_calibration(cal, args.robot, args.tool_frame, args.out)
     print(cal.summary())
     print(f"  wrote {toml} and {jpath}")

@@ -66,13 +66,16 @@ def calibrate(
     known_mass_kg: float,
     known_com_m=None,
     preprocess: PreprocessOptions | None = None,
+    columns: dict | None = None,
 ) -> Calibration:
     """Fit ``robot.torque_scale`` from a loaded run, its unloaded baseline and the load's mass."""
     if not (np.isfinite(known_mass_kg) and known_mass_kg > 0):
         raise ConfigError("--known-mass-kg", f"must be > 0, got {known_mass_kg}")
     pre = preprocess or PreprocessOptions()
-    prep = prepare(read_checked(log_path, robot), pre)
-    bprep = prepare(read_checked(baseline.log, robot), PreprocessOptions(cutoff_hz=prep.cutoff_hz))
+    prep = prepare(read_checked(log_path, robot, columns=columns), pre)
+    bprep = prepare(
+        read_checked(baseline.log, robot, columns=columns), PreprocessOptions(cutoff_hz=prep.cutoff_hz)
+    )
     al = align(prep, bprep, baseline.tolerance_rad, str(baseline.log))
     _, reg = difference_regression(prep, al, robot)
     Mk, n, _ = reg.Y10.shape
@@ -143,10 +146,7 @@ def robot_table(spec: str, tool_frame: str | None) -> dict[str, Any]:
     if spec.endswith(".toml"):
         from adaptarm.scenario.scenarios import read_toml
 
-        table = dict(read_toml(path, "robot").get("robot", {}))
-        if table.get("urdf"):
-            urdf = Path(table["urdf"])
-            table["urdf"] = str(urdf if urdf.is_absolute() else (path.parent / urdf).resolve())
+        table = {k: _absolute(v, path.parent) for k, v in read_toml(path, "robot").get("robot", {}).items()}
     elif spec.endswith(".urdf"):
         table = {"urdf": str(path.resolve())}
     else:
@@ -154,6 +154,15 @@ def robot_table(spec: str, tool_frame: str | None) -> dict[str, Any]:
     if tool_frame:
         table["tool_frame"] = tool_frame
     return table
+
+
+def _absolute(v, folder: Path):
+    """Strings (and lists of strings) naming a file or folder next to the robot file, made absolute."""
+    if isinstance(v, list):
+        return [_absolute(x, folder) for x in v]
+    if isinstance(v, str) and v and not Path(v).is_absolute() and (folder / v).exists():
+        return str((folder / v).resolve())
+    return v
 
 
 def _toml_value(v) -> str:

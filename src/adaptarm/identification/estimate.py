@@ -81,6 +81,8 @@ class EstimateOptions:
         (a bar that varies less between logs, but covers too little).
     topic : str, optional
         The ``sensor_msgs/JointState`` topic of a ROS bag (default: the only one).
+    columns : dict, optional
+        adaptarm column name -> the log's column name (``--columns MAP.toml``).
     """
 
     params: str = "mass"
@@ -92,6 +94,7 @@ class EstimateOptions:
     friction: bool = False
     covariance: str = "hac"
     topic: str | None = None
+    columns: dict | None = None
 
     def __post_init__(self):
         if self.params not in PARAMS:
@@ -385,20 +388,20 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baselin
 
 def _regression(log_path, robot: Robot, opts: EstimateOptions, baseline: Baseline | None = None):
     """Read, check and prepare the log; its filtered regression (and the baseline's record)."""
-    log = read_checked(log_path, robot, opts.topic)
+    log = read_checked(log_path, robot, opts.topic, opts.columns)
     prep = prepare(log, opts.preprocess)
     if baseline is None:
         reg = build_regression(prep, robot)
         check_torque_plausible(log, robot, reg, opts.friction)
         return log, prep, reg, None
-    blog = read_checked(baseline.log, robot, opts.topic)
+    blog = read_checked(baseline.log, robot, opts.topic, opts.columns)
     bprep = prepare(blog, dataclasses.replace(opts.preprocess, window_s=None, cutoff_hz=prep.cutoff_hz))
     al = align(prep, bprep, baseline.tolerance_rad, str(baseline.log))
     prep, reg = difference_regression(prep, al, robot)
     return log, prep, reg, al.record(str(baseline.log), baseline.tolerance_rad)
 
 
-def read_checked(log_path, robot: Robot, topic: str | None = None) -> JointLog:
+def read_checked(log_path, robot: Robot, topic: str | None = None, columns: dict | None = None) -> JointLog:
     """The log with the robot file's ``torque_scale`` applied, checked for plausible motion and torque.
 
     A ROS bag (:mod:`.ros`) is read from ``topic``; a CSV by :func:`.logs.read_log`.
@@ -413,6 +416,7 @@ def read_checked(log_path, robot: Robot, topic: str | None = None) -> JointLog:
             robot.n,
             torque_constant_Nm_per_A=robot.drive.get("torque_constant_Nm_per_A"),
             joint_names=robot.joint_names,
+            columns=columns,
         )
     scale = robot.drive.get("torque_scale")
     if scale is not None:

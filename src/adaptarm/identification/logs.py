@@ -30,6 +30,7 @@ __all__ = [
     "JointLog",
     "log_from_result",
     "MAX_LOG_BYTES",
+    "read_column_map",
     "read_log",
     "write_log",
 ]
@@ -148,8 +149,12 @@ def read_log(
     *,
     torque_constant_Nm_per_A: np.ndarray | None = None,
     joint_names: tuple[str, ...] | list[str] | None = None,
+    columns: dict[str, str] | None = None,
 ) -> JointLog:
     """Read and validate a log for an ``n_joints`` robot.
+
+    ``columns`` maps adaptarm's column names to the log's (``{"q1_rad": "shoulder_pos"}``,
+    ``--columns MAP.toml``).
 
     With ``joint_names``, columns may be named ``q_<joint>``, ``qd_<joint>``, ``tau_<joint>``
     (any order). Without torque columns, ``current{i}_A`` columns times
@@ -185,6 +190,7 @@ def read_log(
         raise ConfigError("log", "empty file (expected a header row)", source)
     if len(header) == 1 and any(sep in header[0] for sep in ";\t "):
         raise ConfigError("log", "the header has one column: the file must be comma-separated", source)
+    header = _mapped(header, columns, source)
     _refuse_headerless(header, n_joints, source)
     if "field.name0" in header:  # a ROS JointState CSV export
         from adaptarm.identification.ros import read_ros_csv
@@ -240,6 +246,41 @@ def _checked_rows(reader, width, cols, take, source):
 def _scaled(log: JointLog, current: np.ndarray | None) -> JointLog:
     """Motor currents (read into ``tau``) times the torque constants."""
     return log if current is None else dataclasses.replace(log, tau=log.tau * current[None, :])
+
+
+def _mapped(header: list[str], columns: dict[str, str] | None, source: str) -> list[str]:
+    """The header with the log's names replaced by adaptarm's (``--columns``)."""
+    if not columns:
+        return header
+    stripped = [h.strip() for h in header]
+    rename = {}
+    for ours, theirs in columns.items():
+        if theirs not in stripped:
+            raise ConfigError(f"--columns {ours}", f"the log has no column {theirs!r}", source)
+        rename[theirs] = ours
+    return [rename.get(h, h) for h in stripped]
+
+
+def read_column_map(path: str | Path) -> dict[str, str]:
+    """A ``--columns`` file: a ``[columns]`` table of ``adaptarm_name = "log column"``."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError("--columns", f"file not found: {path}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError("--columns", f"not a TOML file ({exc})", str(path)) from None
+    table = raw.get("columns")
+    if not isinstance(table, dict) or not table:
+        raise ConfigError("--columns", 'needs a [columns] table, e.g. q1_rad = "shoulder_pos"', str(path))
+    for k, v in table.items():
+        if not isinstance(v, str):
+            raise ConfigError(
+                f"columns.{k}", f"must be the log's column name (a string), got {v!r}", str(path)
+            )
+    return dict(table)
 
 
 def _refuse_headerless(header: list[str], n: int, source: str) -> None:

@@ -211,3 +211,19 @@ def test_drake_rotor_inertia_becomes_armature(tmp_path):
     np.testing.assert_allclose(load_robot(str(f)).model.armature, [0, 1, 0, 0, 0, 0])  # the key wins
     plain = load_robot(str(ur5_urdf()), "tool0")
     np.testing.assert_allclose(plain.model.armature, 0.0)
+
+
+def test_calibrated_robot_file_loads_from_any_folder(tmp_path):
+    from adaptarm.identification.calibrate import robot_table
+
+    src = tmp_path / "arm"
+    src.mkdir()
+    (src / "meshes").mkdir()
+    (src / "robot.toml").write_text('[robot]\nurdf = "arm.urdf"\ntool_frame = "tool0"\nmesh_dir = "meshes"\n')
+    (src / "arm.urdf").write_text(ur5_urdf().read_text())
+    table = robot_table(str(src / "robot.toml"), None)
+    assert table["urdf"] == str((src / "arm.urdf").resolve())
+    assert table["mesh_dir"] == str((src / "meshes").resolve())
+    assert table["tool_frame"] == "tool0"  # a name, not a path
+    assert robot_table(str(ur5_urdf()), "tool0") == {"urdf": str(ur5_urdf().resolve()), "tool_frame": "tool0"}
+    assert robot_table("ur5", None) == {"name": "ur5"}

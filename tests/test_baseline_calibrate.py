@@ -106,7 +106,9 @@ def test_calibrate_recovers_the_scales_and_a_second_load(runs, tmp_path, capsys)
     assert main(argv) == 0
     cal = json.loads((out / "calibration.json").read_text())
     s, sd = np.array(cal["torque_scale"]), np.array(cal["torque_scale_std"], dtype=float)
-    loaded = [i for i, n in enumerate(cal["joint_names"]) if n in cal["joints_loaded"]]
+    loaded = [i for i, n in enumerate(cal["joint_names"]) if n in cal["joints_calibrated"]]
+    kept = [i for i in range(6) if i not in loaded]
+    assert kept and np.all(s[kept] == 1.0) and np.all(np.isnan(sd[kept]))  # kept factors: no error bar
     assert {1, 2, 3} <= set(loaded)
     np.testing.assert_allclose(s[loaded], SCALE[loaded], rtol=0.02)
     assert np.all(sd[loaded] > 0) and np.all(np.abs(s[loaded] - SCALE[loaded]) <= 4 * sd[loaded] + 0.005)

@@ -13,7 +13,8 @@ regressor (putting the measured torques or currents among the regressors would a
 factors by their noise). The factor that turns a logged torque into the joint torque is
 ``s_j = 1 / beta_j`` (``robot.torque_scale``); its standard error is the delta-method
 ``std(beta_j) / beta_j^2`` with the stationary-noise sandwich of :mod:`.uncertainty`.
-A joint the load does not load (its ``g_j`` below 1 % of the largest) keeps its factor.
+A joint the load does not load (its ``g_j`` below 1 % of the largest), or whose factor is not
+determined within :data:`MAX_RELATIVE_STD` (or comes out negative), keeps its factor.
 """
 
 from __future__ import annotations
@@ -34,9 +35,10 @@ from adaptarm.identification.uncertainty import noise_covariance
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.robots import Robot
 
-__all__ = ["Calibration", "calibrate", "robot_table", "write_calibration"]
+__all__ = ["Calibration", "calibrate", "MAX_RELATIVE_STD", "robot_table", "write_calibration"]
 
 SEEN_FRACTION = 0.01
+MAX_RELATIVE_STD = 0.1  # a factor not determined within 10 % (or not positive) is not changed
 
 
 @dataclass
@@ -110,8 +112,10 @@ def calibrate(
     std_beta = np.full(n, np.inf)
     std_beta[loaded] = np.sqrt(np.maximum(np.diag(cov)[: loaded.sum()], 0.0))
     old = np.asarray(robot.drive.get("torque_scale", np.ones(n)), float)
-    scale = np.where(loaded, old / beta, old)
-    scale_std = np.where(loaded, old * std_beta / beta**2, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        determined = loaded & (std_beta < MAX_RELATIVE_STD * np.abs(beta)) & (beta > 0)
+    scale = np.where(determined, old / np.where(determined, beta, 1.0), old)
+    scale_std = np.where(determined, old * std_beta / np.where(determined, beta, 1.0) ** 2, np.inf)
     k = int(loaded.sum())
     com_std = np.sqrt(np.diag(cov)[k : k + 3]).tolist() if free_com else None
     record = {
@@ -127,6 +131,7 @@ def calibrate(
         "previous_torque_scale": old.tolist(),
         "beta": beta.tolist(),
         "joints_loaded": [robot.joint_names[j] for j in range(n) if loaded[j]],
+        "joints_calibrated": [robot.joint_names[j] for j in range(n) if determined[j]],
         "offsets_Nm": o.tolist(),
         "residual_rms_Nm": np.sqrt(np.mean(e**2, axis=0)).tolist(),
         "samples_used": int(Mk),

@@ -50,15 +50,15 @@ def test_default_error_bars_cover_nominally(calibration_set):
     assert 0.9 <= cov2.mean() and np.all(cov2 >= 0.86), cov2
 
 
-def test_the_stationary_bar_is_stable_but_covers_too_little(calibration_set):
-    """What docs/identification.md reports: ``--covariance stationary`` varies less between logs of
-    one trajectory than the prewhitened HAC, is near the errors' spread, and under-covers the truth."""
+def test_the_stationary_bar_is_the_spread_and_the_prewhitened_one_wider(calibration_set):
+    """What docs/identification.md reports on coloured noise: ``--covariance stationary`` is near
+    the errors' spread and varies less between logs; the prewhitened HAC is wider and varies more."""
     e, s = calibration_set["stationary"]
     e_h, s_h = calibration_set["hac"]
-    spread, spread_h = s.max(axis=0) / s.min(axis=0), s_h.max(axis=0) / s_h.min(axis=0)
-    assert np.all(spread < 2.5) and np.all(spread < spread_h), (spread, spread_h)
     cov1, cov2, ratio = _coverage(e, s)
-    assert np.all((ratio > 0.7) & (ratio < 1.1)), ratio
     _, _, ratio_h = _coverage(e_h, s_h)
-    assert np.all(ratio_h > 1.15), ratio_h  # the prewhitened bar is wider than the spread
-    assert cov1.mean() < 0.68 and cov2.mean() < 0.95, (cov1, cov2)
+    assert np.all((ratio > 0.8) & (ratio < 1.2)), ratio
+    assert np.all(ratio_h > ratio) and np.all(ratio_h > 1.15), (ratio, ratio_h)
+    spread, spread_h = s.max(axis=0) / s.min(axis=0), s_h.max(axis=0) / s_h.min(axis=0)
+    assert np.median(spread) < np.median(spread_h), (spread, spread_h)
+    assert 0.5 <= cov1.mean() <= 0.78 and cov2.mean() >= 0.85, (cov1, cov2)

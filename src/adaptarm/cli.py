@@ -504,7 +504,7 @@ def _add_estimate(sub) -> None:
         "--covariance",
         default="hac",
         choices=["hac", "stationary"],
-        help="error-bar sandwich: prewhitened HAC of the scores (default) or stationary per-joint noise",
+        help="error bars: prewhitened HAC of the scores (default) or stationary per-joint noise, corrected for the fit",
     )
     s.set_defaults(func=cmd_estimate)
 

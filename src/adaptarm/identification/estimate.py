@@ -75,10 +75,9 @@ class EstimateOptions:
     friction : bool
         Also estimate per-joint corrections to the model's viscous and Coulomb friction.
     covariance : {"hac", "stationary"}
-        The error bars' sandwich (:mod:`.uncertainty`): the scores' HAC with VAR(1)
-        prewhitening (default: the better coverage of the truth on the calibration sets of
-        ``docs/identification.md``), or stationary per-joint noise with a flat-top lag window
-        (a bar that varies less between logs, but covers too little).
+        The error bars (:mod:`.uncertainty`): the scores' HAC with VAR(1) prewhitening
+        (default), or the exact covariance under per-joint stationary noise with the residual
+        autocovariance corrected for the fit (``docs/identification.md`` compares them).
     topic : str, optional
         The ``sensor_msgs/JointState`` topic of a ROS bag (default: the only one).
     columns : dict, optional

@@ -1,29 +1,36 @@
 """Standard errors that hold when the residuals of a log are coloured.
 
-The residual of a real log is not white: friction and model errors follow the motion, the
-filter correlates neighbouring samples. The white-noise covariance ``(A^T W A)^-1`` (what a
-recursive estimator's ``P`` reports) is then far too small. We use the heteroskedasticity-
-and autocorrelation-consistent (HAC) sandwich of Newey & West (1987),
+The residual of a real log is not white: the zero-phase filter correlates neighbouring kept
+samples (they are ten times oversampled), friction and model errors follow the motion, sensor
+noise may be coloured. The white-noise covariance ``(A^T W A)^-1`` (what a recursive
+estimator's ``P`` reports) is then far too small.
+
+Default (:func:`hac_covariance`): the HAC sandwich of Newey & West (1987) on the scores
+``s_k = A_k^T W e_k``,
 
     Cov(theta) = H^-1 S H^-1,   H = sum_k A_k^T W A_k,
-    S = Gamma_0 + sum_{l=1}^{L} (1 - l / (L + 1)) (Gamma_l + Gamma_l^T),
-    Gamma_l = sum_k s_k s_{k-l}^T,   s_k = A_k^T W e_k,
+    S = Gamma_0 + sum_{l=1}^{L} (1 - l / (L + 1)) (Gamma_l + Gamma_l^T),   Gamma_l = sum_k s_k s_{k-l}^T,
 
-(Bartlett kernel) with the bandwidth ``L`` chosen from the data by Andrews' (1991, eq. 6.2
-and sec. 6) AR(1) plug-in rule, ``L = 1.1447 (alpha(1) M)^(1/3)``, after VAR(1)
-prewhitening of the scores (Andrews & Monahan 1992): ``s_k = Phi^T s_{k-1} + u_k``, the HAC
-estimate of the innovations ``u``, recoloured by ``(I - Phi^T)^-1``. ``k`` runs over time
-samples; all joints of one sample enter one score ``s_k``, so correlation across joints is
-kept too.
+(Bartlett kernel, Andrews' 1991 AR(1) plug-in bandwidth ``L = 1.1447 (alpha(1) M)^(1/3)``)
+after VAR(1) prewhitening (Andrews & Monahan 1992, ``s_k = Phi^T s_{k-1} + u_k``, recoloured by
+``(I - Phi^T)^-1``). ``k`` runs over time samples; all joints of one sample enter one score.
+On the oversampled residual a kernel estimate is biased low and the fit removes from the
+residuals the part of the noise that looks like the regressors; prewhitening over-corrects
+(``Phi`` near its 0.97 cap), so the bar is wider than the errors' spread and varies between
+logs of one motion.
 
-Measured on 40 synthetic logs (``docs/identification.md``): without prewhitening the error
-bars covered 95-100 % on 20 s logs but only 57-80 % on 10 s windows; with it, 90-100 % on
-both.
+Alternative (:func:`noise_covariance`, ``--covariance stationary``): the estimate is linear in
+the noise, ``theta_hat - theta = G eps`` with ``G = H^-1 A^T W``, so for noise that is
+stationary per joint its covariance is exactly ``G Sigma G^T``, with ``Sigma`` from the
+residuals' autocovariance corrected for the fit's projection. It matches the errors' spread
+when the residual is noise, but counts a model error that follows the motion (friction off by
+10 %) as long-correlated noise and is then wider than the HAC (``docs/identification.md``).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy import signal
 
 __all__ = [
     "andrews_bandwidth",
@@ -37,8 +44,8 @@ __all__ = [
 ]
 
 COVARIANCE_METHOD = (
-    "stationary-noise sandwich: per-joint residual autocovariances, flat-top (trapezoid) lag window of "
-    "Politis & Romano (1995) with the empirical bandwidth rule of Politis (2003)"
+    "exact covariance G Sigma G^T under per-joint stationary noise, residual autocovariances corrected for "
+    "the fit's projection, flat-top lag window of Politis & Romano (1995), bandwidth 4 m (Politis 2003)"
 )
 COVARIANCES = ("hac", "stationary")
 HAC_METHOD = "HAC of the scores: Bartlett kernel, Andrews (1991) AR(1) bandwidth, VAR(1) prewhitening (Andrews & Monahan 1992)"
@@ -69,34 +76,66 @@ def noise_covariance(
     *,
     bandwidth: float | None = None,
     sample_weights: np.ndarray | None = None,
+    iterations: int = 3,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Sandwich covariance for noise that is stationary per joint (``--covariance stationary``).
+    """Covariance for noise that is stationary per joint, with the fit's bias taken out
+    (``--covariance stationary``).
 
-    ``Cov = H^-1 S H^-1`` with ``S = sum_l k(l/L) sum_k A_k^T W G(l) W A_{k-l}`` and
-    ``G(l) = diag_j (1/M) sum_k e_j(k) e_j(k-l)``: the residual's autocovariance is estimated
-    per joint over all samples, not the scores' (whose products with the slowly varying
-    regressor make a kernel estimate biased and noisy), and ``k`` is the flat-top trapezoid
-    (1 up to ``L/2``, then linear to 0 at ``L``) of Politis & Romano (1995), whose bias does not
-    grow with the slowly decaying, oscillating autocorrelation of a zero-phase-filtered residual
-    kept at ten times its cut-off. ``L = 2 m`` by :func:`politis_lag`. Returns
-    ``(cov, cov_white, L)`` like :func:`hac_covariance`.
+    The estimate is ``theta_hat - theta = G eps`` with ``G = H^-1 A^T W``, so under per-joint
+    stationary noise with autocovariance ``gamma_j(l)`` its covariance is exactly
+    ``G Sigma(gamma) G^T`` (no kernel approximation). ``gamma`` is estimated from the residuals
+    ``e = (I - P) eps``, whose autocovariance is biased by the projection ``P = A G``: the fit
+    takes out the part of the noise that looks like the regressors, which is the part that
+    matters. Its expectation ``E[gamma_hat](gamma)`` is linear in ``gamma`` and computed exactly
+    (band sums of ``Sigma - P Sigma - Sigma P^T + P Sigma P^T``); the bias is removed by the
+    fixed point ``gamma = gamma_hat - (E[gamma_hat](gamma) - gamma)`` (``iterations`` steps).
+    Lags up to ``L = 4 m`` (:func:`politis_lag`) enter through the flat-top window of Politis &
+    Romano (1995). Returns ``(cov, cov_white, L)`` like :func:`hac_covariance`.
     """
-    M = A.shape[0]
+    M, n, P = A.shape
     Aw = A * w[None, :, None]
     if sample_weights is not None:
         Aw = Aw * np.asarray(sample_weights, float)[:, None, None]
     H = np.einsum("kjp,kjq->pq", Aw, A)
-    L = float(2 * politis_lag(e)) if bandwidth is None else float(bandwidth)
-    S = np.einsum("kjp,j,kjq->pq", Aw, np.sum(e * e, axis=0) / M, Aw)
-    for lag in range(1, min(int(L), M - 1) + 1):
-        g = np.sum(e[lag:] * e[: M - lag], axis=0) / M
-        T = np.einsum("kjp,j,kjq->pq", Aw[lag:], g, Aw[: M - lag])
-        S += min(1.0, 2.0 * (1.0 - lag / L)) * (T + T.T)
     Hinv = np.linalg.pinv(H, rcond=1e-14, hermitian=True)
-    cov = Hinv @ S @ Hinv
-    dof = max(e.size - A.shape[2], 1)
+    G = np.einsum("ap,kjp->akj", Hinv, Aw)
+    L = int(min(4 * politis_lag(e) if bandwidth is None else bandwidth, M - 2))
+    g_hat = np.array([np.sum(e[lag:] * e[: M - lag], axis=0) / M for lag in range(L + 1)])
+    k = np.minimum(1.0, 2.0 * (1.0 - np.arange(L + 1) / max(L, 1)))[:, None]
+    k[0] = 1.0
+    gam = g_hat * k
+    for _ in range(iterations):
+        C, SG = _exact(G, gam)
+        gam = (g_hat - (_expected_acf(A, SG, C, gam) - gam)) * k
+    cov, _ = _exact(G, gam)
+    dof = max(e.size - P, 1)
     sigma2 = float(np.sum(w[None, :] * e**2) / dof)
-    return 0.5 * (cov + cov.T), sigma2 * Hinv, L
+    return cov, sigma2 * Hinv, float(L)
+
+
+def _exact(G: np.ndarray, gam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``G Sigma G^T`` and ``Sigma G^T`` (M, n, P) for per-joint autocovariances ``gam`` (L+1, n)."""
+    P, M, n = G.shape
+    SG = np.empty((M, n, P))
+    for j in range(n):
+        ker = np.concatenate([gam[:0:-1, j], gam[:, j]])  # lags -L..L, symmetric
+        for a in range(P):
+            SG[:, j, a] = signal.fftconvolve(G[a, :, j], ker, mode="same")
+    C = np.einsum("akj,kjb->ab", G, SG)
+    return 0.5 * (C + C.T), SG
+
+
+def _expected_acf(A: np.ndarray, SG: np.ndarray, C: np.ndarray, gam: np.ndarray) -> np.ndarray:
+    """``E[(1/M) sum_k e_j(k) e_j(k-l)]`` for ``e = (I - A G) eps`` under ``gam``."""
+    M = A.shape[0]
+    AC = A @ C
+    out = np.empty_like(gam)
+    for lag in range(gam.shape[0]):
+        b1 = np.einsum("kjp,kjp->j", A[lag:], SG[: M - lag])  # band sum of P Sigma
+        b2 = np.einsum("kjp,kjp->j", SG[lag:], A[: M - lag])  # of Sigma P^T
+        b3 = np.einsum("kjp,kjp->j", AC[lag:], A[: M - lag])  # of P Sigma P^T
+        out[lag] = ((M - lag) * gam[lag] - b1 - b2 + b3) / M
+    return out
 
 
 def andrews_bandwidth(scores: np.ndarray) -> float:
@@ -187,7 +226,7 @@ def covariance(
     method: str = "hac",
     sample_weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """The sandwich of ``method``: ``"hac"`` (:func:`hac_covariance` with VAR(1) prewhitening, the
+    """The covariance of ``method``: ``"hac"`` (:func:`hac_covariance` with VAR(1) prewhitening, the
     default) or ``"stationary"`` (:func:`noise_covariance`)."""
     if method == "hac":
         return hac_covariance(A, e, w, prewhiten=True, sample_weights=sample_weights)

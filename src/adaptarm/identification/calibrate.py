@@ -118,7 +118,50 @@ def calibrate(
     scale_std = np.where(determined, old * std_beta / np.where(determined, beta, 1.0) ** 2, np.inf)
     k = int(loaded.sum())
     com_std = np.sqrt(np.diag(cov)[k : k + 3]).tolist() if free_com else None
-    record = {
+    record = _record(
+        log_path,
+        robot,
+        known_mass_kg,
+        c,
+        com_std,
+        free_com,
+        scale,
+        scale_std,
+        old,
+        beta,
+        loaded,
+        determined,
+        o,
+        e,
+    )
+    record["samples_used"] = int(Mk)
+    record["baseline"] = al.record(str(baseline.log), baseline.tolerance_rad)
+    record["uncertainty"] = {
+        "method": "noise_covariance (stationary noise, corrected for the fit) at the solution, delta method for 1 / beta",
+        "bandwidth": bw,
+    }
+    return Calibration(scale, record)
+
+
+def _record(
+    log_path,
+    robot,
+    known_mass_kg,
+    c,
+    com_std,
+    free_com,
+    scale,
+    scale_std,
+    old,
+    beta,
+    loaded,
+    determined,
+    o,
+    e,
+):
+    """``calibration.json`` without the alignment and the sample count."""
+    n = robot.n
+    return {
         "log": str(log_path),
         "robot": robot.name,
         "joint_names": list(robot.joint_names),
@@ -134,15 +177,8 @@ def calibrate(
         "joints_calibrated": [robot.joint_names[j] for j in range(n) if determined[j]],
         "offsets_Nm": o.tolist(),
         "residual_rms_Nm": np.sqrt(np.mean(e**2, axis=0)).tolist(),
-        "samples_used": int(Mk),
-        "baseline": al.record(str(baseline.log), baseline.tolerance_rad),
-        "uncertainty": {
-            "method": "stationary-noise sandwich at the solution (delta method)",
-            "bandwidth": bw,
-        },
         "model": "dtau_j = beta_j (Y10 pi(m, c))_j + o_j + e_j; torque_scale_j = previous_j / beta_j",
     }
-    return Calibration(scale, record)
 
 
 def robot_table(spec: str, tool_frame: str | None) -> dict[str, Any]:

@@ -227,3 +227,20 @@ def test_columns_map_file(log, tmp_path, capsys):
     )
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "--columns q1_rad" in err and "'nope'" in err
+
+
+def test_plotjuggler_style_ros2_export(log, tmp_path):
+    """A ROS 2 joint_states CSV as PlotJuggler writes it: ``__time`` and ``/joint_states/<joint>/effort``."""
+    path, robot = log
+    ref = estimate(path, robot, OPTS).record
+    lg, alpha, idx = _messages(path)
+    cols = (
+        ["__time"]
+        + [f"/joint_states/{a}/position" for a in alpha]
+        + [f"/joint_states/{a}/effort" for a in alpha]
+    )
+    data = np.hstack([lg.t[:, None], lg.q[:, idx], lg.tau[:, idx]])
+    f = tmp_path / "pj.csv"
+    np.savetxt(f, data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+    r = estimate(f, robot, OPTS).record
+    np.testing.assert_allclose(r["theta_hat"], ref["theta_hat"], rtol=1e-9)

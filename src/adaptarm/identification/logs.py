@@ -300,16 +300,27 @@ def _refuse_headerless(header: list[str], n: int, source: str) -> None:
         )
 
 
+_TOPIC_COL = re.compile(r"^(?:.*/)?([^/]+)/(position|velocity|effort)$")  # PlotJuggler-style export
+_TOPIC_KIND = {"position": "q", "velocity": "qd", "effort": "tau"}
+
+
 def _named_columns(header: list[str], joint_names) -> list[str]:
-    """``q_<joint>`` / ``qd_<joint>`` / ``tau_<joint>`` renamed to the model-order columns."""
+    """``q_<joint>`` / ``qd_<joint>`` / ``tau_<joint>`` and ``/joint_states/<joint>/position``
+    (``velocity``, ``effort``; time ``__time``) renamed to the model-order columns."""
     if not joint_names:
         return header
     pos = {name: i + 1 for i, name in enumerate(joint_names)}
     out = []
     for h in header:
         kind, _, joint = h.partition("_")
+        topic = _TOPIC_COL.match(h)
         if kind in _UNITS and joint in pos and not _JOINT_COL.match(h):
             h = f"{kind}{pos[joint]}_{_UNITS[kind]}"
+        elif topic and topic.group(1) in pos:
+            k = _TOPIC_KIND[topic.group(2)]
+            h = f"{k}{pos[topic.group(1)]}_{_UNITS[k]}"
+        elif h == "__time" and "time_s" not in header:
+            h = "time_s"
         out.append(h)
     return out
 

@@ -15,7 +15,7 @@ import tomllib
 import numpy as np
 import pinocchio as pin
 import pytest
-from ident_support import START, simulate, ur5, ur5_urdf, with_friction
+from ident_support import excite_ur5, simulate, ur5, ur5_urdf, with_friction
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.cli import main
@@ -32,10 +32,7 @@ OPTS = EstimateOptions(params="mass_com", offsets=True)
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     d = tmp_path_factory.mktemp("baseline")
-    traj = d / "traj.csv"
-    start = [f"{x:.6f}" for x in np.degrees(START)]
-    argv = ["excite", str(ur5_urdf()), "--tool-frame", "tool0", "--duration-s", "20", "--out", str(traj)]
-    assert main(argv + ["--params", "mass_com", "--iterations", "6", "--start-deg", *start]) == 0
+    traj = excite_ur5(d / "traj.csv")
     out = {"dir": d}
     cases = {
         "loaded": (1.0, (0.0, 0.0, 0.1)),
@@ -77,6 +74,7 @@ def test_baseline_cancels_a_wrong_arm_model(runs):
     # the loaded arm lags its reference a few ms more than the unloaded one: the best offset holds it
     assert abs(r["baseline"]["time_offset_s"] - SHIFT_S) < 0.02
     assert r["baseline"]["rms_motion_difference_rad"] < 0.02
+    assert r["verdict"] == "ok", r["warnings"]  # the arm model's errors are gone with the baseline
     without = estimate(runs["loaded"], wrong, OPTS).record  # the same model without the baseline
     assert abs(without["theta_hat"][0] - 1.0) > 5 * abs(r["theta_hat"][0] - 1.0)
 
@@ -108,7 +106,9 @@ def test_calibrate_recovers_the_scales_and_a_second_load(runs, tmp_path, capsys)
     assert main(argv) == 0
     cal = json.loads((out / "calibration.json").read_text())
     s, sd = np.array(cal["torque_scale"]), np.array(cal["torque_scale_std"], dtype=float)
-    loaded = [i for i, n in enumerate(cal["joint_names"]) if n in cal["joints_loaded"]]
+    loaded = [i for i, n in enumerate(cal["joint_names"]) if n in cal["joints_calibrated"]]
+    kept = [i for i in range(6) if i not in loaded]
+    assert kept and np.all(s[kept] == 1.0) and np.all(np.isnan(sd[kept]))  # kept factors: no error bar
     assert {1, 2, 3} <= set(loaded)
     np.testing.assert_allclose(s[loaded], SCALE[loaded], rtol=0.02)
     assert np.all(sd[loaded] > 0) and np.all(np.abs(s[loaded] - SCALE[loaded]) <= 4 * sd[loaded] + 0.005)
@@ -213,3 +213,19 @@ def test_drake_rotor_inertia_becomes_armature(tmp_path):
     np.testing.assert_allclose(load_robot(str(f)).model.armature, [0, 1, 0, 0, 0, 0])  # the key wins
     plain = load_robot(str(ur5_urdf()), "tool0")
     np.testing.assert_allclose(plain.model.armature, 0.0)
+
+
+def test_calibrated_robot_file_loads_from_any_folder(tmp_path):
+    from adaptarm.identification.calibrate import robot_table
+
+    src = tmp_path / "arm"
+    src.mkdir()
+    (src / "meshes").mkdir()
+    (src / "robot.toml").write_text('[robot]\nurdf = "arm.urdf"\ntool_frame = "tool0"\nmesh_dir = "meshes"\n')
+    (src / "arm.urdf").write_text(ur5_urdf().read_text())
+    table = robot_table(str(src / "robot.toml"), None)
+    assert table["urdf"] == str((src / "arm.urdf").resolve())
+    assert table["mesh_dir"] == str((src / "meshes").resolve())
+    assert table["tool_frame"] == "tool0"  # a name, not a path
+    assert robot_table(str(ur5_urdf()), "tool0") == {"urdf": str(ur5_urdf().resolve()), "tool_frame": "tool0"}
+    assert robot_table("ur5", None) == {"name": "ur5"}

@@ -13,7 +13,8 @@ regressor (putting the measured torques or currents among the regressors would a
 factors by their noise). The factor that turns a logged torque into the joint torque is
 ``s_j = 1 / beta_j`` (``robot.torque_scale``); its standard error is the delta-method
 ``std(beta_j) / beta_j^2`` with the stationary-noise sandwich of :mod:`.uncertainty`.
-A joint the load does not load (its ``g_j`` below 1 % of the largest) keeps its factor.
+A joint the load does not load (its ``g_j`` below 1 % of the largest), or whose factor is not
+determined within :data:`MAX_RELATIVE_STD` (or comes out negative), keeps its factor.
 """
 
 from __future__ import annotations
@@ -34,9 +35,10 @@ from adaptarm.identification.uncertainty import noise_covariance
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.robots import Robot
 
-__all__ = ["Calibration", "calibrate", "robot_table", "write_calibration"]
+__all__ = ["Calibration", "calibrate", "MAX_RELATIVE_STD", "robot_table", "write_calibration"]
 
 SEEN_FRACTION = 0.01
+MAX_RELATIVE_STD = 0.1  # a factor not determined within 10 % (or not positive) is not changed
 
 
 @dataclass
@@ -66,13 +68,16 @@ def calibrate(
     known_mass_kg: float,
     known_com_m=None,
     preprocess: PreprocessOptions | None = None,
+    columns: dict | None = None,
 ) -> Calibration:
     """Fit ``robot.torque_scale`` from a loaded run, its unloaded baseline and the load's mass."""
     if not (np.isfinite(known_mass_kg) and known_mass_kg > 0):
         raise ConfigError("--known-mass-kg", f"must be > 0, got {known_mass_kg}")
     pre = preprocess or PreprocessOptions()
-    prep = prepare(read_checked(log_path, robot), pre)
-    bprep = prepare(read_checked(baseline.log, robot), PreprocessOptions(cutoff_hz=prep.cutoff_hz))
+    prep = prepare(read_checked(log_path, robot, columns=columns), pre)
+    bprep = prepare(
+        read_checked(baseline.log, robot, columns=columns), PreprocessOptions(cutoff_hz=prep.cutoff_hz)
+    )
     al = align(prep, bprep, baseline.tolerance_rad, str(baseline.log))
     _, reg = difference_regression(prep, al, robot)
     Mk, n, _ = reg.Y10.shape
@@ -107,11 +112,56 @@ def calibrate(
     std_beta = np.full(n, np.inf)
     std_beta[loaded] = np.sqrt(np.maximum(np.diag(cov)[: loaded.sum()], 0.0))
     old = np.asarray(robot.drive.get("torque_scale", np.ones(n)), float)
-    scale = np.where(loaded, old / beta, old)
-    scale_std = np.where(loaded, old * std_beta / beta**2, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        determined = loaded & (std_beta < MAX_RELATIVE_STD * np.abs(beta)) & (beta > 0)
+    scale = np.where(determined, old / np.where(determined, beta, 1.0), old)
+    scale_std = np.where(determined, old * std_beta / np.where(determined, beta, 1.0) ** 2, np.inf)
     k = int(loaded.sum())
     com_std = np.sqrt(np.diag(cov)[k : k + 3]).tolist() if free_com else None
-    record = {
+    record = _record(
+        log_path,
+        robot,
+        known_mass_kg,
+        c,
+        com_std,
+        free_com,
+        scale,
+        scale_std,
+        old,
+        beta,
+        loaded,
+        determined,
+        o,
+        e,
+    )
+    record["samples_used"] = int(Mk)
+    record["baseline"] = al.record(str(baseline.log), baseline.tolerance_rad)
+    record["uncertainty"] = {
+        "method": "noise_covariance (stationary noise, corrected for the fit) at the solution, delta method for 1 / beta",
+        "bandwidth": bw,
+    }
+    return Calibration(scale, record)
+
+
+def _record(
+    log_path,
+    robot,
+    known_mass_kg,
+    c,
+    com_std,
+    free_com,
+    scale,
+    scale_std,
+    old,
+    beta,
+    loaded,
+    determined,
+    o,
+    e,
+):
+    """``calibration.json`` without the alignment and the sample count."""
+    n = robot.n
+    return {
         "log": str(log_path),
         "robot": robot.name,
         "joint_names": list(robot.joint_names),
@@ -124,17 +174,11 @@ def calibrate(
         "previous_torque_scale": old.tolist(),
         "beta": beta.tolist(),
         "joints_loaded": [robot.joint_names[j] for j in range(n) if loaded[j]],
+        "joints_calibrated": [robot.joint_names[j] for j in range(n) if determined[j]],
         "offsets_Nm": o.tolist(),
         "residual_rms_Nm": np.sqrt(np.mean(e**2, axis=0)).tolist(),
-        "samples_used": int(Mk),
-        "baseline": al.record(str(baseline.log), baseline.tolerance_rad),
-        "uncertainty": {
-            "method": "stationary-noise sandwich at the solution (delta method)",
-            "bandwidth": bw,
-        },
         "model": "dtau_j = beta_j (Y10 pi(m, c))_j + o_j + e_j; torque_scale_j = previous_j / beta_j",
     }
-    return Calibration(scale, record)
 
 
 def robot_table(spec: str, tool_frame: str | None) -> dict[str, Any]:
@@ -143,10 +187,7 @@ def robot_table(spec: str, tool_frame: str | None) -> dict[str, Any]:
     if spec.endswith(".toml"):
         from adaptarm.scenario.scenarios import read_toml
 
-        table = dict(read_toml(path, "robot").get("robot", {}))
-        if table.get("urdf"):
-            urdf = Path(table["urdf"])
-            table["urdf"] = str(urdf if urdf.is_absolute() else (path.parent / urdf).resolve())
+        table = {k: _absolute(v, path.parent) for k, v in read_toml(path, "robot").get("robot", {}).items()}
     elif spec.endswith(".urdf"):
         table = {"urdf": str(path.resolve())}
     else:
@@ -154,6 +195,15 @@ def robot_table(spec: str, tool_frame: str | None) -> dict[str, Any]:
     if tool_frame:
         table["tool_frame"] = tool_frame
     return table
+
+
+def _absolute(v, folder: Path):
+    """Strings (and lists of strings) naming a file or folder next to the robot file, made absolute."""
+    if isinstance(v, list):
+        return [_absolute(x, folder) for x in v]
+    if isinstance(v, str) and v and not Path(v).is_absolute() and (folder / v).exists():
+        return str((folder / v).resolve())
+    return v
 
 
 def _toml_value(v) -> str:

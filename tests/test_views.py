@@ -210,11 +210,18 @@ def _stderr_through_a_terminal(args: list[str], cwd: Path) -> tuple[int, str]:
     return proc.wait(), b"".join(chunks).decode("utf-8", "replace")
 
 
-@pytest.mark.parametrize("command", ["excite", "animate"])
+@pytest.mark.parametrize("command", ["excite", "animate", "estimate"])
 def test_long_commands_show_progress_on_a_terminal_and_nothing_otherwise(command, run_dir, tmp_path):
     if command == "excite":
         args = ["excite", "egeland3", "--duration-s", "4", "--iterations", "3", "--out", "t.csv"]
         unit = "iteration"
+    elif command == "estimate":
+        log = tmp_path / "log.csv"
+        sc = str(ROOT / "scenarios" / "egeland-velocity.toml")
+        assert main(["run", sc, "--out", str(tmp_path / "r"), "--no-plot", "--log", str(log)]) == 0
+        args = ["estimate", str(log), "--robot", "egeland3", "--params", "mass", "--method", "all"]
+        args += ["--out", "est"]
+        unit = "stage"
     else:
         args = ["animate", str(run_dir), "--out", "a.gif", "--frames", "8"]
         unit = "frame"

@@ -638,7 +638,11 @@ def cmd_estimate(args) -> int:
         from adaptarm.identification.baseline import Baseline
 
         base = Baseline(args.baseline, args.baseline_tolerance_rad)
-    est = estimate(args.log, robot, opts, base)
+    progress = _Progress("estimate", "stage")
+    try:
+        est = estimate(args.log, robot, opts, base, progress)
+    finally:
+        progress.close()
     jpath, ppath = write_outputs(est, args.out)
     for w in est.record["warnings"]:
         print(f"adaptarm: warning: {w}", file=sys.stderr)

@@ -374,9 +374,16 @@ def _derived(x: np.ndarray, cov: np.ndarray, kind: str) -> dict[str, Any]:
 
 
 def estimate(
-    log_path: str | Path, robot: Robot, opts: EstimateOptions | None = None, baseline: Baseline | None = None
+    log_path: str | Path,
+    robot: Robot,
+    opts: EstimateOptions | None = None,
+    baseline: Baseline | None = None,
+    progress=None,
 ) -> Estimate:
     """Estimate the payload carried in the log at ``log_path`` (see the module notes).
+
+    ``progress(done, total)``, if given, is called after each stage: the regression, then each
+    method's fit.
 
     With ``baseline``, the torque of an unloaded run of the same trajectory is subtracted
     (:mod:`.baseline`) and the arm model's dynamics are not used.
@@ -386,12 +393,16 @@ def estimate(
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        return _estimate(log_path, robot, opts or EstimateOptions(), baseline)
+        return _estimate(
+            log_path, robot, opts or EstimateOptions(), baseline, progress or (lambda d, n: None)
+        )
 
 
-def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baseline=None) -> Estimate:
+def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baseline, progress) -> Estimate:
     wall = time.perf_counter()
+    stages = 1 + len(opts.methods)
     log, prep, reg, base_rec = _regression(log_path, robot, opts, baseline)
+    progress(1, stages)
     kind = PARAMS[opts.params]
     pmap = ParameterMap.for_kind(kind, point_m=np.asarray(opts.com_m, float))
     p = pmap.p
@@ -401,9 +412,10 @@ def _estimate(log_path: str | Path, robot: Robot, opts: EstimateOptions, baselin
     Ms = A.shape[0]
     forgetting = opts.forgetting or (1.0 - 1.0 / Ms)
     fits = {"wls": wfit}
-    for m in opts.methods:
+    for k, m in enumerate(opts.methods):
         if m != "wls":
             fits[m] = M.fit_recursive(m, A, b, wfit.weights, forgetting=forgetting if m == "rls" else 1.0)
+        progress(2 + k, stages)
     vif = M.variance_inflation(A, wfit.weights, p)
     covs = {
         k: method_covariance(A, f, wfit.weights, forgetting, opts.covariance, vif) for k, f in fits.items()

@@ -763,7 +763,14 @@ def _kill_worker(root: Path) -> str:
 
     run_sweep(sw, root / "out", workers=2, on_batch=kill)
     rows = read_rows(root / "out" / "results.sqlite")
-    once = len(rows) == 6 and len({r["run_id"] for r in rows}) == 6 and all(r["status"] == "ok" for r in rows)
+    from adaptarm.sim.verdict import is_failure
+
+    # every run landed exactly once and ran (a 0.3 s run may end with its estimate still settling)
+    once = (
+        len(rows) == 6
+        and len({r["run_id"] for r in rows}) == 6
+        and not any(is_failure(r["status"]) for r in rows)
+    )
     return "handled" if killed and once and not multiprocessing.active_children() else "lost a run"
 
 

@@ -142,28 +142,20 @@ def _flags_note(m: dict) -> str:
 
 def cmd_reproduce(args) -> int:
     from adaptarm.output.outputs import check_output_dir
-    from adaptarm.studies.report import reproduce
+    from adaptarm.studies.report import EXPERIMENTS, reproduce
 
     check_output_dir(args.out)
     names = args.only or None
-    bar = None
-    if _progress_enabled():
-        from tqdm import tqdm
-
-        from adaptarm.studies.report import EXPERIMENTS
-
-        bar = tqdm(total=len(names or EXPERIMENTS), desc="reproduce", unit="paper")
+    bar, total, done = _Progress("reproduce", "paper"), len(names or EXPERIMENTS), [0]
 
     def progress(name):
-        if bar is not None:
-            bar.set_postfix_str(f"{name} done")
-            bar.update(1)
+        done[0] += 1
+        bar(done[0], total)
 
     try:
         path = reproduce(Path(args.out), names, progress)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     print(f"wrote {path} and {path.with_suffix('.html')}")
     return 0
 

@@ -13,16 +13,6 @@ from adaptarm.output.paths import scenario_path
 from adaptarm.scenario import build, scenarios
 from adaptarm.tools.inspection import inspect, starter_scenario
 
-# Fixed-gain or slow controllers that do not hold the iiwa14's rated 14 kg on its light wrist
-# (D_77 = 0.001 kg m^2) within the 20 deg tracking tolerance: the arm sags or lags; it never
-# diverges. Every other (arm, controller, load) must end ok or torque_limited.
-RATED_TRACKING_FAILURES = {
-    ("iiwa14", "computed_torque"),  # nominal model, payload unknown: the wrist sags
-    ("iiwa14", "pd_gravity"),
-    ("iiwa14", "slotine_li"),
-    ("iiwa14", "kim_shin"),
-}
-
 
 def _starter(tmp_path, name: str) -> dict:
     path = tmp_path / f"{name}.toml"
@@ -46,8 +36,6 @@ def test_every_controller_with_defaults_runs_on_every_arms_starter(tmp_path, nam
             allowed = {"ok", "torque_limited"}
             if mass > 0:
                 allowed |= {"estimate_unsettled"}  # still converging at the end of the 3 s starter
-                if (name, controller) in RATED_TRACKING_FAILURES:
-                    allowed |= {"tracking_failed"}
             assert "diverged" not in res.flags and "estimate_diverged" not in res.flags, (
                 name,
                 controller,
@@ -115,3 +103,71 @@ def test_kim_shin_with_2_kg_on_the_panda_and_iiwa14_starters_no_longer_diverges(
     res = build.run(scenarios.from_dict(raw))
     assert res.status == "ok", res.message
     assert np.degrees(np.abs(res.error[res.t >= 0.5])).max() < 10.0
+
+
+def _design_inertias(robot, q, load_kg):
+    from adaptarm.model.payload import Payload
+
+    loaded = robot.with_payload(Payload.point_mass(load_kg)) if load_kg else robot
+    return np.diag(robot.mass_matrix(q)), np.diag(loaded.mass_matrix(q))
+
+
+@pytest.mark.parametrize("name", ["iiwa14", "panda", "puma560"])
+def test_fixed_model_gains_give_the_bandwidth_at_the_rated_load(name):
+    """Torque stiffness of every fixed-model loop is w^2 m_i(rated load), unless the sample
+    period caps it (then kd h / m_eff = 1/2 exactly and the damping ratio is kept)."""
+    from adaptarm.control.controllers.base import (
+        SAMPLED_DAMPING_LIMIT,
+        bandwidth_gains,
+        lightest_joint_inertias,
+    )
+
+    robot = robots.get(name)
+    q = robot.home_pose
+    w, h, load = 20.0, 1e-3, robot.rated_payload_kg
+    m0, m = _design_inertias(robot, q, load)
+    free = bandwidth_gains(robot, w, 1.0, q, design_load_kg=load)
+    np.testing.assert_allclose(m0 * free["kp_per_s2"], w * w * np.maximum(m, m0), rtol=1e-12)
+    np.testing.assert_allclose(free["kp_Nm_per_rad"], w * w * m, rtol=1e-12)
+    np.testing.assert_allclose(free["kd_Nms_per_rad"] ** 2 / (4 * m * free["kp_Nm_per_rad"]), 1.0, rtol=1e-12)
+    capped = bandwidth_gains(robot, w, 1.0, q, design_load_kg=load, sample_period_s=h)
+    m_eff = lightest_joint_inertias(robot, q)
+    assert np.all(m_eff <= 1.0 / np.diag(np.linalg.inv(robot.mass_matrix(q))))
+    assert np.all(m_eff > 0)
+    ratio = capped["kd_Nms_per_rad"] * h / m_eff
+    assert np.all(ratio <= SAMPLED_DAMPING_LIMIT * (1 + 1e-12))
+    cut = capped["kd_Nms_per_rad"] < free["kd_Nms_per_rad"]
+    np.testing.assert_allclose(ratio[cut], SAMPLED_DAMPING_LIMIT, rtol=1e-12)
+    zeta2 = capped["kd_Nms_per_rad"] ** 2 / (4 * m * capped["kp_Nm_per_rad"])
+    np.testing.assert_allclose(zeta2, 1.0, rtol=1e-12)  # same damping ratio at the design load
+    assert np.all(capped["kd_per_s"] * h <= SAMPLED_DAMPING_LIMIT * (1 + 1e-12))
+
+
+def test_design_load_zero_is_the_bare_robot_design_of_the_papers():
+    from adaptarm.control.controllers.base import bandwidth_gains, design_inertia
+
+    robot = robots.get("iiwa14")
+    g = bandwidth_gains(robot, 20.0, 1.0, robot.home_pose, design_load_kg=0.0)
+    np.testing.assert_array_equal(g["kp_per_s2"], np.full(robot.n, 400.0))
+    np.testing.assert_array_equal(g["kp_Nm_per_rad"], 400.0 * design_inertia(robot, robot.home_pose))
+
+
+def test_rated_design_load_is_the_default_and_zero_turns_it_off(tmp_path):
+    raw = _starter(tmp_path, "iiwa14")
+    raw["controller"] = {"type": "computed_torque"}
+    raw.pop("estimator", None)
+    default = build.build(scenarios.from_dict(raw)).controller
+    raw["controller"]["design_load_kg"] = 0.0
+    bare = build.build(scenarios.from_dict(raw)).controller
+    np.testing.assert_array_equal(bare.kp, 400.0)
+    assert np.all(default.kp >= bare.kp) and default.kp.max() > 4 * 400.0  # the light wrist
+
+
+def test_without_the_design_load_the_rated_iiwa14_is_a_tracking_failure(tmp_path):
+    """The verdict is not always ok: the bare-robot design (the papers' choice) sags under 14 kg."""
+    raw = _starter(tmp_path, "iiwa14")
+    raw["controller"] = {"type": "computed_torque", "design_load_kg": 0.0}
+    raw["payload"] = {"mass_kg": 14.0}
+    raw.pop("estimator", None)
+    res = build.run(scenarios.from_dict(raw))
+    assert res.status == "tracking_failed", res.message

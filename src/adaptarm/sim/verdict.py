@@ -185,7 +185,7 @@ def judge_estimate(t_s, m_hat, m_true) -> tuple[str, str] | None:
         trend = "falling" if off < e_in else "not falling"
         return "estimate_unsettled", (
             f"estimate_unsettled: the mass estimate ended at {m_hat[-1]:.4g} kg against {m:.4g} kg true "
-            f"(off by {off:.4g} kg, band {ESTIMATE_SETTLED_REL * s:.4g} kg; {trend} from "
+            f"(off by {off:.4g} kg, band {ESTIMATE_SETTLED_REL * s:.4g} kg; the error is {trend} from "
             f"{e_in:.4g} kg at t = {t_s[a]:.4g} s)"
         )
     return None

@@ -22,6 +22,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from adaptarm.base.errors import ConfigError
+from adaptarm.model.payload import Payload
 
 __all__ = [
     "bandwidth_gains",
@@ -31,6 +32,7 @@ __all__ = [
     "design_inertia",
     "FixedGainLaw",
     "gain_vector",
+    "lightest_joint_inertias",
     "loop_gains",
     "Measurement",
     "positive_gains",
@@ -154,32 +156,101 @@ DEFAULT_BANDWIDTH_RAD_S = 20.0
 DEFAULT_DAMPING_RATIO = 1.0
 
 
-def design_inertia(robot, q_design_rad=None) -> np.ndarray:
-    """``diag M(q_design)`` of the bare robot (rotor inertia included), shape (n,) [kg m^2 or kg].
+# The sampled loop's derivative term keeps ``kd h / m_eff <= 1/2`` at no load: a quarter of the
+# stability limit 2 of a damper held over one sample (``v_k+1 = (1 - kd h / m) v_k``).
+SAMPLED_DAMPING_LIMIT = 0.5
 
-    Default design pose: ``robot.poses["design"]`` if present, else the robot's home pose.
-    """
+
+def _design_pose(robot, q_design_rad=None) -> np.ndarray:
     if q_design_rad is None:
         q_design_rad = robot.poses.get("design", robot.home_pose)
-    q = robot.check_configuration("controller.q_design_deg", q_design_rad)
-    return np.diag(robot.with_payload(None).mass_matrix(q)).copy()
+    return robot.check_configuration("controller.q_design_deg", q_design_rad)
+
+
+def design_inertia(robot, q_design_rad=None, load_kg: float = 0.0) -> np.ndarray:
+    """``diag M(q_design)`` of the bare robot (rotor inertia included), shape (n,) [kg m^2 or kg].
+
+    ``load_kg`` puts a point load at the tool frame's origin (the design load of a fixed model).
+    Default design pose: ``robot.poses["design"]`` if present, else the robot's home pose.
+    """
+    q = _design_pose(robot, q_design_rad)
+    bare = robot.with_payload(None)
+    if load_kg > 0.0:
+        bare = bare.with_payload(Payload.point_mass(load_kg))
+    return np.diag(bare.mass_matrix(q)).copy()
+
+
+_PRIMES = (2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53, 59, 61, 67, 71, 73, 79, 83, 89)
+_SPREAD_POSES = 64
+
+
+def _halton(count: int, dims: int) -> np.ndarray:
+    """The first ``count`` points of the Halton sequence in ``[0, 1)^dims`` (no random draw)."""
+    out = np.empty((count, dims))
+    for d in range(dims):
+        base = _PRIMES[d % len(_PRIMES)]
+        for i in range(count):
+            f, r, k = 1.0, 0.0, i + 1
+            while k:
+                f /= base
+                r += f * (k % base)
+                k //= base
+            out[i, d] = r
+    return out
+
+
+def lightest_joint_inertias(robot, q_design_rad: np.ndarray) -> np.ndarray:
+    """``min_q 1 / (M^-1(q))_ii`` over ``q_design`` and 64 Halton poses in the joint range [kg m^2].
+
+    The inertia joint ``i`` feels with every other joint free, at its lightest over the
+    workspace: what a sampled derivative gain must be stable against (no random draw: the poses
+    are a fixed low-discrepancy set, the joint range clipped to +-pi).
+    """
+    lim = np.clip(np.asarray(robot.position_limits_rad, float), -np.pi, np.pi)
+    poses = lim[:, 0] + _halton(_SPREAD_POSES, robot.n) * (lim[:, 1] - lim[:, 0])
+    m_eff = 1.0 / np.diag(np.linalg.inv(robot.mass_matrix(q_design_rad)))
+    for q in poses:
+        m_eff = np.minimum(m_eff, 1.0 / np.diag(np.linalg.inv(robot.mass_matrix(q))))
+    return m_eff
+
+
+def _sampled_cap(kd: np.ndarray, kp: np.ndarray, kd_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``kd`` capped at ``kd_max``, and ``kp`` scaled by the square of the cut (same damping ratio)."""
+    scale = np.minimum(1.0, kd_max / kd)
+    return kd * scale, kp * scale * scale
 
 
 def bandwidth_gains(
-    robot, bandwidth_rad_s=None, damping_ratio=None, q_design_rad=None
+    robot,
+    bandwidth_rad_s=None,
+    damping_ratio=None,
+    q_design_rad=None,
+    *,
+    design_load_kg: float = 0.0,
+    sample_period_s: float | None = None,
 ) -> dict[str, np.ndarray]:
     """Physical gains of every controller from a loop bandwidth ``w`` and damping ratio ``zeta``.
 
-    Per joint ``i``, with ``m_i = M_ii(q_design)``:
+    Per joint ``i``, with ``m_i = M_ii(q_design)`` of the bare robot carrying ``design_load_kg``
+    at the tool frame (0 for the laws whose model adapts to the payload) and
+    ``r_i = max(m_i / M_hat_ii(q_design), 1)`` against the controller's own model ``M_hat``:
 
     * normalised loops (computed torque, Egeland, Craig-Hsu-Sastry, whose ``u`` is an
-      acceleration): ``kp = w^2`` [1/s^2], ``kd = 2 zeta w`` [1/s];
+      acceleration): ``kp = w^2 r`` [1/s^2], ``kd = 2 zeta w r`` [1/s], so that the torque
+      stiffness ``M_hat_ii kp`` is ``w^2 m_i`` (``r = 1`` when the model is the design);
     * PD + gravity (a torque): ``Kp_i = w^2 m_i`` [N m/rad], ``Kd_i = 2 zeta w m_i`` [N m s/rad];
     * Slotine-Li, whose ideal error dynamics ``(m_i s + K_D,i)(s + Lambda_i) e = 0`` have two real
       poles: ``Lambda_i = w (zeta - sqrt(zeta^2 - 1))``, ``K_D,i = w (zeta + sqrt(zeta^2 - 1)) m_i``,
       so that the product of the poles is ``w^2`` and their sum ``2 zeta w`` (needs ``zeta >= 1``;
       ``zeta = 1`` gives ``Lambda = w`` and ``K_D = w m_i``);
     * Craig-Hsu-Sastry's filtered-error weight ``psi = w``.
+
+    A design load makes the loop's bandwidth ``w`` at that load and higher when lighter. With
+    ``sample_period_s = h`` given, every derivative gain is capped so that the unloaded sampled
+    loop keeps ``kd h / m_eff <= 1/2`` (:data:`SAMPLED_DAMPING_LIMIT`; ``m_eff,i = 1 / (M_hat^-1)_ii``,
+    the inertia joint ``i`` feels with the others free, at its lightest over the workspace
+    (:func:`lightest_joint_inertias`), and 1 for a normalised loop), and the
+    position gain is cut by the square of the same factor (the damping ratio is kept).
 
     Returns
     -------
@@ -200,28 +271,42 @@ def bandwidth_gains(
         n,
         max_value=1e3,
     )
-    m = design_inertia(robot, q_design_rad)
+    m = design_inertia(robot, q_design_rad, design_load_kg)
+    q = _design_pose(robot, q_design_rad)
+    model_mass = robot.mass_matrix(q)
+    r = np.maximum(m / np.diag(model_mass), 1.0)
     root = np.sqrt(np.maximum(z * z - 1.0, 0.0))
+    kp, kd = w * w * r, 2.0 * z * w * r
+    kp_t, kd_t = w * w * m, 2.0 * z * w * m
+    slotine_kd = w * (z + root) * m
+    if sample_period_s is not None:
+        m_eff = lightest_joint_inertias(robot, q)
+        kd, kp = _sampled_cap(kd, kp, np.full(n, SAMPLED_DAMPING_LIMIT / sample_period_s))
+        kd_t, kp_t = _sampled_cap(kd_t, kp_t, SAMPLED_DAMPING_LIMIT * m_eff / sample_period_s)
+        slotine_kd = np.minimum(slotine_kd, SAMPLED_DAMPING_LIMIT * m_eff / sample_period_s)
     return {
-        "kp_per_s2": w * w,
-        "kd_per_s": 2.0 * z * w,
-        "kp_Nm_per_rad": w * w * m,
-        "kd_Nms_per_rad": 2.0 * z * w * m,
+        "kp_per_s2": kp,
+        "kd_per_s": kd,
+        "kp_Nm_per_rad": kp_t,
+        "kd_Nms_per_rad": kd_t,
         "lambda_per_s": w.copy(),
         "slotine_lambda_per_s": w * (z - root),
-        "slotine_kd_Nms_per_rad": w * (z + root) * m,
+        "slotine_kd_Nms_per_rad": slotine_kd,
         "inertia": m,
         "damping_ratio": z,
     }
 
 
-def loop_gains(robot, given: dict, bandwidth_rad_s, damping_ratio, q_design_rad) -> dict[str, np.ndarray]:
+def loop_gains(
+    robot, given: dict, bandwidth_rad_s, damping_ratio, q_design_rad, **design
+) -> dict[str, np.ndarray]:
     """Each gain of ``given`` (name -> value or ``None``) as a positive length-n vector.
 
-    Gains left ``None`` follow from the loop bandwidth (:func:`bandwidth_gains`).
+    Gains left ``None`` follow from the loop bandwidth (:func:`bandwidth_gains`, which takes
+    ``design``: ``design_load_kg`` and ``sample_period_s``).
     """
     if any(v is None for v in given.values()):
-        g = bandwidth_gains(robot, bandwidth_rad_s, damping_ratio, q_design_rad)
+        g = bandwidth_gains(robot, bandwidth_rad_s, damping_ratio, q_design_rad, **design)
         given = {k: g[k] if v is None else v for k, v in given.items()}
     return {k: positive_gains(f"controller.{k}", v, robot.n) for k, v in given.items()}
 
@@ -245,6 +330,11 @@ class FixedGainLaw:
         (:func:`bandwidth_gains`; defaults 20 rad/s and 1).
     q_design_rad : (n,), optional
         Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
+    design_load_kg : float
+        Point load at the tool frame the loop is designed to carry at ``bandwidth_rad_s``
+        (default 0: the model's own inertia).
+    sample_period_s : float, optional
+        Caps the derivative gain of the unloaded sampled loop (:func:`bandwidth_gains`).
     **gains : float or (n,)
         The two gains of ``GAIN_KEYS``, each > 0 (``None`` or absent: from the bandwidth).
     """
@@ -261,6 +351,8 @@ class FixedGainLaw:
         bandwidth_rad_s=None,
         damping_ratio=None,
         q_design_rad=None,
+        design_load_kg: float = 0.0,
+        sample_period_s: float | None = None,
         **gains,
     ) -> None:
         unknown = sorted(set(gains) - set(self.GAIN_KEYS))
@@ -269,7 +361,15 @@ class FixedGainLaw:
         self.robot = model_robot
         self.name = name or self.DEFAULT_NAME
         given = {k: gains.get(k) for k in self.GAIN_KEYS}
-        g = loop_gains(model_robot, given, bandwidth_rad_s, damping_ratio, q_design_rad)
+        g = loop_gains(
+            model_robot,
+            given,
+            bandwidth_rad_s,
+            damping_ratio,
+            q_design_rad,
+            design_load_kg=design_load_kg,
+            sample_period_s=sample_period_s,
+        )
         self.kp, self.kd = (g[k] for k in self.GAIN_KEYS)
         self.velocity_filter = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}

@@ -50,7 +50,14 @@ from adaptarm.control.controllers.base import (
     positive_gains,
     velocity_source,
 )
-from adaptarm.control.controllers.config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
+from adaptarm.control.controllers.config import (
+    KD_PER_S,
+    KP_PER_S2,
+    DesignLoadConfig,
+    LoopConfig,
+    design_load_gains,
+    joint_space_gains,
+)
 from adaptarm.control.estimators import GradientEstimator, PhysicalProjection
 from adaptarm.control.estimators.projection import DEFAULT_GAIN_LENGTH_M, unit_scaled_gain
 from adaptarm.control.estimators.rpem import spd
@@ -145,8 +152,12 @@ class SlotineLi(_PayloadAdaptive):
         Loop-bandwidth form: every gain left as ``None`` follows from them
         (:func:`~adaptarm.control.controllers.base.bandwidth_gains`; defaults 20 rad/s and 1).
     q_design_rad : (n,), optional
-        (``damping_ratio`` >= 1: the two error poles are real)
         Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
+    design_load_kg : float
+        Point load at the tool frame the error dynamics are designed for (default 0).
+    sample_period_s : float, optional
+        Caps ``K_D`` for the unloaded sampled loop
+        (:func:`~adaptarm.control.controllers.base.bandwidth_gains`).
     """
 
     def __init__(
@@ -166,10 +177,19 @@ class SlotineLi(_PayloadAdaptive):
         bandwidth_rad_s=None,
         damping_ratio=None,
         q_design_rad=None,
+        design_load_kg: float = 0.0,
+        sample_period_s: float | None = None,
     ) -> None:
         n = model_robot.n
         if lambda_per_s is None or kd_Nms_per_rad is None:
-            g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
+            g = bandwidth_gains(
+                model_robot,
+                bandwidth_rad_s,
+                damping_ratio,
+                q_design_rad,
+                design_load_kg=design_load_kg,
+                sample_period_s=sample_period_s,
+            )
             if np.any(g["damping_ratio"] < 1.0):
                 raise ConfigError(
                     "controller.damping_ratio",
@@ -368,7 +388,7 @@ LAMBDA_PER_S = dict(
 
 
 @dataclass(frozen=True)
-class SlotineLiConfig(LoopConfig):
+class SlotineLiConfig(DesignLoadConfig):
     """``type = "slotine_li"``: Slotine & Li (1987) adaptive control; Gamma from ``[estimator]``."""
 
     ESTIMATORS: ClassVar[tuple[str, ...]] = ("gradient",)  # [estimator] types it takes
@@ -422,10 +442,11 @@ def from_config(ctx, cfg: SlotineLiConfig | CraigHsuSastryConfig) -> SlotineLi |
                 "acceleration_filter_cutoff_hz": cfg.acceleration_filter_cutoff_hz,
                 "kp_per_s2": cfg.kp_per_s2,
                 "kd_per_s": cfg.kd_per_s,
+                **joint_space_gains(ctx, cfg),  # adapts M_hat: no design load
             },
         )
     else:
-        cls, extra = SlotineLi, {"kd_Nms_per_rad": cfg.kd_Nms_per_rad}
+        cls, extra = SlotineLi, {"kd_Nms_per_rad": cfg.kd_Nms_per_rad, **design_load_gains(ctx, cfg)}
     return cls(
         ctx.robot,
         pmap,
@@ -437,5 +458,4 @@ def from_config(ctx, cfg: SlotineLiConfig | CraigHsuSastryConfig) -> SlotineLi |
         freeze_while_clipped=_freeze(e),
         velocity_filter_cutoff_hz=cfg.velocity_filter_cutoff_hz,
         **extra,
-        **joint_space_gains(ctx, cfg),
     )

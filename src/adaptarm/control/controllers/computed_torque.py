@@ -15,7 +15,7 @@ import pinocchio as pin
 
 from adaptarm.base.schema import key
 from adaptarm.control.controllers.base import FixedGainLaw, Measurement, ReferenceSample, velocity_source
-from adaptarm.control.controllers.config import KD_PER_S, KP_PER_S2, LoopConfig, joint_space_gains
+from adaptarm.control.controllers.config import KD_PER_S, KP_PER_S2, DesignLoadConfig, design_load_gains
 
 __all__ = ["ComputedTorque", "ComputedTorqueConfig", "ComputedTorqueOracleConfig", "from_config"]
 
@@ -48,7 +48,7 @@ class ComputedTorque(FixedGainLaw):
 
 
 @dataclass(frozen=True)
-class ComputedTorqueConfig(LoopConfig):
+class ComputedTorqueConfig(DesignLoadConfig):
     """``type = "computed_torque"``: computed torque on a fixed model of the payload."""
 
     type: str = key("computed_torque", "str", "", "Controller type.")
@@ -60,7 +60,7 @@ class ComputedTorqueConfig(LoopConfig):
 
 
 @dataclass(frozen=True)
-class ComputedTorqueOracleConfig(LoopConfig):
+class ComputedTorqueOracleConfig(DesignLoadConfig):
     """``type = "computed_torque_oracle"``: computed torque on the true plant (a lower bound)."""
 
     type: str = key("computed_torque_oracle", "str", "", "Controller type.")
@@ -80,5 +80,5 @@ def from_config(ctx, cfg: ComputedTorqueConfig | ComputedTorqueOracleConfig) -> 
         kd_per_s=cfg.kd_per_s,
         name=cfg.type,
         velocity_filter_cutoff_hz=cfg.velocity_filter_cutoff_hz,
-        **joint_space_gains(ctx, cfg),
+        **design_load_gains(ctx, cfg),
     )

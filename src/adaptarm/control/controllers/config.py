@@ -12,7 +12,15 @@ from dataclasses import dataclass
 
 from adaptarm.base.schema import key
 
-__all__ = ["ControllerConfig", "joint_space_gains", "KD_PER_S", "KP_PER_S2", "LoopConfig"]
+__all__ = [
+    "ControllerConfig",
+    "design_load_gains",
+    "DesignLoadConfig",
+    "joint_space_gains",
+    "KD_PER_S",
+    "KP_PER_S2",
+    "LoopConfig",
+]
 
 
 @dataclass(frozen=True)
@@ -43,6 +51,34 @@ class LoopConfig(ControllerConfig):
         "M_ii(q_design) (docs/robots.md, 'Gains that fit the arm').",
     )
     damping_ratio: float = key(1.0, "floats", "", "Damping ratio zeta of the loop-bandwidth form.")
+
+
+@dataclass(frozen=True)
+class DesignLoadConfig(LoopConfig):
+    """Keys of the loops on a fixed model of the payload (computed torque, PD + gravity, Slotine-Li)."""
+
+    design_load_kg: float = key(
+        None,
+        "float",
+        "kg",
+        "Point load at the tool frame the default gains are designed to carry at bandwidth_rad_s "
+        "(higher bandwidth when lighter; derivative gains capped by the sample period); unset: the "
+        "robot's rated payload (0 for a robot without one); 0: the bare robot, as in the papers.",
+        optional=True,
+        min_value=0.0,
+        max_value=1e4,
+    )
+
+
+def design_load_gains(ctx, cfg: DesignLoadConfig) -> dict:
+    """:func:`joint_space_gains` plus the design load and the sample period that caps the gains."""
+    load = cfg.design_load_kg
+    if load is None:
+        load = float(ctx.robot.rated_payload_kg or 0.0)
+    return joint_space_gains(ctx, cfg) | {
+        "design_load_kg": load,
+        "sample_period_s": ctx.scenario.simulation.sample_period_s,
+    }
 
 
 def joint_space_gains(ctx, cfg: LoopConfig) -> dict:

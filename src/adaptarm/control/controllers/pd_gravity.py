@@ -12,7 +12,7 @@ import pinocchio as pin
 
 from adaptarm.base.schema import key
 from adaptarm.control.controllers.base import FixedGainLaw, Measurement, ReferenceSample, velocity_source
-from adaptarm.control.controllers.config import LoopConfig, joint_space_gains
+from adaptarm.control.controllers.config import DesignLoadConfig, design_load_gains
 
 __all__ = ["from_config", "PDGravity", "PDGravityConfig"]
 
@@ -40,7 +40,7 @@ class PDGravity(FixedGainLaw):
 
 
 @dataclass(frozen=True)
-class PDGravityConfig(LoopConfig):
+class PDGravityConfig(DesignLoadConfig):
     """``type = "pd_gravity"``: PD plus gravity compensation on a fixed model."""
 
     type: str = key("pd_gravity", "str", "", "Controller type.")
@@ -62,5 +62,5 @@ def from_config(ctx, cfg: PDGravityConfig) -> PDGravity:
         kp_Nm_per_rad=cfg.kp_Nm_per_rad,
         kd_Nms_per_rad=cfg.kd_Nms_per_rad,
         velocity_filter_cutoff_hz=cfg.velocity_filter_cutoff_hz,
-        **joint_space_gains(ctx, cfg),
+        **design_load_gains(ctx, cfg),
     )

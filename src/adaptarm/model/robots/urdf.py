@@ -63,6 +63,7 @@ __all__ = [
     "UrdfJoint",
     "UrdfLink",
     "validate_urdf",
+    "xml_root",
 ]
 
 SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
@@ -142,12 +143,22 @@ def _float(el, attr: str, default: float | None, what: str, file: str) -> float 
         raise ConfigError("robot.urdf", f"{file}: {what} {attr}={text!r} is not a number") from None
 
 
-def parse_urdf(text: str, file: str = "URDF") -> tuple[UrdfInfo, ET.Element]:
-    """Parse the XML (not the physics) of a URDF; returns the facts and the element tree."""
+def xml_root(text: str, file: str) -> ET.Element:
+    """The root element of a robot file's XML text; a parse error is one line naming the file.
+
+    Python's expat never fetches external entities and refuses an entity expansion that
+    amplifies the input (a "billion laughs" file); the text itself is capped by the caller
+    (:data:`MAX_URDF_BYTES`).
+    """
     try:
-        root = ET.fromstring(text)
+        return ET.fromstring(text)
     except ET.ParseError as exc:
         raise ConfigError("robot.urdf", f"cannot parse {file}: {exc}") from None
+
+
+def parse_urdf(text: str, file: str = "URDF") -> tuple[UrdfInfo, ET.Element]:
+    """Parse the XML (not the physics) of a URDF; returns the facts and the element tree."""
+    root = xml_root(text, file)
     if root.tag != "robot":
         raise ConfigError("robot.urdf", f"{file}: the root element is <{root.tag}>, not <robot>")
     info = UrdfInfo(name=root.get("name", ""), file=file)

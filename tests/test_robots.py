@@ -270,14 +270,16 @@ def test_mjcf_without_actuators_asks_for_torque_limits(tmp_path):
     assert list(robots.from_file(path, torque_limits_Nm=[1, 2, 3]).torque_limits_Nm) == [1, 2, 3]
 
 
-def test_sdf_is_read_or_refused_in_one_line():
-    if pin.WITH_SDFORMAT:  # pragma: no cover - the PyPI pin wheels have no SDFormat
-        sdf = robots.from_file(FIX / "arm3.sdf")
-        np.testing.assert_allclose(sdf.mass_matrix(Q3), _arm3().mass_matrix(Q3), atol=1e-12)
-        return
-    with pytest.raises(ConfigError, match=r"^robot.urdf: arm3.sdf: .*without SDFormat") as err:
-        robots.from_file(FIX / "arm3.sdf")
-    assert "\n" not in str(err.value)
+def test_sdf_gives_the_urdf_arm():
+    """arm3.sdf (SDF 1.7) by Pinocchio's SDF parser, or without SDFormat by adaptarm's translation."""
+    urdf, sdf = _arm3(), robots.from_file(FIX / "arm3.sdf")
+    assert sdf.joint_names == urdf.joint_names and sdf.name == "arm3_sdf"
+    np.testing.assert_allclose(sdf.mass_matrix(Q3), urdf.mass_matrix(Q3), atol=1e-12)
+    np.testing.assert_allclose(sdf.gravity(Q3), urdf.gravity(Q3), atol=1e-12)
+    np.testing.assert_allclose(sdf.torque_limits_Nm, urdf.torque_limits_Nm)
+    np.testing.assert_allclose(sdf.viscous_friction_Nms, urdf.viscous_friction_Nms)
+    if not pin.WITH_SDFORMAT:  # the translation reads <frame name="tool0" attached_to="link3">
+        np.testing.assert_allclose(sdf.tool_position(Q3), urdf.tool_position(Q3), atol=1e-12)
 
 
 def test_unknown_file_type_is_refused(tmp_path):

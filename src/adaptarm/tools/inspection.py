@@ -436,7 +436,7 @@ def _file_friction_text(model: pin.Model, kind: str) -> tuple[str, bool]:
     damping, coulomb = np.array(model.damping), np.array(model.friction)
     if not (np.any(damping) or np.any(coulomb)):
         return f"none in the {kind.upper()} file", False
-    what = "<dynamics>" if kind in ("urdf", "xacro") else "joint damping and frictionloss"
+    what = "<dynamics>" if kind != "mjcf" else "joint damping and frictionloss"
     return (
         f"viscous_coulomb from {what}: damping {damping.tolist()} N m s/rad, friction {coulomb.tolist()} N m "
         "(a starter turns it on when its trial runs end ok with it)",
@@ -481,7 +481,7 @@ def inspect_file(
                 "--tool-frame NAME picks another"
             )
     friction, in_file = _file_friction_text(model, loaded.format)
-    if loaded.format in ("urdf", "xacro"):
+    if loaded.urdf_based:
         warnings = _urdf_warnings(info)
     else:
         warnings = _model_warnings(model)

@@ -7,7 +7,9 @@ file                       read by
 ``*.xacro``                ``xacrodoc`` to URDF, then as a URDF (:mod:`.xacro_files`)
 ``*.mjcf``, ``<mujoco>``   Pinocchio's ``buildModelFromMJCF`` plus MuJoCo's actuator limits
                            (:mod:`.mjcf`)
-``*.sdf``                  Pinocchio's SDF parser when built with SDFormat (:mod:`.sdf`)
+``*.sdf``                  Pinocchio's SDF parser when built with SDFormat, else adaptarm's
+                           SDF-to-URDF translation (a serial arm's subset), then as a URDF
+                           (:mod:`.sdf`)
 =========================  ==================================================================
 
 Every format goes through the same checks before a :class:`Robot` exists: joint types and
@@ -37,7 +39,7 @@ from adaptarm.base.errors import ConfigError
 from adaptarm.model.robots.friction import FrictionModel
 from adaptarm.model.robots.mjcf import is_mjcf, load_mjcf_model
 from adaptarm.model.robots.robot import MAX_COORDINATES, Robot, check_link_inertias
-from adaptarm.model.robots.sdf import load_sdf_model
+from adaptarm.model.robots.sdf import load_sdf_model, load_translated_sdf, sdf_supported
 from adaptarm.model.robots.urdf import (
     UrdfInfo,
     default_tool_frame,
@@ -72,6 +74,11 @@ class LoadedModel:
     format: str  # urdf, xacro, mjcf, sdf
     notes: list[str] = field(default_factory=list)
     poses: dict[str, np.ndarray] = field(default_factory=dict)  # named poses of the file (MJCF keyframes)
+
+    @property
+    def urdf_based(self) -> bool:
+        """Whether the model was built from URDF XML (URDF, xacro, translated SDF): ``info`` is the file's."""
+        return self.format in ("urdf", "xacro") or (self.format == "sdf" and not sdf_supported())
 
     def named_poses(self, limits: np.ndarray) -> dict[str, np.ndarray]:
         """``home`` (the file's, else :func:`home_pose`), ``zero`` when inside the limits, the file's poses.
@@ -127,6 +134,11 @@ def load_robot_model(
         text = expand_xacro(path, package_dirs=package_dirs, args=xacro_args) if kind == "xacro" else None
         model, info, continuous = load_urdf_model(
             path, locked_joints=locked_joints, gravity_m_s2=gravity_m_s2, text=text
+        )
+        return LoadedModel(model, info, continuous, kind, list(info.notes))
+    if kind == "sdf" and not sdf_supported():
+        model, info, continuous = load_translated_sdf(
+            path, locked_joints=locked_joints, gravity_m_s2=gravity_m_s2
         )
         return LoadedModel(model, info, continuous, kind, list(info.notes))
     model, info, notes, poses = load_mjcf_model(path) if kind == "mjcf" else load_sdf_model(path)
@@ -200,7 +212,7 @@ def _torque_limits(model: pin.Model, file: str, torque_limits_Nm) -> np.ndarray:
 def _file_friction(model: pin.Model, file: str, kind: str) -> FrictionModel:
     damping, coulomb = np.array(model.damping), np.array(model.friction)
     if np.any(damping != 0) or np.any(coulomb != 0):
-        what = "<dynamics damping friction>" if kind in ("urdf", "xacro") else "joint damping, frictionloss"
+        what = "<dynamics damping friction>" if kind != "mjcf" else "joint damping, frictionloss"
         return FrictionModel.create(
             "viscous_coulomb",
             model.nv,

@@ -403,6 +403,7 @@ STARTER_FILES = [
     "arm3.urdf",
     "xacro_ws/arm3_description/urdf/arm3.urdf.xacro",
     "arm3.xml",
+    "arm3_posed.sdf",
     "arm3_mimic_gripper.urdf",
 ]
 

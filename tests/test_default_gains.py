@@ -132,7 +132,7 @@ def test_fixed_model_gains_give_the_bandwidth_at_the_rated_load(name):
     np.testing.assert_allclose(free["kd_Nms_per_rad"] ** 2 / (4 * m * free["kp_Nm_per_rad"]), 1.0, rtol=1e-12)
     capped = bandwidth_gains(robot, w, 1.0, q, design_load_kg=load, sample_period_s=h)
     m_eff = lightest_joint_inertias(robot, q)
-    assert np.all(m_eff <= 1.0 / np.diag(np.linalg.inv(robot.mass_matrix(q))))
+    assert np.all(m_eff <= (1 + 1e-9) / np.diag(np.linalg.inv(robot.mass_matrix(q))))
     assert np.all(m_eff > 0)
     ratio = capped["kd_Nms_per_rad"] * h / m_eff
     assert np.all(ratio <= SAMPLED_DAMPING_LIMIT * (1 + 1e-12))

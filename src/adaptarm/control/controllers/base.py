@@ -16,10 +16,12 @@ so that the simulator can log the true parameters beside ``signals["theta_hat"]`
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
+import pinocchio as pin
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.model.payload import Payload
@@ -184,6 +186,7 @@ _PRIMES = (2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53, 59, 61, 6
 _SPREAD_POSES = 64
 
 
+@functools.cache
 def _halton(count: int, dims: int) -> np.ndarray:
     """The first ``count`` points of the Halton sequence in ``[0, 1)^dims`` (no random draw)."""
     out = np.empty((count, dims))
@@ -196,6 +199,7 @@ def _halton(count: int, dims: int) -> np.ndarray:
                 r += f * (k % base)
                 k //= base
             out[i, d] = r
+    out.setflags(write=False)
     return out
 
 
@@ -204,13 +208,16 @@ def lightest_joint_inertias(robot, q_design_rad: np.ndarray) -> np.ndarray:
 
     The inertia joint ``i`` feels with every other joint free, at its lightest over the
     workspace: what a sampled derivative gain must be stable against (no random draw: the poses
-    are a fixed low-discrepancy set, the joint range clipped to +-pi).
+    are a fixed low-discrepancy set, the joint range clipped to +-pi). ``M^-1`` is Pinocchio's
+    ``computeMinverse`` (rotor inertia included, as in :meth:`Robot.mass_matrix`).
     """
     lim = np.clip(np.asarray(robot.position_limits_rad, float), -np.pi, np.pi)
     poses = lim[:, 0] + _halton(_SPREAD_POSES, robot.n) * (lim[:, 1] - lim[:, 0])
-    m_eff = 1.0 / np.diag(np.linalg.inv(robot.mass_matrix(q_design_rad)))
-    for q in poses:
-        m_eff = np.minimum(m_eff, 1.0 / np.diag(np.linalg.inv(robot.mass_matrix(q))))
+    model = robot.model
+    data = model.createData()
+    m_eff = np.full(robot.n, np.inf)
+    for q in (np.asarray(q_design_rad, float), *poses):
+        np.minimum(m_eff, 1.0 / np.diag(pin.computeMinverse(model, data, q)), out=m_eff)
     return m_eff
 
 

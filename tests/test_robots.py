@@ -698,3 +698,25 @@ def test_a_prismatic_arm_gets_a_quintic_move_in_metres(tmp_path, capsys):
     assert sc.reference.type == "quintic"
     assert sc.reference.target_joints["elbow"] == pytest.approx(0.0 + 0.02)  # home (0 m) + 10 % of 0.2 m
     assert not is_failure(build.run(sc.with_overrides({"simulation.duration_s": 0.5})).status)
+
+
+def test_run_from_refuses_a_xacro_whose_include_changed_since_the_run(tmp_path, monkeypatch, capsys):
+    """The record hashes the model as loaded, so an edited include (not the top file) is seen."""
+    import shutil
+
+    from adaptarm.cli import main
+
+    ws = tmp_path / "xacro_ws"
+    shutil.copytree(FIX / "xacro_ws", ws)
+    top = ws / "arm3_description" / "urdf" / "arm3.urdf.xacro"
+    monkeypatch.chdir(tmp_path)
+    assert main(["inspect", str(top), "--scenario-out", "arm.toml"]) == 0
+    assert main(["run", "arm.toml", "--no-plot", "--out", "run"]) == 0
+    assert main(["run", "--from", "run", "--no-plot", "--out", "same"]) == 0  # nothing changed
+    macros = top.parent / "arm3_macros.xacro"
+    macros.write_text(macros.read_text().replace('<mass value="${m}"/>', '<mass value="${2 * m}"/>'))
+    capsys.readouterr()
+    assert main(["run", "--from", "run", "--no-plot", "--out", "again"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "now loads another model" in err and "robot.urdf" in err
+    assert not (tmp_path / "again").exists()

@@ -84,7 +84,7 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / sc.name
     _check_io(args, sc, out)  # no output is an input, before anything is built or written
     setup = build.build(sc)
-    record = scenario_record(sc, setup.plant.name)
+    record = scenario_record(sc, setup.plant.name, setup.model_robot)
     staged = StagedDir(out)  # refuses an unusable --out before the simulation runs
     if args.log:
         check_output_file(args.log, "--log")

@@ -4,6 +4,9 @@
 ``adaptarm run --from RUN_DIR`` read it back from any working directory. Every file the run
 read (the scenario file, a URDF) is named by its absolute path with its SHA-256, so a file
 that changed or vanished since the run is refused instead of silently giving another robot.
+A robot file may read others (a xacro's includes and arguments, an MJCF's ``<include>``), so
+the record also holds the SHA-256 of the model as loaded (Pinocchio's text archive of the bare
+model), and a rerun whose file loads another model is refused too.
 """
 
 from __future__ import annotations
@@ -15,10 +18,10 @@ from typing import Any
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.scenario import registry, scenarios
-from adaptarm.scenario.build import input_files, resolve_input
+from adaptarm.scenario.build import build_robot, input_files, resolve_input
 from adaptarm.scenario.loaders import read_json
 
-__all__ = ["FORMAT", "inputs_of", "load_record", "scenario_record", "sha256_file"]
+__all__ = ["FORMAT", "inputs_of", "load_record", "robot_model_sha256", "scenario_record", "sha256_file"]
 
 FORMAT = "adaptarm.scenario-record/1"
 
@@ -32,6 +35,11 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
+def robot_model_sha256(robot) -> str:
+    """Hex SHA-256 of a robot's bare model as loaded (Pinocchio's text archive, payload removed)."""
+    return hashlib.sha256(robot.with_payload(None).model.saveToString().encode()).hexdigest()
+
+
 def inputs_of(sc: scenarios.Scenario) -> dict[str, dict[str, str]]:
     """``{key: {"path": absolute path, "sha256": digest}}`` for every file ``sc`` reads."""
     out = {}
@@ -43,11 +51,13 @@ def inputs_of(sc: scenarios.Scenario) -> dict[str, dict[str, str]]:
     return out
 
 
-def scenario_record(sc: scenarios.Scenario, robot_name: str | None = None) -> dict[str, Any]:
+def scenario_record(sc: scenarios.Scenario, robot_name: str | None = None, robot=None) -> dict[str, Any]:
     """The JSON object written as ``scenario.json``.
 
     For a robot file, ``robot.name`` records ``robot_name`` (the loaded robot's name, e.g. the
     URDF's ``<robot name>``), not the built-in default; :func:`load_record` drops it again.
+    ``robot``, the robot the run built from that file, adds ``robot_model_sha256``
+    (:func:`robot_model_sha256`).
     """
     inputs = inputs_of(sc)
     raw = sc.to_dict()
@@ -60,7 +70,10 @@ def scenario_record(sc: scenarios.Scenario, robot_name: str | None = None) -> di
     if "reference.file" in inputs:
         raw["reference"]["file"] = inputs["reference.file"]["path"]
     source = str(Path(sc.source).resolve()) if sc.source else ""
-    return {"format": FORMAT, **raw, "source": source, "inputs": inputs}
+    record = {"format": FORMAT, **raw, "source": source, "inputs": inputs}
+    if robot is not None and "robot.urdf" in inputs:
+        record["robot_model_sha256"] = robot_model_sha256(robot)
+    return record
 
 
 def load_record(run_dir: str | Path) -> scenarios.Scenario:
@@ -81,6 +94,7 @@ def load_record(run_dir: str | Path) -> scenarios.Scenario:
         )
     source = raw.pop("source", "")
     inputs = raw.pop("inputs", {})
+    model_digest = raw.pop("robot_model_sha256", None)
     if not isinstance(source, str) or not isinstance(inputs, dict):
         raise ConfigError("scenario.json", "source must be a string and inputs an object", str(path))
     if isinstance(raw.get("robot"), dict) and raw["robot"].get("urdf"):
@@ -102,4 +116,11 @@ def load_record(run_dir: str | Path) -> scenarios.Scenario:
             raise ConfigError(key, f"{p} no longer exists (the run read it)", str(path))
         if sha256_file(p) != ref["sha256"]:
             raise ConfigError(key, f"{p} has changed since the run (SHA-256 differs)", str(path))
+    if model_digest is not None and robot_model_sha256(build_robot(sc)) != model_digest:
+        raise ConfigError(
+            "robot.urdf",
+            f"{sc.robot.urdf} now loads another model than the run's (a file it includes, or an "
+            "argument, has changed: the loaded model's SHA-256 differs)",
+            str(path),
+        )
     return sc

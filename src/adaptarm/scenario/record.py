@@ -97,6 +97,8 @@ def load_record(run_dir: str | Path) -> scenarios.Scenario:
     model_digest = raw.pop("robot_model_sha256", None)
     if not isinstance(source, str) or not isinstance(inputs, dict):
         raise ConfigError("scenario.json", "source must be a string and inputs an object", str(path))
+    if model_digest is not None and not isinstance(model_digest, str):
+        raise ConfigError("scenario.json: robot_model_sha256", "expected a hex string", str(path))
     if isinstance(raw.get("robot"), dict) and raw["robot"].get("urdf"):
         raw["robot"] = {k: v for k, v in raw["robot"].items() if k != "name"}  # the file's robot name
     est, ctrl = raw.get("estimator"), raw.get("controller")

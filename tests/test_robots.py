@@ -720,3 +720,28 @@ def test_run_from_refuses_a_xacro_whose_include_changed_since_the_run(tmp_path, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "now loads another model" in err and "robot.urdf" in err
     assert not (tmp_path / "again").exists()
+
+
+def test_mjcf_finger_outside_zero_is_locked_inside_its_range_and_sites_are_candidates(tmp_path, capsys):
+    """dm_control's robot_arm.xml family: a finger hinge with range [0.1, 0.5] rad is locked at its
+    lower limit (not at 0, which the model refuses), and two equally deep sites on the hand are
+    refused as ambiguous, each of them listed and accepted by --tool-frame."""
+    from adaptarm.cli import main
+
+    xml = FIX / "arm2_sites.xml"
+    assert main(["inspect", str(xml), "--scenario-out", str(tmp_path / "a.toml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "(gripsite, pinchsite)" in err
+    listed = err.split("one of: ")[1].split(", ")
+    assert {"gripsite", "pinchsite"} <= set(listed)
+    for name in ("gripsite", "pinchsite"):
+        out = tmp_path / f"{name}.toml"
+        assert main(["inspect", str(xml), "--scenario-out", str(out), "--tool-frame", name]) == 0
+        text = out.read_text()
+        assert '"finger_joint" = 0.1' in text and f'tool_frame = "{name}"' in text
+        assert main(["run", str(out), "--no-plot", "--out", str(tmp_path / f"run_{name}")]) == 0
+    robot = robots.from_file(xml, tool_frame="pinchsite", locked_joints={"finger_joint": 0.1})
+    grip = robots.from_file(xml, tool_frame="gripsite", locked_joints={"finger_joint": 0.1})
+    q = np.array([0.3, -0.5])
+    # The two sites sit 0.03 m apart along the hand's z axis: the tool positions differ by that.
+    assert np.linalg.norm(robot.tool_position(q) - grip.tool_position(q)) == pytest.approx(0.03, abs=1e-12)

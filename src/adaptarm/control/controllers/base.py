@@ -208,8 +208,8 @@ def lightest_joint_inertias(robot, q_design_rad: np.ndarray) -> np.ndarray:
 
     The inertia joint ``i`` feels with every other joint free, at its lightest over the
     workspace: what a sampled derivative gain must be stable against (no random draw: the poses
-    are a fixed low-discrepancy set, the joint range clipped to +-pi). ``M^-1`` is Pinocchio's
-    ``computeMinverse`` (rotor inertia included, as in :meth:`Robot.mass_matrix`).
+    are a fixed low-discrepancy set, the joint range clipped to +-pi). ``M`` is Pinocchio's CRBA
+    with one ``Data`` (rotor inertia included, as in :meth:`Robot.mass_matrix`).
     """
     lim = np.clip(np.asarray(robot.position_limits_rad, float), -np.pi, np.pi)
     poses = lim[:, 0] + _halton(_SPREAD_POSES, robot.n) * (lim[:, 1] - lim[:, 0])
@@ -217,7 +217,8 @@ def lightest_joint_inertias(robot, q_design_rad: np.ndarray) -> np.ndarray:
     data = model.createData()
     m_eff = np.full(robot.n, np.inf)
     for q in (np.asarray(q_design_rad, float), *poses):
-        np.minimum(m_eff, 1.0 / np.diag(pin.computeMinverse(model, data, q)), out=m_eff)
+        m = pin.crba(model, data, q)  # upper triangle (computeMinverse refuses mimic joints)
+        np.minimum(m_eff, 1.0 / np.diag(np.linalg.inv(np.triu(m) + np.triu(m, 1).T)), out=m_eff)
     return m_eff
 
 

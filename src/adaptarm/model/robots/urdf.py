@@ -281,6 +281,16 @@ def _validate_mimics(info: UrdfInfo) -> None:
             )
 
 
+def _position_range(model: pin.Model, jm) -> tuple[float | None, float | None]:
+    """A one-coordinate joint's position limits as a URDF gives them (``None``: unlimited)."""
+    if jm.nq != 1:
+        return None, None
+    lo, hi = float(model.lowerPositionLimit[jm.idx_q]), float(model.upperPositionLimit[jm.idx_q])
+    if not (math.isfinite(lo) and math.isfinite(hi)) or max(abs(lo), abs(hi)) > 1e10 or lo > hi:
+        return None, None
+    return lo, hi
+
+
 def info_from_model(model: pin.Model, file: str) -> UrdfInfo:
     """The link/joint facts of a model built from another format (MJCF, SDF).
 
@@ -302,11 +312,12 @@ def info_from_model(model: pin.Model, file: str) -> UrdfInfo:
         info.links[f.name] = UrdfLink(f.name, float(inertia.mass), np.array(inertia.inertia))
         if parent.type in (pin.FrameType.JOINT, pin.FrameType.FIXED_JOINT) and fid > 0:
             up = frames[parent.parentFrame]
-            kind = "fixed"
+            kind, lower, upper = "fixed", None, None
             if parent.type == pin.FrameType.JOINT:
                 jm = model.joints[parent.parentJoint]
                 kind = "prismatic" if "JointModelP" in jm.shortname() else "revolute"
-            info.joints[parent.name] = UrdfJoint(parent.name, kind, up.name, f.name)
+                lower, upper = _position_range(model, jm)
+            info.joints[parent.name] = UrdfJoint(parent.name, kind, up.name, f.name, lower, upper)
         elif fid > 0:
             info.joints[f"{parent.name}->{f.name}"] = UrdfJoint(
                 f"{parent.name}->{f.name}", "fixed", parent.name, f.name
@@ -340,7 +351,8 @@ def tool_frame_candidates(model: pin.Model, info: UrdfInfo) -> list[str]:
     """Frames a payload may sensibly attach to: link frames moved by the last arm joint.
 
     These are the leaf links that are not fingers and every other link frame on the same
-    joint (for the Panda: ``panda_link7``, ``panda_link8``, ``panda_hand``, ``panda_hand_tcp``).
+    joint (for the Panda: ``panda_link7``, ``panda_link8``, ``panda_hand``, ``panda_hand_tcp``;
+    an MJCF's sites on those bodies count as links).
     """
     joints = set()
     for leaf in info.leaves:
@@ -359,10 +371,14 @@ def tool_frame_candidates(model: pin.Model, info: UrdfInfo) -> list[str]:
     return [
         f.name
         for f in model.frames
-        if f.type == pin.FrameType.BODY and f.parentJoint in joints and not info.is_finger(f.name)
+        if f.type in _LINK_FRAMES
+        and f.name in info.links
+        and f.parentJoint in joints
+        and not info.is_finger(f.name)
     ]
 
 
+_LINK_FRAMES = (pin.FrameType.BODY, pin.FrameType.OP_FRAME)  # OP_FRAME: an MJCF site
 TOOL_FRAME_HOW = "set robot.tool_frame in the scenario, or pass --tool-frame NAME to adaptarm inspect"
 
 

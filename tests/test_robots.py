@@ -723,9 +723,10 @@ def test_run_from_refuses_a_xacro_whose_include_changed_since_the_run(tmp_path, 
 
 
 def test_mjcf_finger_outside_zero_is_locked_inside_its_range_and_sites_are_candidates(tmp_path, capsys):
-    """dm_control's robot_arm.xml family: a finger hinge with range [0.1, 0.5] rad is locked at its
-    lower limit (not at 0, which the model refuses), and two equally deep sites on the hand are
-    refused as ambiguous, each of them listed and accepted by --tool-frame."""
+    """dm_control's robot_arm.xml family: a finger hinge with range [0.123456789, 0.5] rad is locked
+    at its lower limit, written unrounded (not at 0, which the model refuses, nor at 0.123457,
+    outside the range), and two equally deep sites on the hand are refused as ambiguous, each of
+    them listed and accepted by --tool-frame."""
     from adaptarm.cli import main
 
     xml = FIX / "arm2_sites.xml"
@@ -738,10 +739,10 @@ def test_mjcf_finger_outside_zero_is_locked_inside_its_range_and_sites_are_candi
         out = tmp_path / f"{name}.toml"
         assert main(["inspect", str(xml), "--scenario-out", str(out), "--tool-frame", name]) == 0
         text = out.read_text()
-        assert '"finger_joint" = 0.1' in text and f'tool_frame = "{name}"' in text
+        assert '"finger_joint" = 0.123456789}' in text and f'tool_frame = "{name}"' in text
         assert main(["run", str(out), "--no-plot", "--out", str(tmp_path / f"run_{name}")]) == 0
-    robot = robots.from_file(xml, tool_frame="pinchsite", locked_joints={"finger_joint": 0.1})
-    grip = robots.from_file(xml, tool_frame="gripsite", locked_joints={"finger_joint": 0.1})
+    robot = robots.from_file(xml, tool_frame="pinchsite", locked_joints={"finger_joint": 0.2})
+    grip = robots.from_file(xml, tool_frame="gripsite", locked_joints={"finger_joint": 0.2})
     q = np.array([0.3, -0.5])
     # The two sites sit 0.03 m apart along the hand's z axis: the tool positions differ by that.
     assert np.linalg.norm(robot.tool_position(q) - grip.tool_position(q)) == pytest.approx(0.03, abs=1e-12)

@@ -612,14 +612,21 @@ def _model_of(ins: Inspection) -> pin.Model:
     return load_robot_model(ins.urdf, locked_joints=locked, gravity_m_s2=ins.gravity_m_s2, **opts).model
 
 
+def _num(x: float) -> str:
+    """Six significant digits when they give ``x`` back exactly, else the shortest exact form
+    (a lock at a limit must not be rounded outside it)."""
+    short = f"{x:.6g}"
+    return short if float(short) == float(x) else repr(float(x))
+
+
 def _toml_list(v) -> str:
-    return "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
+    return "[" + ", ".join(_num(x) for x in v) + "]"
 
 
 def _toml_table(d: dict) -> str:
     def val(v):
         return (
-            f"{v:.6g}"
+            _num(v)
             if isinstance(v, (int, float))
             else f'"{Path(v).as_posix() if isinstance(v, Path) else v}"'
         )
@@ -770,7 +777,9 @@ def _starter_text(ins: Inspection, out_path: Path, *, friction: bool) -> str:
     target = _target(ins)
     names = [j.name for j in ins.joints_independent]
     lines.append(
-        "target_joints = {" + ", ".join(f'"{n}" = {v:.6g}' for n, v in zip(names, target, strict=True)) + "}"
+        "target_joints = {"
+        + ", ".join(f'"{n}" = {_num(v)}' for n, v in zip(names, target, strict=True))
+        + "}"
         "   # rad or m: home + min(10 % of the range, 20 deg), inside the limits"
     )
     lines += [

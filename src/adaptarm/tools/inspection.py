@@ -875,7 +875,7 @@ def starter_sweep(ins: Inspection, scenario_path: str | Path, out_path: str | Pa
     if not top or top <= 0:
         raise ConfigError("--sweep-out", f"no payload range for {ins.name}: {ins.payload_note or 'unknown'}")
     rel = os.path.relpath(Path(scenario_path).resolve(), Path(out_path).resolve().parent)
-    masses = np.linspace(0.0, top, steps)
+    masses = [float(f"{m:.6g}") for m in np.linspace(0.0, top, steps)]  # a grid, not a limit: rounded
     return "\n".join(
         [
             f'name = "{ins.name}-payload"',

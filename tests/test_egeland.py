@@ -262,9 +262,9 @@ def test_applied_keeps_the_estimate_physical_on_an_overload_it_cannot_hold():
     assert "tracking_failed" in res.flags  # the limits cannot hold 15 kg: the arm falls and spins
 
 
-def test_applied_runs_on_the_python_loop_with_the_reason_recorded_and_is_refused_for_gradient_laws():
-    res = _overload(5.0, "applied")
-    assert res.meta["backend"] == "python" and "applied torque" in res.meta["backend_reason"]
+def test_applied_runs_on_the_native_loop_and_is_refused_for_gradient_laws():
+    res = _overload(5.0, "applied")  # the native twin predicts with the applied torque (issue 23 item 2)
+    assert res.meta["backend"] == "native" and res.meta["backend_reason"] is None
     sc = scenarios.from_dict(
         {
             "robot": {"name": "panda"},

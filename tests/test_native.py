@@ -235,6 +235,56 @@ def test_slotine_li_native_equals_python(over):
     _assert_equivalent(rp, rn)
 
 
+# The overload matrix's clipped cases (docs/egeland1987.md): the Panda far over its rated load
+# (cut at 1 s: past it the clipped, diverging estimate amplifies rounding ~10x per 0.1 s on both
+# backends alike) and egeland3's clipped paper rows, each under every estimator.clipped_torque.
+_CLIPPED_CASES = {
+    "panda_15kg": ("panda, 15 kg (rated 3 kg)", {"simulation.duration_s": 1.0}),
+    "egeland3_position": ("egeland3, position (paper), torque clipped", {}),
+    "egeland3_position_velocity": ("egeland3, position+velocity (paper), torque clipped", {}),
+}
+
+
+@pytest.mark.parametrize("mode", ["freeze", "applied", "ignore"])
+@pytest.mark.parametrize("case", sorted(_CLIPPED_CASES))
+def test_clipped_torque_modes_native_equals_python(case, mode):
+    """Issue 23 item 2, 26 item 5: every estimator.clipped_torque mode runs on the native twin
+    (auto picks it, no fallback) and agrees with Python in theta, P, q, tau and every metric."""
+    from adaptarm.studies.experiments.egeland1987 import overload_cases
+
+    name, over = _CLIPPED_CASES[case]
+    sc = overload_cases()[name].with_overrides({"estimator.clipped_torque": mode, **over})
+    assert sc.simulation.torque_limits == "clip"
+    setup = build.build(sc)
+    assert setup.controller.clipped_torque == mode
+    auto = setup.run()
+    assert auto.meta["backend"] == "native" and auto.meta["backend_reason"] is None
+    rp, rn = _both(sc)
+    assert rp.metrics()["torque_limit_exceeded"]  # the clipped branch ran
+    assert {"theta_hat", "P_diag"} <= rn.signals.keys()
+    _assert_equivalent(rp, rn)
+
+
+@pytest.mark.parametrize("mode", ["freeze", "ignore"])
+@pytest.mark.parametrize("controller", ["slotine_li", "craig_hsu_sastry"])
+def test_gradient_laws_clipped_native_equals_python(controller, mode):
+    """The gradient laws' clipped_torque (freeze, their default, or ignore) on a clipped step: native under auto."""
+    sc = _custom(
+        **{
+            "controller.type": controller,
+            "simulation.torque_limits": "clip",
+            "reference.type": "step",
+            "reference.t_step_s": 0.05,
+            "estimator.clipped_torque": mode,
+        }
+    )
+    assert build.build(sc).controller.freeze_while_clipped == (mode == "freeze")
+    assert build.run(sc).meta["backend"] == "native"
+    rp, rn = _both(sc)
+    assert rp.metrics()["torque_limit_exceeded"]
+    _assert_equivalent(rp, rn)
+
+
 def test_divergence_is_reported_identically():
     sc = _custom(
         **{"controller.kp_per_s2": 1e9, "controller.kd_per_s": 1e2, "simulation.torque_limits": "off"}

@@ -70,19 +70,26 @@ def test_the_driver_reports_a_crash_and_carries_on():
 
 # ------------------------------------------------------------------ the Python side of the twin rules
 def test_supports_says_why_not_and_both_backends_ask_it():
-    """One check: a plan that clips the torque under an estimate frozen while clipped is not
-    native; ``auto`` falls back with that reason, ``native`` refuses with it, ``run_plan`` too."""
+    """One check: a plan whose controller has no twin (a user's subclass) is not native; ``auto``
+    falls back with that reason, ``native`` refuses with it, ``run_plan`` too. Torque limits are
+    no reason: every estimator.clipped_torque mode has its twin (issue 23 item 2)."""
     from adaptarm.base.errors import ConfigError
+    from adaptarm.control.controllers.computed_torque import ComputedTorque
     from adaptarm.sim.loop import simulate
 
-    ok = native_attacks.plan_of("EgelandAdaptiveCT")
-    assert native.supports(ok) and native.supports(ok).reason is None
-    plan = native_attacks.plan_of(
-        "EgelandAdaptiveCT", **{"simulation.torque_limits": "clip", "estimator.freeze_while_clipped": True}
-    )
+    class UserCT(ComputedTorque):
+        pass
+
+    for mode in ("freeze", "applied", "ignore"):
+        clipped = native_attacks.plan_of(
+            "EgelandAdaptiveCT", **{"simulation.torque_limits": "clip", "estimator.clipped_torque": mode}
+        )
+        assert native.supports(clipped) and native.supports(clipped).reason is None, mode
+    plan = native_attacks.plan_of("ComputedTorque", **{"simulation.torque_limits": "clip"})
+    plan.controller = UserCT(plan.controller.robot)
     support = native.supports(plan)
-    assert not support and "freeze" in support.reason
-    with pytest.raises(ConfigError, match="freeze"):
+    assert not support and "UserCT" in support.reason and "no native twin" in support.reason
+    with pytest.raises(ConfigError, match="no native twin"):
         native.run_plan(plan)
     args = dict(
         duration_s=0.03,
@@ -92,8 +99,8 @@ def test_supports_says_why_not_and_both_backends_ask_it():
         torque_limits="clip",
     )
     res = simulate(plan.plant, plan.controller, _reference(plan), backend="auto", **args)
-    assert res.meta["backend"] == "python" and "freeze" in res.meta["backend_reason"]
-    with pytest.raises(ConfigError, match="native: .*freeze"):
+    assert res.meta["backend"] == "python" and "no native twin" in res.meta["backend_reason"]
+    with pytest.raises(ConfigError, match="native: .*no native twin"):
         simulate(plan.plant, plan.controller, _reference(plan), backend="native", **args)
 
 

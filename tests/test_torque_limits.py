@@ -102,7 +102,7 @@ def test_an_estimate_that_runs_away_under_clipping_is_reported_and_freezing_prev
     assert np.all(np.isfinite(th)) and 0.0 <= th.min() and th.max() <= 2 * 15.0
     # Frozen, it does not run away; but the arm sags under 5x its rated load and the estimator
     # is held for most of the run: not "ok" (issue 23).
-    assert frozen.meta["backend"] == "python" and m["torque_limited"]
+    assert frozen.meta["backend"] == "native" and m["torque_limited"]  # freeze has its twin (issue 23)
     assert frozen.status == "tracking_failed" and "torque_limited" in frozen.flags
     if controller == "egeland":  # held at its start for almost the whole run while the arm sags
         assert set(frozen.flags) == {"tracking_failed", "estimate_stalled", "torque_limited"}

@@ -118,9 +118,13 @@ int main(int argc, char** argv) {
   ec.theta_max = at("theta_max").vec();
   ec.dead_zone = at("dead_zone").scalar();
   ec.track_information = at("track_information").scalar() != 0;
+  adaptarm::ClippedTorque clipped;  // estimator.clipped_torque
+  clipped.freeze = at("freeze_while_clipped").scalar() != 0;
+  clipped.torque_limits = at("torque_limits_Nm").vec();
+  clipped.project_inertia = at("project_inertia").scalar() != 0;
   adaptarm::EgelandAdaptiveCT ctrl(rc, ec, at("position_velocity").scalar() != 0,
                                    at("exact_prediction").scalar() != 0, at("kp").vec(), at("kd").vec(),
-                                   at("K1").vec(), at("K2_times_T").vec(), "egeland");
+                                   at("K1").vec(), at("K2_times_T").vec(), "egeland", clipped);
 
   adaptarm::LoopInput in;
   auto rows = [&](const char* k) -> adaptarm::RowMat {

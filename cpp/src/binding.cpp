@@ -49,6 +49,11 @@ std::vector<RowMat> signal_logs(Controller& controller, const LoopInput& in) {
   return logs;
 }
 
+/// Egeland's clipped-torque options (core.hpp ClippedTorque).
+ClippedTorque clipped_torque(bool freeze, const Vec& torque_limits, bool project_inertia) {
+  return ClippedTorque{freeze, torque_limits, project_inertia};
+}
+
 nb::dict run(std::vector<Plant*> plants, Controller& controller, const LoopInput& in) {
   in.validate();
   const Eigen::Index n = in.n(), n_log = in.n_log();
@@ -172,14 +177,16 @@ NB_MODULE(_core, m) {
       .def(
           "step",
           [](Controller& c, double t, const Vec& q, nb::object qd, const Vec& qr, const Vec& qdr, const Vec& qddr,
-             const Vec& r) -> Vec {
+             const Vec& r, bool torque_clipped) -> Vec {
             const std::optional<Vec> v = optional_velocity(qd);
             const Vec* vp = v ? &*v : nullptr;
             c.check_step(t, q, vp, qr, qdr, qddr, r);
+            c.set_torque_clipped(torque_clipped);
             return c.step(t, q, vp, qr, qdr, qddr, r);
           },
           nb::arg("t_s"), nb::arg("q"), nb::arg("qd").none(), nb::arg("q_ref"), nb::arg("qd_ref"),
-          nb::arg("qdd_ref"), nb::arg("r"))
+          nb::arg("qdd_ref"), nb::arg("r"), nb::arg("torque_clipped") = false,
+          "One sample; torque_clipped: the torque held since the last one was clipped (Measurement.torque_clipped).")
       .def_prop_ro("signal_names",
                    [](const Controller& c) {
                      std::vector<std::string> names;
@@ -218,30 +225,35 @@ NB_MODULE(_core, m) {
              const Mat& V, const Mat& W, const Mat& Winv, double trace_limit, const Vec& theta_min,
              const Vec& theta_max, double dead_zone, bool track_information, bool position_velocity,
              bool exact_prediction, const Vec& kp, const Vec& kd, const Vec& K1, const Vec& K2T,
-             const std::string& name) {
+             const std::string& name, bool freeze, const Vec& torque_limits, bool project_inertia) {
             RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
             RPEMConfig ec{theta0, P0, V, W, Winv, trace_limit, theta_min, theta_max, dead_zone, track_information};
-            new (self) EgelandAdaptiveCT(rc, ec, position_velocity, exact_prediction, kp, kd, K1, K2T, name);
+            new (self) EgelandAdaptiveCT(rc, ec, position_velocity, exact_prediction, kp, kd, K1, K2T, name,
+                                         clipped_torque(freeze, torque_limits, project_inertia));
           },
           nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
           nb::arg("minv_upper_only"), nb::arg("theta0"), nb::arg("P0"), nb::arg("V"), nb::arg("W"), nb::arg("Winv"),
           nb::arg("trace_limit"), nb::arg("theta_min"), nb::arg("theta_max"), nb::arg("dead_zone"),
           nb::arg("track_information"), nb::arg("position_velocity"), nb::arg("exact_prediction"), nb::arg("kp"),
-          nb::arg("kd"), nb::arg("K1"), nb::arg("K2_times_T"), nb::arg("name"))
+          nb::arg("kd"), nb::arg("K1"), nb::arg("K2_times_T"), nb::arg("name"), nb::arg("freeze_while_clipped"),
+          nb::arg("torque_limits_Nm"), nb::arg("project_inertia"))
       .def(
           "__init__",
           [](EgelandAdaptiveCT* self, const std::string& bare_model, int tool_joint, const Mat& TS,
              const Vec& pi_link_fixed, const Vec& pi_all, bool minv_upper_only, const Vec& theta0, const Mat& P0,
              const Mat& W, double forgetting, bool position_velocity, bool exact_prediction, const Vec& kp,
-             const Vec& kd, const Vec& K1, const Vec& K2T, const std::string& name) {
+             const Vec& kd, const Vec& K1, const Vec& K2T, const std::string& name, bool freeze,
+             const Vec& torque_limits, bool project_inertia) {
             RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
             RLSConfig ec{theta0, P0, W, forgetting};
-            new (self) EgelandAdaptiveCT(rc, ec, position_velocity, exact_prediction, kp, kd, K1, K2T, name);
+            new (self) EgelandAdaptiveCT(rc, ec, position_velocity, exact_prediction, kp, kd, K1, K2T, name,
+                                         clipped_torque(freeze, torque_limits, project_inertia));
           },
           nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
           nb::arg("minv_upper_only"), nb::arg("theta0"), nb::arg("P0"), nb::arg("W"), nb::arg("forgetting"),
           nb::arg("position_velocity"), nb::arg("exact_prediction"), nb::arg("kp"), nb::arg("kd"), nb::arg("K1"),
-          nb::arg("K2_times_T"), nb::arg("name"), "The same predictor feeding recursive least squares.")
+          nb::arg("K2_times_T"), nb::arg("name"), nb::arg("freeze_while_clipped"), nb::arg("torque_limits_Nm"),
+          nb::arg("project_inertia"), "The same predictor feeding recursive least squares.")
       .def_prop_ro("theta", [](const EgelandAdaptiveCT& c) -> Vec { return c.estimator().theta; })
       .def_prop_ro("P", [](const EgelandAdaptiveCT& c) -> Mat { return c.estimator().P; });
 
@@ -250,13 +262,14 @@ NB_MODULE(_core, m) {
           "__init__",
           [](SlotineLi* self, const std::string& bare_model, int tool_joint, const Mat& TS, const Vec& pi_link_fixed,
              const Vec& pi_all, const Vec& theta0, const Mat& gamma, const Vec& lam, const Vec& kd, bool project,
-             bool project_inertia, double cutoff, const std::string& name) {
+             bool project_inertia, double cutoff, const std::string& name, bool freeze) {
             RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, false};
-            new (self) SlotineLi(rc, theta0, gamma, lam, kd, project, project_inertia, cutoff, name);
+            new (self) SlotineLi(rc, theta0, gamma, lam, kd, project, project_inertia, cutoff, name, freeze);
           },
           nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
           nb::arg("theta0"), nb::arg("gamma"), nb::arg("lambda_per_s"), nb::arg("kd_Nms_per_rad"), nb::arg("project"),
-          nb::arg("project_inertia"), nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"));
+          nb::arg("project_inertia"), nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"),
+          nb::arg("freeze_while_clipped"));
 
   nb::class_<CraigHsuSastry, Controller>(m, "CraigHsuSastry")
       .def(
@@ -264,15 +277,16 @@ NB_MODULE(_core, m) {
           [](CraigHsuSastry* self, const std::string& bare_model, int tool_joint, const Mat& TS,
              const Vec& pi_link_fixed, const Vec& pi_all, bool minv_upper_only, const Vec& theta0, const Mat& gamma,
              const Vec& psi, const Vec& kp, const Vec& kv, bool project, bool project_inertia, double acc_cutoff,
-             double cutoff, const std::string& name) {
+             double cutoff, const std::string& name, bool freeze) {
             RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
-            new (self) CraigHsuSastry(rc, theta0, gamma, psi, kp, kv, project, project_inertia, acc_cutoff, cutoff, name);
+            new (self)
+                CraigHsuSastry(rc, theta0, gamma, psi, kp, kv, project, project_inertia, acc_cutoff, cutoff, name, freeze);
           },
           nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
           nb::arg("minv_upper_only"), nb::arg("theta0"), nb::arg("gamma"), nb::arg("lambda_per_s"),
           nb::arg("kp_per_s2"), nb::arg("kd_per_s"), nb::arg("project"), nb::arg("project_inertia"),
           nb::arg("acceleration_filter_cutoff_hz"), nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"),
-          "acceleration_filter_cutoff_hz <= 0: the raw backward difference.");
+          nb::arg("freeze_while_clipped"), "acceleration_filter_cutoff_hz <= 0: the raw backward difference.");
 
   nb::class_<KimShinAMFC, Controller>(m, "KimShinAMFC")
       .def(

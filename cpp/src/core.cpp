@@ -226,6 +226,7 @@ void Controller::reset(double t_s, const Vec& q, const Vec* qd, double sample_pe
   }
   check::positive("reset.sample_period_s", sample_period_s);
   ready_ = false;
+  torque_clipped_ = false;
   do_reset(t_s, q, qd, sample_period_s);
   ready_ = true;
 }
@@ -669,9 +670,9 @@ void SensitivityPredictor::propagate(const Vec& u, const Mat& A) {
 // ------------------------------------------------------------------- gradient baselines
 PayloadAdaptive::PayloadAdaptive(const RegressorConfig& reg, Vec theta0, Mat gamma, bool project,
                                  bool project_inertia, double cutoff_hz, std::string name,
-                                 std::initializer_list<std::pair<const char*, const Vec*>> gains)
+                                 std::initializer_list<std::pair<const char*, const Vec*>> gains, bool freeze)
     : reg_(reg), est_(GradientConfig{std::move(theta0), std::move(gamma), project, project_inertia}),
-      vel_(cutoff_hz), name_(std::move(name)) {
+      vel_(cutoff_hz), name_(std::move(name)), freeze_(freeze) {
   n_ = reg_.n();
   if (est_.p() != reg_.p())
     check::fail("estimator.theta0",
@@ -688,9 +689,9 @@ void PayloadAdaptive::start(const Vec& q, double T) {
 }
 
 SlotineLi::SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lam, Vec kd, bool project,
-                     bool project_inertia, double cutoff_hz, std::string name)
+                     bool project_inertia, double cutoff_hz, std::string name, bool freeze_while_clipped)
     : PayloadAdaptive(reg, std::move(theta0), std::move(gamma), project, project_inertia, cutoff_hz, std::move(name),
-                      {{"controller.lambda_per_s", &lam}, {"controller.kd_Nms_per_rad", &kd}}),
+                      {{"controller.lambda_per_s", &lam}, {"controller.kd_Nms_per_rad", &kd}}, freeze_while_clipped),
       lam_(std::move(lam)), kd_(std::move(kd)) {}
 
 void SlotineLi::do_reset(double, const Vec& q, const Vec*, double T) {
@@ -729,16 +730,17 @@ const Vec& SlotineLi::step(double, const Vec& q, const Vec* qd_meas, const Vec& 
   // Adaptation, after the torque: theta' = -Gamma Y_theta^T s (eps = s, psi = -Y_theta^T)
   y_theta_.noalias() = y_.middleCols(reg_.tool_column(), 10) * reg_.TS();
   psi_ = -y_theta_.transpose();
-  est_.update(s_, psi_);
+  if (adapts()) est_.update(s_, psi_);
   reg_.set_theta(est_.theta);
   return tau_;
 }
 
 CraigHsuSastry::CraigHsuSastry(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec psi, Vec kp, Vec kv,
                                bool project, bool project_inertia, double acc_cutoff_hz, double cutoff_hz,
-                               std::string name)
+                               std::string name, bool freeze_while_clipped)
     : PayloadAdaptive(reg, std::move(theta0), std::move(gamma), project, project_inertia, cutoff_hz, std::move(name),
-                      {{"controller.lambda_per_s", &psi}, {"controller.kp_per_s2", &kp}, {"controller.kd_per_s", &kv}}),
+                      {{"controller.lambda_per_s", &psi}, {"controller.kp_per_s2", &kp}, {"controller.kd_per_s", &kv}},
+                      freeze_while_clipped),
       psi_gain_(std::move(psi)), kp_(std::move(kp)), kv_(std::move(kv)), acc_cutoff_hz_(acc_cutoff_hz) {
   if (std::isnan(acc_cutoff_hz)) check::fail("controller.acceleration_filter_cutoff_hz", "must not be NaN");
 }
@@ -770,7 +772,7 @@ const Vec& CraigHsuSastry::step(double, const Vec& q, const Vec* qd_meas, const 
     b_.col(0) = e1_prev_;
     reg_.solve_mass(q_prev_, b_, w_);  // M_hat^-1 E1
     tmp_ = w_.col(0);
-    est_.update(tmp_, psi_);  // eps = M_hat^-1 E1, psi = Y_theta^T
+    if (adapts()) est_.update(tmp_, psi_);  // eps = M_hat^-1 E1, psi = Y_theta^T
   }
   e_ = q_ref - q;
   ed_ = qd_ref - qd;
@@ -934,21 +936,25 @@ const Vec& KimShinAMFC::step_full(const Vec& q, const Vec& qd, const Vec& q_ref,
 
 // ------------------------------------------------------------------------------ Egeland
 EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, RPEMConfig est, bool position_velocity,
-                                     bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T, std::string name)
+                                     bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T, std::string name,
+                                     ClippedTorque clipped)
     : EgelandAdaptiveCT(reg, std::make_unique<RPEMEstimator>(std::move(est)), position_velocity, exact_prediction,
-                        std::move(kp), std::move(kd), std::move(K1), std::move(K2T), std::move(name)) {}
+                        std::move(kp), std::move(kd), std::move(K1), std::move(K2T), std::move(name),
+                        std::move(clipped)) {}
 
 EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, RLSConfig est, bool position_velocity,
-                                     bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T, std::string name)
+                                     bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T, std::string name,
+                                     ClippedTorque clipped)
     : EgelandAdaptiveCT(reg, std::make_unique<RLSEstimator>(std::move(est)), position_velocity, exact_prediction,
-                        std::move(kp), std::move(kd), std::move(K1), std::move(K2T), std::move(name)) {}
+                        std::move(kp), std::move(kd), std::move(K1), std::move(K2T), std::move(name),
+                        std::move(clipped)) {}
 
 EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, std::unique_ptr<ParameterEstimator> est,
                                      bool position_velocity, bool exact_prediction, Vec kp, Vec kd, Vec K1, Vec K2T,
-                                     std::string name)
+                                     std::string name, ClippedTorque clipped)
     : reg_(reg), est_(std::move(est)),
       pred_(reg_.n(), reg_.p(), position_velocity, exact_prediction, std::move(K1), std::move(K2T)),
-      kp_(std::move(kp)), kd_(std::move(kd)), name_(std::move(name)) {
+      kp_(std::move(kp)), kd_(std::move(kd)), name_(std::move(name)), clipped_(std::move(clipped)) {
   n_ = reg_.n();
   if (est_->p() != reg_.p())
     check::fail("estimator.theta0",
@@ -957,6 +963,12 @@ EgelandAdaptiveCT::EgelandAdaptiveCT(const RegressorConfig& reg, std::unique_ptr
     check::shape("estimator.W", est_->m(), est_->m(), n_, n_);
   check_gains("controller.kp_per_s2", kp_, n_);
   check_gains("controller.kd_per_s", kd_, n_);
+  const Vec& lim = clipped_.torque_limits;
+  if (lim.size() != 0) {  // "applied": the limits the loop clips at, as LoopInput's tau_limits
+    check::size("torque_limits_Nm", lim.size(), n_);
+    if (lim.hasNaN() || (lim.array() < 0.0).any()) check::fail("torque_limits_Nm", "must be >= 0 (inf: none)");
+  }
+  if (clipped_.project_inertia && est_->p() != 10) check::fail("project_inertia", "needs the 'full' map (p = 10)");
 }
 
 void EgelandAdaptiveCT::do_reset(double, const Vec& q, const Vec* qd, double T) {
@@ -968,6 +980,9 @@ void EgelandAdaptiveCT::do_reset(double, const Vec& q, const Vec* qd, double T) 
   tmp_.setZero(n);
   x_hat_.setZero(2 * n);
   P_diag_.setZero(p);
+  u_a_.setZero(n);
+  b_.setZero(n, 1);
+  w_.setZero(n, 1);
   reg_.set_theta(est_->theta);
   signals_ = {{"theta_hat", est_->theta.data(), p},
               {"P_diag", P_diag_.data(), p},
@@ -979,9 +994,12 @@ void EgelandAdaptiveCT::do_reset(double, const Vec& q, const Vec* qd, double T) 
 const Vec& EgelandAdaptiveCT::step(double, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                                    const Vec& qdd_ref, const Vec&) {
   const Eigen::Index n = n_;
-  pred_.error(q, qd);                 // (16) and (20), or (22) and (24)
-  est_->update(pred_.eps, pred_.psi);  // (8)-(10)
-  pred_.correct(q, qd);               // (17) or (21)
+  pred_.error(q, qd);  // (16) and (20), or (22) and (24)
+  if (!(torque_clipped_ && clipped_.freeze)) {
+    est_->update(pred_.eps, pred_.psi);  // (8)-(10)
+    if (clipped_.torque_limits.size() != 0) physical_projection(est_->theta, clipped_.project_inertia);
+  }
+  pred_.correct(q, qd);  // (17) or (21)
   // (18): u = qdd_r - G1 (q_r - xhat1) - G2 (qd_r - xhat2), G1 = -Kp, G2 = -Kd
   u_ = q_ref - pred_.xhat1;
   u_.array() *= kp_.array();
@@ -991,12 +1009,30 @@ const Vec& EgelandAdaptiveCT::step(double, const Vec& q, const Vec* qd, const Ve
   u_ += qdd_ref;
   // (2) with the estimate: tau = RNEA(q, qd, u; theta_hat); one Cholesky of M_hat
   reg_.torque_and_regressor(pred_.xhat1, pred_.xhat2, u_, est_->theta);
-  reg_.solve_mass(pred_.xhat1, reg_.y_theta, A_);  // M_hat^-1 Y_theta
-  pred_.propagate(u_, A_);                         // (14), (19) or (23)
+  const Vec& lim = clipped_.torque_limits;
+  if (lim.size() != 0 && (reg_.tau.array().abs() > lim.array()).any()) {
+    propagate_applied();  // "applied": predict with the clipped torque
+  } else {
+    reg_.solve_mass(pred_.xhat1, reg_.y_theta, A_);  // M_hat^-1 Y_theta
+    pred_.propagate(u_, A_);                         // (14), (19) or (23)
+  }
   x_hat_.head(n) = pred_.xhat1;
   x_hat_.tail(n) = pred_.xhat2;
   P_diag_ = est_->P.diagonal();
   return reg_.tau;
+}
+
+void EgelandAdaptiveCT::propagate_applied() {
+  const Vec& lim = clipped_.torque_limits;
+  const Vec& tau = reg_.tau;
+  b_.col(0) = tau.cwiseMax(-lim).cwiseMin(lim) - tau;  // tau_a - tau
+  reg_.solve_mass(pred_.xhat1, b_, w_);
+  u_a_ = u_ + w_.col(0);  // u_a = u + M_hat^-1 (tau_a - tau)
+  // M_hat^-1 Y_theta(x, u_a): the regressor at the applied acceleration (reg_.tau is kept)
+  reg_.y_theta.noalias() =
+      reg_.joint_torque_regressor(pred_.xhat1, pred_.xhat2, u_a_).middleCols(reg_.tool_column(), 10) * reg_.TS();
+  reg_.solve_mass(pred_.xhat1, reg_.y_theta, A_);
+  pred_.propagate(u_a_, A_);
 }
 
 // --------------------------------------------------------------------------------- loop
@@ -1097,6 +1133,7 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
   controller.reset(in.times[0], mq, qd_ptr, in.sample_period_s);
   const auto& sigs = controller.signals();
   std::size_t active = 0;
+  bool clipped = false;  // whether the torque now held was clipped (Python's _PythonLoop.clipped)
   out.k_end = n_log;
   out.diverged = false;
   const double max_sq = in.max_speed_rad_s * in.max_speed_rad_s;
@@ -1110,6 +1147,7 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
     rqd = in.ref_qd.row(idx).transpose();
     rqdd = in.ref_qdd.row(idx).transpose();
     rr = in.ref_r.row(idx).transpose();
+    controller.set_torque_clipped(clipped);  // over the interval that ends now
     const auto c0 = std::chrono::steady_clock::now();
     const Vec& tau = controller.step(t, mq, qd_ptr, rq, rqd, rqdd, rr);
     const auto c1 = std::chrono::steady_clock::now();
@@ -1117,7 +1155,10 @@ void run_loop(const LoopInput& in, std::vector<Plant*>& plants, Controller& cont
     if (check_limits) {
       if (k >= 0)
         for (int j = 0; j < n; ++j) out.saturated[j] += std::abs(tau_hold[j]) > tau_lim[j];
-      if (clip) tau_hold = tau_hold.cwiseMax(-tau_lim).cwiseMin(tau_lim);
+      if (clip) {
+        clipped = (tau_hold.array().abs() > tau_lim.array()).any();
+        tau_hold = tau_hold.cwiseMax(-tau_lim).cwiseMin(tau_lim);
+      }
     }
     // simulation.py _first_bad: the first non-finite or absurd signal
     const char* bad = nullptr;

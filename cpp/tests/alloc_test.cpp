@@ -38,7 +38,9 @@ void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::f
 
 using adaptarm::Vec;
 
-static long count_steps(adaptarm::Controller& c, adaptarm::Plant& plant, bool with_velocity, bool step_plant) {
+// `clipped`: every step told that the torque held before it was clipped (Controller::set_torque_clipped).
+static long count_steps(adaptarm::Controller& c, adaptarm::Plant& plant, bool with_velocity, bool step_plant,
+                        bool clipped) {
   const int n = plant.n();
   Vec q = Vec::Constant(n, 0.1), v = Vec::Zero(n), qr = Vec::Constant(n, 0.3), qdr = Vec::Constant(n, 0.2);
   Vec qddr = Vec::Constant(n, -0.1), r = qr, tau(n);
@@ -46,6 +48,7 @@ static long count_steps(adaptarm::Controller& c, adaptarm::Plant& plant, bool wi
   g_allocations = 0;
   g_counting = true;
   for (int k = 0; k < 1000; ++k) {
+    c.set_torque_clipped(clipped);
     tau = c.step(k * 1e-3, q, with_velocity ? &v : nullptr, qr, qdr, qddr, r);
     if (step_plant) plant.rk4(q, v, tau, 1e-3);
   }
@@ -72,6 +75,17 @@ int main(int argc, char** argv) {
   const Vec kp = Vec::Constant(n, 400.0), kd = Vec::Constant(n, 40.0);
   adaptarm::ComputedTorque ct(model, kp, kd, 50.0);
   adaptarm::PDGravity pd(model, kp, kd, 50.0);
+  // RPEM with p parameters and n measurements.
+  auto rpem = [&](int p) {
+    adaptarm::RPEMConfig ec;
+    ec.theta0 = Vec::Zero(p);
+    ec.P0 = adaptarm::Mat::Identity(p, p);
+    ec.V = 1e-4 * adaptarm::Mat::Identity(p, p);
+    ec.W = 1e-2 * adaptarm::Mat::Identity(n, n);
+    ec.Winv = 1e2 * adaptarm::Mat::Identity(n, n);
+    ec.trace_limit = 1e3 * p;
+    return ec;
+  };
   // Egeland: a payload on the last joint, p = 1 (point mass at the tool origin) and p = 10 (full).
   auto egeland = [&](int p, bool pv) {
     adaptarm::RegressorConfig rc;
@@ -82,20 +96,14 @@ int main(int argc, char** argv) {
     rc.pi_all.setZero(10 * (model.njoints - 1));
     for (int i = 1; i < model.njoints; ++i)
       rc.pi_all.segment(10 * (i - 1), 10) = model.inertias[static_cast<std::size_t>(i)].toDynamicParameters();
-    adaptarm::RPEMConfig ec;
-    ec.theta0 = Vec::Zero(p);
-    ec.P0 = adaptarm::Mat::Identity(p, p);
-    ec.V = 1e-4 * adaptarm::Mat::Identity(p, p);
-    ec.W = 1e-2 * adaptarm::Mat::Identity(n, n);
-    ec.Winv = 1e2 * adaptarm::Mat::Identity(n, n);
-    ec.trace_limit = 1e3 * p;
+    adaptarm::RPEMConfig ec = rpem(p);
     ec.track_information = true;
     ec.dead_zone = 1e-9;
     return std::make_unique<adaptarm::EgelandAdaptiveCT>(rc, ec, pv, false, kp, kd, Vec::Constant(n, 1.0),
                                                           Vec::Constant(n, 0.2), "egeland");
   };
   auto eg_pv1 = egeland(1, true), eg_pv10 = egeland(10, true), eg_p1 = egeland(1, false), eg_p10 = egeland(10, false);
-  auto slotine = [&](int p) {
+  auto slotine = [&](int p, bool freeze = false) {
     adaptarm::RegressorConfig rc;
     rc.bare_model = ss.str();
     rc.tool_joint = static_cast<int>(model.njoints) - 1;
@@ -105,9 +113,10 @@ int main(int argc, char** argv) {
     for (int i = 1; i < model.njoints; ++i)
       rc.pi_all.segment(10 * (i - 1), 10) = model.inertias[static_cast<std::size_t>(i)].toDynamicParameters();
     return std::make_unique<adaptarm::SlotineLi>(rc, Vec::Zero(p), adaptarm::Mat::Identity(p, p),
-                                                 Vec::Constant(n, 20.0), Vec::Constant(n, 10.0), true, p == 10, 50.0);
+                                                 Vec::Constant(n, 20.0), Vec::Constant(n, 10.0), true, p == 10, 50.0,
+                                                 "slotine_li", freeze);
   };
-  auto sl1 = slotine(1), sl10 = slotine(10);
+  auto sl1 = slotine(1), sl10 = slotine(10), sl10_frozen = slotine(10, true);
   auto regressor = [&](int p) {
     adaptarm::RegressorConfig rc;
     rc.bare_model = ss.str();
@@ -119,14 +128,28 @@ int main(int argc, char** argv) {
       rc.pi_all.segment(10 * (i - 1), 10) = model.inertias[static_cast<std::size_t>(i)].toDynamicParameters();
     return rc;
   };
+  // Egeland under clipped torques: "applied" (limits low enough to clip every step, the full map's
+  // projection) and "freeze", the loop's flag set as if every torque had been clipped.
+  auto egeland_clipped = [&](int p, bool applied) {
+    adaptarm::RPEMConfig ec = rpem(p);
+    adaptarm::ClippedTorque clipped;
+    clipped.freeze = !applied;
+    if (applied) clipped.torque_limits = Vec::Constant(n, 0.5);
+    clipped.project_inertia = applied && p == 10;
+    return std::make_unique<adaptarm::EgelandAdaptiveCT>(regressor(p), ec, false, false, kp, kd, Vec::Constant(n, 1.0),
+                                                          Vec::Constant(n, 0.2), "egeland", clipped);
+  };
+  auto eg_applied1 = egeland_clipped(1, true), eg_applied10 = egeland_clipped(10, true);
+  auto eg_freeze = egeland_clipped(4, false);
   // Craig-Hsu-Sastry: p = 1 and p = 10 with the full map's inertia projection.
-  auto chs = [&](int p) {
+  auto chs = [&](int p, bool freeze = false) {
     Vec theta0 = Vec::Zero(p);
     theta0[0] = 1.0;
     return std::make_unique<adaptarm::CraigHsuSastry>(regressor(p), theta0, 50.0 * adaptarm::Mat::Identity(p, p),
-                                                      Vec::Constant(n, 10.0), kp, kd, true, p == 10, 30.0, 50.0);
+                                                      Vec::Constant(n, 10.0), kp, kd, true, p == 10, 30.0, 50.0,
+                                                      "craig_hsu_sastry", freeze);
   };
-  auto chs1 = chs(1), chs10 = chs(10);
+  auto chs1 = chs(1), chs10 = chs(10), chs10_frozen = chs(10, true);
   // Egeland with recursive least squares (forgetting 0.99).
   auto egeland_rls = [&](int p, bool pv) {
     adaptarm::RLSConfig ec;
@@ -160,6 +183,7 @@ int main(int argc, char** argv) {
     adaptarm::Controller* c;
     bool velocity;
     bool plant;
+    bool clipped = false;
   } cases[] = {{"computed_torque", &ct, true, false},     {"computed_torque (position only)", &ct, false, false},
                {"pd_gravity", &pd, true, false},          {"pd_gravity (position only)", &pd, false, false},
                {"computed_torque + RK4 plant", &ct, true, true},
@@ -178,9 +202,14 @@ int main(int argc, char** argv) {
                {"craig_hsu_sastry p = 10 (full projection)", chs10.get(), true, false},
                {"craig_hsu_sastry p = 10 (position only) + RK4 plant", chs10.get(), false, true},
                {"egeland + rls position_velocity p = 1", rls_pv1.get(), true, false},
-               {"egeland + rls position p = 10 + RK4 plant", rls_p10.get(), true, true}};
+               {"egeland + rls position p = 10 + RK4 plant", rls_p10.get(), true, true},
+               {"egeland clipped_torque applied p = 1", eg_applied1.get(), true, false},
+               {"egeland clipped_torque applied p = 10 (full projection) + RK4 plant", eg_applied10.get(), true, true},
+               {"egeland clipped_torque freeze p = 4 (every sample clipped)", eg_freeze.get(), true, false, true},
+               {"slotine_li p = 10 frozen (every sample clipped)", sl10_frozen.get(), true, false, true},
+               {"craig_hsu_sastry p = 10 frozen (every sample clipped)", chs10_frozen.get(), true, false, true}};
   for (const Case& cs : cases) {
-    const long a = count_steps(*cs.c, plant, cs.velocity, cs.plant);
+    const long a = count_steps(*cs.c, plant, cs.velocity, cs.plant, cs.clipped);
     std::printf("%s: 1000 steps, %ld allocations\n", cs.name, a);
     failures += a != 0;
   }

@@ -43,6 +43,8 @@ CASES = {
     "EgelandAdaptiveCT pv": ("egeland-velocity.toml", {}),
     "EgelandAdaptiveCT p4": ("egeland-puma560-p4.toml", {}),
     "EgelandAdaptiveCT rls": ("egeland-position.toml", {"estimator.type": "rls"}),
+    # estimator.clipped_torque = "applied" (the default) under clipped torques: torque_limits_Nm given
+    "EgelandAdaptiveCT applied": ("egeland-position.toml", {"simulation.torque_limits": "clip"}),
     "SlotineLi": ("egeland-position.toml", {"controller.type": "slotine_li", "estimator.type": "gradient"}),
     "CraigHsuSastry": (
         "egeland-position.toml",
@@ -52,7 +54,7 @@ CASES = {
     "KimShinAMFC full": ("kim-shin-step.toml", {"controller.decoupled": False}),
 }
 # Legal edge values (must only not crash): +-inf bounds, no-noise arrays, unused parameters.
-OPTIONAL_EMPTY = {"theta_min", "theta_max", "noise_q", "noise_qd"}
+OPTIONAL_EMPTY = {"theta_min", "theta_max", "noise_q", "noise_qd", "torque_limits_Nm"}
 FRICTION = ("viscous", "coulomb", "smoothing", "a", "b", "c")  # optional for kind 0 (none)
 KIM_SHIN_VECTORS = (
     "F",
@@ -64,10 +66,11 @@ KIM_SHIN_VECTORS = (
     "G_velocity",
 )  # optional: full matrices
 KIM_SHIN_MATRICES = ("F_mat", "F_prime_mat", "M_mat", "M_prime_mat", "N_mat", "G_mat")  # optional: decoupled
+TORQUE_LIMITS = {"tau_limits", "torque_limits_Nm"}  # >= 0, +inf: no limit
 INF_OK = {
     "theta_min",
     "theta_max",
-    "tau_limits",
+    *TORQUE_LIMITS,
     "velocity_filter_cutoff_hz",
     "trace_limit",
     "max_speed_rad_s",
@@ -264,7 +267,7 @@ def _array_mutations(
     for label, bad in (("nan", np.nan), ("inf", np.inf), ("-inf", -np.inf)):
         b = a.copy()
         b.flat[b.size // 2] = bad
-        refuse = label == "nan" or name not in INF_OK or (name == "tau_limits" and label == "-inf")
+        refuse = label == "nan" or name not in INF_OK or (name in TORQUE_LIMITS and label == "-inf")
         out.append((f"one entry {label}", b, refuse))
     return out
 
@@ -326,6 +329,7 @@ def _method_calls(nat, case: Case, n: int):
 
     yield f"{case.binding}.step before reset", lambda: step(fresh()), True
     yield f"{case.binding}.step qd None", lambda: step(ready(), qd=None), pv
+    yield f"{case.binding}.step torque_clipped", lambda: step(ready(), torque_clipped=True), False
     for arg in ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "r"):
         for label, bad, refuse in _array_mutations(arg, np.ones(n)):
             yield f"{case.binding}.step {arg} {label}", (lambda a=arg, b=bad: step(ready(), **{a: b})), refuse

@@ -128,6 +128,10 @@ class Controller {
   bool ready() const { return ready_; }
   /// Checks q (n finite), qd (n finite or nullptr) and T (finite > 0), then resets.
   void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s);
+  /// Whether the torque held since the previous sample was clipped at a limit (Python's
+  /// Measurement.torque_clipped): the loop sets it before every step; reset clears it.
+  void set_torque_clipped(bool clipped) { torque_clipped_ = clipped; }
+  bool torque_clipped() const { return torque_clipped_; }
   virtual const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                           const Vec& qdd_ref, const Vec& r) = 0;
   /// The binding's check of one step: reset done, sizes n, finite values, qd when needed.
@@ -146,6 +150,7 @@ class Controller {
   virtual void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) = 0;
   Eigen::Index n_ = 0;  // set by the constructor
   std::vector<Signal> signals_;
+  bool torque_clipped_ = false;
 
  private:
   bool ready_ = false;
@@ -372,16 +377,30 @@ class SensitivityPredictor {
   Mat z1_old_;
 };
 
+/// What Egeland's estimator learns when the loop clips the torque (Python's
+/// estimator.clipped_torque): `freeze` skips the update on a sample after a clipped torque;
+/// non-empty `torque_limits` (n, >= 0, +inf allowed) predicts with the torque actually applied,
+/// clip(tau, +-limits), and projects the estimate onto the physical set after every update
+/// (`project_inertia`: the full map's inertia projection too); neither: learn as if the command
+/// had been applied ("ignore").
+struct ClippedTorque {
+  bool freeze = false;
+  Vec torque_limits;  // empty: not "applied"
+  bool project_inertia = false;
+};
+
 /// Egeland (1987) adaptive computed torque with RPEM or RLS load estimation
 /// (src/adaptarm/control/controllers/egeland.py EgelandAdaptiveCT): the control law (18)
 /// and eq. (2) on the estimate around a SensitivityPredictor feeding the estimator.
 class EgelandAdaptiveCT : public Controller {
  public:
   EgelandAdaptiveCT(const RegressorConfig& reg, RPEMConfig est, bool position_velocity, bool exact_prediction,
-                    Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name);
+                    Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name,
+                    ClippedTorque clipped = {});
   /// The same predictor feeding recursive least squares (any ParameterEstimator fits).
   EgelandAdaptiveCT(const RegressorConfig& reg, RLSConfig est, bool position_velocity, bool exact_prediction,
-                    Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name);
+                    Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name,
+                    ClippedTorque clipped = {});
   std::string name() const override { return name_; }
   bool needs_velocity() const override { return pred_.position_velocity(); }
   const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
@@ -393,14 +412,18 @@ class EgelandAdaptiveCT : public Controller {
 
  private:
   EgelandAdaptiveCT(const RegressorConfig& reg, std::unique_ptr<ParameterEstimator> est, bool position_velocity,
-                    bool exact_prediction, Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name);
+                    bool exact_prediction, Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name,
+                    ClippedTorque clipped);
+  /// "applied": propagate with u_a = u + M_hat^-1 (clip(tau) - tau) and M_hat^-1 Y_theta(x, u_a).
+  void propagate_applied();
   PayloadRegressor reg_;
   std::unique_ptr<ParameterEstimator> est_;
   SensitivityPredictor pred_;
   Vec kp_, kd_;
   std::string name_;
-  Vec u_, x_hat_, P_diag_, tmp_;
-  Mat A_;
+  ClippedTorque clipped_;
+  Vec u_, x_hat_, P_diag_, tmp_, u_a_;
+  Mat A_, b_, w_;
 };
 
 /// The two gradient-adaptive baselines' common state (src/adaptarm/control/controllers/baselines.py
@@ -413,13 +436,16 @@ class PayloadAdaptive : public Controller {
   /// `gains`: the per-joint gains with their keys, each checked (n finite entries).
   PayloadAdaptive(const RegressorConfig& reg, Vec theta0, Mat gamma, bool project, bool project_inertia,
                   double velocity_filter_cutoff_hz, std::string name,
-                  std::initializer_list<std::pair<const char*, const Vec*>> gains);
+                  std::initializer_list<std::pair<const char*, const Vec*>> gains, bool freeze_while_clipped);
   /// The estimate back to theta0 (projected), the regressor on it, the velocity filter.
   void start(const Vec& q, double sample_period_s);
+  /// Whether this sample adapts: not when frozen after a clipped torque.
+  bool adapts() const { return !(freeze_ && torque_clipped_); }
   PayloadRegressor reg_;
   GradientEstimator est_;
   VelocityFromPosition vel_;
   std::string name_;
+  bool freeze_;
   double T_ = 0.0;
   Mat psi_;  // p x n
 };
@@ -433,8 +459,10 @@ class SlotineLi : public PayloadAdaptive {
  public:
   /// `project`: PhysicalProjection after every update (and of theta0 at reset); `project_inertia`:
   /// with the 'full' map's inertia projection.
+  /// `freeze_while_clipped`: no adaptation on a sample after a clipped torque.
   SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lambda_per_s, Vec kd_Nms_per_rad, bool project,
-            bool project_inertia, double velocity_filter_cutoff_hz = 50.0, std::string name = "slotine_li");
+            bool project_inertia, double velocity_filter_cutoff_hz = 50.0, std::string name = "slotine_li",
+            bool freeze_while_clipped = false);
   const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                   const Vec& qdd_ref, const Vec& r) override;
 
@@ -457,7 +485,8 @@ class CraigHsuSastry : public PayloadAdaptive {
   /// `acceleration_cutoff_hz` <= 0: the raw backward difference (Python's None).
   CraigHsuSastry(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec psi_per_s, Vec kp_per_s2, Vec kd_per_s,
                  bool project, bool project_inertia, double acceleration_cutoff_hz,
-                 double velocity_filter_cutoff_hz = 50.0, std::string name = "craig_hsu_sastry");
+                 double velocity_filter_cutoff_hz = 50.0, std::string name = "craig_hsu_sastry",
+                 bool freeze_while_clipped = false);
   const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                   const Vec& qdd_ref, const Vec& r) override;
 

@@ -123,26 +123,10 @@ class Support:
 
 def supports(plan) -> Support:
     """Whether the C++ loop runs ``plan`` (a :class:`~adaptarm.sim.loop.LoopPlan`): the one check of
-    both backends (:func:`adaptarm.sim.loop.simulate`'s choice and :func:`run_plan`'s refusal)."""
-    reason = unsupported_reason(plan.plant, plan.controller)
-    if (
-        reason is None
-        and plan.torque_limits == "clip"
-        and getattr(plan.controller, "freeze_while_clipped", False)
-    ):
-        reason = (
-            "the native loop does not freeze the estimate while the torque is clipped "
-            '(estimator.clipped_torque = "freeze")'
-        )
-    elif (
-        reason is None
-        and plan.torque_limits == "clip"
-        and getattr(plan.controller, "clipped_torque", None) == "applied"
-    ):
-        reason = (
-            'the native loop does not predict with the applied torque (estimator.clipped_torque = "applied")'
-        )
-    return Support(reason)
+    both backends (:func:`adaptarm.sim.loop.simulate`'s choice and :func:`run_plan`'s refusal).
+    Every loop option runs natively (torque limits under every ``estimator.clipped_torque`` mode
+    included): only the plant and the controller decide (:func:`unsupported_reason`)."""
+    return Support(unsupported_reason(plan.plant, plan.controller))
 
 
 def floor_step_us(robot: Robot, number: int) -> float:

@@ -95,7 +95,8 @@ class _PayloadAdaptive:
         self.signals: dict[str, np.ndarray] = {}
 
     def _adaptive_native_args(self) -> dict:
-        """The C++ twin's shared arguments (``PayloadAdaptive``): regressor, estimate, gain, filter."""
+        """The C++ twin's shared arguments (``PayloadAdaptive``): regressor, estimate, gain, filter,
+        whether the adaptation pauses after a clipped torque."""
         return {
             **PayloadRegressor(self.robot, self.parameter_map).native_args(),
             "theta0": np.asarray(self.theta0, dtype=float),
@@ -104,6 +105,7 @@ class _PayloadAdaptive:
             "project_inertia": self.parameter_map.kind == "full",  # mass >= 0, and the full map's inertia
             "velocity_filter_cutoff_hz": float(self.velocity_filter.cutoff_hz),
             "name": self.name,
+            "freeze_while_clipped": bool(self.freeze_while_clipped),
         }
 
     def _start(self, measurement: Measurement, sample_period_s: float) -> None:

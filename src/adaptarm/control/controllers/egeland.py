@@ -163,7 +163,10 @@ class EgelandAdaptiveCT:
     def native_args(self) -> dict:
         """The keyword arguments of the C++ twin ``adaptarm_native.EgelandAdaptiveCT``: the
         regressor, the estimator's configuration (RPEM or RLS, after ``reset(n)``), the
-        predictor's mode and gains (:class:`SensitivityPredictor`) and the law's gains."""
+        predictor's mode and gains (:class:`SensitivityPredictor`), the law's gains and what the
+        estimator learns from a clipped torque (``freeze_while_clipped``; ``torque_limits_Nm``,
+        empty unless ``"applied"``, with the physical projection it brings)."""
+        applied = self.torque_limits_Nm is not None
         return {
             **PayloadRegressor(self.robot, self.parameter_map).native_args(),
             **self.estimator.native_args(self.robot.n),
@@ -174,6 +177,9 @@ class EgelandAdaptiveCT:
             "K1": self.K1,
             "K2_times_T": self.K2T,
             "name": self.name,
+            "freeze_while_clipped": bool(self.freeze_while_clipped),
+            "torque_limits_Nm": self.torque_limits_Nm.copy() if applied else np.zeros(0),
+            "project_inertia": applied and self.parameter_map.kind == "full",
         }
 
     # ------------------------------------------------------------------ lifecycle

@@ -26,6 +26,7 @@ MODULES = (
     "adaptarm.control.controllers.baselines",
     "adaptarm.control.estimators.rpem",
     "adaptarm.control.estimators.rls",
+    "adaptarm.control.twin_state",
     "adaptarm.identification.logs",
     "adaptarm.identification.preprocess",
     "adaptarm.identification.regression",

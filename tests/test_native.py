@@ -431,6 +431,17 @@ def test_egeland_rls_native_equals_python(over):
     assert build.run(sc).metrics()["backend"] == "native"  # auto picks the twin
 
 
+# Kim-Shin's full-matrix adaptation with gains it survives (the paper's diverge in the pre-roll).
+KIM_SHIN_FULL_MATRICES = {
+    "controller.decoupled": False,
+    "controller.F": [[200.0, 10.0, 0.0], [10.0, 200.0, 0.0], [0.0, 0.0, 150.0]],
+    "controller.N": [[1.0, 0.1, 0.0], [0.1, 1.0, 0.0], [0.0, 0.0, 1.0]],
+    "controller.M": 200.0,
+    "controller.F_prime": 1.0,
+    "controller.M_prime": 1.0,
+}
+
+
 def _kim_shin(**over) -> scenarios.Scenario:
     """A short Kim-Shin run on puma600 through the reference model (the paper's set-up)."""
     base = scenarios.load(scenario_dir() / "kim-shin-step.toml")
@@ -450,14 +461,7 @@ def _kim_shin(**over) -> scenarios.Scenario:
             "controller.M_prime": 0.0,
         },
         # Full matrices (with the paper's gains this diverges in the pre-roll on both backends).
-        {
-            "controller.decoupled": False,
-            "controller.F": [[200.0, 10.0, 0.0], [10.0, 200.0, 0.0], [0.0, 0.0, 150.0]],
-            "controller.N": [[1.0, 0.1, 0.0], [0.1, 1.0, 0.0], [0.0, 0.0, 1.0]],
-            "controller.M": 200.0,
-            "controller.F_prime": 1.0,
-            "controller.M_prime": 1.0,
-        },
+        KIM_SHIN_FULL_MATRICES,
         {"simulation.torque_limits": "clip", "reference.command": "ramp", "reference.ramp_time_s": 0.3},
     ],
     ids=["step", "position_only_noise", "per_joint_gains", "full_matrices", "ramp_clip"],

@@ -49,6 +49,21 @@ std::vector<RowMat> signal_logs(Controller& controller, const LoopInput& in) {
   return logs;
 }
 
+/// Controller::state as a dict: name -> float, (n,) or (rows, cols) array (copies).
+nb::dict state_dict(const Controller& controller) {
+  nb::dict d;
+  for (StateEntry& e : controller.state().entries) {
+    if (e.kind == StateEntry::Scalar) {
+      d[e.name.c_str()] = e.value(0, 0);
+    } else if (e.kind == StateEntry::Vector) {
+      d[e.name.c_str()] = nb::cast(Vec(e.value.col(0)), nb::rv_policy::move);
+    } else {
+      d[e.name.c_str()] = nb::cast(std::move(e.value), nb::rv_policy::move);
+    }
+  }
+  return d;
+}
+
 /// Egeland's clipped-torque options (core.hpp ClippedTorque).
 ClippedTorque clipped_torque(bool freeze, const Vec& torque_limits, bool project_inertia) {
   return ClippedTorque{freeze, torque_limits, project_inertia};
@@ -187,6 +202,8 @@ NB_MODULE(_core, m) {
           nb::arg("t_s"), nb::arg("q"), nb::arg("qd").none(), nb::arg("q_ref"), nb::arg("qd_ref"),
           nb::arg("qdd_ref"), nb::arg("r"), nb::arg("torque_clipped") = false,
           "One sample; torque_clipped: the torque held since the last one was clipped (Measurement.torque_clipped).")
+      .def("state", &state_dict,
+           "Everything the controller carries between samples (name -> float or array, copies); after reset.")
       .def_prop_ro("signal_names",
                    [](const Controller& c) {
                      std::vector<std::string> names;

@@ -213,6 +213,11 @@ VelocityFromPosition::VelocityFromPosition(double cutoff_hz) : cutoff_hz_(cutoff
   check::positive("velocity_filter_cutoff_hz", cutoff_hz, true);
 }
 
+void VelocityFromPosition::state(State& out, const std::string& prefix) const {
+  out.add(prefix + "q_prev", q_prev_);
+  out.add(prefix + "v", v_);
+}
+
 // --------------------------------------------------------------------------- controllers
 void Controller::reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) {
   if (!std::isfinite(t_s)) check::fail("reset.t_s", "must be finite");
@@ -229,6 +234,13 @@ void Controller::reset(double t_s, const Vec& q, const Vec* qd, double sample_pe
   torque_clipped_ = false;
   do_reset(t_s, q, qd, sample_period_s);
   ready_ = true;
+}
+
+State Controller::state() const {
+  if (!ready_) check::fail("state", "called before reset");
+  State out;
+  do_state(out);
+  return out;
 }
 
 void Controller::check_step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
@@ -272,6 +284,11 @@ void FixedGainLaw::do_reset(double, const Vec& q, const Vec*, double T) {
   signals_.clear();
 }
 
+void FixedGainLaw::law_state(State& out, const char* buffer) const {
+  vel_.state(out, "velocity_filter.");
+  out.add(buffer, tau_);
+}
+
 void FixedGainLaw::feedback(const Vec& q, const Vec& qd, const Vec& q_ref, const Vec& qd_ref, const Vec* qdd_ref) {
   tau_ = q_ref - q;
   tau_.array() *= kp_.array();
@@ -308,6 +325,15 @@ const Vec& PDGravity::step(double, const Vec& q, const Vec* qd_meas, const Vec& 
   feedback(q, qd, q_ref, qd_ref, nullptr);  // tau = Kp e + Kd e' + g(q)
   tau_ += pinocchio::computeGeneralizedGravity(model_, data_, CRef(q));
   return tau_;
+}
+
+// ---------------------------------------------------------------------------- estimators
+void ParameterEstimator::state(State& out, const std::string& prefix) const {
+  out.add(prefix + "theta", theta);
+  out.add(prefix + "innovation", innovation);
+  out.add(prefix + "P", P);
+  out.add(prefix + "K", K);
+  if (tracks_information()) out.add(prefix + "information", information);
 }
 
 // ---------------------------------------------------------------------------------- RPEM
@@ -593,6 +619,11 @@ void GradientEstimator::reset() {
   g2_.setZero(p);
 }
 
+void GradientEstimator::state(State& out, const std::string& prefix) const {
+  out.add(prefix + "theta", theta);
+  out.add(prefix + "innovation", innovation);
+}
+
 void GradientEstimator::update(const Vec& eps, const Eigen::Ref<const Mat>& psi) {
   innovation = eps;
   g1_.noalias() = psi * eps;  // theta += T Gamma (psi eps)
@@ -648,6 +679,17 @@ void SensitivityPredictor::correct(const Vec& q, const Vec* qd) {
   }
 }
 
+void SensitivityPredictor::state(State& out, const std::string& prefix) const {
+  out.add(prefix + "xbar1", xbar1);
+  out.add(prefix + "xbar2", xbar2);
+  out.add(prefix + "xhat1", xhat1);
+  out.add(prefix + "xhat2", xhat2);
+  out.add(prefix + "Z1", Z1);
+  out.add(prefix + "Z2", Z2);
+  out.add(prefix + "_z1_old", z1_old_);
+  out.add(prefix + "eps", eps);
+}
+
 void SensitivityPredictor::propagate(const Vec& u, const Mat& A) {
   const double T = T_;
   if (!pv_) {
@@ -688,6 +730,11 @@ void PayloadAdaptive::start(const Vec& q, double T) {
   psi_.setZero(est_.p(), n_);
 }
 
+void PayloadAdaptive::adaptive_state(State& out) const {
+  vel_.state(out, "velocity_filter.");
+  est_.state(out, "estimator.");
+}
+
 SlotineLi::SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lam, Vec kd, bool project,
                      bool project_inertia, double cutoff_hz, std::string name, bool freeze_while_clipped)
     : PayloadAdaptive(reg, std::move(theta0), std::move(gamma), project, project_inertia, cutoff_hz, std::move(name),
@@ -700,6 +747,15 @@ void SlotineLi::do_reset(double, const Vec& q, const Vec*, double T) {
   y_.setZero(n_, reg_.pi_all().size());
   y_theta_.setZero(n_, est_.p());
   signals_ = {{"theta_hat", est_.theta.data(), est_.p()}, {"s", s_.data(), n_}};
+}
+
+void SlotineLi::do_state(State& out) const {
+  adaptive_state(out);
+  out.add("s", s_);
+  out.add("_qd_r", qd_r_);
+  out.add("_qdd_r", qdd_r_);
+  out.add("_va", va_);
+  out.add("_vb", vb_);
 }
 
 const Vec& SlotineLi::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
@@ -754,6 +810,18 @@ void CraigHsuSastry::do_reset(double, const Vec& q, const Vec*, double T) {
   w_.setZero(n_, 1);
   y_theta_.setZero(n_, est_.p());
   signals_ = {{"theta_hat", est_.theta.data(), est_.p()}, {"qdd_est", qdd_est_.data(), n_}};
+}
+
+void CraigHsuSastry::do_state(State& out) const {
+  adaptive_state(out);
+  out.add("qdd_est", qdd_est_);
+  out.add("_has_prev", has_prev_ ? 1.0 : 0.0);
+  out.add("_q_prev", q_prev_);
+  out.add("_qd_prev", qd_prev_);
+  out.add("_e1_prev", e1_prev_);
+  out.add("_u", u_);
+  out.add("_e1", e1_);
+  out.add("_tmp", b_);
 }
 
 const Vec& CraigHsuSastry::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
@@ -858,6 +926,25 @@ void KimShinAMFC::do_reset(double, const Vec& q, const Vec*, double T) {
   }
   for (Vec* v : {&v_, &vq_, &vqd_, &vr_, &gp_, &gv_, &gr_, &u_, &tmp_, &dKp_, &dKv_, &dKr_}) v->setZero(n);
   signals_ = {{"dK_p", dKp_.data(), n}, {"dK_v", dKv_.data(), n}, {"dK_r", dKr_.data(), n}, {"v", v_.data(), n}};
+}
+
+void KimShinAMFC::do_state(State& out) const {
+  vel_.state(out, "velocity_filter.");
+  if (cfg_.decoupled) {
+    out.add("Ip", Ip_);
+    out.add("Iv", Iv_);
+    out.add("Ir", Ir_);
+    out.add("_gp", gp_);
+    out.add("_gv", gv_);
+    out.add("_gr", gr_);
+  } else {
+    out.add("Iy", Iy_);
+    out.add("Ir_full", Irf_);
+  }
+  out.add("_v", v_);
+  out.add("_dKp", dKp_);
+  out.add("_dKv", dKv_);
+  out.add("_dKr", dKr_);
 }
 
 const Vec& KimShinAMFC::step(double, const Vec& q, const Vec* qd_meas, const Vec& q_ref, const Vec& qd_ref,
@@ -1033,6 +1120,15 @@ void EgelandAdaptiveCT::propagate_applied() {
       reg_.joint_torque_regressor(pred_.xhat1, pred_.xhat2, u_a_).middleCols(reg_.tool_column(), 10) * reg_.TS();
   reg_.solve_mass(pred_.xhat1, reg_.y_theta, A_);
   pred_.propagate(u_a_, A_);
+}
+
+void EgelandAdaptiveCT::do_state(State& out) const {
+  est_->state(out, "estimator.");
+  pred_.state(out, "predictor.");
+  out.add("u", u_);
+  out.add("_A", A_);
+  out.add("_x_hat", x_hat_);
+  out.add("_P_diag", P_diag_);
 }
 
 // --------------------------------------------------------------------------------- loop

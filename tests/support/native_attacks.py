@@ -330,6 +330,15 @@ def _method_calls(nat, case: Case, n: int):
     yield f"{case.binding}.step before reset", lambda: step(fresh()), True
     yield f"{case.binding}.step qd None", lambda: step(ready(), qd=None), pv
     yield f"{case.binding}.step torque_clipped", lambda: step(ready(), torque_clipped=True), False
+    yield f"{case.binding}.state before reset", lambda: _finite(*fresh().state().values()), True
+
+    def state_after_steps():
+        c = ready()
+        step(c)
+        step(c, torque_clipped=True)
+        return _finite(*c.state().values())
+
+    yield f"{case.binding}.state after reset and steps", state_after_steps, False
     for arg in ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "r"):
         for label, bad, refuse in _array_mutations(arg, np.ones(n)):
             yield f"{case.binding}.step {arg} {label}", (lambda a=arg, b=bad: step(ready(), **{a: b})), refuse

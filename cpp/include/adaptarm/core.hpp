@@ -10,6 +10,10 @@
 // check sizes, kinds and finite values and throw std::invalid_argument (Python: ValueError)
 // naming the field; `Controller::check_step` and `Plant::check_state` are the per-call checks of
 // the Python binding (the loop, whose inputs are checked once, skips them).
+//
+// State contract: `Controller::state` lists everything a controller carries from one sample to
+// the next, under the names its Python twin's `load_native_state` reads, so that after a native
+// run the Python object can be brought to the state a Python run leaves.
 #pragma once
 
 #include <cmath>
@@ -99,6 +103,24 @@ class Plant {
   Vec tau_f_, qt_, v2_, v3_, v4_, a1_, a2_, a3_, a4_;
 };
 
+/// One named part of a controller's state (a copy): a scalar, a vector or a matrix.
+struct StateEntry {
+  enum Kind { Scalar = 0, Vector = 1, Matrix = 2 };
+  std::string name;
+  Mat value;  // vectors (size, 1), scalars (1, 1)
+  Kind kind;
+};
+/// A controller's state: its entries in a fixed order (Controller::state).
+struct State {
+  std::vector<StateEntry> entries;
+  void add(std::string name, double x) {
+    entries.push_back({std::move(name), Mat::Constant(1, 1, x), StateEntry::Scalar});
+  }
+  void add(std::string name, const Vec& v) { entries.push_back({std::move(name), v, StateEntry::Vector}); }
+  void add(std::string name, const Mat& m) { entries.push_back({std::move(name), m, StateEntry::Matrix}); }
+  void add(std::string name, const RowMat& m) { entries.push_back({std::move(name), Mat(m), StateEntry::Matrix}); }
+};
+
 /// Velocity from sampled positions: v_k = a v_{k-1} + (1 - a) (q_k - q_{k-1}) / T,
 /// a = exp(-2 pi f_c T) (src/adaptarm/control/controllers/base.py VelocityFromPosition).
 class VelocityFromPosition {
@@ -108,6 +130,8 @@ class VelocityFromPosition {
   const Vec& update(const Vec& q);
   /// The measured velocity if there is one, else the filtered difference (velocity_source).
   const Vec& source(const Vec& q, const Vec* qd) { return qd ? *qd : update(q); }
+  /// `prefix`q_prev and `prefix`v (Python's q_prev and v).
+  void state(State& out, const std::string& prefix) const;
 
  private:
   double cutoff_hz_, T_ = 0.0, alpha_ = 0.0;
@@ -132,6 +156,9 @@ class Controller {
   /// Measurement.torque_clipped): the loop sets it before every step; reset clears it.
   void set_torque_clipped(bool clipped) { torque_clipped_ = clipped; }
   bool torque_clipped() const { return torque_clipped_; }
+  /// Everything the controller carries from one sample to the next (after reset; refused
+  /// before): the entries its Python twin's load_native_state reads, by name.
+  State state() const;
   virtual const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                           const Vec& qdd_ref, const Vec& r) = 0;
   /// The binding's check of one step: reset done, sizes n, finite values, qd when needed.
@@ -148,6 +175,8 @@ class Controller {
 
  protected:
   virtual void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) = 0;
+  /// The entries of state(), after reset.
+  virtual void do_state(State& out) const = 0;
   Eigen::Index n_ = 0;  // set by the constructor
   std::vector<Signal> signals_;
   bool torque_clipped_ = false;
@@ -170,6 +199,8 @@ class FixedGainLaw : public Controller {
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
   /// The shared feedback, in Python's order: tau_ = Kp (q_r - q) [+ qdd_r] + Kd (qd_r - qd).
   void feedback(const Vec& q, const Vec& qd, const Vec& q_ref, const Vec& qd_ref, const Vec* qdd_ref);
+  /// The velocity filter and tau_ under `buffer`, the name of Python's buffer (u or tau).
+  void law_state(State& out, const char* buffer) const;
   Model model_;
   Data data_;
   Vec kp_, kd_, tau_, tmp_;
@@ -188,6 +219,7 @@ class ComputedTorque : public FixedGainLaw {
 
  protected:
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  void do_state(State& out) const override { law_state(out, "u"); }
 };
 
 /// PD plus gravity: tau = Kp e + Kd e' + g(q) (src/adaptarm/control/controllers/pd_gravity.py).
@@ -197,6 +229,9 @@ class PDGravity : public FixedGainLaw {
             std::string name = "pd_gravity");
   const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                   const Vec& qdd_ref, const Vec& r) override;
+
+ protected:
+  void do_state(State& out) const override { law_state(out, "tau"); }
 };
 
 /// What an estimating controller needs from an estimator
@@ -213,6 +248,8 @@ class ParameterEstimator {
   virtual void reset() = 0;
   /// One update with prediction error eps (m) and sensitivity psi = -d eps / d theta (p x m).
   virtual void update(const Vec& eps, const Eigen::Ref<const Mat>& psi) = 0;
+  /// `prefix`theta, innovation, P and K (and information when tracked): the Python estimator's.
+  virtual void state(State& out, const std::string& prefix) const;
   Vec theta, innovation;
   Mat P, K;
   RowMat information;  // p x p when tracked, else 0 x 0
@@ -298,6 +335,8 @@ class GradientEstimator : public ParameterEstimator {
   /// theta = theta0, projected.
   void reset() override;
   void update(const Vec& eps, const Eigen::Ref<const Mat>& psi) override;
+  /// theta and innovation (the gradient law has no P or K).
+  void state(State& out, const std::string& prefix) const override;
 
  private:
   GradientConfig cfg_;
@@ -366,6 +405,8 @@ class SensitivityPredictor {
   void correct(const Vec& q, const Vec* qd);
   /// Predict the next sample under u; minv_y_theta = M_hat^-1 Y_theta (n x p): (14), (19) or (23).
   void propagate(const Vec& u, const Mat& minv_y_theta);
+  /// `prefix`xbar1, xbar2, xhat1, xhat2, Z1, Z2, eps and the Z1 of the last propagate (_z1_old).
+  void state(State& out, const std::string& prefix) const;
   Vec xbar1, xbar2, xhat1, xhat2, eps;
   Mat Z1, Z2, psi;  // psi: p x n
 
@@ -409,6 +450,7 @@ class EgelandAdaptiveCT : public Controller {
 
  protected:
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  void do_state(State& out) const override;
 
  private:
   EgelandAdaptiveCT(const RegressorConfig& reg, std::unique_ptr<ParameterEstimator> est, bool position_velocity,
@@ -441,6 +483,8 @@ class PayloadAdaptive : public Controller {
   void start(const Vec& q, double sample_period_s);
   /// Whether this sample adapts: not when frozen after a clipped torque.
   bool adapts() const { return !(freeze_ && torque_clipped_); }
+  /// The velocity filter and the estimator (the shared part of state()).
+  void adaptive_state(State& out) const;
   PayloadRegressor reg_;
   GradientEstimator est_;
   VelocityFromPosition vel_;
@@ -468,6 +512,7 @@ class SlotineLi : public PayloadAdaptive {
 
  protected:
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  void do_state(State& out) const override;
 
  private:
   Vec lam_, kd_;
@@ -492,6 +537,7 @@ class CraigHsuSastry : public PayloadAdaptive {
 
  protected:
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  void do_state(State& out) const override;
 
  private:
   Vec psi_gain_, kp_, kv_;
@@ -525,6 +571,7 @@ class KimShinAMFC : public Controller {
 
  protected:
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  void do_state(State& out) const override;
 
  private:
   const Vec& step_full(const Vec& q, const Vec& qd, const Vec& q_ref, const Vec& qd_ref, const Vec& r);

@@ -9,7 +9,10 @@ loop's inputs are one :class:`adaptarm_native.LoopInput`, built once from the
 :class:`~adaptarm.sim.loop.LoopPlan` (:func:`loop_input`) for both :func:`run_plan` and
 :func:`write_case`. Measurement noise is drawn here, from the same seeded generator and in the
 same order as :func:`adaptarm.sim.loop.simulate`, and handed to the C++ loop precomputed: both
-backends see identical inputs.
+backends see identical inputs. After a native run the Python controller is reset as the Python
+loop resets it and brought to its twin's final state
+(:meth:`~adaptarm.control.twin_state.TwinState.load_native_state`): whichever backend ran, the
+object then holds the state a Python run leaves.
 
 Backends: ``"python"``, ``"native"`` (an error if the scenario has no native twin) and ``"auto"``
 (native when every part has a twin, else python; :func:`supports` says why not).
@@ -25,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from adaptarm.base.errors import ConfigError, DivergenceError
-from adaptarm.control.controllers.base import Controller
+from adaptarm.control.controllers.base import Controller, Measurement
 from adaptarm.control.controllers.baselines import CraigHsuSastry, SlotineLi
 from adaptarm.control.controllers.computed_torque import ComputedTorque
 from adaptarm.control.controllers.egeland import EgelandAdaptiveCT
@@ -220,11 +223,39 @@ def run_plan(plan, *, export_dir=None) -> SimResult:
             write_case(export_dir, plan.robots, controller, loop, theta_true=theta_true)
         wall0 = time.perf_counter()
         out = _native.run(plants, twin, loop)
+        wall = time.perf_counter() - wall0
     except ConfigError:
         raise
     except ValueError as exc:  # ConfigError is a ValueError: the core's own refusals only
         raise ConfigError("simulation.backend", f"the native core refused {exc}") from None
-    return _result(plan, out, time.perf_counter() - wall0)
+    _adopt_twin_state(controller, twin, loop)
+    return _result(plan, out, wall)
+
+
+def _first_measurement(loop) -> Measurement:
+    """The measurement both loops reset the controller with: ``q0`` and ``qd0`` with the noise of
+    row 0, the position quantised (the C++ loop's and :func:`adaptarm.sim.loop.simulate`'s)."""
+    q = np.array(loop.q0, dtype=float)
+    if loop.noise_q.shape[0]:
+        q += loop.noise_q[0]
+    res = loop.position_resolution_rad
+    if res > 0:
+        np.round(q / res, out=q)
+        q *= res
+    qd = None
+    if loop.has_velocity:
+        qd = np.array(loop.qd0, dtype=float)
+        if loop.noise_qd.shape[0]:
+            qd += loop.noise_qd[0]
+    return Measurement(q=q, qd=qd)
+
+
+def _adopt_twin_state(controller: Controller, twin, loop) -> None:
+    """After a native run: ``controller`` reset as the loop reset it (:func:`_first_measurement`),
+    then brought to its ``twin``'s final state (``twin.state()``, loaded by the controller's
+    ``load_native_state``), so that it holds what a Python run of ``loop`` leaves."""
+    controller.reset(float(loop.times[0]), _first_measurement(loop), float(loop.sample_period_s))
+    controller.load_native_state(twin.state())
 
 
 def _result(plan, out: dict, wall_time_s: float) -> SimResult:

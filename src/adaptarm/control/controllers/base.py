@@ -22,6 +22,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from adaptarm.base.errors import ConfigError
+from adaptarm.control.twin_state import TwinState
 
 __all__ = [
     "bandwidth_gains",
@@ -84,7 +85,7 @@ class Controller(Protocol):
     def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray: ...
 
 
-class VelocityFromPosition:
+class VelocityFromPosition(TwinState):
     """Velocity from sampled positions: backward difference through a first-order low-pass.
 
     Used by controllers that need ``qd`` when only positions are measured. The filter is
@@ -95,6 +96,8 @@ class VelocityFromPosition:
     cutoff_hz : float
         Low-pass cut-off frequency.
     """
+
+    NATIVE_STATE = ("q_prev", "v")  # the filter's state (TwinState)
 
     def __init__(self, cutoff_hz: float = 50.0) -> None:
         if not cutoff_hz > 0:
@@ -226,11 +229,13 @@ def loop_gains(robot, given: dict, bandwidth_rad_s, damping_ratio, q_design_rad)
     return {k: positive_gains(f"controller.{k}", v, robot.n) for k, v in given.items()}
 
 
-class FixedGainLaw:
+class FixedGainLaw(TwinState):
     """The construction shared by the fixed-gain joint-space laws (computed torque, PD + gravity).
 
     A subclass names its position and velocity gains in ``GAIN_KEYS`` and its default ``name``
-    in ``DEFAULT_NAME``; the constructor takes those two gains as keywords.
+    in ``DEFAULT_NAME``; the constructor takes those two gains as keywords. Its state
+    (:class:`~adaptarm.control.twin_state.TwinState`) is the velocity filter's and the buffer
+    named in ``NATIVE_STATE``.
 
     Parameters
     ----------
@@ -273,6 +278,10 @@ class FixedGainLaw:
         self.kp, self.kd = (g[k] for k in self.GAIN_KEYS)
         self.velocity_filter = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
+
+    def native_state_names(self) -> tuple[str, ...]:
+        """The velocity filter's state and the law's own (``NATIVE_STATE``)."""
+        return self.nested_state_names("velocity_filter") + self.NATIVE_STATE
 
     def native_args(self) -> dict:
         """The keyword arguments of the C++ twin (``adaptarm_native.<class name>``, a ``FixedGainLaw``

@@ -54,6 +54,7 @@ from adaptarm.control.controllers.config import KD_PER_S, KP_PER_S2, LoopConfig,
 from adaptarm.control.estimators import GradientEstimator, PhysicalProjection
 from adaptarm.control.estimators.projection import DEFAULT_GAIN_LENGTH_M, unit_scaled_gain
 from adaptarm.control.estimators.rpem import spd
+from adaptarm.control.twin_state import TwinState
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.regressor import PayloadRegressor
 from adaptarm.model.robots import Robot
@@ -68,7 +69,7 @@ __all__ = [
 ]
 
 
-class _PayloadAdaptive:
+class _PayloadAdaptive(TwinState):
     """Common state of the two baselines: the map, the estimate, its gain and projection."""
 
     def _setup(
@@ -94,6 +95,18 @@ class _PayloadAdaptive:
         self.velocity_filter = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
 
+    def native_state_names(self) -> tuple[str, ...]:
+        """The velocity filter's state, the estimator's and the law's own (``NATIVE_STATE``)."""
+        return (
+            self.nested_state_names("velocity_filter")
+            + self.nested_state_names("estimator")
+            + self.NATIVE_STATE
+        )
+
+    def _native_state_loaded(self) -> None:
+        # The model of the last sample's torque (Craig) or of the next one (Slotine).
+        self.reg.set_theta(self.theta)
+
     def _adaptive_native_args(self) -> dict:
         """The C++ twin's shared arguments (``PayloadAdaptive``): regressor, estimate, gain, filter,
         whether the adaptation pauses after a clipped torque."""
@@ -112,7 +125,9 @@ class _PayloadAdaptive:
         self.T = float(sample_period_s)
         self.reg = PayloadRegressor(self.robot, self.parameter_map)
         projection = PhysicalProjection(self.parameter_map) if self.project else None
-        self.estimator = GradientEstimator(self.theta0, self.gamma, self.T, projection=projection)
+        self.estimator = GradientEstimator(
+            self.theta0, self.gamma, self.T, projection=projection, m=self.robot.n
+        )
         self.theta = self.estimator.theta  # the estimator's state, updated in place
         self.reg.set_theta(self.theta)
         self.velocity_filter.reset(measurement.q, self.T)
@@ -150,6 +165,8 @@ class SlotineLi(_PayloadAdaptive):
         (``damping_ratio`` >= 1: the two error poles are real)
         Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
     """
+
+    NATIVE_STATE = ("s", "_qd_r", "_qdd_r", "_va", "_vb")  # beside the filter's and the estimator's
 
     def __init__(
         self,
@@ -265,6 +282,10 @@ class CraigHsuSastry(_PayloadAdaptive):
         Pose whose inertia ``M_ii`` scales torque gains (default: the robot's home pose).
     """
 
+    # Beside the filter's and the estimator's: the acceleration estimate and the last sample's
+    # state and filtered error, which the next update uses.
+    NATIVE_STATE = ("qdd_est", "_has_prev", "_q_prev", "_qd_prev", "_e1_prev", "_u", "_e1", "_tmp")
+
     def __init__(
         self,
         model_robot: Robot,
@@ -325,7 +346,8 @@ class CraigHsuSastry(_PayloadAdaptive):
         T = self.T
         self._alpha = 0.0 if self.acc_cutoff is None else float(np.exp(-2 * np.pi * self.acc_cutoff * T))
         self.qdd_est = np.zeros(n)
-        self._prev = None  # (q, qd, filtered error, M_hat^-1 E1 inputs) of the last sample
+        self._has_prev = False  # whether _q_prev, _qd_prev, _e1_prev hold the last sample's q, qd, E1
+        self._q_prev, self._qd_prev, self._e1_prev = np.zeros(n), np.zeros(n), np.zeros(n)
         self._u = np.zeros(n)
         self._e1 = np.zeros(n)
         self._tmp = np.zeros((n, 1))
@@ -335,8 +357,8 @@ class CraigHsuSastry(_PayloadAdaptive):
         q = measurement.q
         qd = velocity_source(measurement, self.velocity_filter)
         reg = self.reg
-        if self._prev is not None:
-            q0, qd0, e1 = self._prev
+        if self._has_prev:
+            q0, qd0, e1 = self._q_prev, self._qd_prev, self._e1_prev
             raw = (qd - qd0) / self.T
             a = self._alpha
             self.qdd_est *= a
@@ -356,7 +378,8 @@ class CraigHsuSastry(_PayloadAdaptive):
         tau, _ = reg.torque_and_regressor(q, qd, u, self.theta)
         np.multiply(self.psi, e, out=self._e1)
         self._e1 += ed
-        self._prev = (q.copy(), qd.copy(), self._e1.copy())
+        self._q_prev[:], self._qd_prev[:], self._e1_prev[:] = q, qd, self._e1
+        self._has_prev = True
         return tau
 
 

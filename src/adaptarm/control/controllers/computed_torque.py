@@ -30,6 +30,7 @@ class ComputedTorque(FixedGainLaw):
 
     GAIN_KEYS = ("kp_per_s2", "kd_per_s")
     DEFAULT_NAME = "computed_torque"
+    NATIVE_STATE = ("u",)
 
     def reset(self, t_s: float, measurement: Measurement, sample_period_s: float) -> None:
         super().reset(t_s, measurement, sample_period_s)

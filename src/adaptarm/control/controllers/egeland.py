@@ -37,6 +37,7 @@ from adaptarm.control.controllers.config import KD_PER_S, KP_PER_S2, LoopConfig,
 from adaptarm.control.estimators.base import ParameterEstimator
 from adaptarm.control.estimators.prediction import SensitivityPredictor
 from adaptarm.control.estimators.projection import PhysicalProjection
+from adaptarm.control.twin_state import TwinState
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.regressor import PayloadRegressor
 from adaptarm.model.robots import Robot
@@ -49,7 +50,7 @@ DEFAULT_CLIPPED_TORQUE = (
 )
 
 
-class EgelandAdaptiveCT:
+class EgelandAdaptiveCT(TwinState):
     """Adaptive computed torque with RPEM load estimation (Egeland 1987).
 
     Parameters
@@ -98,7 +99,12 @@ class EgelandAdaptiveCT:
     ----------
     signals : dict
         ``theta_hat`` (p,), ``P_diag`` (p,), ``innovation`` (m,), ``x_hat`` (2n,).
+    estimator, predictor : ParameterEstimator, SensitivityPredictor
+        The estimate and the predictor's state, after a run what the last sample left on either
+        backend (:meth:`native_state_names`).
     """
+
+    NATIVE_STATE = ("u", "_A", "_x_hat", "_P_diag")  # the law's own state, beside its parts'
 
     def __init__(
         self,
@@ -159,6 +165,13 @@ class EgelandAdaptiveCT:
         self.K1, self.K2T = self.predictor.K1, self.predictor.K2T
         self.name = name or f"egeland_{'pv' if mode == 'position_velocity' else 'p'}"
         self.signals: dict[str, np.ndarray] = {}
+
+    def native_state_names(self) -> tuple[str, ...]:
+        """The estimator's state, the predictor's and the law's (``u``, ``M_hat^-1 Y_theta``, logs)."""
+        return self.nested_state_names("estimator") + self.nested_state_names("predictor") + self.NATIVE_STATE
+
+    def _native_state_loaded(self) -> None:
+        self.reg.set_theta(self.estimator.theta)  # the model the last sample's torque came from
 
     def native_args(self) -> dict:
         """The keyword arguments of the C++ twin ``adaptarm_native.EgelandAdaptiveCT``: the

@@ -46,6 +46,7 @@ from adaptarm.control.controllers.base import (
     velocity_source,
 )
 from adaptarm.control.controllers.config import ControllerConfig
+from adaptarm.control.twin_state import TwinState
 from adaptarm.model.robots import Robot
 
 __all__ = [
@@ -75,7 +76,7 @@ def _nonneg(field: str, value, n: int, *, strict: bool, max_value: float = 1e12)
     return gain_vector(field, value, n, strict=strict, max_value=max_value)
 
 
-class KimShinAMFC:
+class KimShinAMFC(TwinState):
     """Adaptive model following control (Kim & Shin 1983).
 
     Parameters
@@ -181,6 +182,12 @@ class KimShinAMFC:
         self.K_r = b_p_pinv @ self.B_m  # (n, n)
         self.velocity_filter = VelocityFromPosition(velocity_filter_cutoff_hz)
         self.signals: dict[str, np.ndarray] = {}
+
+    def native_state_names(self) -> tuple[str, ...]:
+        """The velocity filter's state, the integrator states (per joint, or the full matrices),
+        the last total gains (decoupled) and the logged ``v`` and adaptive gains."""
+        own = ("Ip", "Iv", "Ir", "_gp", "_gv", "_gr") if self.decoupled else ("Iy", "Ir_full")
+        return self.nested_state_names("velocity_filter") + own + ("_v", "_dKp", "_dKv", "_dKr")
 
     def native_args(self) -> dict:
         """The keyword arguments of the C++ twin ``adaptarm_native.KimShinAMFC``: the Lyapunov

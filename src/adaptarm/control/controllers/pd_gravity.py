@@ -27,6 +27,7 @@ class PDGravity(FixedGainLaw):
 
     GAIN_KEYS = ("kp_Nm_per_rad", "kd_Nms_per_rad")
     DEFAULT_NAME = "pd_gravity"
+    NATIVE_STATE = ("tau",)
 
     def step(self, t_s: float, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
         q = measurement.q

@@ -18,6 +18,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from adaptarm.control.twin_state import TwinState
+
 __all__ = ["CovarianceEstimator", "ParameterEstimator"]
 
 
@@ -48,9 +50,10 @@ class ParameterEstimator(Protocol):
         ...
 
 
-class CovarianceEstimator:
+class CovarianceEstimator(TwinState):
     """Shared read-outs of estimators that keep a covariance ``P`` (RPEM, RLS)."""
 
+    NATIVE_STATE = ("theta", "innovation", "P", "K")  # the state a native run loads back (TwinState)
     theta: np.ndarray
     P: np.ndarray
     innovation: np.ndarray

@@ -16,11 +16,12 @@ import numpy as np
 
 from adaptarm.base.errors import ConfigError, check_array
 from adaptarm.control.estimators.rpem import spd
+from adaptarm.control.twin_state import TwinState
 
 __all__ = ["GradientEstimator"]
 
 
-class GradientEstimator:
+class GradientEstimator(TwinState):
     """Gradient law ``theta += T Gamma psi eps`` with an optional projection.
 
     Parameters
@@ -32,10 +33,21 @@ class GradientEstimator:
         ``T`` of the discretisation.
     projection : callable, optional
         Applied to ``theta`` (in place) after every update, e.g. a ``PhysicalProjection``.
+    m : int, optional
+        The size of the error signal (the innovation's; default 1, resized by the first update).
     """
 
+    NATIVE_STATE = ("theta", "innovation")  # the state a native run loads back (TwinState)
+
     def __init__(
-        self, theta0, gamma, sample_period_s: float, *, projection=None, field: str = "estimator"
+        self,
+        theta0,
+        gamma,
+        sample_period_s: float,
+        *,
+        projection=None,
+        field: str = "estimator",
+        m: int | None = None,
     ) -> None:
         self.theta0 = check_array(f"{field}.theta0", theta0, (None,))
         self.p = len(self.theta0)
@@ -44,7 +56,7 @@ class GradientEstimator:
             raise ConfigError("simulation.sample_period_s", f"must be > 0, got {sample_period_s}")
         self.T = float(sample_period_s)
         self.projection = projection
-        self.reset()
+        self.reset(m)
 
     def reset(self, m: int | None = None) -> None:
         """Back to ``theta0``."""

@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from adaptarm.base.errors import ConfigError
+from adaptarm.control.twin_state import TwinState
 
 if TYPE_CHECKING:  # the controllers package imports this module
     from adaptarm.control.controllers.base import Measurement
@@ -51,7 +52,7 @@ MODES = ("position", "position_velocity")
 PREDICTIONS = ("euler", "exact")
 
 
-class SensitivityPredictor:
+class SensitivityPredictor(TwinState):
     """The state predictor (14), (17), (21) and the sensitivity equations (19), (23) of Egeland (1987).
 
     Parameters
@@ -78,6 +79,9 @@ class SensitivityPredictor:
     eps : (m,)
         The last prediction error.
     """
+
+    # The state a native run loads back (TwinState): predictions, corrections, sensitivities.
+    NATIVE_STATE = ("xbar1", "xbar2", "xhat1", "xhat2", "Z1", "Z2", "_z1_old", "eps")
 
     def __init__(
         self, n: int, p: int, *, mode: str, K1: np.ndarray, K2_times_T: np.ndarray, prediction: str = "euler"

@@ -148,6 +148,10 @@ class RPEMEstimator(CovarianceEstimator):
         self.innovation = np.zeros(m)
         self.information = np.zeros((self.p, self.p))
 
+    def native_state_names(self) -> tuple[str, ...]:
+        """``theta``, ``innovation``, ``P``, ``K``, and ``information`` when it is tracked."""
+        return self.NATIVE_STATE + (("information",) if self.track_information else ())
+
     def native_args(self, m: int) -> dict:
         """The C++ twin's configuration (``RPEMConfig`` of ``cpp/include/adaptarm/core.hpp``): the
         state after ``reset(m)`` (``W`` and ``Winv`` sized to the measurement); no bound is an empty array."""

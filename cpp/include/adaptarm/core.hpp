@@ -10,6 +10,10 @@
 // check sizes, kinds and finite values and throw std::invalid_argument (Python: ValueError)
 // naming the field; `Controller::check_step` and `Plant::check_state` are the per-call checks of
 // the Python binding (the loop, whose inputs are checked once, skips them).
+//
+// State contract: `Controller::state` lists everything a controller carries from one sample to
+// the next, under the names its Python twin's `load_native_state` reads, so that after a native
+// run the Python object can be brought to the state a Python run leaves.
 #pragma once
 
 #include <cmath>
@@ -99,6 +103,24 @@ class Plant {
   Vec tau_f_, qt_, v2_, v3_, v4_, a1_, a2_, a3_, a4_;
 };
 
+/// One named part of a controller's state (a copy): a scalar, a vector or a matrix.
+struct StateEntry {
+  enum Kind { Scalar = 0, Vector = 1, Matrix = 2 };
+  std::string name;
+  Mat value;  // vectors (size, 1), scalars (1, 1)
+  Kind kind;
+};
+/// A controller's state: its entries in a fixed order (Controller::state).
+struct State {
+  std::vector<StateEntry> entries;
+  void add(std::string name, double x) {
+    entries.push_back({std::move(name), Mat::Constant(1, 1, x), StateEntry::Scalar});
+  }
+  void add(std::string name, const Vec& v) { entries.push_back({std::move(name), v, StateEntry::Vector}); }
+  void add(std::string name, const Mat& m) { entries.push_back({std::move(name), m, StateEntry::Matrix}); }
+  void add(std::string name, const RowMat& m) { entries.push_back({std::move(name), Mat(m), StateEntry::Matrix}); }
+};
+
 /// Velocity from sampled positions: v_k = a v_{k-1} + (1 - a) (q_k - q_{k-1}) / T,
 /// a = exp(-2 pi f_c T) (src/adaptarm/control/controllers/base.py VelocityFromPosition).
 class VelocityFromPosition {
@@ -108,6 +130,8 @@ class VelocityFromPosition {
   const Vec& update(const Vec& q);
   /// The measured velocity if there is one, else the filtered difference (velocity_source).
   const Vec& source(const Vec& q, const Vec* qd) { return qd ? *qd : update(q); }
+  /// `prefix`q_prev and `prefix`v (Python's q_prev and v).
+  void state(State& out, const std::string& prefix) const;
 
  private:
   double cutoff_hz_, T_ = 0.0, alpha_ = 0.0;
@@ -128,6 +152,13 @@ class Controller {
   bool ready() const { return ready_; }
   /// Checks q (n finite), qd (n finite or nullptr) and T (finite > 0), then resets.
   void reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s);
+  /// Whether the torque held since the previous sample was clipped at a limit (Python's
+  /// Measurement.torque_clipped): the loop sets it before every step; reset clears it.
+  void set_torque_clipped(bool clipped) { torque_clipped_ = clipped; }
+  bool torque_clipped() const { return torque_clipped_; }
+  /// Everything the controller carries from one sample to the next (after reset; refused
+  /// before): the entries its Python twin's load_native_state reads, by name.
+  State state() const;
   virtual const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                           const Vec& qdd_ref, const Vec& r) = 0;
   /// The binding's check of one step: reset done, sizes n, finite values, qd when needed.
@@ -144,8 +175,11 @@ class Controller {
 
  protected:
   virtual void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) = 0;
+  /// The entries of state(), after reset.
+  virtual void do_state(State& out) const = 0;
   Eigen::Index n_ = 0;  // set by the constructor
   std::vector<Signal> signals_;
+  bool torque_clipped_ = false;
 
  private:
   bool ready_ = false;
@@ -165,6 +199,8 @@ class FixedGainLaw : public Controller {
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
   /// The shared feedback, in Python's order: tau_ = Kp (q_r - q) [+ qdd_r] + Kd (qd_r - qd).
   void feedback(const Vec& q, const Vec& qd, const Vec& q_ref, const Vec& qd_ref, const Vec* qdd_ref);
+  /// The velocity filter and tau_ under `buffer`, the name of Python's buffer (u or tau).
+  void law_state(State& out, const char* buffer) const;
   Model model_;
   Data data_;
   Vec kp_, kd_, tau_, tmp_;
@@ -183,6 +219,7 @@ class ComputedTorque : public FixedGainLaw {
 
  protected:
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  void do_state(State& out) const override { law_state(out, "u"); }
 };
 
 /// PD plus gravity: tau = Kp e + Kd e' + g(q) (src/adaptarm/control/controllers/pd_gravity.py).
@@ -192,6 +229,9 @@ class PDGravity : public FixedGainLaw {
             std::string name = "pd_gravity");
   const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                   const Vec& qdd_ref, const Vec& r) override;
+
+ protected:
+  void do_state(State& out) const override { law_state(out, "tau"); }
 };
 
 /// What an estimating controller needs from an estimator
@@ -208,6 +248,8 @@ class ParameterEstimator {
   virtual void reset() = 0;
   /// One update with prediction error eps (m) and sensitivity psi = -d eps / d theta (p x m).
   virtual void update(const Vec& eps, const Eigen::Ref<const Mat>& psi) = 0;
+  /// `prefix`theta, innovation, P and K (and information when tracked): the Python estimator's.
+  virtual void state(State& out, const std::string& prefix) const;
   Vec theta, innovation;
   Mat P, K;
   RowMat information;  // p x p when tracked, else 0 x 0
@@ -293,6 +335,8 @@ class GradientEstimator : public ParameterEstimator {
   /// theta = theta0, projected.
   void reset() override;
   void update(const Vec& eps, const Eigen::Ref<const Mat>& psi) override;
+  /// theta and innovation (the gradient law has no P or K).
+  void state(State& out, const std::string& prefix) const override;
 
  private:
   GradientConfig cfg_;
@@ -361,6 +405,8 @@ class SensitivityPredictor {
   void correct(const Vec& q, const Vec* qd);
   /// Predict the next sample under u; minv_y_theta = M_hat^-1 Y_theta (n x p): (14), (19) or (23).
   void propagate(const Vec& u, const Mat& minv_y_theta);
+  /// `prefix`xbar1, xbar2, xhat1, xhat2, Z1, Z2, eps and the Z1 of the last propagate (_z1_old).
+  void state(State& out, const std::string& prefix) const;
   Vec xbar1, xbar2, xhat1, xhat2, eps;
   Mat Z1, Z2, psi;  // psi: p x n
 
@@ -372,16 +418,30 @@ class SensitivityPredictor {
   Mat z1_old_;
 };
 
+/// What Egeland's estimator learns when the loop clips the torque (Python's
+/// estimator.clipped_torque): `freeze` skips the update on a sample after a clipped torque;
+/// non-empty `torque_limits` (n, >= 0, +inf allowed) predicts with the torque actually applied,
+/// clip(tau, +-limits), and projects the estimate onto the physical set after every update
+/// (`project_inertia`: the full map's inertia projection too); neither: learn as if the command
+/// had been applied ("ignore").
+struct ClippedTorque {
+  bool freeze = false;
+  Vec torque_limits;  // empty: not "applied"
+  bool project_inertia = false;
+};
+
 /// Egeland (1987) adaptive computed torque with RPEM or RLS load estimation
 /// (src/adaptarm/control/controllers/egeland.py EgelandAdaptiveCT): the control law (18)
 /// and eq. (2) on the estimate around a SensitivityPredictor feeding the estimator.
 class EgelandAdaptiveCT : public Controller {
  public:
   EgelandAdaptiveCT(const RegressorConfig& reg, RPEMConfig est, bool position_velocity, bool exact_prediction,
-                    Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name);
+                    Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name,
+                    ClippedTorque clipped = {});
   /// The same predictor feeding recursive least squares (any ParameterEstimator fits).
   EgelandAdaptiveCT(const RegressorConfig& reg, RLSConfig est, bool position_velocity, bool exact_prediction,
-                    Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name);
+                    Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name,
+                    ClippedTorque clipped = {});
   std::string name() const override { return name_; }
   bool needs_velocity() const override { return pred_.position_velocity(); }
   const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
@@ -390,17 +450,22 @@ class EgelandAdaptiveCT : public Controller {
 
  protected:
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  void do_state(State& out) const override;
 
  private:
   EgelandAdaptiveCT(const RegressorConfig& reg, std::unique_ptr<ParameterEstimator> est, bool position_velocity,
-                    bool exact_prediction, Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name);
+                    bool exact_prediction, Vec kp_per_s2, Vec kd_per_s, Vec K1, Vec K2_times_T, std::string name,
+                    ClippedTorque clipped);
+  /// "applied": propagate with u_a = u + M_hat^-1 (clip(tau) - tau) and M_hat^-1 Y_theta(x, u_a).
+  void propagate_applied();
   PayloadRegressor reg_;
   std::unique_ptr<ParameterEstimator> est_;
   SensitivityPredictor pred_;
   Vec kp_, kd_;
   std::string name_;
-  Vec u_, x_hat_, P_diag_, tmp_;
-  Mat A_;
+  ClippedTorque clipped_;
+  Vec u_, x_hat_, P_diag_, tmp_, u_a_;
+  Mat A_, b_, w_;
 };
 
 /// The two gradient-adaptive baselines' common state (src/adaptarm/control/controllers/baselines.py
@@ -413,13 +478,18 @@ class PayloadAdaptive : public Controller {
   /// `gains`: the per-joint gains with their keys, each checked (n finite entries).
   PayloadAdaptive(const RegressorConfig& reg, Vec theta0, Mat gamma, bool project, bool project_inertia,
                   double velocity_filter_cutoff_hz, std::string name,
-                  std::initializer_list<std::pair<const char*, const Vec*>> gains);
+                  std::initializer_list<std::pair<const char*, const Vec*>> gains, bool freeze_while_clipped);
   /// The estimate back to theta0 (projected), the regressor on it, the velocity filter.
   void start(const Vec& q, double sample_period_s);
+  /// Whether this sample adapts: not when frozen after a clipped torque.
+  bool adapts() const { return !(freeze_ && torque_clipped_); }
+  /// The velocity filter and the estimator (the shared part of state()).
+  void adaptive_state(State& out) const;
   PayloadRegressor reg_;
   GradientEstimator est_;
   VelocityFromPosition vel_;
   std::string name_;
+  bool freeze_;
   double T_ = 0.0;
   Mat psi_;  // p x n
 };
@@ -433,13 +503,16 @@ class SlotineLi : public PayloadAdaptive {
  public:
   /// `project`: PhysicalProjection after every update (and of theta0 at reset); `project_inertia`:
   /// with the 'full' map's inertia projection.
+  /// `freeze_while_clipped`: no adaptation on a sample after a clipped torque.
   SlotineLi(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec lambda_per_s, Vec kd_Nms_per_rad, bool project,
-            bool project_inertia, double velocity_filter_cutoff_hz = 50.0, std::string name = "slotine_li");
+            bool project_inertia, double velocity_filter_cutoff_hz = 50.0, std::string name = "slotine_li",
+            bool freeze_while_clipped = false);
   const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                   const Vec& qdd_ref, const Vec& r) override;
 
  protected:
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  void do_state(State& out) const override;
 
  private:
   Vec lam_, kd_;
@@ -457,12 +530,14 @@ class CraigHsuSastry : public PayloadAdaptive {
   /// `acceleration_cutoff_hz` <= 0: the raw backward difference (Python's None).
   CraigHsuSastry(const RegressorConfig& reg, Vec theta0, Mat gamma, Vec psi_per_s, Vec kp_per_s2, Vec kd_per_s,
                  bool project, bool project_inertia, double acceleration_cutoff_hz,
-                 double velocity_filter_cutoff_hz = 50.0, std::string name = "craig_hsu_sastry");
+                 double velocity_filter_cutoff_hz = 50.0, std::string name = "craig_hsu_sastry",
+                 bool freeze_while_clipped = false);
   const Vec& step(double t_s, const Vec& q, const Vec* qd, const Vec& q_ref, const Vec& qd_ref,
                   const Vec& qdd_ref, const Vec& r) override;
 
  protected:
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  void do_state(State& out) const override;
 
  private:
   Vec psi_gain_, kp_, kv_;
@@ -496,6 +571,7 @@ class KimShinAMFC : public Controller {
 
  protected:
   void do_reset(double t_s, const Vec& q, const Vec* qd, double sample_period_s) override;
+  void do_state(State& out) const override;
 
  private:
   const Vec& step_full(const Vec& q, const Vec& qd, const Vec& q_ref, const Vec& qd_ref, const Vec& r);

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ __all__ = [
     "build_reference",
     "build_robot",
     "BuildContext",
+    "caching",
     "check_timing",
     "input_files",
     "resolve_input",
@@ -458,12 +460,34 @@ def _named_source(source: str):
         raise
 
 
-def build(sc: Scenario) -> Setup:
-    """Build every object a scenario describes; raises :class:`ConfigError` on bad input."""
+def build(sc: Scenario, *, cache=None) -> Setup:
+    """Build every object a scenario describes; raises :class:`ConfigError` on bad input.
+
+    ``cache`` (a :class:`adaptarm.scenario.cache.BuildCache`; by default the one made active
+    by :func:`caching`, if any) supplies the robot and the reference when an earlier run of
+    the same worker built them from the same sections.
+    """
     if not isinstance(sc, Scenario):
         raise TypeError(f"sc: expected a Scenario (adaptarm.load(path)), got {type(sc).__name__}")
     with _named_source(sc.source):
-        return _build(sc)
+        return _build(sc, cache if cache is not None else _active_cache)
+
+
+_active_cache: Any = None
+
+
+@contextlib.contextmanager
+def caching(cache: Any) -> Iterator[Any]:
+    """Within the block, :func:`build` (and :func:`run`) take robots and references from ``cache``.
+
+    The cache is the process's (every thread sees it): enter the block once, around the threads.
+    """
+    global _active_cache
+    previous, _active_cache = _active_cache, cache
+    try:
+        yield cache
+    finally:
+        _active_cache = previous
 
 
 def check_timing(sc: Scenario, n_joints: int) -> timing.TimingPlan:
@@ -485,12 +509,12 @@ def check_timing(sc: Scenario, n_joints: int) -> timing.TimingPlan:
     )
 
 
-def _build(sc: Scenario) -> Setup:
-    robot = build_robot(sc)
+def _build(sc: Scenario, cache=None) -> Setup:
+    robot = build_robot(sc) if cache is None else cache.robot(sc)
     check_timing(sc, robot.n)
     payload, events = build_payload(sc)
     plant = robot.with_payload(payload) if payload is not None else robot
-    reference = build_reference(sc, robot)
+    reference = build_reference(sc, robot) if cache is None else cache.reference(sc, robot)
     m = sc.measurement
     meas = MeasurementModel(
         m.mode, m.position_noise_std_rad, m.velocity_noise_std_rad_s, m.position_resolution_rad

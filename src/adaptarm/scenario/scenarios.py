@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -389,10 +390,20 @@ def read_toml(path: str | Path, what: str = "scenario") -> dict[str, Any]:
     return loaders.read_toml(path, what)
 
 
-def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
-    """Read a scenario TOML file and apply ``overrides`` (dotted keys)."""
+def load(
+    path: str | Path,
+    overrides: dict[str, Any] | None = None,
+    *,
+    read: Callable[[Path], dict[str, Any]] | None = None,
+) -> Scenario:
+    """Read a scenario TOML file and apply ``overrides`` (dotted keys).
+
+    ``read(path)`` returns the file's parsed tables (default :func:`read_toml`); a sweep worker
+    passes a cached reader (:class:`adaptarm.scenario.cache.BuildCache`). It must return a dict
+    the caller may change: the overrides are applied to it in place.
+    """
     path = Path(path)
-    raw = read_toml(path)
+    raw = read_toml(path) if read is None else read(path)
     _apply_overrides(raw, overrides or {}, str(path))
     try:
         return from_dict(raw, source=str(path))

@@ -27,6 +27,7 @@ from adaptarm.sim.arguments import check_simulate_arguments
 from adaptarm.sim.measurement import MeasurementModel, PayloadEvent
 from adaptarm.sim.plant import Plant, check_friction_step
 from adaptarm.sim.results import SimResult
+from adaptarm.sim.samples import sample_reference
 from adaptarm.sim.timing import plan as plan_timing
 from adaptarm.sim.verdict import DEFAULT_SETTLING_WINDOW_S, DEFAULT_TRACKING_TOLERANCE_DEG, judge
 
@@ -422,7 +423,7 @@ def _sampled_reference(plant: Robot, reference: Reference, timing, max_speed_rad
     k_all = np.arange(-timing.n_pre, timing.n_log)
     times = k_all * timing.sample_period_s
     with np.errstate(all="ignore"):  # a bad reference is refused just below, with its keys named
-        refs = reference.sample_many(times)
+        refs = sample_reference(reference, times)  # a sweep worker's memo (adaptarm.sim.samples)
     _check_reference(times, *refs[:3], max_speed_rad_s, plant.position_limits_rad)
     return k_all, times, refs
 
@@ -477,7 +478,10 @@ def build_result(
     sl = slice(0, k_end)
     pmap = getattr(controller, "parameter_map", None)
     if theta_states is not None:
-        signals["theta_true"] = np.array([theta_states[i] for i in log_plant[sl]])
+        # one fancy index, not a list of k_end rows: the same values, 1-2 ms less per 5 s run
+        signals["theta_true"] = np.asarray(theta_states, dtype=float)[
+            np.asarray(log_plant[sl], dtype=np.intp)
+        ]
     li = n_pre  # index of t = 0 in the reference arrays
     t, q_ref = times[li : li + k_end], ref_q[li : li + k_end]
     mass_index = pmap.names.index("m_kg") if pmap is not None and "m_kg" in pmap.names else None

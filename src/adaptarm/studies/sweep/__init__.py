@@ -34,6 +34,7 @@ summarises only the rows of the current spec.
 
 from __future__ import annotations
 
+import functools
 import math
 import subprocess
 from collections.abc import Callable
@@ -41,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from adaptarm.base.version import __version__
-from adaptarm.studies.sweep.executor import check_scheduler, execute, run_batch, worker_count
+from adaptarm.studies.sweep.executor import check_scheduler, execute, free_cpus, run_batch, worker_count
 from adaptarm.studies.sweep.report import sweep_report
 from adaptarm.studies.sweep.spec import RunSpec, Sweep, load_sweep, parse_sweep
 from adaptarm.studies.sweep.store import (
@@ -63,6 +64,8 @@ __all__ = [
     "Sweep",
     "batches",
     "code_version",
+    "MAX_AUTO_BATCH",
+    "thread_count",
     "load_sweep",
     "parse_sweep",
     "read_rows",
@@ -101,10 +104,61 @@ def cell_keys(sw: Sweep) -> list[str]:
     return list(keys)
 
 
-def batches(runs: list[RunSpec], batch_size: int | None, workers: int) -> list[list[RunSpec]]:
-    """Split runs into batches: ``batch_size`` each, or about four per worker."""
-    size = batch_size or max(1, math.ceil(len(runs) / (4 * max(1, workers))))
+MAX_AUTO_BATCH = 250  # runs per batch when the sweep file does not say: rows stored every few seconds
+
+
+def batches(
+    runs: list[RunSpec], batch_size: int | None, workers: int, threads: int = 1
+) -> list[list[RunSpec]]:
+    """Split runs into batches: ``batch_size`` each, or chosen here.
+
+    The chosen size gives about four batches per worker (so that a slow batch does not hold
+    the last worker alone), at least ``threads`` runs (so that a worker's threads have work)
+    and at most :data:`MAX_AUTO_BATCH` (so that rows are stored, and the progress bar moves,
+    every few seconds, and a lost worker loses little).
+    """
+    size = batch_size or min(MAX_AUTO_BATCH, max(1, threads, math.ceil(len(runs) / (4 * max(1, workers)))))
     return [runs[i : i + size] for i in range(0, len(runs), size)]
+
+
+def thread_count(requested: int | None, processes: int, scheduler: str | None = None) -> int:
+    """Runs at once per worker: the request, else the free CPUs left over by the worker processes.
+
+    With as many worker processes as CPUs (the default on two cores) this is 1; with one
+    worker on a larger machine, the worker runs its native runs in threads on the other CPUs.
+    A Dask worker brings its own threads: 1 there.
+    """
+    if requested:
+        return max(1, int(requested))
+    if scheduler:
+        return 1
+    return max(1, free_cpus() // max(1, processes))
+
+
+def _store(con, name: str, stream, version: str, bar_total: int, on_batch) -> int:
+    """Write each batch's rows as it arrives (one transaction each); the number of rows written.
+
+    ``bar_total`` > 0 shows a progress bar of that many runs; ``on_batch(written)`` is called
+    after each batch. The stream is closed (its workers stopped) however this ends.
+    """
+    bar = None
+    if bar_total:
+        from tqdm import tqdm
+
+        bar = tqdm(total=bar_total, desc=name, unit="run")
+    written = 0
+    try:
+        for rows in stream:
+            written += write_rows(con, name, rows, version)
+            if bar is not None:
+                bar.update(len(rows))
+            if on_batch is not None:
+                on_batch(written)
+    finally:
+        stream.close()
+        if bar is not None:
+            bar.close()
+    return written
 
 
 def run_sweep(
@@ -117,6 +171,8 @@ def run_sweep(
     retry_failed: bool = True,
     progress: bool = False,
     on_batch: Callable[[int], None] | None = None,
+    threads: int | None = None,
+    cache: bool = True,
 ) -> dict[str, Any]:
     """Run (or resume) a sweep; returns counts and the summary of the current spec's rows.
 
@@ -132,6 +188,14 @@ def run_sweep(
         A Dask scheduler address; the batches then run on that cluster.
     retry_failed : bool
         Run again the runs recorded as ``failed`` (default).
+    progress, on_batch : optional
+        A progress bar; a callback with the number of rows written so far, after each batch.
+    threads : int, optional
+        Runs at once per worker (default: :func:`thread_count`, the CPUs left over by the
+        worker processes); threads are used for native runs only (:func:`run_batch`).
+    cache : bool
+        Per-worker caching of what does not change between runs (default; the rows are the
+        same without it).
     """
     if scheduler:
         check_scheduler(scheduler)
@@ -145,33 +209,24 @@ def run_sweep(
             done = done_ids(con, retry_failed=retry_failed)
             todo = [r for r in sw.runs if r.run_id not in done]
             cpu_capped = worker_count(workers, len(todo) or 1)
-            jobs = batches(todo, sw.batch_size, cpu_capped)
+            n_threads = thread_count(threads, cpu_capped, scheduler)
+            jobs = batches(todo, sw.batch_size, cpu_capped, n_threads)
             n_workers = worker_count(workers, len(jobs) or 1)
-            version = code_version()
-            bar = None
-            if progress and todo:
-                from tqdm import tqdm
+            fn = functools.partial(run_batch, threads=n_threads, cache=cache)
+            from adaptarm.scenario.cache import reset_worker_cache
 
-                bar = tqdm(total=len(todo), desc=sw.name, unit="run")
-            written = 0
-            stream = execute(jobs, n_workers, scheduler)
-            try:
-                for rows in stream:
-                    written += write_rows(con, sw.name, rows, version)
-                    if bar is not None:
-                        bar.update(len(rows))
-                    if on_batch is not None:
-                        on_batch(written)
-            finally:
-                stream.close()
-                if bar is not None:
-                    bar.close()
+            reset_worker_cache()  # in-process runs (one worker) start afresh; worker processes do
+            stream = execute(jobs, n_workers, scheduler, fn=fn)
+            bar_total = len(todo) if progress else 0
+            written = _store(con, sw.name, stream, code_version(), bar_total, on_batch)
             ids = {r.run_id for r in sw.runs}
             return {
                 "total": len(sw.runs),
                 "new": written,
                 "skipped": len(sw.runs) - len(todo),
                 "workers": 0 if scheduler else n_workers,
+                "threads": n_threads,
+                "batches": len(jobs),
                 "summary": summarize(con, sw.metrics, ids, cell_keys(sw), [r.run_id for r in sw.runs]),
             }
     finally:

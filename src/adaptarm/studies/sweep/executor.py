@@ -9,6 +9,7 @@ stall a sweep. On Ctrl-C or SIGTERM every worker is terminated before the error 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -17,15 +18,19 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.studies.sweep.spec import RunSpec
+
+if TYPE_CHECKING:
+    from adaptarm.scenario.cache import BuildCache
 
 __all__ = [
     "check_scheduler",
     "DASK_ADDRESS",
     "execute",
+    "free_cpus",
     "MAX_SHARED_DEATHS",
     "run_batch",
     "worker_count",
@@ -35,25 +40,50 @@ MAX_SHARED_DEATHS = 2
 DASK_ADDRESS = re.compile(r"(tcp|tls|inproc|ucx|ws|wss)://[^\s/:]+(:(\d{1,5}))?/?")
 
 
-def run_batch(batch: list[RunSpec]) -> list[dict[str, Any]]:
-    """Run a batch in this process; never raises for a single run's failure."""
+def run_batch(batch: list[RunSpec], *, threads: int = 1, cache: bool = True) -> list[dict[str, Any]]:
+    """Run a batch in this process, its rows in the batch's order; never raises for a single run's failure.
 
+    Parameters
+    ----------
+    batch : list of RunSpec
+    threads : int
+        Runs at once in this process. Threads help only when the loop releases the GIL, which
+        the native loop does: the batch's first run runs alone, and the rest run in
+        ``threads`` threads only if it ran natively (else one after the other).
+    cache : bool
+        Build through this process's :class:`~adaptarm.scenario.cache.BuildCache` (the
+        default): scenario files, robots, references and their samples are built once per
+        worker. The rows are the same either way.
+    """
     from threadpoolctl import threadpool_limits
 
+    from adaptarm.scenario.cache import worker_cache
+
+    build_cache = worker_cache() if cache else None
     # Parallelism is across runs: one BLAS thread per worker avoids two workers' BLAS
     # thread pools fighting over the same cores.
-    with threadpool_limits(limits=1):
-        return [_run_one(spec) for spec in batch]
+    with threadpool_limits(limits=1), build_cache.active() if build_cache else contextlib.nullcontext():
+        if threads <= 1 or len(batch) <= 1:
+            return [_run_one(spec, build_cache) for spec in batch]
+        first = _run_one(spec=batch[0], cache=build_cache)
+        if first.get("backend") != "native":
+            return [first] + [_run_one(spec, build_cache) for spec in batch[1:]]
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            return [first, *pool.map(lambda spec: _run_one(spec, build_cache), batch[1:])]
 
 
-def _run_one(spec: RunSpec) -> dict[str, Any]:
+def _run_one(spec: RunSpec, cache: BuildCache | None = None) -> dict[str, Any]:
     from adaptarm.scenario import build, scenarios
 
     t0 = time.perf_counter()
     row: dict[str, Any] = {"run_id": spec.run_id, "base": Path(spec.base).name, "params": spec.params}
     try:
-        res = build.run(scenarios.load(spec.base, spec.overrides))
+        sc = scenarios.load(spec.base, spec.overrides, read=cache.read if cache is not None else None)
+        res = build.run(sc)
         row |= {"metrics": res.metrics(), "status": res.status, "error": res.message or None}
+        row["backend"] = res.meta.get("backend")
     except ConfigError as exc:
         row |= {"metrics": {}, "status": "failed", "error": str(exc)}
     except Exception as exc:  # noqa: BLE001 - a failing run is recorded, the sweep goes on
@@ -75,6 +105,13 @@ def _failed_rows(batch: list[RunSpec], message: str) -> list[dict[str, Any]]:
         }
         for s in batch
     ]
+
+
+def free_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask, else the machine's count)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def worker_count(requested: int | None, n_batches: int) -> int:

@@ -1,0 +1,152 @@
+"""What a sweep worker builds once and reuses: parsed scenario files, robots and references.
+
+The runs of a sweep differ in a few keys (a payload, a gain, a seed); most of what a run
+builds does not depend on them. A :class:`BuildCache` keeps, for the life of one worker:
+
+- the parsed tables of each scenario file (by path, modification time and size; each run
+  gets its own copy to apply its overrides to);
+- the built robot of each ``[robot]`` section (a :class:`~adaptarm.model.robots.Robot` is
+  immutable: ``with_payload`` returns a new one), which spares the model's construction and
+  its inertia checks;
+- the reference of each (``[robot]``, ``[reference]``) pair, and, through
+  :func:`adaptarm.sim.samples.memoized_samples`, its samples at the run's instants.
+
+Keys are the sections' full values (their ``repr``) plus, for files they name, the file's
+path and modification time, so an edited file is read again. A run built through the cache
+is the run built without it, bit for bit (``tests/test_sweep_cache.py``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from adaptarm.scenario import build as _build
+from adaptarm.scenario import scenarios
+from adaptarm.scenario.loaders import read_toml
+from adaptarm.sim.results import SimResult
+from adaptarm.sim.samples import SampleMemo, memoized_samples
+
+__all__ = ["BuildCache", "reset_worker_cache", "worker_cache"]
+
+
+def _stamp(path: Path) -> tuple[str, int, int]:
+    """A file's identity for a cache key: its real path, modification time and size."""
+    try:
+        st = path.stat()
+    except OSError:
+        return str(path), -1, -1  # missing: the build refuses it, with its key named
+    return str(path.resolve()), st.st_mtime_ns, st.st_size
+
+
+class _LRU:
+    """A small least-recently-used map, safe to share between threads."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.hits = 0
+        self.misses = 0
+        self._d: OrderedDict[Any, Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: Any, make: Callable[[], Any]) -> Any:
+        """The value of ``key``, made by ``make()`` (outside the lock) on a miss."""
+        with self._lock:
+            if key in self._d:
+                self._d.move_to_end(key)
+                self.hits += 1
+                return self._d[key]
+        value = make()
+        with self._lock:
+            self.misses += 1
+            self._d[key] = value
+            while len(self._d) > self.size:
+                self._d.popitem(last=False)
+        return value
+
+
+class BuildCache:
+    """Per-worker caches of scenario files, robots, references and reference samples.
+
+    Parameters
+    ----------
+    size : int
+        Entries kept per kind (files, robots, references, samples); the least recently used
+        goes first.
+    """
+
+    def __init__(self, size: int = 8) -> None:
+        self._files = _LRU(size)
+        self._robots = _LRU(size)
+        self._references = _LRU(size)
+        self.samples = SampleMemo(size)
+
+    def read(self, path: Path) -> dict[str, Any]:
+        """The parsed tables of a scenario file, read once per version; a copy the caller may change."""
+        path = Path(path)
+        return copy.deepcopy(self._files.get(_stamp(path), lambda: read_toml(path)))
+
+    def load(self, path: str | Path, overrides: dict[str, Any] | None = None) -> scenarios.Scenario:
+        """:func:`adaptarm.scenario.scenarios.load` through the cached file."""
+        return scenarios.load(path, overrides, read=self.read)
+
+    def _robot_key(self, sc: scenarios.Scenario) -> tuple:
+        if not sc.robot.urdf:
+            return (repr(sc.robot),)
+        files = [_build.resolve_input(sc, sc.robot.urdf)]
+        files += [_build.resolve_input(sc, v) for v in sc.robot.package_dirs.values()]
+        return (repr(sc.robot), str(Path(sc.source).parent) if sc.source else "", *map(_stamp, files))
+
+    def robot(self, sc: scenarios.Scenario):
+        """The bare robot of ``sc`` (:func:`adaptarm.scenario.build.build_robot`), built once per section."""
+        return self._robots.get(self._robot_key(sc), lambda: _build.build_robot(sc))
+
+    def reference(self, sc: scenarios.Scenario, robot):
+        """The reference of ``sc`` on ``robot`` (:func:`adaptarm.scenario.build.build_reference`), built once."""
+        key = (self._robot_key(sc), repr(sc.reference))
+        if sc.reference.type == "file" and sc.reference.file:
+            key += (_stamp(_build.resolve_input(sc, sc.reference.file)),)
+        return self._references.get(key, lambda: _build.build_reference(sc, robot))
+
+    @contextlib.contextmanager
+    def active(self) -> Iterator[BuildCache]:
+        """Within the block, :func:`adaptarm.scenario.build.build` and the simulator use this cache."""
+        with _build.caching(self), memoized_samples(self.samples):
+            yield self
+
+    def run(self, path: str | Path, overrides: dict[str, Any] | None = None) -> SimResult:
+        """Load, build and simulate one run through the caches."""
+        with self.active():
+            return _build.run(self.load(path, overrides))
+
+    def stats(self) -> dict[str, dict[str, int]]:
+        """Hits and misses per cache (a worker's figures, for profiling)."""
+        kinds = {"files": self._files, "robots": self._robots, "references": self._references}
+        out = {k: {"hits": c.hits, "misses": c.misses} for k, c in kinds.items()}
+        out["samples"] = {"hits": self.samples.hits, "misses": self.samples.misses}
+        return out
+
+
+_worker: BuildCache | None = None
+_worker_lock = threading.Lock()
+
+
+def worker_cache() -> BuildCache:
+    """This process's :class:`BuildCache` (made on first use; a sweep worker keeps it for its life)."""
+    global _worker
+    with _worker_lock:
+        if _worker is None:
+            _worker = BuildCache()
+        return _worker
+
+
+def reset_worker_cache() -> None:
+    """Forget this process's :class:`BuildCache` (a sweep starts with a fresh one)."""
+    global _worker
+    with _worker_lock:
+        _worker = None

@@ -1,0 +1,86 @@
+"""A memo of sampled references, for the runs of a sweep worker that share one reference.
+
+A sweep's runs often differ only in the payload or the noise: they then sample the same
+reference object at the same instants, and :meth:`Reference.sample_many` over thousands of
+samples is the largest Python cost of a short native run. Inside :func:`memoized_samples`
+the simulator takes its samples from :func:`sample_reference`, which keeps the last few
+results by the reference object (held, so that its identity cannot be reused) and the bytes
+of the instants. The arrays it returns are read-only, so that no run can change what the
+next one reads. Outside the context nothing is kept and every call samples afresh.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import threading
+from collections import OrderedDict
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SampleMemo", "memoized_samples", "sample_reference"]
+
+
+class SampleMemo:
+    """The last ``size`` results of ``reference.sample_many(times)``, shared by a process's threads.
+
+    Parameters
+    ----------
+    size : int
+        How many (reference, instants) results are kept; the least recently used goes first.
+    """
+
+    def __init__(self, size: int = 4) -> None:
+        self.size = int(size)
+        self.hits = 0
+        self.misses = 0
+        self._entries: OrderedDict[tuple, tuple[Any, tuple[np.ndarray, ...]]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def sample(self, reference: Any, times: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``reference.sample_many(times)``, computed once per (reference, instants); read-only arrays."""
+        t = np.ascontiguousarray(times, dtype=float)
+        key = (id(reference), t.shape, hashlib.blake2b(t.tobytes(), digest_size=16).digest())
+        with self._lock:
+            hit = self._entries.get(key)
+            if hit is not None and hit[0] is reference:
+                self._entries.move_to_end(key)
+                self.hits += 1
+                return hit[1]
+        out = tuple(np.array(a, dtype=float) for a in reference.sample_many(t))
+        for a in out:
+            a.setflags(write=False)
+        with self._lock:
+            self.misses += 1
+            self._entries[key] = (reference, out)
+            while len(self._entries) > self.size:
+                self._entries.popitem(last=False)
+        return out
+
+
+_active: SampleMemo | None = None
+
+
+@contextlib.contextmanager
+def memoized_samples(memo: SampleMemo | None = None) -> Iterator[SampleMemo]:
+    """Within the block, :func:`sample_reference` answers from ``memo`` (a new one by default).
+
+    The memo is the process's: enter the block once, around the threads that share it (as
+    :func:`adaptarm.studies.sweep.executor.run_batch` does), not in each thread.
+    """
+    global _active
+    previous, _active = _active, memo if memo is not None else SampleMemo()
+    try:
+        yield _active
+    finally:
+        _active = previous
+
+
+def sample_reference(reference: Any, times: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``reference.sample_many(times)``: from the active memo inside :func:`memoized_samples`."""
+    memo = _active
+    if memo is None:
+        return reference.sample_many(times)
+    return memo.sample(reference, times)

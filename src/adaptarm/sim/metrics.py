@@ -30,7 +30,8 @@ def band_entry_time_s(t: np.ndarray, x: np.ndarray, target, band) -> float | Non
     """
     if len(t) == 0:
         return None
-    dev = ~(np.abs(np.asarray(x, float) - target) <= band)
+    d = np.asarray(x, float) - target  # a new array: its magnitude in place (one temporary, not two)
+    dev = ~(np.abs(d, out=d) <= band)
     outside = dev if dev.ndim == 1 else np.any(dev, axis=1)
     if outside[-1]:
         return None
@@ -61,7 +62,8 @@ def settling_time_s(t: np.ndarray, x: np.ndarray, start, final, tol: float = 0.0
     if not moving.any():
         return 0.0
     final_v = np.broadcast_to(np.asarray(final, float).reshape(-1), move.shape)
-    return band_entry_time_s(t, x2[:, moving], final_v[moving], tol * move[moving])
+    cols = x2 if moving.all() else x2[:, moving]  # no copy when every column moves
+    return band_entry_time_s(t, cols, final_v[moving], tol * move[moving])
 
 
 def rms(x: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from adaptarm.control.controllers.egeland import EgelandAdaptiveCT
 from adaptarm.control.controllers.kim_shin import KimShinAMFC
 from adaptarm.control.controllers.pd_gravity import PDGravity
 from adaptarm.model.robots import Robot
-from adaptarm.sim.plant import FRICTION_KINDS, Plant
+from adaptarm.sim.plant import FRICTION_KINDS, Plant, native_plant_args
 from adaptarm.sim.results import SimResult
 
 __all__ = [
@@ -152,7 +152,7 @@ def floor_step_us(robot: Robot, number: int) -> float:
 
 def plant_twin(robot: Robot):
     """The C++ plant of ``robot`` (its model and, when enabled, its friction)."""
-    return _native.Plant(**Plant(robot).native_args())
+    return _native.Plant(**native_plant_args(robot))
 
 
 def controller_twin(controller: Controller):
@@ -179,16 +179,19 @@ def _noise(plan) -> tuple[np.ndarray, np.ndarray]:
     return noise_q, noise_qd
 
 
-def loop_input(plan):
-    """The C++ loop's inputs (:class:`adaptarm_native.LoopInput`) for ``plan``, noise drawn; checked."""
-    ref_q, ref_qd, ref_qdd, ref_r = plan.refs
+_REF_FIELDS = ("ref_q", "ref_qd", "ref_qdd", "ref_r")
+
+
+def loop_input(plan, *, adopt_refs: bool = False):
+    """The C++ loop's inputs (:class:`adaptarm_native.LoopInput`) for ``plan``, noise drawn; checked.
+
+    With ``adopt_refs``, ``plan.refs`` become views of the LoopInput's own copies of the
+    reference, each Python array let go as soon as it is copied: one copy of the reference in
+    memory instead of two while the loop runs (the values are the same).
+    """
     noise_q, noise_qd = _noise(plan)
     fields = {
         "times": plan.times,
-        "ref_q": ref_q,
-        "ref_qd": ref_qd,
-        "ref_qdd": ref_qdd,
-        "ref_r": ref_r,
         "noise_q": noise_q,
         "noise_qd": noise_qd,
         "q0": plan.q0,
@@ -207,6 +210,15 @@ def loop_input(plan):
     loop = _native.LoopInput()
     for name, value in fields.items():
         setattr(loop, name, np.asarray(value, dtype=float) if isinstance(value, np.ndarray) else value)
+    refs = list(plan.refs)
+    if adopt_refs:
+        plan.refs = None  # the list holds the only references left to the arrays
+    for i, name in enumerate(_REF_FIELDS):
+        setattr(loop, name, np.asarray(refs[i], dtype=float))
+        if adopt_refs:
+            refs[i] = getattr(loop, name)  # a view of the copy; the Python array goes
+    if adopt_refs:
+        plan.refs = tuple(refs)
     loop.validate()
     return loop
 
@@ -230,7 +242,7 @@ def run_plan(plan, *, export_dir=None) -> SimResult:
     try:  # the core checks every argument again: a refusal there is one line, like Python's
         plants = [plant_twin(r) for r in plan.robots]
         twin = controller_twin(controller)
-        loop = loop_input(plan)
+        loop = loop_input(plan, adopt_refs=True)
         if export_dir is not None:
             theta_true = np.zeros((0, 0)) if plan.theta_states is None else np.array(plan.theta_states)
             write_case(export_dir, plan.robots, controller, loop, theta_true=theta_true)

@@ -9,7 +9,7 @@ from adaptarm.base.errors import ConfigError
 from adaptarm.model.robots import Robot
 from adaptarm.model.robots.robot import mimic_forward_dynamics
 
-__all__ = ["FRICTION_KINDS", "friction_step_limit_s", "Plant", "check_friction_step"]
+__all__ = ["FRICTION_KINDS", "friction_step_limit_s", "native_plant_args", "Plant", "check_friction_step"]
 
 FRICTION_KINDS = ("none", "viscous_coulomb", "sigmoid")  # the friction models of the native plant, by kind
 
@@ -33,20 +33,8 @@ class Plant:
         self._v = [np.zeros(n) for _ in range(3)]
 
     def native_args(self) -> dict:
-        """The keyword arguments of the C++ twin ``adaptarm_native.Plant``: the model as a text
-        archive and the friction (kind 0 none, 1 viscous + smoothed Coulomb, 2 sigmoid; the
-        friction model's every parameter vector)."""
-        fm = self.robot.friction_model
-        return {
-            "model": self.model.saveToString(),
-            "friction_kind": FRICTION_KINDS.index(fm.model) if self.robot.friction else 0,
-            "viscous": fm.viscous_Nms_per_rad,
-            "coulomb": fm.coulomb_Nm,
-            "smoothing": fm.coulomb_smoothing_rad_s,
-            "a": fm.sigmoid_a_Nm,
-            "b": fm.sigmoid_b_s_per_rad,
-            "c": fm.sigmoid_c_rad_s,
-        }
+        """The keyword arguments of the C++ twin ``adaptarm_native.Plant`` (:func:`native_plant_args`)."""
+        return native_plant_args(self.robot)
 
     def acceleration(self, q, v, tau, stage: int = 0) -> np.ndarray:
         """qdd = ABA(q, v, tau + friction(v)); a view into the stage's Data."""
@@ -94,6 +82,23 @@ class Plant:
         a2 += a4
         a2 *= h / 6.0
         v += a2
+
+
+def native_plant_args(robot: Robot) -> dict:
+    """The keyword arguments of the C++ twin ``adaptarm_native.Plant`` of ``robot``: the model as
+    a text archive and the friction (kind 0 none, 1 viscous + smoothed Coulomb, 2 sigmoid; the
+    friction model's every parameter vector). No Python :class:`Plant` (and its four Data) needed."""
+    fm = robot.friction_model
+    return {
+        "model": robot.model.saveToString(),
+        "friction_kind": FRICTION_KINDS.index(fm.model) if robot.friction else 0,
+        "viscous": fm.viscous_Nms_per_rad,
+        "coulomb": fm.coulomb_Nm,
+        "smoothing": fm.coulomb_smoothing_rad_s,
+        "a": fm.sigmoid_a_Nm,
+        "b": fm.sigmoid_b_s_per_rad,
+        "c": fm.sigmoid_c_rad_s,
+    }
 
 
 def friction_step_limit_s(plant: Robot) -> float:

@@ -101,7 +101,11 @@ class SimResult:
 
     def metrics(self) -> dict[str, Any]:
         """Summary numbers (JSON-serialisable); see ``docs/scenarios.md`` for each key."""
-        e = self.error * DEG_PER_RAD
+        e = self.error  # a new array (q_ref - q): scaled in place, let go before the other metrics
+        e *= DEG_PER_RAD
+        n = len(e)
+        err_max, err_rms = (peak_abs(e).tolist(), rms(e).tolist()) if n else (None, None)
+        del e
         m: dict[str, Any] = dict(self.meta)
         m.update(
             status=self.status,
@@ -109,23 +113,23 @@ class SimResult:
             flag_reasons={f: self.reasons.get(f, "") for f in self.flags},
             message=self.message,
             samples=len(self.t),
-            max_abs_tracking_error_deg=peak_abs(e).tolist() if len(e) else None,
-            rms_tracking_error_deg=rms(e).tolist() if len(e) else None,
-            peak_abs_torque_Nm=peak_abs(self.tau).tolist() if len(e) else None,
-            rms_torque_Nm=rms(self.tau).tolist() if len(e) else None,
+            max_abs_tracking_error_deg=err_max,
+            rms_tracking_error_deg=err_rms,
+            peak_abs_torque_Nm=peak_abs(self.tau).tolist() if n else None,
+            rms_torque_Nm=rms(self.tau).tolist() if n else None,
             settling_time_2pct_s=self.settling_time_s(),
             parameter_names=list(self.parameter_names),
             theta_true=None,
             theta_hat_final=None,
             estimate_within_2pct_after_s=None,
-            tool_position_final_m=self.robot.tool_position(self.q[-1]).tolist() if len(e) else None,
-            controller_step_median_us=float(np.median(self.step_time_ns) / 1e3) if len(e) else None,
+            tool_position_final_m=self.robot.tool_position(self.q[-1]).tolist() if n else None,
+            controller_step_median_us=float(np.median(self.step_time_ns) / 1e3) if n else None,
             wall_time_s=self.wall_time_s,
         )
         # "torque_limited": the run asked for more torque than the robot has on some samples
         # (applied unclipped under torque_limits = "flag", clipped under "clip").
         m["torque_limited"] = "torque_limited" in self.flags
-        if "theta_hat" in self.signals and len(e):
+        if "theta_hat" in self.signals and n:
             m["theta_true"] = self.signals["theta_true"][-1].tolist()
             m["theta_hat_final"] = self.signals["theta_hat"][-1].tolist()
             m["estimate_within_2pct_after_s"] = self.estimate_within_after_s()

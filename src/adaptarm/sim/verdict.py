@@ -109,16 +109,57 @@ def settling_mask(t_s, q_ref, restarts_s, window_s: float, jump_rad: float, qd_r
     starts = [float(t_s[0])] if len(t_s) else []
     starts += [float(x) for x in restarts_s]
     if len(t_s) > 1:
-        step = np.diff(np.asarray(q_ref, float), axis=0)
-        if qd_ref is not None:
-            qd = np.asarray(qd_ref, float)
-            step -= 0.5 * np.diff(t_s)[:, None] * (qd[1:] + qd[:-1])
-        jumps = np.any(np.abs(step) > jump_rad, axis=1)
+        jumps = _jumps(
+            t_s, np.asarray(q_ref, float), None if qd_ref is None else np.asarray(qd_ref, float), jump_rad
+        )
         starts += t_s[1:][jumps].tolist()
     judged = np.ones(len(t_s), dtype=bool)
     for s in starts:
         judged &= ~((t_s >= s - 1e-12) & (t_s < s + window_s - 1e-12))
     return judged
+
+
+_CHUNK = 8192  # rows per block of _jumps: its temporaries stay small for a run of any length
+
+
+def _jumps(t_s: np.ndarray, q_ref: np.ndarray, qd: np.ndarray | None, jump_rad: float) -> np.ndarray:
+    """Per sample after the first: whether some joint's reference jumps (:func:`settling_mask`).
+
+    ``|q[k+1] - q[k] - (t[k+1] - t[k]) / 2 (qd[k+1] + qd[k])| > jump_rad`` on some joint, the
+    same operations as ``np.diff`` over the whole run, computed in blocks of rows so that the
+    temporaries of a long run are a few blocks, not a few copies of the reference.
+    """
+    m = len(t_s) - 1
+    out = np.empty(m, dtype=bool)
+    for a in range(0, m, _CHUNK):
+        b = min(a + _CHUNK, m)
+        step = q_ref[a + 1 : b + 1] - q_ref[a:b]
+        if qd is not None:
+            half = qd[a + 1 : b + 1] + qd[a:b]
+            half *= (0.5 * (t_s[a + 1 : b + 1] - t_s[a:b]))[:, None]
+            step -= half
+        np.abs(step, out=step)
+        out[a:b] = np.any(step > jump_rad, axis=1)
+    return out
+
+
+def _worst_judged(error: np.ndarray, judged: np.ndarray, tolerance: float) -> tuple[float, int, int] | None:
+    """The largest judged ``|error|`` and its (sample, joint), or ``None`` when none is beyond ``tolerance``.
+
+    The result of ``np.argmax`` over the whole masked magnitude (the first maximum; a NaN
+    counts as the maximum, the first one wins), computed in blocks of :data:`_CHUNK` rows.
+    """
+    err = error.reshape(len(error), -1)
+    over, best = False, None
+    for a in range(0, len(err), _CHUNK):
+        w = np.abs(err[a : a + _CHUNK])
+        w[~judged[a : a + _CHUNK]] = 0.0
+        over = over or bool(np.any(w > tolerance))
+        i = int(np.argmax(w))
+        v = float(w.flat[i])
+        if best is None or (not np.isnan(best[0]) and (np.isnan(v) or v > best[0])):
+            best = (v, a + i // w.shape[1], i % w.shape[1])
+    return best if over else None
 
 
 def judge_tracking(
@@ -128,13 +169,12 @@ def judge_tracking(
     if len(t_s) == 0:
         return None
     judged = settling_mask(t_s, q_ref, restarts_s, window_s, tolerance_rad, qd_ref)
-    err = np.abs(np.asarray(error_rad, float))
-    worst = np.where(judged[:, None], err, 0.0)
-    if not np.any(worst > tolerance_rad):
+    found = _worst_judged(np.asarray(error_rad, float), judged, tolerance_rad)
+    if found is None:
         return None
-    k, j = np.unravel_index(int(np.argmax(worst)), worst.shape)
+    value, k, j = found
     return (
-        f"tracking_failed: joint {j + 1} is {np.degrees(worst[k, j]):.4g} deg off the reference at "
+        f"tracking_failed: joint {j + 1} is {np.degrees(value):.4g} deg off the reference at "
         f"t = {t_s[k]:.4g} s (tolerance {np.degrees(tolerance_rad):.4g} deg after a "
         f"{window_s:g} s settling window)"
     )

@@ -200,10 +200,11 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         _native_rows(result, name, robot, plant, ref, duration, number)
     result["runs_per_s_per_core"] = runs_per_s_per_core()
     result["table4"] = table4()
-    from adaptarm.studies.user_costs import animate_cost, cli_costs, memory_cost
+    from adaptarm.studies.user_costs import animate_cost, cli_costs, memory_cost, sweep_cost
 
     result["cli"] = cli_costs()
     result["memory"] = memory_cost()
+    result["sweep"] = sweep_cost(200 if quick else 400)
     result["animate"] = animate_cost()
     return result
 
@@ -481,6 +482,13 @@ def summary(result: dict[str, Any]) -> str:
         out.append(
             f"  60 s run with its CSV and metrics: peak RSS +{m['peak_rss_mib_60s']:.1f} MiB "
             f"for {m['arrays_mib_60s']:.1f} MiB of arrays ({m['peak_over_arrays']:.2f}x)"
+        )
+    if "sweep" in result:
+        w = result["sweep"]
+        out.append(
+            f"  sweep ({w['backend']}, {w['runs']} runs): {w['runs_per_s_per_worker']:.1f} runs/s on one worker "
+            f"({w['fraction_of_floor']:.0%} of the floor's {w['floor_bound_runs_per_s']:.1f}); two workers "
+            f"{w['two_worker_speedup']:.2f}x, two threads {w['two_thread_speedup']:.2f}x ({w['note']})"
         )
     if "animate" in result:
         a = result["animate"]

@@ -6,6 +6,8 @@
 - ``animate``: frames per second of the 2D GIF of ``adaptarm animate`` (100 frames).
 - ``memory``: the peak resident memory of a 60 s run that writes its time series and metrics,
   above the process's baseline after the imports, against the bytes of the arrays it writes.
+- ``sweep``: a sweep's runs per second on one worker against the dynamics floor, and the
+  speed-up of two workers (processes, and threads in one process), with the machine's load.
 
 Both are measured in child processes, so that this process's imports and caches do not count.
 """
@@ -13,6 +15,7 @@ Both are measured in child processes, so that this process's imports and caches 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -20,7 +23,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SCENARIO_TOML", "animate_cost", "cli_costs", "memory_cost"]
+__all__ = [
+    "SCENARIO_TOML",
+    "SWEEP_TOML",
+    "animate_cost",
+    "cli_costs",
+    "floor_bound_runs_per_s",
+    "memory_cost",
+    "sweep_cost",
+]
 
 SCENARIO_TOML = """\
 name = "bench-cli"
@@ -155,3 +166,88 @@ def animate_cost(frames: int = 100) -> dict[str, Any]:
             walls[n] = _timed(lambda cmd=cmd: subprocess.run(cmd, check=True, capture_output=True))
     rate = (frames - 10) / max(walls[frames] - walls[10], 1e-9)
     return {"frames": frames, "wall_s": walls[frames], "frames_per_s": rate, "format": "gif"}
+
+
+SWEEP_TOML = """\
+name = "bench-sweep"
+base = "bench-cli.toml"
+metrics = ["max_abs_tracking_error_deg"]
+
+[random]
+samples = {runs}
+seed = 26
+
+[random.axes]
+"payload.mass_kg" = {{ uniform = [0.0, 5.0] }}
+"""
+
+
+def floor_bound_runs_per_s(robot_name: str = "puma560", steps: int = 5000, number: int = 20_000) -> float:
+    """Runs per second of one worker at the dynamics floor: ``1 / (steps * (4 aba + 1 rnea))``, C++-timed.
+
+    ``nan`` without the native extension (the floor is timed in C++).
+    """
+    from adaptarm.model import robots
+    from adaptarm.sim import native
+
+    if not native.available():
+        return float("nan")
+    return 1.0 / (steps * native.floor_step_us(robots.get(robot_name), number) * 1e-6)
+
+
+def _sweep_wall_s(folder: Path, runs: int, tag: str, workers: int, threads: int) -> float:
+    from adaptarm.studies.sweep import run_sweep
+
+    t0 = time.perf_counter()
+    info = run_sweep(folder / "bench-sweep.toml", folder / tag, workers=workers, threads=threads)
+    wall = time.perf_counter() - t0
+    if info["new"] != runs:
+        raise RuntimeError(f"the bench sweep wrote {info['new']} of {runs} rows")
+    return wall
+
+
+def sweep_cost(runs: int = 200) -> dict[str, Any]:
+    """The ``sweep`` row: ``runs`` computed-torque runs (puma560, 5 s at 1 kHz) over payload mass.
+
+    The same sweep runs on one worker, on two worker processes (their start-up included), and
+    in two threads of one process; ``floor_bound_runs_per_s`` is one worker at the dynamics
+    floor, timed in C++ in this run. The 1-minute load average before and after says whether
+    two cores were free (the speed-up targets assume they were).
+    """
+    import warnings
+
+    from adaptarm.studies.sweep.executor import free_cpus
+
+    load0 = os.getloadavg()[0]
+    floor = floor_bound_runs_per_s()
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the robot's published-inertia notes, once per run
+        folder = Path(tmp)
+        _write_scenario(folder, 5.0)
+        (folder / "bench-sweep.toml").write_text(SWEEP_TOML.format(runs=int(runs)))
+        one = _sweep_wall_s(folder, runs, "w1", 1, 1)
+        two = _sweep_wall_s(folder, runs, "w2", 2, 1)
+        threads = _sweep_wall_s(folder, runs, "t2", 1, 2)
+    load1 = os.getloadavg()[0]
+    cpus = free_cpus()
+    free = cpus >= 2 and max(load0, load1) < 0.5
+    per_worker = runs / one
+    return {
+        "scenario": "puma560, computed torque, 5 s at 1 kHz, payload mass uniform in 0-5 kg",
+        "backend": _backend(),
+        "runs": int(runs),
+        "runs_per_s_per_worker": per_worker,
+        "floor_bound_runs_per_s": floor,
+        "fraction_of_floor": per_worker / floor,
+        "two_worker_speedup": one / two,
+        "two_thread_speedup": one / threads,
+        "wall_s": {"one_worker": one, "two_workers": two, "two_threads": threads},
+        "cpus": cpus,
+        "load_1min_before": load0,
+        "load_1min_after": load1,
+        "two_cores_free": free,
+        "note": "two cores were free"
+        if free
+        else f"two cores were not free (1-minute load {load0:.2f} before, {load1:.2f} after, on {cpus} CPUs): "
+        "the speed-ups are lower bounds",
+    }

@@ -104,7 +104,7 @@ def cell_keys(sw: Sweep) -> list[str]:
     return list(keys)
 
 
-MAX_AUTO_BATCH = 250  # runs per batch when the sweep file does not say: rows stored every few seconds
+MAX_AUTO_BATCH = 64  # runs per batch when the sweep file does not say: rows stored every few seconds
 
 
 def batches(

@@ -4,7 +4,8 @@
 
 Measures, in child processes: `adaptarm run` with and without the plot against the API's
 `simulate` (the `cli` row of `adaptarm bench`), the peak memory of a 60 s run with its outputs
-(`memory`), the GIF's frame rate (`animate`) and the payload Monte Carlo (`bench --montecarlo`),
+(`memory`), the GIF's frame rate (`animate`), a 200-run sweep on one and two workers against the
+dynamics floor (`sweep`) and the payload Monte Carlo (`bench --montecarlo`),
 and writes them between the markers of docs/performance.md. Nothing is read from earlier runs.
 """
 
@@ -27,15 +28,40 @@ def _load() -> float:
     return os.getloadavg()[0]
 
 
-def block(cli: dict, memory: dict, anim: dict, mc: dict, load: tuple[float, float]) -> str:
+def _why(mc: dict, sweep: dict) -> str:
+    """The reasons under the table, from the figures themselves."""
+    loop, run, floor = mc["median_loop_s"], mc["median_run_s"], mc["floor_run_s"]
+    goal = "meets" if mc["goal_met"] else "misses"
+    return (
+        "Why the CLI is slower than the API: a fresh process pays the interpreter, NumPy and Pinocchio "
+        "imports (with `--no-plot` no SciPy and no matplotlib are imported; `tests/test_fast_cli.py` "
+        "checks which modules each command imports), and the plot costs the matplotlib import and "
+        f"the drawing. Where a Monte Carlo run's time goes (medians over its {mc['runs']} runs, in its "
+        f"worker): {run * 1e3:.1f} ms per run, of which the native loop is {loop * 1e3:.1f} ms and the "
+        f"Python set-up, result and metrics {max(run - loop, 0.0) * 1e3:.1f} ms; the dynamics floor is "
+        f"{floor * 1e3:.1f} ms per run (5000 steps of 4 aba + 1 rnea), so the native Egeland loop costs "
+        f"{loop / floor:.2f} x the floor: its step computes the joint-torque regressor, a CRBA and a "
+        "Cholesky factorisation where the floor has one rnea. Each worker caches what does not change "
+        "between runs (scenario file, robot, reference and its samples: `adaptarm.scenario.cache`), "
+        f"so the Python share is what each run must build. The study {goal} the 5-minute goal at the "
+        f"load above: its {mc['workers']} worker processes used {mc['workers_cpu_s']:.0f} s of CPU in all "
+        f"({mc['workers_cpu_s'] / mc['workers']:.0f} s each) and the parent {mc['parent_cpu_s']:.0f} s, so on "
+        f"{mc['workers']} free cores the study would take about {mc['workers_cpu_s'] / mc['workers']:.0f} s; "
+        f"the rest of the {mc['wall_s']:.0f} s was waiting for a core. The sweep row's speed-ups: {sweep['note']}."
+    )
+
+
+def block(cli: dict, memory: dict, anim: dict, mc: dict, sweep: dict, load: tuple[float, float]) -> str:
     met = lambda ok: "met" if ok else "**not met**"  # noqa: E731
     r1, r2 = cli["run_no_plot_s"] / cli["api_s"], cli["run_plot_s"] / cli["api_s"]
     mem = memory["peak_rss_mib_60s"] / memory["arrays_mib_60s"]
+    fw = sweep["fraction_of_floor"]
     lines = [
         BEGIN,
         "",
         f"Measured by `benchmarks/user_costs_doc.py` on {os.cpu_count()} cores; the 1-minute load average "
-        f"was {load[0]:.1f} before and {load[1]:.1f} after (a load near 2 means the cores were not free, "
+        f"was {load[0]:.1f} before and {load[1]:.1f} after (during the Monte Carlo: {mc['load_1min_before']:.1f} "
+        f"at its start, {mc['load_1min_after']:.1f} at its end; a load near 2 means the cores were not free, "
         "and every figure below is slower than on a quiet machine).",
         "",
         "| what | measured | target | |",
@@ -45,19 +71,19 @@ def block(cli: dict, memory: dict, anim: dict, mc: dict, load: tuple[float, floa
         f"| `adaptarm run` with the plot | {cli['run_plot_s']:.2f} s = {r2:.1f} x the API | <= 8 x | {met(r2 <= 8)} |",
         f"| peak RSS of a 60 s run with its CSV and metrics, above the baseline | {memory['peak_rss_mib_60s']:.1f} MiB "
         f"for {memory['arrays_mib_60s']:.1f} MiB of arrays = {mem:.2f} x | <= 2 x | {met(mem <= 2)} |",
+        f"| sweep on one worker ({sweep['runs']} runs, {sweep['scenario']}, {sweep['backend']}) | "
+        f"{sweep['runs_per_s_per_worker']:.1f} runs/s = {fw:.0%} of the floor's {sweep['floor_bound_runs_per_s']:.1f} "
+        f"| >= 85 % | {met(fw >= 0.85)} |",
+        f"| the same sweep on two workers | {sweep['two_worker_speedup']:.2f} x one worker (processes, their start-up "
+        f"included); two threads in one worker {sweep['two_thread_speedup']:.2f} x | >= 1.8 x on two free cores | "
+        f"{met(sweep['two_worker_speedup'] >= 1.8) if sweep['two_cores_free'] else 'cores not free'} |",
         f"| `adaptarm animate` GIF | {anim['frames_per_s']:.1f} frames/s ({anim['frames']} frames in {anim['wall_s']:.1f} s "
         "with start-up) | 5 x the frame rate before blitting (CHANGELOG) | - |",
         f"| payload Monte Carlo, {mc['runs']} Egeland runs (p = 1) on {mc['workers']} workers | {mc['wall_s']:.0f} s, "
         f"{mc['runs_per_s']:.1f} runs/s; the dynamics floor allows {mc['floor_bound_runs_per_s']:.1f} runs/s "
         f"({mc['fraction_of_floor']:.0%} of it) | < 300 s | {met(mc['goal_met'])} |",
         "",
-        "Why the CLI is slower than the API: a fresh process pays the interpreter, NumPy and Pinocchio "
-        "imports (with `--no-plot` no SciPy and no matplotlib are imported; `tests/test_fast_cli.py` "
-        "checks which modules each command imports), and the plot costs the matplotlib import and "
-        "the drawing. Why the Monte Carlo misses the floor: each run still pays Python set-up "
-        "(building the robot and the controller, sampling the reference, the metrics) and the "
-        "native Egeland step costs more than the 4 aba + 1 rnea floor; batching runs into one "
-        "native call and caching the per-run set-up are the next steps (issue 26).",
+        _why(mc, sweep),
         "",
         END,
     ]
@@ -71,10 +97,10 @@ def main() -> int:
     before = _load()
     code = (
         "import json, sys\n"
-        "from adaptarm.studies.user_costs import animate_cost, cli_costs, memory_cost\n"
+        "from adaptarm.studies.user_costs import animate_cost, cli_costs, memory_cost, sweep_cost\n"
         "from adaptarm.studies.montecarlo import montecarlo\n"
         "print(json.dumps({'cli': cli_costs(), 'memory': memory_cost(), 'animate': animate_cost(),"
-        f" 'mc': montecarlo(runs={args.runs})}}))\n"
+        f" 'sweep': sweep_cost(200), 'mc': montecarlo(runs={args.runs})}}))\n"
     )
     with tempfile.TemporaryDirectory() as tmp:
         out = subprocess.run(
@@ -83,7 +109,7 @@ def main() -> int:
     rows = json.loads(out.stdout.strip().splitlines()[-1])
     doc = ROOT / "docs" / "performance.md"
     text = doc.read_text()
-    new = block(rows["cli"], rows["memory"], rows["animate"], rows["mc"], (before, _load()))
+    new = block(rows["cli"], rows["memory"], rows["animate"], rows["mc"], rows["sweep"], (before, _load()))
     if BEGIN in text:
         a, b = text.index(BEGIN), text.index(END) + len(END)
         text = text[:a] + new + text[b:]

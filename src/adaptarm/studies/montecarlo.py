@@ -6,6 +6,10 @@ the payload's mass uniform in 0-5 kg and its centre of mass uniform in a 0.1 m c
 flange, each run's metrics and final estimate stored in SQLite, no time series. The wall time
 covers the whole sweep: validation, the runs on local workers, storage and the summary.
 
+On a shared machine the wall time says little about the code: the row also gives the CPU
+seconds the worker processes and this process used (``workers_cpu_s``, ``parent_cpu_s``), so
+that the wall time on free cores can be told apart from the wait for them.
+
 The floor it is compared with is the dynamics floor: one step of the native loop cannot cost
 less than 4 ``aba`` + 1 ``rnea`` (RK4 and the controller's one model call), timed in C++ in
 the same process, so ``floor_bound_runs_per_s = workers / (steps * floor_step_s)``.
@@ -75,6 +79,8 @@ def montecarlo(runs: int = 10_000, workers: int = 2, *, folder: str | Path | Non
     from adaptarm.sim import native
     from adaptarm.studies.sweep import run_sweep
 
+    load0 = os.getloadavg()[0]
+    cpu0 = _cpu_s()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(folder) if folder is not None else Path(tmp)
         root.mkdir(parents=True, exist_ok=True)
@@ -83,11 +89,19 @@ def montecarlo(runs: int = 10_000, workers: int = 2, *, folder: str | Path | Non
         t0 = time.perf_counter()
         out = run_sweep(root / "montecarlo.toml", root / "out", workers=workers)
         wall = time.perf_counter() - t0
+        cpu1 = _cpu_s()
+        load1 = os.getloadavg()[0]
+        per_run = _per_run(root / "out" / "results.sqlite")
     steps = 5000
     floor_us = native.floor_step_us(robots.get("puma560"), 20_000) if native.available() else float("nan")
     floor = workers / (steps * floor_us * 1e-6)
     free = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return {
+    return per_run | {
+        "floor_run_s": steps * floor_us * 1e-6,
+        "workers_cpu_s": cpu1[1] - cpu0[1],
+        "parent_cpu_s": cpu1[0] - cpu0[0],
+        "load_1min_before": load0,
+        "load_1min_after": load1,
         "runs": int(runs),
         "workers": out.get("workers", workers),
         "cpus": free,
@@ -100,3 +114,25 @@ def montecarlo(runs: int = 10_000, workers: int = 2, *, folder: str | Path | Non
         "new": out.get("new"),
         "status_counts": out.get("summary", {}).get("status"),
     }
+
+
+def _per_run(db: Path) -> dict[str, float]:
+    """Where a run's time goes: the median whole run in its worker and the median native loop in it [s]."""
+    import numpy as np
+
+    from adaptarm.studies.sweep import read_rows
+
+    rows = read_rows(db)
+    run = [r["wall_time_s"] for r in rows if r["wall_time_s"] is not None]
+    loop = [r["metrics"]["wall_time_s"] for r in rows if r["metrics"].get("wall_time_s") is not None]
+    median = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
+    return {"median_run_s": median(run), "median_loop_s": median(loop)}
+
+
+def _cpu_s() -> tuple[float, float]:
+    """CPU seconds (user + system) of this process and of its finished, reaped worker processes."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime, kids.ru_utime + kids.ru_stime

@@ -98,22 +98,45 @@ def _timed(fn) -> float:
     return time.perf_counter() - t0
 
 
+# The child's RSS in KiB from /proc (Linux): VmRSS now, VmHWM the high-water mark, which writing
+# "5" to clear_refs resets to the current RSS. ru_maxrss is not used: on Linux a child started by
+# vfork + exec inherits its parent's high-water mark, so a large parent (the bench itself) hid the
+# run's peak (a 0.0 MiB row). Without /proc it falls back to ru_maxrss.
 _MEMORY_CHILD = """
 import json, resource, sys
 from pathlib import Path
 from adaptarm.scenario import build, scenarios
 from adaptarm.output.io import atomic_write_json
+
+def status(key):
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith(key + ":"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+def reset_peak():
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
 sc = scenarios.load(sys.argv[1])
 setup = build.build(sc)
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+proc = reset_peak() and status("VmRSS") is not None
+base = status("VmRSS") if proc else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 res = setup.run()
 out = Path(sys.argv[2]); out.mkdir()
 res.to_csv(out / "timeseries.csv")
 atomic_write_json(out / "metrics.json", res.metrics())
 names, blocks = res.column_blocks()
 arrays = sum(b.nbytes for b in blocks)
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(json.dumps({"base_kib": base, "peak_kib": peak, "arrays_bytes": arrays}))
+peak = status("VmHWM") if proc else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"base_kib": base, "peak_kib": peak, "arrays_bytes": arrays, "source": "proc" if proc else "rusage"}))
 """
 
 
@@ -137,7 +160,8 @@ def memory_cost(duration_s: float = 60.0) -> dict[str, Any]:
         "peak_rss_mib_60s": peak,
         "arrays_mib_60s": arrays,
         "peak_over_arrays": peak / arrays,
-        "note": "peak RSS above the process's baseline after build; outputs: timeseries.csv and metrics.json",
+        "note": "peak RSS above the process's RSS after build; outputs: timeseries.csv and metrics.json",
+        "rss_source": m.get("source", "rusage"),
     }
 
 

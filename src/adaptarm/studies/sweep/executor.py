@@ -1,5 +1,11 @@
 """Where a sweep's batches run: in this process, in local worker processes, or on a Dask cluster.
 
+Each worker builds its runs through its :class:`~adaptarm.scenario.cache.BuildCache` (what
+does not change between runs is built once per worker) and may run a batch's native runs in
+threads (:func:`run_batch`): the native loop releases the GIL, so a worker with spare CPUs
+runs several at once. :func:`adaptarm.studies.sweep.run_sweep` chooses the processes, the
+threads per process and the batch size.
+
 Local workers survive the loss of a worker: when a worker process dies (killed, out of
 memory, a crash in native code) the pool is rebuilt and every batch that had not finished
 runs again. A batch that is present at :data:`MAX_SHARED_DEATHS` pool losses is then run

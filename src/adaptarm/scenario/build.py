@@ -7,7 +7,7 @@ import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from adaptarm.sim import timing
 from adaptarm.sim.loop import simulate
 from adaptarm.sim.measurement import MeasurementModel, PayloadEvent
 from adaptarm.sim.results import SimResult
+
+if TYPE_CHECKING:
+    from adaptarm.scenario.cache import BuildCache
 
 __all__ = [
     "build",
@@ -460,7 +463,7 @@ def _named_source(source: str):
         raise
 
 
-def build(sc: Scenario, *, cache=None) -> Setup:
+def build(sc: Scenario, *, cache: BuildCache | None = None) -> Setup:
     """Build every object a scenario describes; raises :class:`ConfigError` on bad input.
 
     ``cache`` (a :class:`adaptarm.scenario.cache.BuildCache`; by default the one made active
@@ -473,11 +476,11 @@ def build(sc: Scenario, *, cache=None) -> Setup:
         return _build(sc, cache if cache is not None else _active_cache)
 
 
-_active_cache: Any = None
+_active_cache: BuildCache | None = None
 
 
 @contextlib.contextmanager
-def caching(cache: Any) -> Iterator[Any]:
+def caching(cache: BuildCache | None) -> Iterator[BuildCache | None]:
     """Within the block, :func:`build` (and :func:`run`) take robots and references from ``cache``.
 
     The cache is the process's (every thread sees it): enter the block once, around the threads.
@@ -509,7 +512,7 @@ def check_timing(sc: Scenario, n_joints: int) -> timing.TimingPlan:
     )
 
 
-def _build(sc: Scenario, cache=None) -> Setup:
+def _build(sc: Scenario, cache: BuildCache | None = None) -> Setup:
     robot = build_robot(sc) if cache is None else cache.robot(sc)
     check_timing(sc, robot.n)
     payload, events = build_payload(sc)

@@ -19,6 +19,7 @@ from adaptarm.sim.verdict import (
     STATUSES,
     Verdict,
     exit_code,
+    is_failure,
     judge,
     judge_estimate,
     judge_stall,
@@ -52,8 +53,10 @@ def test_a_slowly_converging_estimate_is_unsettled_not_diverged():
 
 
 def test_the_position_only_transient_to_five_times_the_load_is_not_ok():
-    """Egeland's position-only run from 5 kg: the estimate swings to -4 and 10.5 kg on 2 kg."""
-    res = build.run(scenarios.load(scenario_path("egeland-position"), {"estimator.theta0": [5.0]}))
+    """Egeland's position-only run from 5 kg, unprojected as in the paper: the estimate swings to
+    -4 and 10.5 kg on 2 kg."""
+    ov = {"estimator.theta0": [5.0], "estimator.project": False}
+    res = build.run(scenarios.load(scenario_path("egeland-position"), ov))
     th = res.signals["theta_hat"][:, 0]
     assert th.max() > 2.0 + 3.0 + 2.0  # beyond entry error (3 kg) + load scale (2 kg)
     assert res.status == "estimate_diverged" and "torque_limited" in res.flags
@@ -251,3 +254,16 @@ def test_a_step_reference_restarts_the_window_in_a_real_run():
     assert np.max(np.abs(res.error)) > 0.4  # the step itself
     assert "tracking_failed" not in res.flags
     assert res.meta["tracking_tolerance_deg"] == pytest.approx(20.0)
+
+
+@pytest.mark.parametrize("backend", ["python", "native"])
+def test_the_projected_mass_estimate_never_goes_negative_and_the_swing_is_gone(backend):
+    """The default keeps m_hat >= 0, so M_hat >= M_bare stays positive definite: the same run
+    swings by less than the load scale, ends on the load, and only the torque limit is flagged."""
+    ov = {"estimator.theta0": [5.0], "simulation.backend": backend}
+    res = build.run(scenarios.load(scenario_path("egeland-position"), ov))
+    th = res.signals["theta_hat"][:, 0]
+    assert res.meta["backend"] == backend
+    assert th.min() >= 0.0 and th.max() < 2.0 + 3.0 + 2.0
+    assert "estimate_diverged" not in res.flags and not is_failure(res.status)
+    assert abs(th[-1] - 2.0) < 0.04

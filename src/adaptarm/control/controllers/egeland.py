@@ -89,11 +89,15 @@ class EgelandAdaptiveCT(TwinState):
         ``u_a = u + M_hat^-1 (tau_a - tau)``, and the sensitivity ``M_hat^-1 Y_theta(x, u_a)``
         at that acceleration, so the prediction error again measures ``theta`` only (the
         derivation of :mod:`adaptarm.control.estimators.prediction` with ``u_a`` for ``u``);
-        ``"ignore"`` learns as if the command had been applied. Under ``"applied"`` the estimate is
-        also projected onto the physical set (:class:`~adaptarm.control.estimators.PhysicalProjection`,
-        mass >= 0) so that ``M_hat`` stays positive definite.
+        ``"ignore"`` learns as if the command had been applied. The estimate is projected onto the
+        physical set after each update (:class:`~adaptarm.control.estimators.PhysicalProjection`)
+        so that ``M_hat`` stays positive definite: always for the mass map (``m >= 0`` gives
+        ``M_hat >= M_bare``), under ``"applied"`` for the others.
     torque_limits_Nm : (n,), optional
         The limits the loop clips at (``"applied"`` only; the loop must clip at the same ones).
+    project : bool
+        Keep the mass map's estimate at ``m >= 0`` after each update (``estimator.project``;
+        ``False``: the paper's unprojected update, eqs. (8)-(10)).
 
     Attributes
     ----------
@@ -125,6 +129,7 @@ class EgelandAdaptiveCT(TwinState):
         freeze_while_clipped: bool = True,
         clipped_torque: str | None = None,
         torque_limits_Nm=None,
+        project: bool = True,
     ) -> None:
         if kp_per_s2 is None or kd_per_s is None:
             g = bandwidth_gains(model_robot, bandwidth_rad_s, damping_ratio, q_design_rad)
@@ -156,11 +161,18 @@ class EgelandAdaptiveCT(TwinState):
             )
         self.freeze_while_clipped = self.clipped_torque == "freeze"
         self.torque_limits_Nm = None
-        # Under "applied" the estimate is kept physical (mass >= 0): a negative mass makes M_hat
-        # indefinite and the computed torque non-finite, how the first "applied" try diverged.
-        self._physical = None
         if self.clipped_torque == "applied" and torque_limits_Nm is not None:
             self.torque_limits_Nm = np.asarray(torque_limits_Nm, dtype=float).reshape(model_robot.n)
+        # The estimate is kept physical: a negative mass makes M_hat indefinite and the computed
+        # torque non-finite. That is how the first "applied" try diverged, and how 0.4 % of the
+        # runs of `adaptarm bench --montecarlo` did without any torque limit (the mass estimate
+        # fell from 1.4 to -0.44 kg in 30 ms, then M_hat's Cholesky failed). For the mass map the
+        # set {m >= 0} keeps M_hat >= M_bare > 0 exactly, so it is projected always; for the
+        # other maps PD needs the whole pseudo-inertia, and the clip of PhysicalProjection,
+        # applied from a zero start, throws the estimate off (mass 415 kg in 7 samples on
+        # puma560, full map), so they are projected only under "applied".
+        self._physical = None
+        if (project and parameter_map.kind == "mass") or self.torque_limits_Nm is not None:
             self._physical = PhysicalProjection(parameter_map)
         self.K1, self.K2T = self.predictor.K1, self.predictor.K2T
         self.name = name or f"egeland_{'pv' if mode == 'position_velocity' else 'p'}"
@@ -178,8 +190,13 @@ class EgelandAdaptiveCT(TwinState):
         regressor, the estimator's configuration (RPEM or RLS, after ``reset(n)``), the
         predictor's mode and gains (:class:`SensitivityPredictor`), the law's gains and what the
         estimator learns from a clipped torque (``freeze_while_clipped``; ``torque_limits_Nm``,
-        empty unless ``"applied"``, with the physical projection it brings)."""
+        empty unless ``"applied"`` or infinite for the mass map: the twin then projects the
+        estimate and never clips)."""
         applied = self.torque_limits_Nm is not None
+        # Infinite limits: the twin projects the estimate (as here) and never clips its prediction.
+        limits = self.torque_limits_Nm.copy() if applied else np.zeros(0)
+        if not applied and self._physical is not None:
+            limits = np.full(self.robot.n, np.inf)
         return {
             **PayloadRegressor(self.robot, self.parameter_map).native_args(),
             **self.estimator.native_args(self.robot.n),
@@ -191,7 +208,7 @@ class EgelandAdaptiveCT(TwinState):
             "K2_times_T": self.K2T,
             "name": self.name,
             "freeze_while_clipped": bool(self.freeze_while_clipped),
-            "torque_limits_Nm": self.torque_limits_Nm.copy() if applied else np.zeros(0),
+            "torque_limits_Nm": limits,
             "project_inertia": applied and self.parameter_map.kind == "full",
         }
 
@@ -231,7 +248,7 @@ class EgelandAdaptiveCT(TwinState):
         eps, psi = pred.error(measurement)  # (16) and (20), or (22) and (24)
         if not (measurement.torque_clipped and self.freeze_while_clipped):
             est.update(eps, psi)
-            if self._physical is not None:  # "applied": M_hat must stay positive definite
+            if self._physical is not None:  # M_hat must stay positive definite
                 self._physical(est.theta)
         x1, x2 = pred.correct(measurement)  # (17) or (21)
         theta, u = est.theta, self.u
@@ -304,5 +321,6 @@ def from_config(ctx, cfg: EgelandConfig) -> EgelandAdaptiveCT:
         torque_limits_Nm=ctx.robot.torque_limits_Nm
         if ctx.scenario.simulation.torque_limits == "clip"
         else None,
+        project=ctx.scenario.estimator.project,
         **joint_space_gains(ctx, cfg),
     )

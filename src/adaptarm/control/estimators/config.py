@@ -89,6 +89,16 @@ class EstimatorConfig:
         return None
 
 
+PREDICTION_ERROR_PROJECT = dict(
+    default=True,
+    kind="bool",
+    unit="",
+    doc="Egeland: keep the estimate physical after each update (mass map: mass >= 0, so that M_hat stays "
+    "positive definite; the other maps under clipped_torque = 'applied' only); false: the paper's "
+    "unprojected update.",
+)
+
+
 @dataclass(frozen=True)
 class RPEMConfig(EstimatorConfig):
     """``type = "rpem"``: Egeland's recursive prediction error method in EKF form, eqs. (8)-(11)."""
@@ -101,6 +111,7 @@ class RPEMConfig(EstimatorConfig):
     trace_limit: float = key(
         None, "float", "", "Cap on trace(P) (default 1000 trace(P0)).", optional=True, min_value=0.0
     )
+    project: bool = key(**PREDICTION_ERROR_PROJECT)
     theta_min: list = key([], "vector", "SI", "Lower bound the estimate is projected onto (empty: none).")
     theta_max: list = key([], "vector", "SI", "Upper bound the estimate is projected onto (empty: none).")
     dead_zone: float = key(
@@ -131,6 +142,7 @@ class RLSConfig(EstimatorConfig):
     forgetting: float = key(
         1.0, "float", "", "Forgetting factor lambda in (0, 1].", min_value=1e-6, max_value=1.0
     )
+    project: bool = key(**PREDICTION_ERROR_PROJECT)
 
     def build(self, theta0, pmap, sample_period_s, bounds) -> RLSEstimator:
         return RLSEstimator(theta0, self.P0, self.W, forgetting=self.forgetting)

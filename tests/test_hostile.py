@@ -270,10 +270,10 @@ def test_fixing_a_failing_runs_cause_reruns_it_on_resume(tmp_path, monkeypatch):
 
     real_run = adaptarm.scenario.build.run
 
-    def flaky(sc):
+    def flaky(sc, **kwargs):
         if sc.payload.mass_kg == 2.0:
             raise RuntimeError("injected failure")
-        return real_run(sc)
+        return real_run(sc, **kwargs)
 
     sw = _sweep_file(
         tmp_path,
@@ -298,7 +298,7 @@ def test_a_sweep_with_failed_runs_exits_non_zero_with_the_first_message(tmp_path
     import adaptarm.scenario.build
     from adaptarm.cli import main
 
-    def broken(sc):
+    def broken(sc, **kwargs):
         raise RuntimeError("injected failure")
 
     monkeypatch.setattr(adaptarm.scenario.build, "run", broken)

@@ -198,3 +198,21 @@ def test_a_user_controller_is_never_touched():
     res = setup.simulate(backend="auto")
     assert res.meta["backend"] == "python"
     assert setup.controller.steps == res.t.size
+
+
+def test_keep_controller_state_false_skips_the_state_copy_and_leaves_the_result_alone():
+    """A sweep worker discards the controller: the copy of the twin's final state is skipped (the
+    object keeps its initial estimate, not the run's last), and the result is the same."""
+    sc = SCENARIOS["egeland_rpem_applied"]
+    kept, skipped = build.build(sc), build.build(sc)
+    theta0 = skipped.controller.estimator.theta.copy()
+    for s in (kept, skipped):
+        s.rng = np.random.default_rng(s.scenario.simulation.seed)
+    rk = kept.simulate(backend="native")
+    rs = skipped.simulate(backend="native", keep_controller_state=False)
+    _same_result(rk, rs)
+    assert _same_leaf(kept.controller.estimator.theta, rk.signals["theta_hat"][-1])
+    assert _same_leaf(skipped.controller.estimator.theta, theta0)
+    assert not _same_leaf(theta0, rk.signals["theta_hat"][-1])
+    with pytest.raises(TypeError, match="keep_controller_state"):
+        skipped.simulate(backend="native", keep_controller_state="no")

@@ -104,12 +104,12 @@ def test_a_refused_value_stops_the_sweep_before_any_run(tmp_path):
 
 
 def test_an_exception_inside_a_run_is_recorded(tmp_path, monkeypatch):
-    def boom(sc):
+    def boom(sc, **kwargs):
         if sc.payload.mass_kg == 2.0:
             raise RuntimeError("injected failure")
         from adaptarm.scenario.build import build
 
-        return build(sc).run()
+        return build(sc).run(**kwargs)
 
     import adaptarm.scenario.build
 

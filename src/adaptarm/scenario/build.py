@@ -60,12 +60,15 @@ class Setup:
     events: list[PayloadEvent]
     rng: np.random.Generator
 
-    def run(self) -> SimResult:
+    def run(self, *, keep_controller_state: bool = True) -> SimResult:
         with _named_source(self.scenario.source):
-            return self.simulate()
+            return self.simulate(keep_controller_state=keep_controller_state)
 
-    def simulate(self, *, backend: str | None = None, export_dir=None) -> SimResult:
-        """Run it; ``backend`` (default ``simulation.backend``) and ``export_dir`` as in :func:`simulate`."""
+    def simulate(
+        self, *, backend: str | None = None, export_dir=None, keep_controller_state: bool = True
+    ) -> SimResult:
+        """Run it; ``backend`` (default ``simulation.backend``), ``export_dir`` and
+        ``keep_controller_state`` as in :func:`simulate`."""
         sim = self.scenario.simulation
         return simulate(
             self.plant,
@@ -83,6 +86,7 @@ class Setup:
             tracking_tolerance_rad=sim.tracking_tolerance_deg * RAD_PER_DEG,
             settling_window_s=sim.settling_window_s,
             backend=sim.backend if backend is None else backend,
+            keep_controller_state=keep_controller_state,
             export_dir=export_dir,
         )
 
@@ -528,6 +532,6 @@ def _build(sc: Scenario, cache: BuildCache | None = None) -> Setup:
     )
 
 
-def run(sc: Scenario) -> SimResult:
-    """Build and simulate a scenario."""
-    return build(sc).run()
+def run(sc: Scenario, *, keep_controller_state: bool = True) -> SimResult:
+    """Build and simulate a scenario (``keep_controller_state`` as in :func:`simulate`)."""
+    return build(sc).run(keep_controller_state=keep_controller_state)

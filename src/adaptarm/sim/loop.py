@@ -70,6 +70,7 @@ def simulate(
     settling_window_s: float = DEFAULT_SETTLING_WINDOW_S,
     backend: str = "python",
     export_dir=None,
+    keep_controller_state: bool = True,
 ) -> SimResult:
     """Simulate ``plant`` under ``controller`` tracking ``reference``.
 
@@ -84,6 +85,11 @@ def simulate(
     export_dir : path, optional
         Native loop only: also write every input of the loop there
         (:func:`adaptarm.sim.native.write_case`), for C++ programs that run it without Python.
+    keep_controller_state : bool
+        After a native run, bring ``controller`` to its twin's final state, what a python run
+        leaves in it (default). ``False`` skips that (about 1.5 ms for Egeland): for a caller
+        that discards the controller, such as a sweep worker; the object then keeps its
+        initial state (the estimate it was built with).
 
     Returns
     -------
@@ -92,6 +98,8 @@ def simulate(
         a ``"diverged"`` run's logs stop at the offending sample.
     """
     _check_choices(torque_limits, backend)
+    if not isinstance(keep_controller_state, bool):
+        raise TypeError(f"keep_controller_state: expected a bool, got {type(keep_controller_state).__name__}")
     check_simulate_arguments(  # types and values, before any work (adaptarm.sim.arguments)
         plant, controller, reference, duration_s=duration_s, sample_period_s=sample_period_s,
         plant_step_s=plant_step_s, measurement=measurement, q0_rad=q0_rad, qd0_rad_s=qd0_rad_s,
@@ -122,7 +130,7 @@ def simulate(
     if backend == "native" and backend_reason is not None:
         raise ConfigError("simulation.backend", f"native: {backend_reason}")
     if backend != "python" and backend_reason is None:
-        return native.run_plan(plan, export_dir=export_dir)
+        return native.run_plan(plan, export_dir=export_dir, keep_controller_state=keep_controller_state)
     if export_dir is not None:
         why = f": {backend_reason}" if backend_reason else ""
         raise ConfigError("simulation.backend", f"export_dir needs the native loop{why}")

@@ -210,7 +210,7 @@ def loop_input(plan, *, adopt_refs: bool = False):
     return loop
 
 
-def run_plan(plan, *, export_dir=None) -> SimResult:
+def run_plan(plan, *, export_dir=None, keep_controller_state: bool = True) -> SimResult:
     """Run a :class:`adaptarm.sim.loop.LoopPlan` on the C++ core; the same result as Python's loop.
 
     The checks and the set-up (timing plan, reference sampling, initial state) are the Python
@@ -240,7 +240,8 @@ def run_plan(plan, *, export_dir=None) -> SimResult:
         raise
     except ValueError as exc:  # ConfigError is a ValueError: the core's own refusals only
         raise ConfigError("simulation.backend", f"the native core refused {exc}") from None
-    _adopt_twin_state(controller, twin, loop)
+    if keep_controller_state:
+        _adopt_twin_state(controller, twin, loop)
     return _result(plan, out, wall)
 
 

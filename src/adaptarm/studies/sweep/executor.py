@@ -87,7 +87,7 @@ def _run_one(spec: RunSpec, cache: BuildCache | None = None) -> dict[str, Any]:
     row: dict[str, Any] = {"run_id": spec.run_id, "base": Path(spec.base).name, "params": spec.params}
     try:
         sc = scenarios.load(spec.base, spec.overrides, read=cache.read if cache is not None else None)
-        res = build.run(sc)
+        res = build.run(sc, keep_controller_state=False)  # the controller is discarded
         row |= {"metrics": res.metrics(), "status": res.status, "error": res.message or None}
         row["backend"] = res.meta.get("backend")
     except ConfigError as exc:

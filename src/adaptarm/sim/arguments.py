@@ -76,8 +76,11 @@ def check_simulate_arguments(
     rng: Any,
     pre_roll_s: Any,
     max_speed_rad_s: Any,
+    keep_controller_state: Any = True,
 ) -> None:
     """Refuse any argument of ``simulate`` that is of the wrong type or value (see the module notes)."""
+    if not isinstance(keep_controller_state, bool):
+        raise TypeError(f"keep_controller_state: expected a bool, got {type(keep_controller_state).__name__}")
     if not isinstance(plant, Robot):
         raise TypeError(f"plant: expected an adaptarm Robot, got {type(plant).__name__}")
     _check_controller(plant, controller)

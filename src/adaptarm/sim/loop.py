@@ -86,10 +86,8 @@ def simulate(
         Native loop only: also write every input of the loop there
         (:func:`adaptarm.sim.native.write_case`), for C++ programs that run it without Python.
     keep_controller_state : bool
-        After a native run, bring ``controller`` to its twin's final state, what a python run
-        leaves in it (default). ``False`` skips that (about 1.5 ms for Egeland): for a caller
-        that discards the controller, such as a sweep worker; the object then keeps its
-        initial state (the estimate it was built with).
+        After a native run, bring ``controller`` to its twin's final state, as a python run
+        leaves it (default); ``False`` skips that, for a caller that discards it (a sweep).
 
     Returns
     -------
@@ -98,12 +96,11 @@ def simulate(
         a ``"diverged"`` run's logs stop at the offending sample.
     """
     _check_choices(torque_limits, backend)
-    if not isinstance(keep_controller_state, bool):
-        raise TypeError(f"keep_controller_state: expected a bool, got {type(keep_controller_state).__name__}")
     check_simulate_arguments(  # types and values, before any work (adaptarm.sim.arguments)
         plant, controller, reference, duration_s=duration_s, sample_period_s=sample_period_s,
         plant_step_s=plant_step_s, measurement=measurement, q0_rad=q0_rad, qd0_rad_s=qd0_rad_s,
         events=events, rng=rng, pre_roll_s=pre_roll_s, max_speed_rad_s=max_speed_rad_s,
+        keep_controller_state=keep_controller_state,
     )  # fmt: skip
     plan = plan_loop(
         plant,
@@ -124,6 +121,11 @@ def simulate(
         tracking_tolerance_rad=tracking_tolerance_rad,
         settling_window_s=settling_window_s,
     )
+    return _run_on_backend(plan, backend, export_dir, keep_controller_state)
+
+
+def _run_on_backend(plan, backend: str, export_dir, keep_controller_state: bool) -> SimResult:
+    """The plan on the backend :func:`simulate` was asked for (``"auto"``: native when supported)."""
     from adaptarm.sim import native
 
     backend_reason = None if backend == "python" else native.supports(plan).reason

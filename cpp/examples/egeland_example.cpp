@@ -122,6 +122,7 @@ int main(int argc, char** argv) {
   clipped.freeze = at("freeze_while_clipped").scalar() != 0;
   clipped.torque_limits = at("torque_limits_Nm").vec();
   clipped.project_inertia = at("project_inertia").scalar() != 0;
+  clipped.project = at("project").scalar() != 0;
   adaptarm::EgelandAdaptiveCT ctrl(rc, ec, at("position_velocity").scalar() != 0,
                                    at("exact_prediction").scalar() != 0, at("kp").vec(), at("kd").vec(),
                                    at("K1").vec(), at("K2_times_T").vec(), "egeland", clipped);

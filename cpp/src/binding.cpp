@@ -65,8 +65,8 @@ nb::dict state_dict(const Controller& controller) {
 }
 
 /// Egeland's clipped-torque options (core.hpp ClippedTorque).
-ClippedTorque clipped_torque(bool freeze, const Vec& torque_limits, bool project_inertia) {
-  return ClippedTorque{freeze, torque_limits, project_inertia};
+ClippedTorque clipped_torque(bool freeze, const Vec& torque_limits, bool project_inertia, bool project) {
+  return ClippedTorque{freeze, torque_limits, project_inertia, project};
 }
 
 nb::dict run(std::vector<Plant*> plants, Controller& controller, const LoopInput& in) {
@@ -242,35 +242,35 @@ NB_MODULE(_core, m) {
              const Mat& V, const Mat& W, const Mat& Winv, double trace_limit, const Vec& theta_min,
              const Vec& theta_max, double dead_zone, bool track_information, bool position_velocity,
              bool exact_prediction, const Vec& kp, const Vec& kd, const Vec& K1, const Vec& K2T,
-             const std::string& name, bool freeze, const Vec& torque_limits, bool project_inertia) {
+             const std::string& name, bool freeze, const Vec& torque_limits, bool project_inertia, bool project) {
             RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
             RPEMConfig ec{theta0, P0, V, W, Winv, trace_limit, theta_min, theta_max, dead_zone, track_information};
             new (self) EgelandAdaptiveCT(rc, ec, position_velocity, exact_prediction, kp, kd, K1, K2T, name,
-                                         clipped_torque(freeze, torque_limits, project_inertia));
+                                         clipped_torque(freeze, torque_limits, project_inertia, project));
           },
           nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
           nb::arg("minv_upper_only"), nb::arg("theta0"), nb::arg("P0"), nb::arg("V"), nb::arg("W"), nb::arg("Winv"),
           nb::arg("trace_limit"), nb::arg("theta_min"), nb::arg("theta_max"), nb::arg("dead_zone"),
           nb::arg("track_information"), nb::arg("position_velocity"), nb::arg("exact_prediction"), nb::arg("kp"),
           nb::arg("kd"), nb::arg("K1"), nb::arg("K2_times_T"), nb::arg("name"), nb::arg("freeze_while_clipped"),
-          nb::arg("torque_limits_Nm"), nb::arg("project_inertia"))
+          nb::arg("torque_limits_Nm"), nb::arg("project_inertia"), nb::arg("project"))
       .def(
           "__init__",
           [](EgelandAdaptiveCT* self, const std::string& bare_model, int tool_joint, const Mat& TS,
              const Vec& pi_link_fixed, const Vec& pi_all, bool minv_upper_only, const Vec& theta0, const Mat& P0,
              const Mat& W, double forgetting, bool position_velocity, bool exact_prediction, const Vec& kp,
              const Vec& kd, const Vec& K1, const Vec& K2T, const std::string& name, bool freeze,
-             const Vec& torque_limits, bool project_inertia) {
+             const Vec& torque_limits, bool project_inertia, bool project) {
             RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
             RLSConfig ec{theta0, P0, W, forgetting};
             new (self) EgelandAdaptiveCT(rc, ec, position_velocity, exact_prediction, kp, kd, K1, K2T, name,
-                                         clipped_torque(freeze, torque_limits, project_inertia));
+                                         clipped_torque(freeze, torque_limits, project_inertia, project));
           },
           nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
           nb::arg("minv_upper_only"), nb::arg("theta0"), nb::arg("P0"), nb::arg("W"), nb::arg("forgetting"),
           nb::arg("position_velocity"), nb::arg("exact_prediction"), nb::arg("kp"), nb::arg("kd"), nb::arg("K1"),
           nb::arg("K2_times_T"), nb::arg("name"), nb::arg("freeze_while_clipped"), nb::arg("torque_limits_Nm"),
-          nb::arg("project_inertia"), "The same predictor feeding recursive least squares.")
+          nb::arg("project_inertia"), nb::arg("project"), "The same predictor feeding recursive least squares.")
       .def_prop_ro("theta", [](const EgelandAdaptiveCT& c) -> Vec { return c.estimator().theta; })
       .def_prop_ro("P", [](const EgelandAdaptiveCT& c) -> Mat { return c.estimator().P; });
 

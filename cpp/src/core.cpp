@@ -1084,7 +1084,7 @@ const Vec& EgelandAdaptiveCT::step(double, const Vec& q, const Vec* qd, const Ve
   pred_.error(q, qd);  // (16) and (20), or (22) and (24)
   if (!(torque_clipped_ && clipped_.freeze)) {
     est_->update(pred_.eps, pred_.psi);  // (8)-(10)
-    if (clipped_.torque_limits.size() != 0) physical_projection(est_->theta, clipped_.project_inertia);
+    if (clipped_.project) physical_projection(est_->theta, clipped_.project_inertia);
   }
   pred_.correct(q, qd);  // (17) or (21)
   // (18): u = qdd_r - G1 (q_r - xhat1) - G2 (qd_r - xhat2), G1 = -Kp, G2 = -Kd

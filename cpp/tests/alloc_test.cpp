@@ -136,6 +136,7 @@ int main(int argc, char** argv) {
     clipped.freeze = !applied;
     if (applied) clipped.torque_limits = Vec::Constant(n, 0.5);
     clipped.project_inertia = applied && p == 10;
+    clipped.project = applied;
     return std::make_unique<adaptarm::EgelandAdaptiveCT>(regressor(p), ec, false, false, kp, kd, Vec::Constant(n, 1.0),
                                                           Vec::Constant(n, 0.2), "egeland", clipped);
   };

@@ -421,13 +421,14 @@ class SensitivityPredictor {
 /// What Egeland's estimator learns when the loop clips the torque (Python's
 /// estimator.clipped_torque): `freeze` skips the update on a sample after a clipped torque;
 /// non-empty `torque_limits` (n, >= 0, +inf allowed) predicts with the torque actually applied,
-/// clip(tau, +-limits), and projects the estimate onto the physical set after every update
-/// (`project_inertia`: the full map's inertia projection too); neither: learn as if the command
-/// had been applied ("ignore").
+/// clip(tau, +-limits); neither: learn as if the command had been applied ("ignore"). `project`
+/// projects the estimate onto the physical set after every update (Python: always for the mass
+/// map, under "applied" for the others; `project_inertia`: the full map's inertia projection too).
 struct ClippedTorque {
   bool freeze = false;
   Vec torque_limits;  // empty: not "applied"
   bool project_inertia = false;
+  bool project = false;
 };
 
 /// Egeland (1987) adaptive computed torque with RPEM or RLS load estimation

@@ -190,13 +190,8 @@ class EgelandAdaptiveCT(TwinState):
         regressor, the estimator's configuration (RPEM or RLS, after ``reset(n)``), the
         predictor's mode and gains (:class:`SensitivityPredictor`), the law's gains and what the
         estimator learns from a clipped torque (``freeze_while_clipped``; ``torque_limits_Nm``,
-        empty unless ``"applied"`` or infinite for the mass map: the twin then projects the
-        estimate and never clips)."""
+        empty unless ``"applied"``) and whether it projects the estimate (``project``)."""
         applied = self.torque_limits_Nm is not None
-        # Infinite limits: the twin projects the estimate (as here) and never clips its prediction.
-        limits = self.torque_limits_Nm.copy() if applied else np.zeros(0)
-        if not applied and self._physical is not None:
-            limits = np.full(self.robot.n, np.inf)
         return {
             **PayloadRegressor(self.robot, self.parameter_map).native_args(),
             **self.estimator.native_args(self.robot.n),
@@ -208,8 +203,9 @@ class EgelandAdaptiveCT(TwinState):
             "K2_times_T": self.K2T,
             "name": self.name,
             "freeze_while_clipped": bool(self.freeze_while_clipped),
-            "torque_limits_Nm": limits,
+            "torque_limits_Nm": self.torque_limits_Nm.copy() if applied else np.zeros(0),
             "project_inertia": applied and self.parameter_map.kind == "full",
+            "project": self._physical is not None,
         }
 
     # ------------------------------------------------------------------ lifecycle

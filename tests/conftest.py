@@ -1,5 +1,11 @@
+import os
+
 import numpy as np
 import pytest
+
+# A developer's `adaptarm serve` must not run the suite's CLI subprocesses: each test of a
+# command runs it in a fresh process (tests/test_cli_server.py lifts this for its own server).
+os.environ["ADAPTARM_NO_SERVER"] = "1"
 
 
 @pytest.fixture

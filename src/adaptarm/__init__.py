@@ -20,12 +20,14 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
 from adaptarm.base import compat as _compat
 from adaptarm.base.version import __version__ as __version__
 
+TYPE_CHECKING = False  # typing itself is not imported: the CLI starts with this module
 if TYPE_CHECKING:  # pragma: no cover - for type checkers only
+    from typing import Any
+
     from adaptarm.identification.estimate import Estimate, EstimateOptions
     from adaptarm.model.robots.robot import Robot
     from adaptarm.scenario.build import Setup

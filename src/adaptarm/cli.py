@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from adaptarm.base.errors import AdaptarmError, ConfigError, Terminated
@@ -25,6 +26,7 @@ __all__ = [
     "cmd_robots",
     "cmd_run",
     "cmd_scenario_doc",
+    "cmd_serve",
     "cmd_sweep",
     "cmd_sweep_report",
     "main",
@@ -834,6 +836,94 @@ def _add_excite(sub) -> None:
     s.set_defaults(func=cmd_excite)
 
 
+def cmd_serve(args) -> int:
+    from adaptarm.tools import server
+
+    if args.stop or args.status:
+        info = server.ping()
+        if info is None:
+            print(f"adaptarm: no server runs on {server.socket_path()}")
+            return 1 if args.status else 0
+        if args.stop:
+            print(f"adaptarm: stopped the server (pid {server.stop()})")
+        else:
+            since = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(info["started"]))
+            print(f"adaptarm: a server runs on {info['socket']} (pid {info['server_pid']}, since {since})")
+        return 0
+    if args.detach:
+        info = server.start_detached(idle_timeout_s=args.idle_timeout_s)
+        print(
+            f"adaptarm: serving on {info['socket']} (pid {info['server_pid']}); adaptarm serve --stop ends it"
+        )
+        return 0
+    server.prepare_environment()
+    _prewarm()
+    server.serve(
+        lambda argv: main(argv, _server=True),
+        idle_timeout_s=args.idle_timeout_s,
+        announce=lambda line: print(line, flush=True),
+    )
+    return 0
+
+
+_PARSER: list[argparse.ArgumentParser] = []  # the server's parser, built once before it forks
+
+
+def _prewarm() -> None:
+    """Warm the server: one short run with its figure, so that each forked command starts warm.
+
+    The run imports every module a ``run`` needs and fills matplotlib's font cache; it writes
+    into a temporary folder and prints nothing. Only state of that kind is kept: the warnings
+    it shows are forgotten again, so that a command's own warnings are all said. Finally the
+    objects built so far are frozen out of the garbage collector's reach (:func:`gc.freeze`),
+    so that a forked command does not copy the server's memory page by page as it collects.
+    """
+    import contextlib
+    import io
+    import tempfile
+    import warnings
+
+    import scipy.linalg  # noqa: F401 - estimating commands
+
+    _PARSER.append(make_parser())
+    scenario = (
+        'name = "warm-up"\n[robot]\nname = "puma560"\n[controller]\ntype = "computed_torque"\n'
+        "[simulation]\nduration_s = 0.02\n"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "s.toml").write_text(scenario)
+        sink = io.StringIO()
+        with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+            main(["run", str(Path(tmp) / "s.toml"), "--out", str(Path(tmp) / "r")], _server=True)
+    warnings.onceregistry.clear()
+    import gc
+
+    gc.collect()
+    gc.freeze()  # the children's collector leaves the server's objects (and their pages) alone
+
+
+def _add_serve(sub) -> None:
+    s = sub.add_parser(
+        "serve",
+        help="keep a warm adaptarm process so that later commands skip the start-up (docs/performance.md)",
+        description="Run a resident server: while it runs, every adaptarm command of this Python "
+        "is forked from it, with its own streams, folder and environment, and skips the ~0.3 s of "
+        "imports. Commands run as before when no server runs or ADAPTARM_NO_SERVER is set.",
+    )
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--detach", action="store_true", help="start in the background and return once it answers")
+    g.add_argument("--stop", action="store_true", help="stop the running server")
+    g.add_argument("--status", action="store_true", help="say whether a server runs (exit 1 if not)")
+    s.add_argument(
+        "--idle-timeout-s",
+        type=float,
+        default=3600.0,
+        metavar="S",
+        help="exit after this many seconds without a command (default 3600)",
+    )
+    s.set_defaults(func=cmd_serve)
+
+
 _EXTRA_COMMANDS: list = [
     _add_compare,
     _add_sweep,
@@ -842,6 +932,7 @@ _EXTRA_COMMANDS: list = [
     _add_estimate,
     _add_calibrate,
     _add_excite,
+    _add_serve,
 ]
 
 
@@ -926,7 +1017,9 @@ def _one_line_warning(message, category, filename, lineno, line=None) -> str:
     return f"adaptarm: warning: {message}\n"
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, *, _server: bool = False) -> int:
+    if argv is None and (code := _forwarded(sys.argv[1:])) is not None:
+        return code
     import signal
     import threading
     import warnings
@@ -941,7 +1034,7 @@ def main(argv: list[str] | None = None) -> int:
         formatwarning, warnings.formatwarning = warnings.formatwarning, _one_line_warning
         from threadpoolctl import threadpool_limits
 
-        args = make_parser().parse_args(argv)
+        args = (_PARSER[0] if _server and _PARSER else make_parser()).parse_args(argv)
         # adaptarm's matrices are tiny: BLAS threads only spin and steal cores from workers.
         if args.command != "run":  # run checks once its scenario names every input
             _check_io(args)
@@ -972,6 +1065,15 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
         if "formatwarning" in locals():
             warnings.formatwarning = formatwarning
+
+
+def _forwarded(argv: list[str]) -> int | None:
+    """The exit status of ``argv`` run by a resident server (``adaptarm serve``), if one takes it."""
+    if argv[:1] == ["serve"]:
+        return None
+    from adaptarm.tools import server
+
+    return server.forward(argv)
 
 
 def _s(t: float | None) -> str:

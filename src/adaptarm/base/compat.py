@@ -9,8 +9,6 @@ The table holds strings only, so this module imports no layer above it.
 from __future__ import annotations
 
 import importlib
-import importlib.abc
-import importlib.util
 import sys
 import warnings
 
@@ -61,7 +59,12 @@ def new_name(old: str) -> str | None:
     return None
 
 
-class _Alias(importlib.abc.Loader):
+# The finder and the loader follow the protocols of importlib.abc without subclassing it:
+# importing importlib.abc costs 8 ms, a third of what a command forwarded to `adaptarm serve`
+# pays before it is handed over.
+
+
+class _Alias:
     """Loads an old path as a thin module that forwards every attribute to the new module."""
 
     def __init__(self, target: str) -> None:
@@ -79,7 +82,7 @@ class _Alias(importlib.abc.Loader):
             module.__path__ = []  # a package: its old submodule paths come back through the finder
 
 
-class _OldPaths(importlib.abc.MetaPathFinder):
+class _OldPaths:
     def find_spec(self, fullname, path=None, target=None):
         new = new_name(fullname)
         if new is None:
@@ -89,6 +92,8 @@ class _OldPaths(importlib.abc.MetaPathFinder):
             DeprecationWarning,
             stacklevel=3,
         )
+        import importlib.util
+
         return importlib.util.spec_from_loader(fullname, _Alias(new))
 
 

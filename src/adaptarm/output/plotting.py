@@ -111,6 +111,9 @@ def save(fig, path: str | Path | None) -> None:
 
         fit_titles(fig)
         fig.tight_layout()
+        # tight_layout leaves a placeholder layout engine behind, for which savefig draws the
+        # whole figure once more before it draws it for the file: the same image, twice the cost.
+        fig.set_layout_engine(None)
         fit_titles(fig)
         extents = json.dumps([[round(a, 1), round(b, 1)] for a, b in text_extents_px(fig)])
         atomic_savefig(fig, Path(path), dpi=SAVE_DPI, metadata={"adaptarm:text_extents_px": extents})

@@ -475,8 +475,14 @@ def summary(result: dict[str, Any]) -> str:
         c = result["cli"]
         out.append(
             f"  adaptarm run ({c['backend']}, {c['scenario']}): {c['run_plot_s']:.2f} s with the plot, "
-            f"{c['run_no_plot_s']:.2f} s with --no-plot; the API's simulate {c['api_s']:.3f} s"
+            f"{c['run_no_plot_s']:.2f} s with --no-plot (adaptarm serve running); the API's simulate "
+            f"{c['api_s']:.3f} s"
         )
+        if "cold" in c:
+            out.append(
+                f"  the same without a server: {c['cold']['run_plot_s']:.2f} s with the plot, "
+                f"{c['cold']['run_no_plot_s']:.2f} s with --no-plot"
+            )
     if "memory" in result:
         m = result["memory"]
         out.append(

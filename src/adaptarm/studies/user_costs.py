@@ -1,8 +1,9 @@
 """What a user waits for and what a run costs in memory: the ``cli`` and ``memory`` rows of ``adaptarm bench``.
 
-- ``cli``: the wall time of ``adaptarm run`` (a fresh process, as a user types it) with and
-  without the figure, against the API's :func:`~adaptarm.sim.loop.simulate` of the same
-  scenario in this process (puma560, computed torque, 5 s at 1 kHz, native when built).
+- ``cli``: the wall time of ``adaptarm run`` (a new process, as a user types it) with and
+  without the figure, with ``adaptarm serve`` running and without it (``cold``), against the
+  API's :func:`~adaptarm.sim.loop.simulate` of the same scenario in this process (puma560,
+  computed torque, 5 s at 1 kHz, native when built).
 - ``animate``: frames per second of the 2D GIF of ``adaptarm animate`` (100 frames).
 - ``memory``: the peak resident memory of a 60 s run that writes its time series and metrics,
   above the process's baseline after the imports, against the bytes of the arrays it writes.
@@ -63,32 +64,66 @@ def _write_scenario(folder: Path, duration_s: float) -> Path:
     return path
 
 
-def _cli_wall_s(scenario: Path, out: Path, *extra: str) -> float:
+def _cli_wall_s(scenario: Path, out: Path, *extra: str, env: dict[str, str] | None = None) -> float:
     cmd = [sys.executable, "-m", "adaptarm.cli", "run", str(scenario), "--out", str(out), *extra]
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, capture_output=True)
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
     return time.perf_counter() - t0
 
 
+def _run_walls(sc_path: Path, folder: Path, repeat: int, env: dict[str, str]) -> tuple[float, float]:
+    """Best-of-``repeat`` wall times of ``adaptarm run`` with and without the plot."""
+    plot = min(_cli_wall_s(sc_path, folder / f"plot{i}", env=env) for i in range(repeat))
+    no_plot = min(_cli_wall_s(sc_path, folder / f"bare{i}", "--no-plot", env=env) for i in range(repeat))
+    return plot, no_plot
+
+
 def cli_costs(repeat: int = 3) -> dict[str, Any]:
-    """Best-of-``repeat`` wall times of ``adaptarm run`` with and without the plot, and of the API."""
+    """Wall times of ``adaptarm run`` with and without the plot, served and cold, and of the API.
+
+    ``run_plot_s`` and ``run_no_plot_s`` are measured with ``adaptarm serve`` running (its own
+    server, in a private folder), as a user who keeps one runs; ``cold`` holds the same two
+    figures for a fresh process (``ADAPTARM_NO_SERVER=1``), and ``server_start_s`` what
+    ``adaptarm serve --detach`` cost once. All best of ``repeat``.
+    """
     from adaptarm.scenario import build, scenarios
 
+    base = {k: v for k, v in os.environ.items() if k not in ("ADAPTARM_NO_SERVER", "ADAPTARM_SERVER_DIR")}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         sc_path = _write_scenario(folder, 5.0)
         setup = build.build(scenarios.load(sc_path))
         api = min(_timed(setup.run) for _ in range(repeat))
-        plot = min(_cli_wall_s(sc_path, folder / "a") for _ in range(repeat))
-        no_plot = min(_cli_wall_s(sc_path, folder / "b", "--no-plot") for _ in range(repeat))
+        cold_plot, cold_no_plot = _run_walls(
+            sc_path, folder / "cold", repeat, {**base, "ADAPTARM_NO_SERVER": "1"}
+        )
+        served = {**base, "ADAPTARM_SERVER_DIR": str(folder / "server")}
+        serve = [sys.executable, "-m", "adaptarm.cli", "serve"]
+        t0 = time.perf_counter()
+        subprocess.run(
+            [*serve, "--detach", "--idle-timeout-s", "600"], check=True, capture_output=True, env=served
+        )
+        start = time.perf_counter() - t0
+        try:
+            plot, no_plot = _run_walls(sc_path, folder / "served", repeat, served)
+        finally:
+            subprocess.run([*serve, "--stop"], capture_output=True, env=served)
     return {
         "scenario": "puma560, computed torque, 5 s at 1 kHz",
         "backend": _backend(),
+        "server": True,
         "run_plot_s": plot,
         "run_no_plot_s": no_plot,
         "api_s": api,
         "run_no_plot_over_api": no_plot / api,
         "run_plot_over_api": plot / api,
+        "cold": {
+            "run_plot_s": cold_plot,
+            "run_no_plot_s": cold_no_plot,
+            "run_no_plot_over_api": cold_no_plot / api,
+            "run_plot_over_api": cold_plot / api,
+        },
+        "server_start_s": start,
     }
 
 

@@ -28,7 +28,7 @@ list(APPEND CMAKE_PREFIX_PATH "${CMEEL_PREFIX}")
 find_package(pinocchio REQUIRED)
 
 # The C++ library: usable without Python.
-add_library(adaptarm_core STATIC src/core.cpp)
+add_library(adaptarm_core STATIC src/core.cpp src/csv.cpp)
 target_include_directories(adaptarm_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(adaptarm_core PUBLIC pinocchio::pinocchio_default)
 # Same rounding as NumPy: no fused multiply-add contraction.

@@ -57,7 +57,7 @@ def test_the_catalogue_covers_every_binding_and_the_issue_examples(results):
     bindings = {label.split(".")[0].split(" ")[0] for label in labels}
     for name in native_attacks.CASES:
         assert name.split(" ")[0] in bindings
-    assert {"Plant", "run:", "floor_step_us"} <= bindings
+    assert {"Plant", "run:", "floor_step_us", "format_csv_rows"} <= bindings
     assert sum(refuse for _, refuse, _, _ in results) > 1000
 
 

@@ -13,6 +13,7 @@ from ._core import (
     Plant,
     SlotineLi,
     floor_step_us,
+    format_csv_rows,
     run,
 )
 
@@ -27,5 +28,6 @@ __all__ = [
     "Plant",
     "SlotineLi",
     "floor_step_us",
+    "format_csv_rows",
     "run",
 ]

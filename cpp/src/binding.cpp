@@ -6,6 +6,7 @@
 // argument; nothing reads out of bounds.
 #include <nanobind/eigen/dense.h>
 #include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
@@ -14,6 +15,7 @@
 #include <stdexcept>
 
 #include "adaptarm/core.hpp"
+#include "adaptarm/csv.hpp"
 
 namespace nb = nanobind;
 using namespace adaptarm;
@@ -145,6 +147,26 @@ void bind_loop_input(nb::module_& m) {
   field("position_resolution_rad", &LoopInput::position_resolution_rad);
   cls.attr("FIELDS") = nb::module_::import_("builtins").attr("tuple")(nb::cast(fields));
   cls.def("validate", &LoopInput::validate, "ValueError naming the first bad field.");
+}
+
+/// A (rows, cols) float64 NumPy array of any strides, as read by csv_rows.
+using CsvArray = nb::ndarray<const double, nb::ndim<2>, nb::device::cpu>;
+
+/// The CSV lines of the blocks side by side (csv_rows), formatted without the GIL.
+nb::bytes format_csv_rows(const std::vector<CsvArray>& blocks, int precision) {
+  std::vector<CsvBlock> views;
+  const std::size_t rows = blocks.empty() ? 0 : blocks[0].shape(0);
+  for (const CsvArray& b : blocks) {
+    if (b.shape(0) != rows) throw std::invalid_argument("format_csv_rows: the blocks have different row counts");
+    views.push_back({b.data(), static_cast<std::ptrdiff_t>(b.stride(0)), static_cast<std::ptrdiff_t>(b.stride(1)),
+                     b.shape(1)});
+  }
+  std::string text;
+  {
+    nb::gil_scoped_release release;
+    text = csv_rows(views, rows, precision);
+  }
+  return nb::bytes(text.data(), text.size());
 }
 
 }  // namespace
@@ -334,6 +356,9 @@ NB_MODULE(_core, m) {
       },
       nb::arg("model"), nb::arg("number"), nb::arg("repeat") = 7,
       "Time of four ABA calls plus one RNEA call [us], timed in C++ (best of repeat batches).");
+  m.def("format_csv_rows", &format_csv_rows, nb::arg("blocks"), nb::arg("precision"),
+        "The CSV lines of (rows, cols) float64 blocks side by side, every cell Python's \"%.<precision>g\" % x "
+        "(numpy.savetxt's bytes), formatted without the GIL.");
   m.def("run", &run, nb::arg("plants"), nb::arg("controller"), nb::arg("loop"),
         "The sampled-data loop of adaptarm.sim.loop.simulate on a LoopInput; returns the logs and the status.");
 }

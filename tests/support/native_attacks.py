@@ -391,6 +391,29 @@ def _floor_calls(nat, case: Case):
     yield "floor_step_us model garbage", (lambda: _finite(nat.floor_step_us("garbage", 1, 1))), True
 
 
+def _csv_calls(nat):
+    """``format_csv_rows``: precisions out of range and blocks of different row counts are refused;
+    empty, strided, reversed and non-finite blocks and the extreme precisions only run."""
+    a = np.array([[np.nan, -np.inf, 5e-324], [-0.0, 1e308, -1e-310]])
+
+    def fmt(blocks, precision) -> str:
+        nat.format_csv_rows(blocks, precision).decode("ascii")
+        return "ran"
+
+    for precision, refuse in ((-1, True), (41, True), (-(2**31), True), (0, False), (40, False)):
+        yield f"format_csv_rows precision = {precision}", (lambda p=precision: fmt([a], p)), refuse
+    legal = {
+        "no blocks": [],
+        "no rows": [np.zeros((0, 3))],
+        "no columns": [np.zeros((2, 0))],
+        "strided and reversed": [a[:, ::-2], a[::-1], a.T[:2].T],
+    }
+    for label, blocks in legal.items():
+        yield f"format_csv_rows {label}", (lambda b=blocks: fmt(b, 10)), False
+    yield "format_csv_rows blocks of 2 and 1 rows", (lambda: fmt([a, a[:1]], 10)), True
+    yield "format_csv_rows no rows beside rows", (lambda: fmt([np.zeros((0, 3)), a], 10)), True
+
+
 def fixed_attacks(nat) -> list[tuple[str, Callable[[], str], bool]]:
     """Every binding, every argument: ``(label, call, must_refuse)``."""
     attacks = []
@@ -421,6 +444,7 @@ def fixed_attacks(nat) -> list[tuple[str, Callable[[], str], bool]]:
                         )
                     )
             attacks += list(_floor_calls(nat, case))
+            attacks += list(_csv_calls(nat))
             other = _case("EgelandAdaptiveCT p4")  # a plant of another arm: 6 joints, the controller 3
             six = nat.Plant(**other.plant)
             attacks.append(

@@ -44,6 +44,9 @@ def test_the_layer_contracts_hold():
     assert "3 kept, 0 broken" in res.stdout
 
 
+NATIVE_CONTRACT = "only sim.native and output.native_csv import adaptarm_native"
+
+
 @pytest.mark.parametrize(
     "module, line, contract",
     [
@@ -51,7 +54,8 @@ def test_the_layer_contracts_hold():
         ("model/payload.py", "from adaptarm.studies import compare", "layers"),
         ("studies/report.py", "import adaptarm.tools.animate", "layers"),  # siblings are independent
         ("tools/animate.py", "import adaptarm.cli", "nothing imports cli"),
-        ("control/controllers/base.py", "import adaptarm_native", "only sim.native imports adaptarm_native"),
+        ("control/controllers/base.py", "import adaptarm_native", NATIVE_CONTRACT),
+        ("output/tables.py", "import adaptarm_native", NATIVE_CONTRACT),  # only its accessor may
     ],
 )
 def test_a_deliberate_violation_breaks_the_contract(tmp_path, module, line, contract):

@@ -43,7 +43,12 @@ CHUNK_ROWS = 1024  # rows formatted at a time by write_numeric_csv (bounds its e
 
 
 def write_numeric_csv(
-    path: str | Path, header: Sequence[str], blocks: Sequence[Any], *, fmt: str = "%.10g"
+    path: str | Path,
+    header: Sequence[str],
+    blocks: Sequence[Any],
+    *,
+    fmt: str = "%.10g",
+    native: bool | None = None,
 ) -> Path:
     """Stream a numeric table to a CSV file atomically, a chunk of rows at a time.
 
@@ -59,6 +64,11 @@ def write_numeric_csv(
     fmt : str
         printf-style format of one cell: with the default the bytes equal
         :func:`csv_text` of ``f"{x:.10g}"`` cells.
+    native : bool or None
+        Format the cells in C++ (:mod:`adaptarm.output.native_csv`), ``False`` with
+        ``numpy.savetxt``; the bytes are the same. ``None`` (the default): native when the
+        extension is built, ``fmt`` is ``"%.<p>g"`` and the blocks are real numbers; ``True``
+        raises :class:`ValueError` when it cannot be.
 
     Returns
     -------
@@ -72,15 +82,61 @@ def write_numeric_csv(
     n = len(cols[0]) if cols else 0
     if sum(c.shape[1] for c in cols) != len(header):
         raise ValueError(f"{len(header)} column names for {sum(c.shape[1] for c in cols)} columns")
+    fast = _native_rows(cols, fmt, native)
     path = Path(path)
     with atomic_file(path) as raw:
-        text = io.TextIOWrapper(raw, encoding="utf-8", newline="\n")
-        text.write(csv_text(header, []))
-        for a in range(0, n, CHUNK_ROWS):
-            np.savetxt(text, np.hstack([c[a : a + CHUNK_ROWS] for c in cols]), fmt=fmt, delimiter=",")
-        text.flush()
-        text.detach()  # the atomic file syncs and closes the binary file itself
+        if fast is None:
+            _savetxt_rows(raw, header, cols, fmt)
+        else:
+            raw.write(csv_text(header, []).encode("utf-8"))
+            for a in range(0, n, CHUNK_ROWS):
+                raw.write(fast(a, a + CHUNK_ROWS))
     return path
+
+
+def _savetxt_rows(raw: Any, header: Sequence[str], cols: list[Any], fmt: str) -> None:
+    """The pure-Python writer: the header, then ``numpy.savetxt`` a chunk of rows at a time."""
+    import numpy as np
+
+    text = io.TextIOWrapper(raw, encoding="utf-8", newline="\n")
+    text.write(csv_text(header, []))
+    for a in range(0, len(cols[0]) if cols else 0, CHUNK_ROWS):
+        np.savetxt(text, np.hstack([c[a : a + CHUNK_ROWS] for c in cols]), fmt=fmt, delimiter=",")
+    text.flush()
+    text.detach()  # the atomic file syncs and closes the binary file itself
+
+
+def _native_rows(cols: list[Any], fmt: str, native: bool | None) -> Any:
+    """``rows(a, b) -> bytes``, the C++-formatted lines of rows ``a:b``; ``None`` for ``savetxt``.
+
+    The C++ formatter reads float64; other real blocks (bool, integers, float16/32) are converted
+    a chunk at a time, the exact conversion ``np.hstack`` would make before ``savetxt``.
+    """
+    import numpy as np
+
+    from adaptarm.output import native_csv
+
+    if native is False:
+        return None
+    precision = native_csv.precision_of(fmt)
+    format_rows = native_csv.formatter()
+    if format_rows is None:
+        why = "the extension is not built"
+    elif precision is None:
+        why = f"fmt {fmt!r} is not '%.<p>g' (p <= {native_csv.MAX_PRECISION})"
+    elif not all(c.dtype.kind in "biuf" and c.dtype.itemsize <= 8 for c in cols):
+        why = "a block is not of real numbers (bool, integer or float up to float64)"
+    else:
+        why = ""
+    if why:
+        if native:
+            raise ValueError(f"write_numeric_csv(native=True): {why}")
+        return None
+
+    def rows(a: int, b: int) -> bytes:
+        return format_rows([np.asarray(c[a:b], dtype=np.float64) for c in cols], precision)
+
+    return rows
 
 
 def read_csv(path: str | Path) -> tuple[list[str], list[list[str]]]:

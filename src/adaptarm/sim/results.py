@@ -244,7 +244,8 @@ class SimResult:
         """The time series as CSV: streamed to ``path`` atomically (returns the path), else the text.
 
         Every cell is ``%.10g``; the file is written a chunk of rows at a time, so it costs no
-        second copy of the arrays.
+        second copy of the arrays, and its cells are formatted in C++ when the extension is
+        built (:mod:`adaptarm.output.native_csv`: the same bytes, several times faster).
         """
         from adaptarm.output.tables import csv_text, write_numeric_csv
 

@@ -72,7 +72,7 @@ def test_a_deliberate_violation_breaks_the_contract(tmp_path, module, line, cont
 
 def test_the_package_root_is_the_facade_and_the_layers():
     modules = {p.name for p in SRC.glob("*.py")}
-    assert modules <= {"__init__.py", "__main__.py", "cli.py"}, modules
+    assert modules <= {"__init__.py", "__main__.py"}, modules
     folders = {p.name for p in SRC.iterdir() if p.is_dir() and p.name != "__pycache__"}
     assert folders == {
         "base",
@@ -84,6 +84,7 @@ def test_the_package_root_is_the_facade_and_the_layers():
         "identification",
         "studies",
         "tools",
+        "cli",
     }
 
 

@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 
 from adaptarm.studies.user_costs import SCENARIO_TOML
-from adaptarm.tools import server
+from adaptarm.tools import client, server
 
-pytestmark = pytest.mark.skipif(not server.supported(), reason="needs fork and Unix sockets")
+pytestmark = pytest.mark.skipif(not client.supported(), reason="needs fork and Unix sockets")
 
 SCENARIO = SCENARIO_TOML  # puma560, computed torque: {duration_s} and {backend} to fill
 
@@ -147,11 +147,9 @@ def test_ctrl_c_reaches_the_command_and_a_killed_client_stops_it(served, tmp_pat
     (tmp_path / "long.toml").write_text(SCENARIO.format(duration_s=600.0, backend="python"))
     args = [sys.executable, "-m", "adaptarm.cli", "run", "long.toml", "--out", "r", "--no-plot"]
     for sig, code in ((signal.SIGINT, 130), (signal.SIGKILL, -9)):
+        standby = _settled(pid, 2)  # the standby and its worker, which will run the command
         proc = subprocess.Popen(args, env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        deadline = time.monotonic() + 30
-        while len(_descendants(pid)) < 2 and time.monotonic() < deadline:  # session and worker
-            time.sleep(0.05)
-        assert len(_descendants(pid)) == 2
+        assert len(_settled(pid, 4)) == 4  # running it, with the next standby pair ready
         time.sleep(0.3)
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
@@ -159,10 +157,18 @@ def test_ctrl_c_reaches_the_command_and_a_killed_client_stops_it(served, tmp_pat
         if sig == signal.SIGINT:
             assert b"interrupted; completed outputs were kept" in err
         deadline = time.monotonic() + 30
-        while _descendants(pid) and time.monotonic() < deadline:
+        while _descendants(pid) & standby and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert not _descendants(pid)  # the worker did not outlive its client
+        assert not _descendants(pid) & standby  # the command did not outlive its client
         assert not (tmp_path / "r").exists()
+
+
+def _settled(pid: int, count: int, timeout_s: float = 30.0) -> set[int]:
+    """The server's descendants once there are ``count`` of them."""
+    deadline = time.monotonic() + timeout_s
+    while len(found := _descendants(pid)) != count and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return found
 
 
 def test_a_changed_adaptarm_stops_the_server_and_the_command_runs_here(tmp_path):
@@ -183,7 +189,7 @@ def test_a_changed_adaptarm_stops_the_server_and_the_command_runs_here(tmp_path)
         res = _cli(env, "robots", "--path", "ur5", cwd=tmp_path, client=True)
         assert res.returncode == 0 and "client imported numpy: True" in res.stderr  # ran here
         assert srv.wait(timeout=30) == 0
-        assert not server.socket_path().exists() or os.environ.get("ADAPTARM_SERVER_DIR")
+        assert not client.socket_path().exists() or os.environ.get("ADAPTARM_SERVER_DIR")
         assert not list((tmp_path / "sock").glob("*.sock"))
     finally:
         srv.kill()
@@ -209,7 +215,7 @@ def test_interpreter_options_or_an_import_time_variable_run_the_command_here(ser
 def _raw(env) -> socket.socket:
     conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     conn.settimeout(10)
-    conn.connect(str(Path(env["ADAPTARM_SERVER_DIR"]) / server.socket_path().name))
+    conn.connect(str(Path(env["ADAPTARM_SERVER_DIR"]) / client.socket_path().name))
     return conn
 
 
@@ -259,11 +265,11 @@ def test_a_second_server_is_refused_and_an_idle_one_exits(served, tmp_path):
 
 def test_the_checks_of_a_request():
     state = {
-        "interpreter": server._interpreter(),  # noqa: SLF001
+        "interpreter": client._interpreter(),  # noqa: SLF001
         "env": server.import_time_env(dict(os.environ)),
         "fingerprint": server.fingerprint(),
     }
-    good = server._request(["robots"])  # noqa: SLF001
+    good = client._request(["robots"])  # noqa: SLF001
     assert server._check(good, state) is None  # noqa: SLF001
     assert server._check({**good, "argv": ["a", 1]}, state) == "argv must be a list of strings"  # noqa: SLF001
     assert "import time" in server._check({**good, "env": {**good["env"], "PYTHONPATH": "/x"}}, state)  # noqa: SLF001
@@ -278,3 +284,15 @@ def test_the_fingerprint_sees_an_edited_file(tmp_path, monkeypatch):
     assert server.fingerprint() == before
     (tmp_path / "a.py").write_text("x = 22\n")
     assert server.fingerprint() != before
+
+
+def test_a_killed_server_leaves_no_standby_behind(tmp_path):
+    env = _env(tmp_path / "sock")
+    res = _cli(env, "serve", "--detach", "--idle-timeout-s", "300", cwd=tmp_path, timeout=120)
+    pid = int(res.stdout.split("(pid ")[1].split(")")[0])
+    standby = _settled(pid, 2)
+    assert len(standby) == 2
+    os.kill(pid, signal.SIGKILL)
+    assert all(_gone(p) for p in standby)
+    res = _cli(env, "robots", "--path", "ur5", cwd=tmp_path, client=True)  # a dead socket: run here
+    assert res.returncode == 0 and "client imported numpy: True" in res.stderr

@@ -10,10 +10,11 @@ command as the fresh process would have: same streams, so output, pipes, termina
 bars behave as before, same files, same exit status. The client forwards Ctrl-C, SIGTERM and
 SIGHUP to the child, and the child is stopped if the client dies.
 
-The forking server has three levels: the server accepts and forks at once (it never reads a
-request, so a client that connects and stays silent blocks nothing); the fork, the *session*,
-reads the request, checks it, forks the *worker* that runs the command, and reports the
-worker's exit status to the client.
+The server keeps a *standby* forked in advance, blocked in ``accept``, with its own
+pre-forked *worker* beside it: no fork lies between a connection and its command. The standby
+reads the request, checks it, passes it with the descriptors to its worker, and reports the
+worker's exit status to the client; meanwhile the server forks the next standby. A client
+that connects and stays silent holds one standby, never the server.
 
 A command runs in this process as before (nothing is forwarded) when:
 
@@ -35,93 +36,37 @@ after ``idle_timeout_s``.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import socket
 import struct
 import sys
 import time
-import zlib
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 from adaptarm.base.errors import ConfigError
+from adaptarm.tools.client import (
+    _SIGNALS,
+    _interpreter,
+    _Lines,
+    _package_dir,
+    _private_dir,
+    _send,
+    ping,
+    socket_path,
+    supported,
+)
 
-if TYPE_CHECKING:  # the client imports as little as it can
+if TYPE_CHECKING:
     from collections.abc import Callable
     from typing import Any
 
-__all__ = [
-    "IMPORT_TIME_ENV",
-    "MAX_REQUEST_BYTES",
-    "fingerprint",
-    "forward",
-    "import_time_env",
-    "ping",
-    "serve",
-    "socket_path",
-    "start_detached",
-    "stop",
-    "supported",
-]
+__all__ = ["IMPORT_TIME_ENV", "fingerprint", "import_time_env", "prepare_environment", "serve"]
 
-MAX_REQUEST_BYTES = 1 << 20
 IMPORT_TIME_ENV = ("PYTHON", "LD_", "LC_", "LANG", "MPL", "HOME", "XDG_CONFIG_HOME", "XDG_CACHE_HOME", "TZ")
 # The server sets these to 1 before NumPy loads (as the CLI limits BLAS threads to 1 anyway), so
 # that it forks with a single thread; a client's value still reaches the command's subprocesses.
 _THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
-
-
-def supported() -> bool:
-    """Whether this platform can serve and forward (``fork``, Unix sockets, fd passing)."""
-    return hasattr(os, "fork") and hasattr(socket, "AF_UNIX") and hasattr(socket, "SCM_RIGHTS")
-
-
-def _socket_dir() -> Path:
-    if os.environ.get("ADAPTARM_SERVER_DIR"):
-        return Path(os.environ["ADAPTARM_SERVER_DIR"])
-    runtime = os.environ.get("XDG_RUNTIME_DIR")
-    if runtime and Path(runtime).is_dir():
-        return Path(runtime) / "adaptarm"
-    return Path("/tmp") / f"adaptarm-{os.getuid()}"
-
-
-def _package_dir() -> Path:
-    return Path(__file__).resolve().parents[1]
-
-
-def socket_path() -> Path:
-    """The server's socket for this Python and this copy of adaptarm.
-
-    In ``$ADAPTARM_SERVER_DIR``, else ``$XDG_RUNTIME_DIR/adaptarm``, else ``/tmp/adaptarm-UID``.
-    """
-    key = f"{os.path.realpath(sys.executable)}\0{_package_dir()}\0{sys.version}".encode()
-    return _socket_dir() / f"server-{zlib.crc32(key):08x}{zlib.adler32(key):08x}.sock"
-
-
-def _private_dir(folder: Path, *, create: bool) -> bool:
-    """Whether ``folder`` is a directory of this user's that nobody else can enter.
-
-    With ``create`` it is made (mode 0700) if missing, and a folder that fails the test is
-    refused with a :class:`ConfigError` instead of ``False``.
-    """
-    if create:
-        with contextlib.suppress(FileExistsError):
-            folder.mkdir(mode=0o700, parents=True)
-    try:
-        st = folder.lstat()
-    except OSError:
-        return False
-    import stat
-
-    ok = stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and not st.st_mode & 0o077
-    if not ok and create:
-        raise ConfigError(
-            "serve", f"{folder}: the socket folder must be a directory owned by you with mode 0700"
-        )
-    return ok
 
 
 def fingerprint() -> str:
@@ -129,14 +74,19 @@ def fingerprint() -> str:
     import hashlib
     import importlib.util
 
-    h = hashlib.sha256()
-    files = sorted(_package_dir().rglob("*.py"))
+    files = sorted(
+        os.path.join(root, name)
+        for root, _dirs, names in os.walk(_package_dir())
+        for name in names
+        if name.endswith(".py")
+    )
     spec = importlib.util.find_spec("adaptarm_native")
     if spec is not None and spec.origin:
-        files.append(Path(spec.origin))
+        files.append(spec.origin)
+    h = hashlib.sha256()
     for f in files:
         with contextlib.suppress(OSError):
-            st = f.stat()
+            st = os.stat(f)
             h.update(f"{f}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
     return h.hexdigest()
 
@@ -144,186 +94,6 @@ def fingerprint() -> str:
 def import_time_env(env: dict[str, str]) -> dict[str, str]:
     """The variables of ``env`` read at import time, which must match the server's."""
     return {k: v for k, v in env.items() if k.startswith(IMPORT_TIME_ENV) and k not in _THREAD_ENV}
-
-
-def _interpreter() -> str:
-    return repr((sys.flags, sys.warnoptions, sys._xoptions, sys.executable, sys.version))  # noqa: SLF001 - -X options
-
-
-# --- framing: one JSON object per line, the first request line with the client's fds ---------
-
-
-def _send(conn: socket.socket, obj: dict[str, Any], fds: list[int] | None = None) -> None:
-    data = json.dumps(obj).encode() + b"\n"
-    if fds:
-        anc = [(socket.SOL_SOCKET, socket.SCM_RIGHTS, struct.pack(f"{len(fds)}i", *fds))]
-        sent = conn.sendmsg([data], anc)
-        data = data[sent:]
-    conn.sendall(data)
-
-
-class _Lines:
-    """Reads newline-framed JSON from a socket, keeping the fds of the first message."""
-
-    def __init__(self, conn: socket.socket) -> None:
-        self.conn, self.buf, self.fds = conn, b"", []
-
-    def read(self, *, with_fds: bool = False) -> dict[str, Any] | None:
-        while b"\n" not in self.buf:
-            if len(self.buf) > MAX_REQUEST_BYTES:
-                raise ValueError("request too long")
-            if with_fds:
-                chunk, anc, _flags, _addr = self.conn.recvmsg(65536, socket.CMSG_SPACE(16))
-                for level, kind, payload in anc:
-                    if level == socket.SOL_SOCKET and kind == socket.SCM_RIGHTS:
-                        n = len(payload) // 4
-                        self.fds += list(struct.unpack(f"{n}i", payload[: 4 * n]))
-            else:
-                chunk = self.conn.recv(65536)
-            if not chunk:
-                return None
-            self.buf += chunk
-        line, self.buf = self.buf.split(b"\n", 1)
-        obj = json.loads(line)
-        if not isinstance(obj, dict):
-            raise ValueError("a request is a JSON object")
-        return obj
-
-
-# --- the client ---------------------------------------------------------------------------
-
-
-def _connect(timeout_s: float | None = None) -> socket.socket | None:
-    path = socket_path()
-    if not supported() or not path.exists() or not _private_dir(path.parent, create=False):
-        return None
-    conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    conn.settimeout(timeout_s)
-    try:
-        conn.connect(str(path))
-    except OSError:
-        conn.close()
-        return None
-    return conn
-
-
-def _request(argv: list[str]) -> dict[str, Any]:
-    umask = os.umask(0)
-    os.umask(umask)
-    return {
-        "argv": argv,
-        "argv0": sys.argv[0] if sys.argv else "adaptarm",
-        "cwd": os.getcwd(),
-        "env": dict(os.environ),
-        "umask": umask,
-        "interpreter": _interpreter(),
-    }
-
-
-def forward(argv: list[str]) -> int | None:
-    """Run ``argv`` in the server, if one can take it; its exit status, or ``None`` to run here."""
-    if os.environ.get("ADAPTARM_NO_SERVER") or not supported():
-        return None
-    try:
-        for fd in (0, 1, 2):
-            os.fstat(fd)
-        request = _request(argv)
-    except OSError:  # a closed standard stream or a deleted working folder: run here
-        return None
-    conn = _connect()
-    if conn is None:
-        return None
-    with conn:
-        try:
-            _send(conn, request, [0, 1, 2])
-            lines = _Lines(conn)
-            reply = lines.read()
-        except (OSError, ValueError):
-            return None
-        if not reply or "pid" not in reply:
-            return None  # refused (stale server, other environment) or gone: run here
-        return _follow(conn, lines)
-
-
-def _follow(conn: socket.socket, lines: _Lines) -> int:
-    """Wait for the worker's exit status, relaying this process's signals to it."""
-
-    def relay(signum, frame):
-        with contextlib.suppress(OSError):
-            _send(conn, {"signal": signum})
-
-    previous = {}
-    for name in _SIGNALS:
-        sig = getattr(signal, name)
-        previous[sig] = signal.signal(sig, relay)
-    try:
-        while True:
-            try:
-                reply = lines.read()
-            except InterruptedError:  # pragma: no cover - PEP 475 retries recv itself
-                continue
-            except (OSError, ValueError):
-                reply = None
-            if reply is None:
-                print("adaptarm: error: the server ended the command without an exit status", file=sys.stderr)
-                return 1
-            if "exit" in reply:
-                return int(reply["exit"])
-            if "killed_by" in reply:
-                return 128 + int(reply["killed_by"])
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-
-def ping(timeout_s: float = 2.0) -> dict[str, Any] | None:
-    """The running server's description (pid, socket, start time), or ``None``."""
-    conn = _connect(timeout_s)
-    if conn is None:
-        return None
-    with conn:
-        try:
-            _send(conn, {"ping": True})
-            return _Lines(conn).read()
-        except (OSError, ValueError):
-            return None
-
-
-def stop(timeout_s: float = 10.0) -> int | None:
-    """Stop the running server; its pid, or ``None`` if none ran."""
-    info = ping()
-    if not info or "server_pid" not in info:
-        return None
-    pid = int(info["server_pid"])
-    with contextlib.suppress(ProcessLookupError):
-        os.kill(pid, signal.SIGTERM)
-    deadline = time.monotonic() + timeout_s
-    while socket_path().exists() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return pid
-
-
-def start_detached(*, idle_timeout_s: float, timeout_s: float = 60.0) -> dict[str, Any]:
-    """Start ``adaptarm serve`` in the background; the server's description once it answers."""
-    import subprocess
-
-    if (info := ping()) is not None:
-        return info
-    folder = socket_path().parent
-    _private_dir(folder, create=True)
-    log = socket_path().with_suffix(".log")
-    cmd = [sys.executable, "-m", "adaptarm.cli", "serve", "--idle-timeout-s", repr(idle_timeout_s)]
-    with open(log, "ab") as out:
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out, start_new_session=True)
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if (info := ping()) is not None:
-            return info
-        if proc.poll() is not None:
-            tail = log.read_text(errors="replace").strip().splitlines()[-1:] or ["no output"]
-            raise ConfigError("serve", f"the server did not start: {tail[0]} (log {log})")
-        time.sleep(0.02)
-    raise ConfigError("serve", f"the server did not answer within {timeout_s:g} s (log {log})")
 
 
 # --- the server ---------------------------------------------------------------------------
@@ -338,6 +108,7 @@ def prepare_environment() -> None:
 def serve(
     handler: Callable[[list[str]], int],
     *,
+    warm: Callable[[], None] | None = None,
     idle_timeout_s: float = 3600.0,
     announce: Callable[[str], None] | None = None,
 ) -> None:
@@ -350,6 +121,10 @@ def serve(
         (:func:`adaptarm.cli.main`).
     idle_timeout_s : float
         The server exits after this long without a connection.
+    warm : callable, optional
+        Run by each pre-forked worker before it waits for its command (a short command, say):
+        the first command of a fresh fork is slower by what it touches first, and this moves
+        that cost off the command's path. Its errors are ignored.
     announce : callable, optional
         Called with a one-line description once the socket listens.
     """
@@ -378,7 +153,7 @@ def serve(
     if announce:
         announce(f"adaptarm: serving on {path} (pid {os.getpid()}); adaptarm serve --stop ends it")
     try:
-        _accept_loop(listener, handler, state, idle_timeout_s)
+        _accept_loop(listener, (handler, warm), state, idle_timeout_s)
     finally:
         listener.close()
         with contextlib.suppress(OSError):
@@ -386,78 +161,134 @@ def serve(
                 path.unlink()
 
 
-def _accept_loop(
-    listener: socket.socket, handler: Callable[[list[str]], int], state: dict, idle_timeout_s: float
-) -> None:
-    """Accept and fork until SIGTERM or SIGINT (which only set a flag) or ``idle_timeout_s`` idle.
+def _accept_loop(listener: socket.socket, job: tuple, state: dict, idle_timeout_s: float) -> None:
+    """Keep one standby ready until SIGTERM or SIGINT, or until ``idle_timeout_s`` pass idle.
 
-    The handlers raise nothing: an exception raised from a signal handler can land in an
-    at-fork hook (logging has one), where Python ignores it and the server would run on.
-    The signal's wake-up byte (:func:`signal.set_wakeup_fd`) ends the wait instead.
+    The server never accepts itself: a pre-forked *standby* blocks in ``accept`` with its own
+    pre-forked worker beside it, so that no fork lies between a client's connection and its
+    command. The standby writes a byte on a pipe when it takes a connection, and the server
+    forks the next one. The signal handlers only set a flag: an exception raised from a
+    handler can land in an at-fork hook (logging has one), where Python ignores it.
     """
     import selectors
 
     stop: list[int] = []
     wake_r, wake_w = os.pipe()
-    for fd in (wake_r, wake_w):
+    taken_r, taken_w = os.pipe()
+    for fd in (wake_r, wake_w, taken_r):
         os.set_blocking(fd, False)
     previous = signal.set_wakeup_fd(wake_w)
     for name in ("SIGTERM", "SIGINT"):
         signal.signal(getattr(signal, name), lambda signum, frame: stop.append(signum))
-    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # sessions are reaped by the kernel
-    listener.setblocking(False)
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # standbys are reaped by the kernel
+    listener.setblocking(True)  # for the standbys' accept (the flag is shared with them)
     sel = selectors.DefaultSelector()
-    sel.register(listener, selectors.EVENT_READ)
-    sel.register(wake_r, selectors.EVENT_READ)
+    for fd in (wake_r, taken_r):
+        sel.register(fd, selectors.EVENT_READ)
+    spawn = lambda: _fork_standby(listener, taken_w, (sel, wake_r, wake_w, taken_r), job, state)  # noqa: E731
+    standby, last = spawn(), time.monotonic()
     try:
-        while not stop:
-            if not sel.select(idle_timeout_s):
-                return  # idle
+        while not stop and time.monotonic() - last < idle_timeout_s:
+            sel.select(min(1.0, idle_timeout_s))
             with contextlib.suppress(OSError):
                 os.read(wake_r, 512)
-            try:
-                conn, _ = listener.accept()
-            except (BlockingIOError, InterruptedError):
-                continue
-            _fork_session(conn, (listener, sel, wake_r, wake_w), handler, state)
+            taken = b""
+            with contextlib.suppress(OSError):
+                taken = os.read(taken_r, 512)
+            if taken:
+                last = time.monotonic()
+            if not stop and (taken or not _alive(standby)):
+                standby = spawn()
     finally:
+        with contextlib.suppress(OSError):
+            os.kill(standby, signal.SIGTERM)
         signal.set_wakeup_fd(previous)
         sel.close()
-        os.close(wake_r)
-        os.close(wake_w)
+        for fd in (wake_r, wake_w, taken_r, taken_w):
+            os.close(fd)
 
 
-def _fork_session(
-    conn: socket.socket, server_fds: tuple, handler: Callable[[list[str]], int], state: dict
-) -> None:
-    conn.setblocking(True)
+def _alive(pid: int) -> bool:
     try:
-        pid = os.fork()
-    except OSError:
-        conn.close()
-        return
-    if pid == 0:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGTERM this process when the server dies (a standby must not outlive it)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+
+
+def _fork_standby(listener: socket.socket, taken_w: int, server_fds: tuple, job: tuple, state: dict) -> int:
+    """Fork a standby (and, in it, its worker); the standby's pid."""
+    pid = os.fork()
+    if pid:
+        return pid
+    code = 1
+    try:
         signal.set_wakeup_fd(-1)
-        listener, sel, wake_r, wake_w = server_fds
-        listener.close()
-        sel.close()
-        os.close(wake_r)
-        os.close(wake_w)
-        _session(conn, handler, state)  # never returns
-    conn.close()
-
-
-def _session(conn: socket.socket, handler: Callable[[list[str]], int], state: dict) -> None:
-    """In the fork: read and check one request, run it in a worker, report its exit status."""
-    code = 0
-    try:
         for name in ("SIGTERM", "SIGINT", "SIGCHLD"):
             signal.signal(getattr(signal, name), signal.SIG_DFL)
-        code = _serve_one(conn, handler, state)
-    except BaseException:  # noqa: BLE001 - a session must never return into the accept loop
+        sel, *fds = server_fds
+        sel.close()
+        for fd in fds:
+            os.close(fd)
+        _die_with_parent()
+        if os.getppid() != state["server_pid"]:
+            os._exit(0)
+        code = _standby(listener, taken_w, job, state)
+    except BaseException:  # noqa: BLE001 - a standby must never return into the server's loop
         code = 1
     finally:
         os._exit(code)
+
+
+def _standby(listener: socket.socket, taken_w: int, job: tuple, state: dict) -> int:
+    """Take one connection and serve it with the worker forked beforehand."""
+    mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    worker = os.fork()
+    if worker == 0:
+        listener.close()
+        os.close(taken_w)
+        mine.close()
+        _waiting_worker(theirs, *job)  # never returns
+    theirs.close()
+    try:
+        conn, _ = listener.accept()
+    finally:
+        os.write(taken_w, b"x")  # the server forks the next standby
+        listener.close()
+        os.close(taken_w)
+    if sys.platform.startswith("linux"):  # from here on it is a client's session: it outlives the server
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(1, 0)
+    with conn, mine:
+        return _serve_one(conn, state, mine, worker)
+
+
+def _waiting_worker(
+    channel: socket.socket, handler: Callable[[list[str]], int], warm: Callable[[], None] | None
+) -> None:
+    """The pre-forked worker: warm up, wait for the request its standby accepts, then run it."""
+    if warm is not None:
+        with contextlib.suppress(Exception):
+            warm()
+    try:
+        lines = _Lines(channel)
+        request = lines.read(with_fds=True)
+    except BaseException:  # noqa: BLE001 - the standby is gone or sent nothing usable
+        request = None
+    if request is None or len(lines.fds) != 3:
+        os._exit(0)
+    _worker(channel, lines.fds, request, handler)  # never returns
 
 
 def _check(request: dict[str, Any], state: dict) -> str | None:
@@ -478,12 +309,12 @@ def _check(request: dict[str, Any], state: dict) -> str | None:
     return None
 
 
-def _serve_one(conn: socket.socket, handler: Callable[[list[str]], int], state: dict) -> int:
+def _serve_one(conn: socket.socket, state: dict, channel: socket.socket, worker: int) -> int:
+    """Read and check one request; hand it to ``worker`` over ``channel``; report its exit status."""
     conn.settimeout(10.0)
-    uid = os.getuid()
     if hasattr(socket, "SO_PEERCRED"):
         creds = conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
-        if struct.unpack("3i", creds)[1] != uid:
+        if struct.unpack("3i", creds)[1] != os.getuid():
             return 1
     lines = _Lines(conn)
     try:
@@ -500,16 +331,15 @@ def _serve_one(conn: socket.socket, handler: Callable[[list[str]], int], state: 
     if why is not None:
         _send(conn, {"refused": why})
         if why == "stale":  # adaptarm changed on disk: this server must not run old code
-            os.kill(state["server_pid"], signal.SIGTERM)
+            with contextlib.suppress(OSError):
+                os.kill(state["server_pid"], signal.SIGTERM)
         return 0
     conn.settimeout(None)
-    pid = os.fork()
-    if pid == 0:
-        _worker(conn, lines.fds, request, handler)  # never returns
+    _send(channel, request, lines.fds)
     for fd in lines.fds:
         os.close(fd)
-    _send(conn, {"pid": pid})
-    status, usage = _wait(conn, lines, pid)
+    _send(conn, {"pid": worker})
+    status, usage = _wait(conn, lines, worker)
     cpu_s = usage.ru_utime + usage.ru_stime
     if os.WIFSIGNALED(status):
         _send(conn, {"killed_by": os.WTERMSIG(status), "worker_cpu_s": cpu_s})

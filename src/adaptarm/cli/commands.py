@@ -1,8 +1,9 @@
-"""The ``adaptarm`` command line.
+"""The ``adaptarm`` commands: the parser, one ``cmd_*`` per command, and :func:`main`.
 
 Every user error is one line on stderr, ``adaptarm: error: <file>: <key>: <problem>``, with
 exit code 2 and no traceback. A diverged simulation exits with code 1 after writing its
-partial results.
+partial results. The console script enters through :mod:`adaptarm.cli`, which hands the
+command to a running ``adaptarm serve`` before anything here is imported.
 """
 
 from __future__ import annotations
@@ -13,25 +14,9 @@ import time
 from pathlib import Path
 
 from adaptarm.base.errors import AdaptarmError, ConfigError, Terminated
+from adaptarm.cli import __all__ as _PUBLIC
 
-__all__ = [
-    "cmd_animate",
-    "cmd_bench",
-    "cmd_compare",
-    "cmd_calibrate",
-    "cmd_estimate",
-    "cmd_excite",
-    "cmd_inspect",
-    "cmd_reproduce",
-    "cmd_robots",
-    "cmd_run",
-    "cmd_scenario_doc",
-    "cmd_serve",
-    "cmd_sweep",
-    "cmd_sweep_report",
-    "main",
-    "make_parser",
-]
+__all__ = list(_PUBLIC)  # the names adaptarm.cli lists and forwards here
 
 
 class _Parser(argparse.ArgumentParser):
@@ -93,15 +78,24 @@ def cmd_run(args) -> int:
     res = setup.run()
     m = res.metrics()
     with staged:
-        series = res.write_timeseries(staged.path / f"timeseries.{args.series_format}", args.series_format)
+        series_path = staged.path / f"timeseries.{args.series_format}"
+        if (
+            args.plot
+        ):  # the series is written in a thread (its CSV formatting frees the GIL) while the figure is drawn
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(1) as pool:
+                pending = pool.submit(res.write_timeseries, series_path, args.series_format)
+                res.plot(
+                    staged.path / "response.png",
+                    title=f"{sc.name}: {res.controller_name} on {res.robot.name}",
+                )
+                series = pending.result()
+        else:
+            series = res.write_timeseries(series_path, args.series_format)
         atomic_write_json(staged.path / "metrics.json", m)
         atomic_write_json(staged.path / "scenario.json", record)
-        wrote = [series.name, "metrics.json"]
-        if args.plot:
-            res.plot(
-                staged.path / "response.png", title=f"{sc.name}: {res.controller_name} on {res.robot.name}"
-            )
-            wrote.append("response.png")
+        wrote = [series.name, "metrics.json", *(["response.png"] if args.plot else [])]
     if args.log:
         _write_run_log(args.log, res, sc)
     err = m["max_abs_tracking_error_deg"] or []
@@ -837,21 +831,21 @@ def _add_excite(sub) -> None:
 
 
 def cmd_serve(args) -> int:
-    from adaptarm.tools import server
+    from adaptarm.tools import client, server
 
     if args.stop or args.status:
-        info = server.ping()
+        info = client.ping()
         if info is None:
-            print(f"adaptarm: no server runs on {server.socket_path()}")
+            print(f"adaptarm: no server runs on {client.socket_path()}")
             return 1 if args.status else 0
         if args.stop:
-            print(f"adaptarm: stopped the server (pid {server.stop()})")
+            print(f"adaptarm: stopped the server (pid {client.stop()})")
         else:
             since = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(info["started"]))
             print(f"adaptarm: a server runs on {info['socket']} (pid {info['server_pid']}, since {since})")
         return 0
     if args.detach:
-        info = server.start_detached(idle_timeout_s=args.idle_timeout_s)
+        info = client.start_detached(idle_timeout_s=args.idle_timeout_s)
         print(
             f"adaptarm: serving on {info['socket']} (pid {info['server_pid']}); adaptarm serve --stop ends it"
         )
@@ -860,6 +854,7 @@ def cmd_serve(args) -> int:
     _prewarm()
     server.serve(
         lambda argv: main(argv, _server=True),
+        warm=lambda: _warm_up_run(plot=False),
         idle_timeout_s=args.idle_timeout_s,
         announce=lambda line: print(line, flush=True),
     )
@@ -870,22 +865,36 @@ _PARSER: list[argparse.ArgumentParser] = []  # the server's parser, built once b
 
 
 def _prewarm() -> None:
-    """Warm the server: one short run with its figure, so that each forked command starts warm.
+    """Warm the server: the imports and one short run with its figure (:func:`_warm_up_run`).
 
-    The run imports every module a ``run`` needs and fills matplotlib's font cache; it writes
-    into a temporary folder and prints nothing. Only state of that kind is kept: the warnings
-    it shows are forgotten again, so that a command's own warnings are all said. Finally the
-    objects built so far are frozen out of the garbage collector's reach (:func:`gc.freeze`),
-    so that a forked command does not copy the server's memory page by page as it collects.
+    Finally the objects built so far are frozen out of the garbage collector's reach
+    (:func:`gc.freeze`), so that a forked command does not copy the server's memory page by
+    page as it collects.
+    """
+    import gc
+    from concurrent import futures  # noqa: F401 - run draws its figure beside writing the series
+
+    import scipy.linalg  # noqa: F401 - estimating commands
+
+    _PARSER.append(make_parser())
+    _warm_up_run(plot=True)
+    gc.collect()
+    gc.freeze()
+
+
+def _warm_up_run(*, plot: bool) -> None:
+    """One 0.02 s run of puma560 into a temporary folder, printing nothing.
+
+    In the server it imports what a ``run`` needs and fills matplotlib's font cache; in each
+    pre-forked worker (without the figure) it makes the pages a command writes first the
+    worker's own, ahead of the command. Only state of that kind is kept: the warnings it shows
+    are forgotten again, so that a command's own warnings are all said.
     """
     import contextlib
     import io
     import tempfile
     import warnings
 
-    import scipy.linalg  # noqa: F401 - estimating commands
-
-    _PARSER.append(make_parser())
     scenario = (
         'name = "warm-up"\n[robot]\nname = "puma560"\n[controller]\ntype = "computed_torque"\n'
         "[simulation]\nduration_s = 0.02\n"
@@ -893,13 +902,16 @@ def _prewarm() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         (Path(tmp) / "s.toml").write_text(scenario)
         sink = io.StringIO()
+        args = [
+            "run",
+            str(Path(tmp) / "s.toml"),
+            "--out",
+            str(Path(tmp) / "r"),
+            *([] if plot else ["--no-plot"]),
+        ]
         with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
-            main(["run", str(Path(tmp) / "s.toml"), "--out", str(Path(tmp) / "r")], _server=True)
+            main(args, _server=True)
     warnings.onceregistry.clear()
-    import gc
-
-    gc.collect()
-    gc.freeze()  # the children's collector leaves the server's objects (and their pages) alone
 
 
 def _add_serve(sub) -> None:
@@ -1018,8 +1030,8 @@ def _one_line_warning(message, category, filename, lineno, line=None) -> str:
 
 
 def main(argv: list[str] | None = None, *, _server: bool = False) -> int:
-    if argv is None and (code := _forwarded(sys.argv[1:])) is not None:
-        return code
+    """Run one command (``argv``, default ``sys.argv[1:]``) in this process; its exit status."""
+    import contextlib
     import signal
     import threading
     import warnings
@@ -1038,7 +1050,9 @@ def main(argv: list[str] | None = None, *, _server: bool = False) -> int:
         # adaptarm's matrices are tiny: BLAS threads only spin and steal cores from workers.
         if args.command != "run":  # run checks once its scenario names every input
             _check_io(args)
-        with threadpool_limits(limits=1), warnings.catch_warnings():
+        # A command forked by `adaptarm serve` inherits the server's limit (set before NumPy loaded).
+        limits = contextlib.nullcontext() if _server else threadpool_limits(limits=1)
+        with limits, warnings.catch_warnings():
             warnings.simplefilter("once", UserWarning)
             warnings.filterwarnings("ignore", message=r".*published value kept.*")
             code = int(args.func(args) or 0)
@@ -1067,18 +1081,5 @@ def main(argv: list[str] | None = None, *, _server: bool = False) -> int:
             warnings.formatwarning = formatwarning
 
 
-def _forwarded(argv: list[str]) -> int | None:
-    """The exit status of ``argv`` run by a resident server (``adaptarm serve``), if one takes it."""
-    if argv[:1] == ["serve"]:
-        return None
-    from adaptarm.tools import server
-
-    return server.forward(argv)
-
-
 def _s(t: float | None) -> str:
     return "never" if t is None else f"{t:.3f} s"
-
-
-if __name__ == "__main__":
-    sys.exit(main())

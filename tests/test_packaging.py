@@ -100,7 +100,18 @@ def test_the_wheel_ships_no_test_tooling_and_a_layered_root(installed):
     root_modules = {p.name for p in pkg.glob("*.py")}
     assert root_modules <= {"__init__.py", "__main__.py"}, root_modules
     folders = {p.name for p in pkg.iterdir() if p.is_dir() and p.name != "__pycache__"}
-    layers = {"base", "output", "model", "control", "sim", "scenario", "identification", "studies", "tools", "cli"}
+    layers = {
+        "base",
+        "output",
+        "model",
+        "control",
+        "sim",
+        "scenario",
+        "identification",
+        "studies",
+        "tools",
+        "cli",
+    }
     assert folders == layers, folders ^ layers
 
 

@@ -24,10 +24,11 @@ A command runs in this process as before (nothing is forwarded) when:
   with a different value of an environment variable that is read at import time
   (:data:`IMPORT_TIME_ENV`: ``PYTHON*``, ``LD_*``, locale, matplotlib's, ``HOME``, ``TZ``);
 - adaptarm's files changed since the server started (any ``.py`` of the package or the native
-  extension): the server then also exits, so it never runs old code.
+  extension), or a package was installed, upgraded or removed (the site-packages folder's
+  modification time): the server then also exits, so it never runs old code.
 
 Safety: the socket lives in a folder that must be owned by the user with mode 0700 (it is
-refused otherwise, on both sides), the socket itself is 0600, and the session checks the
+refused otherwise, on both sides), the socket itself is 0600, and the standby checks the
 peer's user id (``SO_PEERCRED``). A request is JSON of at most :data:`MAX_REQUEST_BYTES`; a
 malformed one is answered with a refusal and cannot stop the server. An idle server exits
 after ``idle_timeout_s``.
@@ -70,7 +71,7 @@ _THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def fingerprint() -> str:
-    """A hash of every adaptarm source file and the native extension (path, size, mtime)."""
+    """A hash of every adaptarm source file, the native extension and site-packages (path, size, mtime)."""
     import hashlib
     import importlib.util
 
@@ -83,12 +84,20 @@ def fingerprint() -> str:
     spec = importlib.util.find_spec("adaptarm_native")
     if spec is not None and spec.origin:
         files.append(spec.origin)
+    files += _site_dirs()  # an installed, upgraded or removed package changes its folder's mtime
     h = hashlib.sha256()
     for f in files:
         with contextlib.suppress(OSError):
             st = os.stat(f)
             h.update(f"{f}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
     return h.hexdigest()
+
+
+def _site_dirs() -> list[str]:
+    import site
+
+    dirs = [*getattr(site, "getsitepackages", list)(), getattr(site, "USER_SITE", None) or ""]
+    return [d for d in dirs if d and os.path.isdir(d)]
 
 
 def import_time_env(env: dict[str, str]) -> dict[str, str]:

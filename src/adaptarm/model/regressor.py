@@ -19,10 +19,11 @@ import numpy as np
 import pinocchio as pin
 
 from adaptarm.base.errors import ConfigError
+from adaptarm.base.memo import memoized
 from adaptarm.model.payload import ParameterMap
 from adaptarm.model.robots import Robot
 
-__all__ = ["PayloadRegressor"]
+__all__ = ["PayloadRegressor", "regressor_native_args"]
 
 
 class PayloadRegressor:
@@ -116,3 +117,20 @@ class PayloadRegressor:
             minv = np.triu(minv) + np.triu(minv, 1).T
         np.matmul(minv, B, out=out)
         return out
+
+
+def regressor_native_args(robot: Robot, parameter_map: ParameterMap) -> dict:
+    """``PayloadRegressor(robot, parameter_map).native_args()`` (arrays read-only): built once per
+    robot and map in a sweep worker (:mod:`adaptarm.base.memo`), whose runs share the robot."""
+    pm = parameter_map
+    key = (pm.kind, pm.names, pm.S.shape, pm.S.tobytes(), pm.pi0.tobytes())
+    return memoized(
+        "regressor_args", (robot,), key, lambda: _frozen_args(PayloadRegressor(robot, pm).native_args())
+    )
+
+
+def _frozen_args(args: dict) -> dict:
+    for v in args.values():
+        if isinstance(v, np.ndarray):
+            v.setflags(write=False)
+    return args

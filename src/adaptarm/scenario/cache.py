@@ -10,6 +10,9 @@ builds does not depend on them. A :class:`BuildCache` keeps, for the life of one
   its inertia checks;
 - the reference of each (``[robot]``, ``[reference]``) pair, and, through
   :func:`adaptarm.sim.samples.memoized_samples`, its samples at the run's instants.
+- through :func:`adaptarm.base.memo.memoizing`, what is derived from those objects alone: the
+  controller gains' inertias, the regressor's arrays, model text archives, the reference check
+  and the native models (:mod:`adaptarm.base.memo`).
 
 Keys are the sections' full values (their ``repr``) plus, for files they name, the file's
 path and modification time, so an edited file is read again. A run built through the cache
@@ -21,11 +24,11 @@ from __future__ import annotations
 import contextlib
 import copy
 import threading
-from collections import OrderedDict
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from adaptarm.base.memo import LRU, Memo, memoizing
 from adaptarm.scenario import build as _build
 from adaptarm.scenario import scenarios
 from adaptarm.scenario.loaders import read_toml
@@ -44,34 +47,8 @@ def _stamp(path: Path) -> tuple[str, int, int]:
     return str(path.resolve()), st.st_mtime_ns, st.st_size
 
 
-class _LRU:
-    """A small least-recently-used map, safe to share between threads."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self.hits = 0
-        self.misses = 0
-        self._d: OrderedDict[Any, Any] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def get(self, key: Any, make: Callable[[], Any]) -> Any:
-        """The value of ``key``, made by ``make()`` (outside the lock) on a miss."""
-        with self._lock:
-            if key in self._d:
-                self._d.move_to_end(key)
-                self.hits += 1
-                return self._d[key]
-        value = make()
-        with self._lock:
-            self.misses += 1
-            self._d[key] = value
-            while len(self._d) > self.size:
-                self._d.popitem(last=False)
-        return value
-
-
 class BuildCache:
-    """Per-worker caches of scenario files, robots, references and reference samples.
+    """Per-worker caches of scenario files, robots, references, reference samples and what is derived from them.
 
     Parameters
     ----------
@@ -81,10 +58,11 @@ class BuildCache:
     """
 
     def __init__(self, size: int = 8) -> None:
-        self._files = _LRU(size)
-        self._robots = _LRU(size)
-        self._references = _LRU(size)
+        self._files = LRU(size)
+        self._robots = LRU(size)
+        self._references = LRU(size)
         self.samples = SampleMemo(size)
+        self.memo = Memo(size)
 
     def read(self, path: Path) -> dict[str, Any]:
         """The parsed tables of a scenario file, read once per version; a copy the caller may change."""
@@ -116,7 +94,7 @@ class BuildCache:
     @contextlib.contextmanager
     def active(self) -> Iterator[BuildCache]:
         """Within the block, :func:`adaptarm.scenario.build.build` and the simulator use this cache."""
-        with _build.caching(self), memoized_samples(self.samples):
+        with _build.caching(self), memoized_samples(self.samples), memoizing(self.memo):
             yield self
 
     def run(self, path: str | Path, overrides: dict[str, Any] | None = None) -> SimResult:
@@ -129,7 +107,7 @@ class BuildCache:
         kinds = {"files": self._files, "robots": self._robots, "references": self._references}
         out = {k: {"hits": c.hits, "misses": c.misses} for k, c in kinds.items()}
         out["samples"] = {"hits": self.samples.hits, "misses": self.samples.misses}
-        return out
+        return out | self.memo.stats()
 
 
 _worker: BuildCache | None = None

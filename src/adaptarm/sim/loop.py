@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from adaptarm.base.errors import ConfigError, DivergenceError
+from adaptarm.base.memo import memoized
 from adaptarm.control.controllers.base import Controller, Measurement, ReferenceSample
 from adaptarm.model.robots import Robot
 from adaptarm.model.trajectories import Reference
@@ -434,14 +435,20 @@ def _sampled_reference(plant: Robot, reference: Reference, timing, max_speed_rad
     times = k_all * timing.sample_period_s
     with np.errstate(all="ignore"):  # a bad reference is refused just below, with its keys named
         refs = sample_reference(reference, times)  # a sweep worker's memo (adaptarm.sim.samples)
-    _check_reference(times, *refs[:3], max_speed_rad_s, plant.position_limits_rad)
+    limits = plant.position_limits_rad
+    memoized(  # in a sweep worker, once per (read-only) sampled reference, speed bound and limits
+        "reference_checked",
+        refs[:3],
+        (float(max_speed_rad_s), limits.tobytes()),
+        lambda: _check_reference(times, *refs[:3], max_speed_rad_s, limits) or True,
+    )
     return k_all, times, refs
 
 
 def _initial_state(plant: Robot, reference: Reference, t0: float, q0_rad, qd0_rad_s):
     """The checked initial state; by default at rest where the reference is just before ``t0``."""
     if q0_rad is None:
-        q0_rad = reference.sample_many(np.array([t0 - 1e-9]))[0][0]
+        q0_rad = sample_reference(reference, np.array([t0 - 1e-9]))[0][0]
     q0 = plant.check_configuration("simulation.q0_deg", q0_rad).copy()
     qd0 = np.zeros(plant.n) if qd0_rad_s is None else np.array(qd0_rad_s, dtype=float)
     if qd0.shape != (plant.n,):

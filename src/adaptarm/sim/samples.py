@@ -11,14 +11,12 @@ next one reads. Outside the context nothing is kept and every call samples afres
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import threading
-from collections import OrderedDict
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+
+from adaptarm.base.memo import LRU, Slot
 
 __all__ = ["SampleMemo", "memoized_samples", "sample_reference"]
 
@@ -34,53 +32,47 @@ class SampleMemo:
 
     def __init__(self, size: int = 4) -> None:
         self.size = int(size)
-        self.hits = 0
-        self.misses = 0
-        self._entries: OrderedDict[tuple, tuple[Any, tuple[np.ndarray, ...]]] = OrderedDict()
-        self._lock = threading.Lock()
+        self._lru = LRU(self.size)
+
+    @property
+    def hits(self) -> int:
+        """Samples answered from the memo."""
+        return self._lru.hits
+
+    @property
+    def misses(self) -> int:
+        """Samples computed."""
+        return self._lru.misses
 
     def sample(self, reference: Any, times: np.ndarray) -> tuple[np.ndarray, ...]:
         """``reference.sample_many(times)``, computed once per (reference, instants); read-only arrays."""
         t = np.ascontiguousarray(times, dtype=float)
         key = (id(reference), t.shape, hashlib.blake2b(t.tobytes(), digest_size=16).digest())
-        with self._lock:
-            hit = self._entries.get(key)
-            if hit is not None and hit[0] is reference:
-                self._entries.move_to_end(key)
-                self.hits += 1
-                return hit[1]
-        out = tuple(np.array(a, dtype=float) for a in reference.sample_many(t))
-        for a in out:
-            a.setflags(write=False)
-        with self._lock:
-            self.misses += 1
-            self._entries[key] = (reference, out)
-            while len(self._entries) > self.size:
-                self._entries.popitem(last=False)
-        return out
+        return self._lru.get(key, lambda: _read_only_samples(reference, t), held=(reference,))
 
 
-_active: SampleMemo | None = None
+def _read_only_samples(reference: Any, t: np.ndarray) -> tuple[np.ndarray, ...]:
+    out = tuple(np.array(a, dtype=float) for a in reference.sample_many(t))
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
-@contextlib.contextmanager
-def memoized_samples(memo: SampleMemo | None = None) -> Iterator[SampleMemo]:
+_active = Slot()
+
+
+def memoized_samples(memo: SampleMemo | None = None):
     """Within the block, :func:`sample_reference` answers from ``memo`` (a new one by default).
 
     The memo is the process's: enter the block once, around the threads that share it (as
     :func:`adaptarm.studies.sweep.executor.run_batch` does), not in each thread.
     """
-    global _active
-    previous, _active = _active, memo if memo is not None else SampleMemo()
-    try:
-        yield _active
-    finally:
-        _active = previous
+    return _active.holding(memo if memo is not None else SampleMemo())
 
 
 def sample_reference(reference: Any, times: np.ndarray) -> tuple[np.ndarray, ...]:
     """``reference.sample_many(times)``: from the active memo inside :func:`memoized_samples`."""
-    memo = _active
+    memo = _active.value
     if memo is None:
         return reference.sample_many(times)
     return memo.sample(reference, times)

@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from adaptarm.base.errors import ConfigError
+from adaptarm.base.memo import memoized
 from adaptarm.control.twin_state import TwinState
 from adaptarm.model.payload import Payload
 
@@ -37,6 +38,7 @@ __all__ = [
     "gain_vector",
     "lightest_joint_inertias",
     "loop_gains",
+    "model_text",
     "Measurement",
     "positive_gains",
     "ReferenceSample",
@@ -225,6 +227,26 @@ def lightest_joint_inertias(robot, q_design_rad: np.ndarray) -> np.ndarray:
     return m_eff
 
 
+def model_text(model: pin.Model) -> str:
+    """``model.saveToString()``, once per model in a sweep worker (:mod:`adaptarm.base.memo`)."""
+    return memoized("model_text", (model,), (), model.saveToString)
+
+
+def _design_inertias(robot, q: np.ndarray, load_kg: float, sampled: bool) -> tuple[np.ndarray, ...]:
+    """What :func:`bandwidth_gains` takes from the robot at the design pose ``q`` (read-only arrays):
+    ``diag M`` of the bare robot with the design load (:func:`design_inertia`), ``diag M_hat``
+    of the controller's model, and (``sampled``) :func:`lightest_joint_inertias` (else ``None``)."""
+    out = (
+        design_inertia(robot, q, load_kg),
+        np.diag(robot.mass_matrix(q)).copy(),
+        lightest_joint_inertias(robot, q) if sampled else None,
+    )
+    for a in out:
+        if a is not None:
+            a.setflags(write=False)
+    return out
+
+
 def _sampled_cap(kd: np.ndarray, kp: np.ndarray, kd_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``kd`` capped at ``kd_max``, and ``kp`` scaled by the square of the cut (same damping ratio)."""
     scale = np.minimum(1.0, kd_max / kd)
@@ -282,16 +304,20 @@ def bandwidth_gains(
         n,
         max_value=1e3,
     )
-    m = design_inertia(robot, q_design_rad, design_load_kg)
     q = _design_pose(robot, q_design_rad)
-    model_mass = robot.mass_matrix(q)
-    r = np.maximum(m / np.diag(model_mass), 1.0)
+    sampled = sample_period_s is not None
+    m, model_diag, m_eff = memoized(  # a sweep worker's runs share the robot (adaptarm.base.memo)
+        "design_inertias",
+        (robot,),
+        (q.tobytes(), float(design_load_kg), sampled),
+        lambda: _design_inertias(robot, q, design_load_kg, sampled),
+    )
+    r = np.maximum(m / model_diag, 1.0)
     root = np.sqrt(np.maximum(z * z - 1.0, 0.0))
     kp, kd = w * w * r, 2.0 * z * w * r
     kp_t, kd_t = w * w * m, 2.0 * z * w * m
     slotine_kd = w * (z + root) * m
-    if sample_period_s is not None:
-        m_eff = lightest_joint_inertias(robot, q)
+    if sampled:
         kd, kp = _sampled_cap(kd, kp, np.full(n, SAMPLED_DAMPING_LIMIT / sample_period_s))
         kd_t, kp_t = _sampled_cap(kd_t, kp_t, SAMPLED_DAMPING_LIMIT * m_eff / sample_period_s)
         slotine_kd = np.minimum(slotine_kd, SAMPLED_DAMPING_LIMIT * m_eff / sample_period_s)
@@ -303,7 +329,7 @@ def bandwidth_gains(
         "lambda_per_s": w.copy(),
         "slotine_lambda_per_s": w * (z - root),
         "slotine_kd_Nms_per_rad": slotine_kd,
-        "inertia": m,
+        "inertia": m.copy(),
         "damping_ratio": z,
     }
 
@@ -396,7 +422,7 @@ class FixedGainLaw(TwinState):
         of ``cpp/include/adaptarm/core.hpp``): the model as a text archive, the two gains, the filter."""
         kp_key, kd_key = self.GAIN_KEYS
         return {
-            "model": self.robot.model.saveToString(),
+            "model": model_text(self.robot.model),
             kp_key: self.kp,
             kd_key: self.kd,
             "velocity_filter_cutoff_hz": float(self.velocity_filter.cutoff_hz),

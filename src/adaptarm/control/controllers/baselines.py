@@ -63,7 +63,7 @@ from adaptarm.control.estimators.projection import DEFAULT_GAIN_LENGTH_M, unit_s
 from adaptarm.control.estimators.rpem import spd
 from adaptarm.control.twin_state import TwinState
 from adaptarm.model.payload import ParameterMap
-from adaptarm.model.regressor import PayloadRegressor
+from adaptarm.model.regressor import PayloadRegressor, regressor_native_args
 from adaptarm.model.robots import Robot
 
 __all__ = [
@@ -118,7 +118,7 @@ class _PayloadAdaptive(TwinState):
         """The C++ twin's shared arguments (``PayloadAdaptive``): regressor, estimate, gain, filter,
         whether the adaptation pauses after a clipped torque."""
         return {
-            **PayloadRegressor(self.robot, self.parameter_map).native_args(),
+            **regressor_native_args(self.robot, self.parameter_map),
             "theta0": np.asarray(self.theta0, dtype=float),
             "gamma": np.asarray(self.gamma, dtype=float),
             "project": bool(self.project),

@@ -39,7 +39,7 @@ from adaptarm.control.estimators.prediction import SensitivityPredictor
 from adaptarm.control.estimators.projection import PhysicalProjection
 from adaptarm.control.twin_state import TwinState
 from adaptarm.model.payload import ParameterMap
-from adaptarm.model.regressor import PayloadRegressor
+from adaptarm.model.regressor import PayloadRegressor, regressor_native_args
 from adaptarm.model.robots import Robot
 
 __all__ = ["DEFAULT_CLIPPED_TORQUE", "EgelandAdaptiveCT", "EgelandConfig", "from_config"]
@@ -193,7 +193,7 @@ class EgelandAdaptiveCT(TwinState):
         empty unless ``"applied"``) and whether it projects the estimate (``project``)."""
         applied = self.torque_limits_Nm is not None
         return {
-            **PayloadRegressor(self.robot, self.parameter_map).native_args(),
+            **regressor_native_args(self.robot, self.parameter_map),
             **self.estimator.native_args(self.robot.n),
             "position_velocity": self.mode == "position_velocity",
             "exact_prediction": self.prediction == "exact",

@@ -1,0 +1,139 @@
+"""What a sweep worker derives once from the objects its runs share: the same values, never stale.
+
+Inside :func:`adaptarm.base.memo.memoizing` (a sweep worker's ``BuildCache.active``) the
+controller gains' inertias, the regressor's arrays, the reference check and the native models
+are computed once per robot, model or sampled reference; every other input is part of the key,
+so that a changed one is computed afresh.
+"""
+
+import gc
+import warnings
+
+import numpy as np
+import pytest
+
+from adaptarm.base.errors import ConfigError
+from adaptarm.base.memo import LRU, Memo, memoized, memoizing
+from adaptarm.control.controllers.base import bandwidth_gains
+from adaptarm.model import robots
+from adaptarm.model.payload import ParameterMap
+from adaptarm.model.regressor import PayloadRegressor, regressor_native_args
+from adaptarm.model.trajectories import SumOfSines
+from adaptarm.sim.loop import plan_loop
+
+
+@pytest.fixture(scope="module")
+def puma():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return robots.get("puma560")
+
+
+def test_the_lru_holds_its_objects_and_never_answers_for_another_one():
+    lru, calls = LRU(2), []
+
+    def make(v):
+        calls.append(v)
+        return v
+
+    a = object()
+    assert lru.get((id(a), 1), lambda: make("a1"), held=(a,)) == "a1"
+    assert lru.get((id(a), 1), lambda: make("again"), held=(a,)) == "a1"  # a hit
+    b = object()
+    assert lru.get((id(a), 1), lambda: make("b1"), held=(b,)) == "b1"  # same key, another object
+    lru.get(2, lambda: make("two"))
+    lru.get(3, lambda: make("three"))  # the oldest entry goes
+    assert lru.get((id(a), 1), lambda: make("b1 again"), held=(b,)) == "b1 again"
+    assert calls == ["a1", "b1", "two", "three", "b1 again"]
+    assert (lru.hits, lru.misses) == (1, 5)
+
+
+def test_memoized_computes_afresh_outside_the_block_and_once_inside():
+    obj, calls = object(), []
+
+    def make():
+        calls.append(1)
+        return len(calls)
+
+    assert memoized("k", (obj,), 1, make) == 1
+    assert memoized("k", (obj,), 1, make) == 2  # no memo: afresh
+    with memoizing(Memo()) as memo:
+        assert memoized("k", (obj,), 1, make) == 3
+        assert memoized("k", (obj,), 1, make) == 3
+        assert memoized("k", (obj,), 2, make) == 4  # another key
+        assert memoized("other", (obj,), 1, make) == 5  # another kind
+    assert memo.stats() == {"k": {"hits": 1, "misses": 2}, "other": {"hits": 0, "misses": 1}}
+
+
+def test_an_object_that_dies_cannot_lend_its_identity_to_the_next(puma):
+    memo = Memo(4)
+    with memoizing(memo):
+        first = memoized("robot", (puma.with_payload(None),), (), lambda: "first")
+        gc.collect()
+        second = memoized("robot", (puma.with_payload(None),), (), lambda: "second")
+    assert (first, second) == ("first", "second")  # the memo held the first robot: a new id
+
+
+def _gains(robot, **kw):
+    return bandwidth_gains(robot, 20.0, 1.0, None, sample_period_s=1e-3, **kw)
+
+
+def test_bandwidth_gains_are_the_same_through_the_memo_and_a_changed_input_misses(puma):
+    plain = _gains(puma)
+    loaded = _gains(puma, design_load_kg=2.0)
+    other_pose = bandwidth_gains(puma, 20.0, 1.0, np.full(puma.n, 0.1), sample_period_s=1e-3)
+    with memoizing(Memo()) as memo:
+        for _ in range(2):
+            for want, got in ((plain, _gains(puma)), (loaded, _gains(puma, design_load_kg=2.0))):
+                assert want.keys() == got.keys()
+                assert all(np.array_equal(want[k], got[k]) for k in want)
+            got = bandwidth_gains(puma, 20.0, 1.0, np.full(puma.n, 0.1), sample_period_s=1e-3)
+            assert all(np.array_equal(other_pose[k], got[k]) for k in other_pose)
+        unsampled = bandwidth_gains(puma, 20.0, 1.0, None)
+    assert memo.stats()["design_inertias"] == {"hits": 3, "misses": 4}
+    assert not np.array_equal(plain["kd_Nms_per_rad"], loaded["kd_Nms_per_rad"])
+    assert not np.array_equal(plain["inertia"], other_pose["inertia"])
+    assert np.array_equal(unsampled["inertia"], plain["inertia"])
+    plain["inertia"][0] = -1.0  # the caller's copy: the memo's value is not touched
+    with memoizing(memo):
+        assert _gains(puma)["inertia"][0] > 0
+
+
+def test_regressor_args_are_the_same_through_the_memo_and_a_changed_map_misses(puma):
+    at_origin = ParameterMap.for_kind("mass")
+    offset = ParameterMap.for_kind("mass", point_m=(0.0, 0.0, 0.05))
+    with memoizing(Memo()) as memo:
+        for pmap in (at_origin, offset, ParameterMap.for_kind("mass"), offset):
+            want = PayloadRegressor(puma, pmap).native_args()
+            got = regressor_native_args(puma, pmap)
+            assert want.keys() == got.keys()
+            for k, v in want.items():
+                assert np.array_equal(v, got[k]) if isinstance(v, np.ndarray) else v == got[k]
+    assert memo.stats()["regressor_args"] == {"hits": 2, "misses": 2}
+    assert not np.array_equal(
+        regressor_native_args(puma, at_origin)["TS"], regressor_native_args(puma, offset)["TS"]
+    )
+
+
+def _plan(robot, ref, max_speed_rad_s):
+    return plan_loop(
+        robot,
+        None,
+        ref,
+        duration_s=0.05,
+        sample_period_s=1e-3,
+        max_speed_rad_s=max_speed_rad_s,
+    )
+
+
+def test_the_reference_check_is_remembered_only_for_the_bound_it_passed(puma):
+    from adaptarm.sim.samples import memoized_samples
+
+    ref = SumOfSines(puma.home_pose, np.full(puma.n, 0.3), (0.5,))
+    with memoized_samples(), memoizing(Memo()) as memo:
+        _plan(puma, ref, 1e3)
+        _plan(puma, ref, 1e3)
+        with pytest.raises(ConfigError, match="asks for a velocity"):
+            _plan(puma, ref, 1e-3)  # the same samples against a lower speed bound: checked again
+        _plan(puma, SumOfSines(puma.home_pose, np.full(puma.n, 0.3), (0.5,)), 1e3)  # another reference
+    assert memo.stats()["reference_checked"] == {"hits": 1, "misses": 2}  # a refusal stores nothing

@@ -3,23 +3,28 @@
 Inside :func:`adaptarm.base.memo.memoizing` (a sweep worker's ``BuildCache.active``) the
 controller gains' inertias, the regressor's arrays, the reference check and the native models
 are computed once per robot, model or sampled reference; every other input is part of the key,
-so that a changed one is computed afresh.
+so that a changed one is computed afresh. The native plant of a robot with a payload is the
+bare model read once with the tool body's inertia set: the same model, bit for bit, as its text.
 """
 
 import gc
 import warnings
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from adaptarm.base.errors import ConfigError
 from adaptarm.base.memo import LRU, Memo, memoized, memoizing
 from adaptarm.control.controllers.base import bandwidth_gains
 from adaptarm.model import robots
-from adaptarm.model.payload import ParameterMap
+from adaptarm.model.payload import ParameterMap, Payload
 from adaptarm.model.regressor import PayloadRegressor, regressor_native_args
 from adaptarm.model.trajectories import SumOfSines
+from adaptarm.sim import native
 from adaptarm.sim.loop import plan_loop
+
+NATIVE = pytest.mark.skipif(not native.available(), reason="needs the native extension")
 
 
 @pytest.fixture(scope="module")
@@ -137,3 +142,43 @@ def test_the_reference_check_is_remembered_only_for_the_bound_it_passed(puma):
             _plan(puma, ref, 1e-3)  # the same samples against a lower speed bound: checked again
         _plan(puma, SumOfSines(puma.home_pose, np.full(puma.n, 0.3), (0.5,)), 1e3)  # another reference
     assert memo.stats()["reference_checked"] == {"hits": 1, "misses": 2}  # a refusal stores nothing
+
+
+@NATIVE
+def test_a_native_model_with_the_tool_inertia_set_is_the_robots_model_bit_for_bit(puma):
+    rng = np.random.default_rng(5)
+    bare = native._native.Model(puma.bare_model.saveToString())
+    j = puma.tool_joint_id
+    for _ in range(20):
+        com = rng.uniform(-0.05, 0.05, 3)
+        a = rng.uniform(0.0, 0.01, 3)
+        inertia = np.diag(a + a.sum())  # a physical inertia about the centre of mass
+        loaded = puma.with_payload(Payload(rng.uniform(0.1, 5.0), com, inertia))
+        body = loaded.model.inertias[j]
+        got = bare.with_inertia(j, body.mass, np.asarray(body.lever), np.asarray(body.inertia))
+        assert got.to_string() == loaded.model.saveToString()
+    assert bare.to_string() == puma.bare_model.saveToString()  # the base model is not changed
+    with pytest.raises(ValueError, match="joint"):
+        bare.with_inertia(puma.model.njoints, 1.0, np.zeros(3), np.zeros((3, 3)))
+
+
+@NATIVE
+def test_the_plant_twin_is_the_same_through_the_memo(puma):
+    loaded = puma.with_payload(Payload.point_mass(2.5, (0.01, -0.02, 0.03)))
+    q, v, tau = puma.home_pose, np.full(puma.n, 0.2), np.full(puma.n, 1.5)
+    want = {id(r): native.plant_twin(r).rk4(q, v, tau, 1e-3) for r in (loaded, puma)}
+    assert not np.array_equal(want[id(loaded)][1], want[id(puma)][1])  # the payload matters
+    with memoizing(Memo()) as memo:
+        for robot in (loaded, puma, loaded):
+            got = native.plant_twin(robot).rk4(q, v, tau, 1e-3)
+            assert all(np.array_equal(a, b) for a, b in zip(want[id(robot)], got, strict=True))
+    assert memo.stats()["native_model"] == {"hits": 2, "misses": 1}  # the bare model, read once
+
+
+@NATIVE
+def test_a_plant_whose_model_differs_elsewhere_is_not_built_from_the_bare_model(puma):
+    other = pin.Model(puma.bare_model)
+    other.armature = np.full(puma.n, 0.5)
+    odd = puma.with_payload(Payload.point_mass(1.0))
+    object.__setattr__(odd, "model", other)  # not what with_payload makes: the text path
+    assert native._plant_model(odd) == other.saveToString()

@@ -33,6 +33,42 @@ Friction make_friction(int kind, const Vec& viscous, const Vec& coulomb, const V
   return f;
 }
 
+/// A model read once from its text archive (adaptarm_native.Model): every twin built from it
+/// takes its own copy, so that a sweep worker reads the same robot's archive once, not once a run.
+struct ParsedModel {
+  std::shared_ptr<const Model> model;
+};
+
+/// A twin's model argument: a text archive (str) or a Model (its model, shared until copied).
+std::shared_ptr<const Model> model_arg(const nb::object& model, const char* field) {
+  if (nb::isinstance<ParsedModel>(model)) return nb::cast<const ParsedModel&>(model).model;
+  if (!nb::isinstance<nb::str>(model)) check::fail(field, "must be a model text archive or an adaptarm_native.Model");
+  return std::make_shared<const Model>(model_from_string(nb::cast<std::string>(model), field));
+}
+
+/// The regressor's configuration with its bare model from a text archive or a Model.
+RegressorConfig regressor_config(const nb::object& bare_model, int tool_joint, const Mat& TS, const Vec& pi_link_fixed,
+                                 const Vec& pi_all, bool minv_upper_only) {
+  return RegressorConfig{"", tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only,
+                         model_arg(bare_model, "bare_model")};
+}
+
+/// A copy of `base` whose body `joint` has the inertia (mass, lever, rotational inertia about the
+/// centre of mass): the plant of a robot whose payload changes that body only. The six entries of
+/// the symmetric 3x3 are taken as they are (the lower triangle, Pinocchio's order), so the
+/// inertia equals the Python one bit for bit.
+ParsedModel with_inertia(const ParsedModel& base, int joint, double mass, const Eigen::Vector3d& lever,
+                         const Eigen::Matrix3d& inertia) {
+  const Model& m = *base.model;
+  if (joint < 1 || joint >= m.njoints)
+    check::fail("joint", "must be a joint id in 1.." + std::to_string(m.njoints - 1) + ", got " + std::to_string(joint));
+  auto out = std::make_shared<Model>(m);
+  const pinocchio::Symmetric3 sym(inertia(0, 0), inertia(1, 0), inertia(1, 1), inertia(2, 0), inertia(2, 1),
+                                  inertia(2, 2));
+  out->inertias[static_cast<std::size_t>(joint)] = pinocchio::Inertia(mass, lever, sym);
+  return ParsedModel{std::move(out)};
+}
+
 /// The optional measured velocity of reset and step: None or a vector.
 std::optional<Vec> optional_velocity(const nb::object& qd) {
   if (qd.is_none()) return std::nullopt;
@@ -152,12 +188,25 @@ void bind_loop_input(nb::module_& m) {
 NB_MODULE(_core, m) {
   m.doc() = "adaptarm native core (C++ on Pinocchio): plant, controllers and the sampled-data loop";
 
+  nb::class_<ParsedModel>(m, "Model", "A Pinocchio model read once from its text archive; twins copy it.")
+      .def(
+          "__init__",
+          [](ParsedModel* self, const std::string& text) {
+            new (self) ParsedModel{std::make_shared<const Model>(model_from_string(text))};
+          },
+          nb::arg("text"))
+      .def_prop_ro("nv", [](const ParsedModel& p) { return static_cast<int>(p.model->nv); })
+      .def("to_string", [](const ParsedModel& p) { return model_to_string(*p.model); },
+           "The model's text archive (what pin.Model.saveToString writes).")
+      .def("with_inertia", &with_inertia, nb::arg("joint"), nb::arg("mass"), nb::arg("lever"), nb::arg("inertia"),
+           "A copy whose body `joint` has this inertia (mass [kg], centre of mass [m], 3x3 about it [kg m^2]).");
+
   nb::class_<Plant>(m, "Plant")
       .def(
           "__init__",
-          [](Plant* self, const std::string& model, int kind, const Vec& viscous, const Vec& coulomb,
+          [](Plant* self, const nb::object& model, int kind, const Vec& viscous, const Vec& coulomb,
              const Vec& smoothing, const Vec& a, const Vec& b, const Vec& c) {
-            new (self) Plant(model_from_string(model), make_friction(kind, viscous, coulomb, smoothing, a, b, c));
+            new (self) Plant(*model_arg(model, "model"), make_friction(kind, viscous, coulomb, smoothing, a, b, c));
           },
           nb::arg("model"), nb::arg("friction_kind"), nb::arg("viscous"), nb::arg("coulomb"), nb::arg("smoothing"),
           nb::arg("a"), nb::arg("b"), nb::arg("c"))
@@ -219,31 +268,29 @@ NB_MODULE(_core, m) {
   nb::class_<ComputedTorque, Controller>(m, "ComputedTorque")
       .def(
           "__init__",
-          [](ComputedTorque* self, const std::string& model, const Vec& kp, const Vec& kd, double cutoff,
-             const std::string& name) {
-            new (self) ComputedTorque(model_from_string(model), kp, kd, cutoff, name);
-          },
+          [](ComputedTorque* self, const nb::object& model, const Vec& kp, const Vec& kd, double cutoff,
+             const std::string& name) { new (self) ComputedTorque(*model_arg(model, "model"), kp, kd, cutoff, name); },
           nb::arg("model"), nb::arg("kp_per_s2"), nb::arg("kd_per_s"), nb::arg("velocity_filter_cutoff_hz"),
           nb::arg("name"));
 
   nb::class_<PDGravity, Controller>(m, "PDGravity")
       .def(
           "__init__",
-          [](PDGravity* self, const std::string& model, const Vec& kp, const Vec& kd, double cutoff,
-             const std::string& name) { new (self) PDGravity(model_from_string(model), kp, kd, cutoff, name); },
+          [](PDGravity* self, const nb::object& model, const Vec& kp, const Vec& kd, double cutoff,
+             const std::string& name) { new (self) PDGravity(*model_arg(model, "model"), kp, kd, cutoff, name); },
           nb::arg("model"), nb::arg("kp_Nm_per_rad"), nb::arg("kd_Nms_per_rad"),
           nb::arg("velocity_filter_cutoff_hz"), nb::arg("name"));
 
   nb::class_<EgelandAdaptiveCT, Controller>(m, "EgelandAdaptiveCT")
       .def(
           "__init__",
-          [](EgelandAdaptiveCT* self, const std::string& bare_model, int tool_joint, const Mat& TS,
+          [](EgelandAdaptiveCT* self, const nb::object& bare_model, int tool_joint, const Mat& TS,
              const Vec& pi_link_fixed, const Vec& pi_all, bool minv_upper_only, const Vec& theta0, const Mat& P0,
              const Mat& V, const Mat& W, const Mat& Winv, double trace_limit, const Vec& theta_min,
              const Vec& theta_max, double dead_zone, bool track_information, bool position_velocity,
              bool exact_prediction, const Vec& kp, const Vec& kd, const Vec& K1, const Vec& K2T,
              const std::string& name, bool freeze, const Vec& torque_limits, bool project_inertia, bool project) {
-            RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
+            RegressorConfig rc = regressor_config(bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only);
             RPEMConfig ec{theta0, P0, V, W, Winv, trace_limit, theta_min, theta_max, dead_zone, track_information};
             new (self) EgelandAdaptiveCT(rc, ec, position_velocity, exact_prediction, kp, kd, K1, K2T, name,
                                          clipped_torque(freeze, torque_limits, project_inertia, project));
@@ -256,12 +303,12 @@ NB_MODULE(_core, m) {
           nb::arg("torque_limits_Nm"), nb::arg("project_inertia"), nb::arg("project"))
       .def(
           "__init__",
-          [](EgelandAdaptiveCT* self, const std::string& bare_model, int tool_joint, const Mat& TS,
+          [](EgelandAdaptiveCT* self, const nb::object& bare_model, int tool_joint, const Mat& TS,
              const Vec& pi_link_fixed, const Vec& pi_all, bool minv_upper_only, const Vec& theta0, const Mat& P0,
              const Mat& W, double forgetting, bool position_velocity, bool exact_prediction, const Vec& kp,
              const Vec& kd, const Vec& K1, const Vec& K2T, const std::string& name, bool freeze,
              const Vec& torque_limits, bool project_inertia, bool project) {
-            RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
+            RegressorConfig rc = regressor_config(bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only);
             RLSConfig ec{theta0, P0, W, forgetting};
             new (self) EgelandAdaptiveCT(rc, ec, position_velocity, exact_prediction, kp, kd, K1, K2T, name,
                                          clipped_torque(freeze, torque_limits, project_inertia, project));
@@ -277,10 +324,10 @@ NB_MODULE(_core, m) {
   nb::class_<SlotineLi, Controller>(m, "SlotineLi")
       .def(
           "__init__",
-          [](SlotineLi* self, const std::string& bare_model, int tool_joint, const Mat& TS, const Vec& pi_link_fixed,
+          [](SlotineLi* self, const nb::object& bare_model, int tool_joint, const Mat& TS, const Vec& pi_link_fixed,
              const Vec& pi_all, const Vec& theta0, const Mat& gamma, const Vec& lam, const Vec& kd, bool project,
              bool project_inertia, double cutoff, const std::string& name, bool freeze) {
-            RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, false};
+            RegressorConfig rc = regressor_config(bare_model, tool_joint, TS, pi_link_fixed, pi_all, false);
             new (self) SlotineLi(rc, theta0, gamma, lam, kd, project, project_inertia, cutoff, name, freeze);
           },
           nb::arg("bare_model"), nb::arg("tool_joint"), nb::arg("TS"), nb::arg("pi_link_fixed"), nb::arg("pi_all"),
@@ -291,11 +338,11 @@ NB_MODULE(_core, m) {
   nb::class_<CraigHsuSastry, Controller>(m, "CraigHsuSastry")
       .def(
           "__init__",
-          [](CraigHsuSastry* self, const std::string& bare_model, int tool_joint, const Mat& TS,
+          [](CraigHsuSastry* self, const nb::object& bare_model, int tool_joint, const Mat& TS,
              const Vec& pi_link_fixed, const Vec& pi_all, bool minv_upper_only, const Vec& theta0, const Mat& gamma,
              const Vec& psi, const Vec& kp, const Vec& kv, bool project, bool project_inertia, double acc_cutoff,
              double cutoff, const std::string& name, bool freeze) {
-            RegressorConfig rc{bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only};
+            RegressorConfig rc = regressor_config(bare_model, tool_joint, TS, pi_link_fixed, pi_all, minv_upper_only);
             new (self)
                 CraigHsuSastry(rc, theta0, gamma, psi, kp, kv, project, project_inertia, acc_cutoff, cutoff, name, freeze);
           },

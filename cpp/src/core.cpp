@@ -522,7 +522,8 @@ void physical_projection(Vec& theta, bool full) {
 
 // ---------------------------------------------------------------------------- regressor
 PayloadRegressor::PayloadRegressor(const RegressorConfig& cfg)
-    : model_(model_from_string(cfg.bare_model, "bare_model")), data_(model_), j_(cfg.tool_joint),
+    : model_(cfg.model ? *cfg.model : model_from_string(cfg.bare_model, "bare_model")), data_(model_),
+      j_(cfg.tool_joint),
       col0_(10 * (static_cast<Eigen::Index>(cfg.tool_joint) - 1)), TS_(cfg.TS), pi_link_fixed_(cfg.pi_link_fixed),
       pi_all_(cfg.pi_all), armature_(model_.armature), minv_upper_only_(cfg.minv_upper_only) {
   check::model("bare_model", model_);

@@ -348,12 +348,13 @@ class GradientEstimator : public ParameterEstimator {
 /// tau = RNEA(q, qd, qdd; theta) and Y_theta = d tau / d theta from Pinocchio's joint-torque
 /// regressor; M(q; theta)^-1 products (src/adaptarm/model/regressor.py PayloadRegressor).
 struct RegressorConfig {
-  std::string bare_model;  // text archive of the bare model
+  std::string bare_model;  // text archive of the bare model (unless `model` is given)
   int tool_joint = 0;      // joint id j: columns 10 (j - 1) .. 10 j of the regressor
   Mat TS;                  // 10 x p: payload transform times the parameter map's S
   Vec pi_link_fixed;       // 10: tool link's parameters plus the transformed pi0
   Vec pi_all;              // 10 (njoints - 1): every body's parameters
   bool minv_upper_only = false;
+  std::shared_ptr<const Model> model;  // the bare model already read (then bare_model is not)
 };
 
 class PayloadRegressor {

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from adaptarm.base import memo
 from adaptarm.base.errors import ConfigError, DivergenceError
 from adaptarm.control.controllers.base import Controller, Measurement
 from adaptarm.control.controllers.baselines import CraigHsuSastry, SlotineLi
@@ -138,15 +139,60 @@ def floor_step_us(robot: Robot, number: int) -> float:
 
 
 def plant_twin(robot: Robot):
-    """The C++ plant of ``robot`` (its model and, when enabled, its friction)."""
-    return _native.Plant(**native_plant_args(robot))
+    """The C++ plant of ``robot`` (its model and, when enabled, its friction).
+
+    In a sweep worker (:func:`adaptarm.base.memo.memoizing`) the model is not written and read
+    as text each run: the bare model is read once (:func:`_parsed_model`) and the plant is its
+    copy with the tool body's inertia (:func:`_plant_model`).
+    """
+    if memo.active() is None:
+        return _native.Plant(**native_plant_args(robot))
+    return _native.Plant(model=_plant_model(robot), **native_plant_args(robot, model=False))
+
+
+def _parsed_model(model):
+    """``adaptarm_native.Model`` of a Pinocchio model, read once per model in a sweep worker."""
+    return memo.memoized("native_model", (model,), (), lambda: _native.Model(model.saveToString()))
+
+
+def _only_tool_body_differs(model, bare, j: int) -> bool:
+    """Whether ``model`` is ``bare`` but for body ``j``'s inertia, as :meth:`Robot.with_payload` makes it."""
+    if model.njoints != bare.njoints or model.gravity != bare.gravity:
+        return False
+    if not np.array_equal(model.armature, bare.armature):
+        return False
+    return all(model.inertias[i] == bare.inertias[i] for i in range(1, model.njoints) if i != j)
+
+
+def _plant_model(robot: Robot):
+    """The plant's model for its twin: the bare model's (read once) with the tool body's inertia of
+    ``robot.model`` (mass, centre of mass and inertia about it, exactly), which is all a payload
+    changes; the model's own text when it differs from the bare one elsewhere."""
+    model, bare, j = robot.model, robot.bare_model, robot.tool_joint_id
+    if model is bare:
+        return _parsed_model(model)
+    if not _only_tool_body_differs(model, bare, j):
+        return model.saveToString()
+    body = model.inertias[j]
+    return _parsed_model(bare).with_inertia(j, body.mass, np.asarray(body.lever), np.asarray(body.inertia))
 
 
 def controller_twin(controller: Controller):
-    """The C++ twin of a built-in Python controller (the class of the same name), from its ``native_args()``."""
+    """The C++ twin of a built-in Python controller (the class of the same name), from its ``native_args()``.
+
+    In a sweep worker the model's text (the same string run after run) is read once.
+    """
     if type(controller) not in _TWINS:
         raise ConfigError("simulation.backend", f"controller {controller.name!r} has no native twin")
-    return getattr(_native, type(controller).__name__)(**controller.native_args())
+    args = controller.native_args()
+    if memo.active() is not None:
+        for key in ("model", "bare_model"):
+            if isinstance(args.get(key), str):
+                text = args[key]
+                args[key] = memo.memoized(
+                    "native_model_text", (), text, lambda text=text: _native.Model(text)
+                )
+    return getattr(_native, type(controller).__name__)(**args)
 
 
 def _noise(plan) -> tuple[np.ndarray, np.ndarray]:

@@ -84,13 +84,13 @@ class Plant:
         v += a2
 
 
-def native_plant_args(robot: Robot) -> dict:
+def native_plant_args(robot: Robot, *, model: bool = True) -> dict:
     """The keyword arguments of the C++ twin ``adaptarm_native.Plant`` of ``robot``: the model as
-    a text archive and the friction (kind 0 none, 1 viscous + smoothed Coulomb, 2 sigmoid; the
-    friction model's every parameter vector). No Python :class:`Plant` (and its four Data) needed."""
+    a text archive (``model=False``: left out, for a caller that gives it otherwise) and the
+    friction (kind 0 none, 1 viscous + smoothed Coulomb, 2 sigmoid; the friction model's every
+    parameter vector). No Python :class:`Plant` (and its four Data) needed."""
     fm = robot.friction_model
-    return {
-        "model": robot.model.saveToString(),
+    return ({"model": robot.model.saveToString()} if model else {}) | {
         "friction_kind": FRICTION_KINDS.index(fm.model) if robot.friction else 0,
         "viscous": fm.viscous_Nms_per_rad,
         "coulomb": fm.coulomb_Nm,

@@ -106,6 +106,30 @@ def test_with_payload_returns_new_robot_and_leaves_original_untouched():
     assert loaded.with_payload(None).mass_matrix(r.poses["flat"]) == pytest.approx(before, abs=1e-14)
 
 
+def test_with_payload_equals_the_replaced_robot_field_by_field():
+    import dataclasses
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        r = robots.get("puma560", friction=True)
+    payload = Payload(1.5, np.array([0.01, 0.0, 0.04]), np.diag([1e-3, 2e-3, 2.5e-3]))
+    fast = r.with_payload(payload)
+    checked = dataclasses.replace(r, model=fast.model, payload=payload)  # through __post_init__
+    assert fast.model.saveToString() != r.model.saveToString()
+    assert fast.payload is payload and fast.bare_model is r.bare_model and fast.friction
+    for f in dataclasses.fields(r):
+        a, b = getattr(fast, f.name), getattr(checked, f.name)
+        if isinstance(a, np.ndarray):
+            assert np.array_equal(a, b) and not a.flags.writeable
+        elif f.name == "poses":
+            assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+        elif f.name not in ("friction_model",):
+            assert a is b or a == b, f.name
+    assert fast.friction_model is r.friction_model
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.payload = None
+
+
 def test_robot_arrays_are_read_only():
     r = robots.get("puma600")
     with pytest.raises(ValueError):

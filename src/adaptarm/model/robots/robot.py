@@ -8,6 +8,7 @@ scripts and tests. Hot paths (controllers, the simulator) keep their own ``Data`
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import warnings
 from collections.abc import Mapping
@@ -200,12 +201,19 @@ class Robot:
 
     # ------------------------------------------------------------------ payloads
     def with_payload(self, payload: Payload | None) -> Robot:
-        """A new robot carrying ``payload`` at the tool (``None`` removes it)."""
+        """A new robot carrying ``payload`` at the tool (``None`` removes it).
+
+        Only the model's tool body and ``payload`` change: the other fields, checked when this
+        robot was made, are shared (they are immutable), not checked again.
+        """
         model = pin.Model(self._bare_model)
         if payload is not None and payload.mass_kg > 0.0:
             j = self.tool_joint_id
             model.inertias[j] = model.inertias[j] + self.tool_placement.act(payload.inertia)
-        return dataclasses.replace(self, model=model, payload=payload)
+        out = copy.copy(self)
+        object.__setattr__(out, "model", model)
+        object.__setattr__(out, "payload", payload)
+        return out
 
     def __deepcopy__(self, memo: dict) -> Robot:
         """A Robot is immutable (``with_payload`` and ``with_gravity`` return new ones): shared, not copied."""

@@ -17,6 +17,7 @@ from adaptarm.model.trajectories import SumOfSines
 from adaptarm.scenario import build, scenarios
 from adaptarm.scenario.cache import BuildCache
 from adaptarm.sim import native
+from adaptarm.sim.metrics import any_per_row, peak_abs
 from adaptarm.sim.samples import SampleMemo, memoized_samples, sample_reference
 from adaptarm.sim.verdict import _jumps, _worst_judged
 from adaptarm.studies.montecarlo import SCENARIO_TOML, SWEEP_TOML
@@ -194,6 +195,20 @@ def test_the_blockwise_verdict_helpers_equal_the_whole_array_forms():
         assert (got is None) == (want is None)
         if want is not None:
             assert got[1:] == want[1:] and (got[0] == want[0] or (np.isnan(got[0]) and np.isnan(want[0])))
+
+
+def test_the_fast_reductions_equal_numpys_over_the_rows_and_columns():
+    rng = np.random.default_rng(11)
+    for trial in range(60):
+        n, k = int(rng.integers(1, 20_000)), int(rng.integers(1, 9))
+        x = rng.normal(size=(n, k)) * 10.0 ** rng.uniform(-6, 6, k)
+        if trial % 4 == 0:
+            x[rng.integers(0, n, 3), rng.integers(0, k, 3)] = [np.nan, np.inf, -np.inf]
+        np.testing.assert_array_equal(peak_abs(x), np.abs(x).max(axis=0))
+        np.testing.assert_array_equal(peak_abs(x[:, 0]), np.abs(x[:, 0]).max(axis=0))
+        mask = np.abs(x) > float(rng.uniform(0.0, 3.0)) * 10.0 ** rng.uniform(-6, 6)
+        np.testing.assert_array_equal(any_per_row(mask), np.any(mask, axis=1))
+    assert any_per_row(np.zeros((4, 0), dtype=bool)).tolist() == [False] * 4
 
 
 def test_the_bench_sweep_row_has_its_keys():

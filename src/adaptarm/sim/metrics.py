@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "any_per_row",
     "band_entry_time_s",
     "MOVE_EPS",
     "peak_abs",
@@ -32,7 +33,7 @@ def band_entry_time_s(t: np.ndarray, x: np.ndarray, target, band) -> float | Non
         return None
     d = np.asarray(x, float) - target  # a new array: its magnitude in place (one temporary, not two)
     dev = ~(np.abs(d, out=d) <= band)
-    outside = dev if dev.ndim == 1 else np.any(dev, axis=1)
+    outside = dev if dev.ndim == 1 else any_per_row(dev)
     if outside[-1]:
         return None
     idx = np.flatnonzero(outside)
@@ -73,8 +74,28 @@ def rms(x: np.ndarray) -> np.ndarray:
 
 
 def peak_abs(x: np.ndarray) -> np.ndarray:
-    """Largest magnitude of each column over time."""
-    return np.abs(x).max(axis=0)
+    """Largest magnitude of each column over time.
+
+    ``np.abs(x).max(axis=0)``, taken along the rows of the transposed magnitudes: the same
+    values (a maximum does not depend on the order; a NaN wins either way), several times
+    faster for the few columns of a joint log than NumPy's reduction down the columns.
+    """
+    a = np.abs(x)
+    if a.ndim != 2:
+        return a.max(axis=0)
+    return np.ascontiguousarray(a.T).max(axis=1)
+
+
+def any_per_row(mask: np.ndarray) -> np.ndarray:
+    """``np.any(mask, axis=1)`` of a 2-D boolean array: one ``|`` per column, not NumPy's reduction
+    across each short row (the same booleans, several times faster for a joint log's few columns)."""
+    mask = np.asarray(mask, dtype=bool)
+    if mask.ndim != 2 or mask.shape[1] == 0:
+        return np.any(mask, axis=1)
+    out = mask[:, 0].copy()
+    for j in range(1, mask.shape[1]):
+        out |= mask[:, j]
+    return out
 
 
 def rms_over_columns(rms_per_column) -> float:

@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from adaptarm.sim.metrics import any_per_row
+
 __all__ = [
     "DEFAULT_SETTLING_WINDOW_S",
     "DEFAULT_TRACKING_TOLERANCE_DEG",
@@ -139,7 +141,7 @@ def _jumps(t_s: np.ndarray, q_ref: np.ndarray, qd: np.ndarray | None, jump_rad: 
             half *= (0.5 * (t_s[a + 1 : b + 1] - t_s[a:b]))[:, None]
             step -= half
         np.abs(step, out=step)
-        out[a:b] = np.any(step > jump_rad, axis=1)
+        out[a:b] = any_per_row(step > jump_rad)
     return out
 
 
@@ -241,8 +243,8 @@ def judge_stall(theta_hat, error_rad, tolerance_rad: float) -> str | None:
     if len(th) < 2:
         return None
     held = np.zeros(len(th), dtype=bool)
-    held[1:] = np.all(th[1:] == th[:-1], axis=1)
-    large = np.any(np.abs(error_rad) > tolerance_rad, axis=1)
+    held[1:] = ~any_per_row(th[1:] != th[:-1])
+    large = any_per_row(np.abs(error_rad) > tolerance_rad)
     n_stall = int(np.count_nonzero(held & large))
     if n_stall <= STALL_FRACTION * len(th):
         return None

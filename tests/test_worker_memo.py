@@ -182,3 +182,46 @@ def test_a_plant_whose_model_differs_elsewhere_is_not_built_from_the_bare_model(
     odd = puma.with_payload(Payload.point_mass(1.0))
     object.__setattr__(odd, "model", other)  # not what with_payload makes: the text path
     assert native._plant_model(odd) == other.saveToString()
+
+
+def test_the_settling_mask_of_a_memoized_reference_is_the_verdicts_and_a_changed_input_misses(puma):
+    from adaptarm.model.trajectories import Step
+    from adaptarm.sim import loop
+    from adaptarm.sim.samples import memoized_samples, sample_reference
+    from adaptarm.sim.verdict import settling_mask
+
+    ref = Step(puma.home_pose, puma.home_pose + 0.2, 0.1)
+    times = np.arange(-2, 400) * 1e-3
+    times.setflags(write=False)  # as a worker's memoized instants
+    with memoized_samples(), memoizing(Memo()) as memo:
+        refs = sample_reference(ref, times)
+        masks = []
+        for tol, events in ((0.05, [0.2]), (0.5, [0.2]), (0.05, [0.2]), (0.05, [0.3])):
+            got = loop._settling_mask(times, refs, 2, 398, events, 0.05, tol)
+            want = settling_mask(times[2:400], refs[0][2:400], events, 0.05, tol, refs[1][2:400])
+            np.testing.assert_array_equal(got, want)
+            masks.append(got)
+        assert loop._settling_mask(times, tuple(np.array(a) for a in refs), 2, 398, [0.2], 0.05, 0.05) is None
+        assert loop._settling_mask(times.copy(), refs, 2, 398, [0.2], 0.05, 0.05) is None  # writable
+        assert loop._settling_mask(times[:], refs, 2, 398, [0.2], 0.05, 0.05) is None  # a view
+    assert memo.stats()["settling_mask"] == {"hits": 1, "misses": 3}
+    assert not np.array_equal(masks[0], masks[1]) and not np.array_equal(
+        masks[0], masks[3]
+    )  # the jump, the event
+    assert loop._settling_mask(times, refs, 2, 398, [0.2], 0.05, 0.05) is None  # no memo: the verdict's own
+
+
+def test_a_workers_instants_are_shared_read_only_and_sample_the_reference_by_identity(puma):
+    from adaptarm.sim.samples import SampleMemo, memoized_samples
+
+    ref = SumOfSines(puma.home_pose, np.full(puma.n, 0.3), (0.5,))
+    with memoized_samples(SampleMemo()) as samples, memoizing(Memo()) as memo:
+        a, b = _plan(puma, ref, 1e3), _plan(puma, ref, 1e3)
+        c = plan_loop(puma, None, ref, duration_s=0.06, sample_period_s=1e-3)  # other instants
+    assert a.times is b.times and not a.times.flags.writeable and a.refs[0] is b.refs[0]
+    assert len(c.times) == len(a.times) + 10 and c.refs[0] is not a.refs[0]
+    plain = _plan(puma, ref, 1e3)
+    assert plain.times.flags.writeable and np.array_equal(plain.times, a.times)
+    assert all(np.array_equal(x, y) for x, y in zip(plain.refs, a.refs, strict=True))
+    assert memo.stats()["sample_instants"] == {"hits": 1, "misses": 2}
+    assert samples.hits >= 1

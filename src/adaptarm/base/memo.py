@@ -23,7 +23,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Hashable, Iterator
 from typing import Any
 
-__all__ = ["active", "LRU", "Memo", "memoized", "memoizing", "Slot"]
+__all__ = ["active", "LRU", "Memo", "memoized", "memoizing", "Slot", "unchanging"]
 
 
 class LRU:
@@ -120,6 +120,12 @@ def memoizing(memo: Memo | None = None):
     The memo is the process's: enter the block once, around the threads that share it.
     """
     return _active.holding(memo if memo is not None else Memo())
+
+
+def unchanging(array: Any) -> bool:
+    """Whether a NumPy array may be named by identity: read-only and owning its data (not a
+    read-only view of an array that someone else may still write)."""
+    return array.base is None and not array.flags.writeable
 
 
 def active() -> Memo | None:

@@ -23,6 +23,7 @@ from adaptarm.sim import timing
 from adaptarm.sim.loop import simulate
 from adaptarm.sim.measurement import MeasurementModel, PayloadEvent
 from adaptarm.sim.results import SimResult
+from adaptarm.sim.samples import sample_reference
 
 if TYPE_CHECKING:
     from adaptarm.scenario.cache import BuildCache
@@ -406,7 +407,7 @@ class BuildContext:
                 self.robot, "controller.q_design_deg", c.q_design_deg, "", None, self.scenario.source
             )
         with np.errstate(all="ignore"):  # only positions are used; a bad reference is refused later
-            q0, *_ = self.reference.sample_many(np.array([-1e-9, 1e9]))
+            q0, *_ = sample_reference(self.reference, np.array([-1e-9, 1e9]))  # a sweep worker's memo
         return 0.5 * (q0[0] + q0[1])
 
     def model_with_point_load(self, mass_kg: float) -> Robot:

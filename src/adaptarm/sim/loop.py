@@ -19,8 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from adaptarm.base import memo
 from adaptarm.base.errors import ConfigError, DivergenceError
-from adaptarm.base.memo import memoized
+from adaptarm.base.memo import memoized, unchanging
 from adaptarm.control.controllers.base import Controller, Measurement, ReferenceSample
 from adaptarm.model.robots import Robot
 from adaptarm.model.trajectories import Reference
@@ -30,7 +31,12 @@ from adaptarm.sim.plant import Plant, check_friction_step
 from adaptarm.sim.results import SimResult
 from adaptarm.sim.samples import sample_reference
 from adaptarm.sim.timing import plan as plan_timing
-from adaptarm.sim.verdict import DEFAULT_SETTLING_WINDOW_S, DEFAULT_TRACKING_TOLERANCE_DEG, judge
+from adaptarm.sim.verdict import (
+    DEFAULT_SETTLING_WINDOW_S,
+    DEFAULT_TRACKING_TOLERANCE_DEG,
+    judge,
+    settling_mask,
+)
 
 __all__ = [
     "ABSURD_SIGNAL_SQ",
@@ -431,18 +437,35 @@ def _sampled_reference(plant: Robot, reference: Reference, timing, max_speed_rad
         raise ConfigError("reference", f"has {reference.n} joints, the robot {plant.n}")
     if plant.friction:
         check_friction_step(plant, timing.plant_step_s)
-    k_all = np.arange(-timing.n_pre, timing.n_log)
-    times = k_all * timing.sample_period_s
+    k_all, times = memoized(  # in a sweep worker, one read-only pair per timing
+        "sample_instants",
+        (),
+        (timing.n_pre, timing.n_log, timing.sample_period_s),
+        lambda: _instants(timing.n_pre, timing.n_log, timing.sample_period_s, memo.active() is not None),
+    )
     with np.errstate(all="ignore"):  # a bad reference is refused just below, with its keys named
         refs = sample_reference(reference, times)  # a sweep worker's memo (adaptarm.sim.samples)
     limits = plant.position_limits_rad
-    memoized(  # in a sweep worker, once per (read-only) sampled reference, speed bound and limits
-        "reference_checked",
-        refs[:3],
-        (float(max_speed_rad_s), limits.tobytes()),
-        lambda: _check_reference(times, *refs[:3], max_speed_rad_s, limits) or True,
-    )
+    if not all(map(unchanging, refs[:3])):
+        _check_reference(times, *refs[:3], max_speed_rad_s, limits)
+    else:  # a sweep worker's read-only samples: checked once per speed bound and limits
+        memoized(
+            "reference_checked",
+            refs[:3],
+            (float(max_speed_rad_s), limits.tobytes()),
+            lambda: _check_reference(times, *refs[:3], max_speed_rad_s, limits) or True,
+        )
     return k_all, times, refs
+
+
+def _instants(n_pre: int, n_log: int, sample_period_s: float, shared: bool):
+    """Sample indices ``-n_pre .. n_log - 1`` and instants ``k T``; read-only when ``shared``."""
+    k_all = np.arange(-n_pre, n_log)
+    times = k_all * sample_period_s
+    if shared:
+        k_all.setflags(write=False)
+        times.setflags(write=False)
+    return k_all, times
 
 
 def _initial_state(plant: Robot, reference: Reference, t0: float, q0_rad, qd0_rad_s):
@@ -502,6 +525,9 @@ def build_result(
     li = n_pre  # index of t = 0 in the reference arrays
     t, q_ref = times[li : li + k_end], ref_q[li : li + k_end]
     mass_index = pmap.names.index("m_kg") if pmap is not None and "m_kg" in pmap.names else None
+    tolerance_rad = math.radians(meta.get("tracking_tolerance_deg", DEFAULT_TRACKING_TOLERANCE_DEG))
+    window_s = meta.get("settling_window_s", DEFAULT_SETTLING_WINDOW_S)
+    event_times_s = [e[0] for e in meta.get("payload_events", ())]
     verdict = judge(
         t_s=t,
         error_rad=q_ref - log_q[sl],
@@ -510,14 +536,13 @@ def build_result(
         diverged=message if status == "diverged" else None,
         saturated_samples=meta.get("saturated_samples"),
         torque_limits=meta.get("torque_limits", "off"),
-        event_times_s=[e[0] for e in meta.get("payload_events", ())],
+        event_times_s=event_times_s,
         theta_hat=signals.get("theta_hat"),
         theta_true=signals.get("theta_true"),
         mass_index=mass_index,
-        tracking_tolerance_rad=math.radians(
-            meta.get("tracking_tolerance_deg", DEFAULT_TRACKING_TOLERANCE_DEG)
-        ),
-        settling_window_s=meta.get("settling_window_s", DEFAULT_SETTLING_WINDOW_S),
+        tracking_tolerance_rad=tolerance_rad,
+        settling_window_s=window_s,
+        judged=_settling_mask(times, refs, li, k_end, event_times_s, window_s, tolerance_rad),
     )
     return SimResult(
         t=times[li : li + k_end],
@@ -540,6 +565,23 @@ def build_result(
         message=verdict.message,
         wall_time_s=wall_time_s,
     )
+
+
+def _settling_mask(times, refs, li: int, k_end: int, event_times_s, window_s: float, jump_rad: float):
+    """In a sweep worker, the verdict's settling mask (:func:`adaptarm.sim.verdict.settling_mask`)
+    of the logged part of a memoized reference at memoized instants, once per reference, instants,
+    events, window and tolerance (read-only); ``None`` elsewhere (the verdict computes it)."""
+    shared = (times, refs[0], refs[1])
+    if memo.active() is None or k_end == 0 or not all(map(unchanging, shared)):
+        return None  # only the memo's read-only arrays are known not to change
+
+    def make():
+        sl = slice(li, li + k_end)
+        mask = settling_mask(times[sl], refs[0][sl], event_times_s, window_s, jump_rad, refs[1][sl])
+        mask.setflags(write=False)
+        return mask
+
+    return memo.memoized("settling_mask", shared, (li, k_end, tuple(event_times_s), window_s, jump_rad), make)
 
 
 MAX_REFERENCE_ACCELERATION_RAD_S2 = 1e6

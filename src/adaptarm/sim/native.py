@@ -215,12 +215,13 @@ def _noise(plan) -> tuple[np.ndarray, np.ndarray]:
 _REF_FIELDS = ("ref_q", "ref_qd", "ref_qdd", "ref_r")
 
 
-def loop_input(plan, *, adopt_refs: bool = False):
+def loop_input(plan, *, adopt_refs: bool = False, check: bool = True):
     """The C++ loop's inputs (:class:`adaptarm_native.LoopInput`) for ``plan``, noise drawn; checked.
 
     With ``adopt_refs``, ``plan.refs`` become views of the LoopInput's own copies of the
     reference, each Python array let go as soon as it is copied: one copy of the reference in
-    memory instead of two while the loop runs (the values are the same).
+    memory instead of two while the loop runs (the values are the same). ``check=False`` leaves
+    the check (``LoopInput.validate``) to ``adaptarm_native.run``, which makes it anyway.
     """
     noise_q, noise_qd = _noise(plan)
     fields = {
@@ -252,7 +253,8 @@ def loop_input(plan, *, adopt_refs: bool = False):
             refs[i] = getattr(loop, name)  # a view of the copy; the Python array goes
     if adopt_refs:
         plan.refs = tuple(refs)
-    loop.validate()
+    if check:
+        loop.validate()
     return loop
 
 
@@ -275,7 +277,9 @@ def run_plan(plan, *, export_dir=None, keep_controller_state: bool = True) -> Si
     try:  # the core checks every argument again: a refusal there is one line, like Python's
         plants = [plant_twin(r) for r in plan.robots]
         twin = controller_twin(controller)
-        loop = loop_input(plan, adopt_refs=True)
+        # In a sweep worker the reference is the memo's (read-only, kept for the next run): the
+        # result views it, and the loop's copy goes with the loop, instead of being adopted.
+        loop = loop_input(plan, adopt_refs=memo.active() is None, check=export_dir is not None)
         if export_dir is not None:
             theta_true = np.zeros((0, 0)) if plan.theta_states is None else np.array(plan.theta_states)
             write_case(export_dir, plan.robots, controller, loop, theta_true=theta_true)

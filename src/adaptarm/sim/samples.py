@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from adaptarm.base.memo import LRU, Slot
+from adaptarm.base.memo import LRU, Slot, unchanging
 
 __all__ = ["SampleMemo", "memoized_samples", "sample_reference"]
 
@@ -47,6 +47,10 @@ class SampleMemo:
     def sample(self, reference: Any, times: np.ndarray) -> tuple[np.ndarray, ...]:
         """``reference.sample_many(times)``, computed once per (reference, instants); read-only arrays."""
         t = np.ascontiguousarray(times, dtype=float)
+        if t is times and unchanging(t):  # a worker's read-only instants: by identity
+            return self._lru.get(
+                (id(reference), id(t)), lambda: _read_only_samples(reference, t), held=(reference, t)
+            )
         key = (id(reference), t.shape, hashlib.blake2b(t.tobytes(), digest_size=16).digest())
         return self._lru.get(key, lambda: _read_only_samples(reference, t), held=(reference,))
 

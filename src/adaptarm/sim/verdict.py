@@ -155,7 +155,7 @@ def _worst_judged(error: np.ndarray, judged: np.ndarray, tolerance: float) -> tu
     over, best = False, None
     for a in range(0, len(err), _CHUNK):
         w = np.abs(err[a : a + _CHUNK])
-        w[~judged[a : a + _CHUNK]] = 0.0
+        np.copyto(w, 0.0, where=~judged[a : a + _CHUNK, None])  # w[~judged] = 0, without the fancy index
         over = over or bool(np.any(w > tolerance))
         i = int(np.argmax(w))
         v = float(w.flat[i])
@@ -165,12 +165,14 @@ def _worst_judged(error: np.ndarray, judged: np.ndarray, tolerance: float) -> tu
 
 
 def judge_tracking(
-    t_s, error_rad, q_ref, restarts_s, tolerance_rad: float, window_s: float, qd_ref=None
+    t_s, error_rad, q_ref, restarts_s, tolerance_rad: float, window_s: float, qd_ref=None, judged=None
 ) -> str | None:
-    """Why the run is ``tracking_failed``, or ``None`` (:func:`settling_mask`)."""
+    """Why the run is ``tracking_failed``, or ``None`` (:func:`settling_mask`; ``judged``: that mask
+    of these arguments, already computed)."""
     if len(t_s) == 0:
         return None
-    judged = settling_mask(t_s, q_ref, restarts_s, window_s, tolerance_rad, qd_ref)
+    if judged is None:
+        judged = settling_mask(t_s, q_ref, restarts_s, window_s, tolerance_rad, qd_ref)
     found = _worst_judged(np.asarray(error_rad, float), judged, tolerance_rad)
     if found is None:
         return None
@@ -269,11 +271,13 @@ def judge(
     mass_index: int | None = None,
     tracking_tolerance_rad: float = np.radians(DEFAULT_TRACKING_TOLERANCE_DEG),
     settling_window_s: float = DEFAULT_SETTLING_WINDOW_S,
+    judged: np.ndarray | None = None,
 ) -> Verdict:
     """Every flag of a run (the module docstring defines each).
 
     ``diverged`` is the loop's divergence message (or ``None``); ``mass_index`` is the column of
-    the mass in ``theta_hat`` (``None``: no mass is estimated, no estimate verdict).
+    the mass in ``theta_hat`` (``None``: no mass is estimated, no estimate verdict); ``judged``
+    is the :func:`settling_mask` of these arguments when the caller has it (a sweep worker's).
     """
     reasons: dict[str, str] = {}
     if diverged:
@@ -285,7 +289,7 @@ def judge(
             reasons[est[0]] = est[1]
     if finished:
         why = judge_tracking(
-            t_s, error_rad, q_ref, event_times_s, tracking_tolerance_rad, settling_window_s, qd_ref
+            t_s, error_rad, q_ref, event_times_s, tracking_tolerance_rad, settling_window_s, qd_ref, judged
         )
         if why:
             reasons["tracking_failed"] = why

@@ -117,6 +117,23 @@ def test_the_build_cache_builds_once_and_reads_an_edited_file_again(tmp_path):
     assert stats["files"] == {"hits": 1, "misses": 2} and stats["robots"] == {"hits": 1, "misses": 2}
 
 
+def test_a_scenario_file_replaced_with_the_same_size_and_time_is_read_again(tmp_path):
+    import os
+
+    path, other = tmp_path / "s.toml", tmp_path / "t.toml"
+    text = SCENARIO_TOML.replace("duration_s = 5.0", "duration_s = 0.05")
+    path.write_text(text)
+    other.write_text(text.replace("mass_kg = 1.0", "mass_kg = 2.0"))  # the same size
+    st = path.stat()
+    cache = BuildCache()
+    assert cache.load(path).payload.mass_kg == 1.0
+    os.utime(other, ns=(st.st_atime_ns, st.st_mtime_ns))
+    os.replace(other, path)  # another inode under the same name, time and size
+    assert path.stat().st_mtime_ns == st.st_mtime_ns and path.stat().st_size == st.st_size
+    assert cache.load(path).payload.mass_kg == 2.0
+    assert cache.stats()["files"] == {"hits": 0, "misses": 2}
+
+
 def test_the_sample_memo_returns_read_only_equal_samples():
     ref = SumOfSines(np.zeros(2), np.full(2, 0.1), (0.5,))
     other = SumOfSines(np.ones(2), np.full(2, 0.1), (0.5,))

@@ -3,20 +3,20 @@
 The runs of a sweep differ in a few keys (a payload, a gain, a seed); most of what a run
 builds does not depend on them. A :class:`BuildCache` keeps, for the life of one worker:
 
-- the parsed tables of each scenario file (by path, modification time and size; each run
+- the parsed tables of each scenario file (by path, inode, modification time and size; each run
   gets its own copy to apply its overrides to);
 - the built robot of each ``[robot]`` section (a :class:`~adaptarm.model.robots.Robot` is
   immutable: ``with_payload`` returns a new one), which spares the model's construction and
   its inertia checks;
 - the reference of each (``[robot]``, ``[reference]``) pair, and, through
-  :func:`adaptarm.sim.samples.memoized_samples`, its samples at the run's instants.
+  :func:`adaptarm.sim.samples.memoized_samples`, its samples at the run's instants;
 - through :func:`adaptarm.base.memo.memoizing`, what is derived from those objects alone: the
   controller gains' inertias, the regressor's arrays, model text archives, the reference check
   and the native models (:mod:`adaptarm.base.memo`).
 
 Keys are the sections' full values (their ``repr``) plus, for files they name, the file's
-path and modification time, so an edited file is read again. A run built through the cache
-is the run built without it, bit for bit (``tests/test_sweep_cache.py``).
+path, inode, modification time and size, so an edited or replaced file is read again. A run
+built through the cache is the run built without it, bit for bit (``tests/test_sweep_cache.py``).
 """
 
 from __future__ import annotations
@@ -38,13 +38,15 @@ from adaptarm.sim.samples import SampleMemo, memoized_samples
 __all__ = ["BuildCache", "reset_worker_cache", "worker_cache"]
 
 
-def _stamp(path: Path) -> tuple[str, int, int]:
-    """A file's identity for a cache key: its real path, modification time and size."""
+def _stamp(path: Path) -> tuple[str, int, int, int, int]:
+    """A file's identity for a cache key: the path, the file it names (device and inode: a file
+    replaced under the same name is another), its modification time and size. One ``stat``, no
+    path resolution (a link or a relative path names the file its inode says)."""
     try:
         st = path.stat()
     except OSError:
-        return str(path), -1, -1  # missing: the build refuses it, with its key named
-    return str(path.resolve()), st.st_mtime_ns, st.st_size
+        return str(path), -1, -1, -1, -1  # missing: the build refuses it, with its key named
+    return str(path), st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size
 
 
 class BuildCache:

@@ -304,10 +304,13 @@ def expand(sw: Sweep) -> list[RunSpec]:
     The order is: base files, then the product of the case axes, then the grid, then the
     random samples.
     """
+    from adaptarm.scenario.cache import BuildCache
+
     random_sets = _samples(sw)
     keys = list(sw.grid)
     runs = []
     digests: dict[str, str] = {}
+    read = BuildCache().read  # each base file parsed once (by path, time and size), a copy a run
     combos = list(combinations(sw.cases))
     for base in sw.bases:
         digests.setdefault(base, _file_digest(base))
@@ -315,20 +318,23 @@ def expand(sw: Sweep) -> list[RunSpec]:
             for combo in itertools.product(*(sw.grid[k] for k in keys)) if keys else [()]:
                 for sample in random_sets:
                     own = dict(zip(keys, combo, strict=True)) | sample
-                    runs.append(_run(sw, base, labels, case_ov | own | sw.extra, own, digests))
+                    runs.append(_run(sw, base, labels, case_ov | own | sw.extra, own, digests, read))
     ids = [r.run_id for r in runs]
     if len(set(ids)) != len(ids):
         raise _err("grid", "two runs are identical (the same base, cases and overrides)", sw.path)
     return runs
 
 
-def _run(sw: Sweep, base: str, labels: dict[str, str], ov: dict[str, Any], own: dict, digests) -> RunSpec:
-    """One validated, hashed run (``own``: its grid and random overrides, named in errors)."""
+def _run(
+    sw: Sweep, base: str, labels: dict[str, str], ov: dict[str, Any], own: dict, digests, read=None
+) -> RunSpec:
+    """One validated, hashed run (``own``: its grid and random overrides, named in errors;
+    ``read``: the scenario files' reader, as :func:`adaptarm.scenario.scenarios.load` takes it)."""
     from adaptarm.scenario import scenarios
     from adaptarm.scenario.build import check_timing, input_files
 
     try:
-        sc = scenarios.load(base, ov)
+        sc = scenarios.load(base, ov, read=read)
         check_timing(sc, 6)
         files = {}
         for key, p in input_files(sc).items():

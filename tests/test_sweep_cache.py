@@ -226,6 +226,32 @@ def test_the_fast_reductions_equal_numpys_over_the_rows_and_columns():
         mask = np.abs(x) > float(rng.uniform(0.0, 3.0)) * 10.0 ** rng.uniform(-6, 6)
         np.testing.assert_array_equal(any_per_row(mask), np.any(mask, axis=1))
     assert any_per_row(np.zeros((4, 0), dtype=bool)).tolist() == [False] * 4
+    one = rng.normal(size=(50, 1))
+    before = one.copy()
+    np.testing.assert_array_equal(peak_abs(one), np.abs(before).max(axis=0))
+    np.testing.assert_array_equal(one, before)  # the caller's array is not touched
+
+
+def test_the_build_caches_copy_of_a_scenario_file_is_a_deep_copy():
+    import copy
+
+    from adaptarm.scenario.cache import _copy_tables
+    from adaptarm.scenario.loaders import read_toml
+
+    for path in sorted((ROOT / "scenarios").glob("*.toml")):
+        tables = read_toml(path)
+        got = _copy_tables(tables)
+        assert got == copy.deepcopy(tables)
+        stack = [(tables, got)]
+        while stack:  # no table or array shared with the cached original
+            a, b = stack.pop()
+            if isinstance(a, (dict, list)):
+                assert a is not b
+                stack += (
+                    zip(a.values(), b.values(), strict=True)
+                    if isinstance(a, dict)
+                    else zip(a, b, strict=True)
+                )
 
 
 def test_the_bench_sweep_row_has_its_keys():

@@ -22,7 +22,6 @@ built through the cache is the run built without it, bit for bit (``tests/test_s
 from __future__ import annotations
 
 import contextlib
-import copy
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -49,6 +48,16 @@ def _stamp(path: Path) -> tuple[str, int, int, int, int]:
     return str(path), st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size
 
 
+def _copy_tables(value: Any) -> Any:
+    """A copy of parsed TOML: new tables and arrays all the way down, the same (immutable) leaves
+    (str, numbers, booleans, dates): what ``copy.deepcopy`` gives, several times faster."""
+    if isinstance(value, dict):
+        return {k: _copy_tables(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_copy_tables(v) for v in value]
+    return value
+
+
 class BuildCache:
     """Per-worker caches of scenario files, robots, references, reference samples and what is derived from them.
 
@@ -69,7 +78,7 @@ class BuildCache:
     def read(self, path: Path) -> dict[str, Any]:
         """The parsed tables of a scenario file, read once per version; a copy the caller may change."""
         path = Path(path)
-        return copy.deepcopy(self._files.get(_stamp(path), lambda: read_toml(path)))
+        return _copy_tables(self._files.get(_stamp(path), lambda: read_toml(path)))
 
     def load(self, path: str | Path, overrides: dict[str, Any] | None = None) -> scenarios.Scenario:
         """:func:`adaptarm.scenario.scenarios.load` through the cached file."""

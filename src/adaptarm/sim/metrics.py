@@ -80,10 +80,11 @@ def peak_abs(x: np.ndarray) -> np.ndarray:
     values (a maximum does not depend on the order; a NaN wins either way), several times
     faster for the few columns of a joint log than NumPy's reduction down the columns.
     """
-    a = np.abs(x)
-    if a.ndim != 2:
-        return a.max(axis=0)
-    return np.ascontiguousarray(a.T).max(axis=1)
+    x = np.asarray(x)
+    if x.ndim != 2:
+        return np.abs(x).max(axis=0)
+    rows = np.array(x.T, order="C")  # always a copy: its magnitude is taken in place
+    return np.abs(rows, out=rows).max(axis=1)
 
 
 def any_per_row(mask: np.ndarray) -> np.ndarray:

@@ -201,7 +201,8 @@ def judge_estimate(t_s, m_hat, m_true) -> tuple[str, str] | None:
     ``2 % * s`` of the final truth.
     """
     m_hat, m_true = np.asarray(m_hat, float), np.asarray(m_true, float)
-    for a, b in _segments(m_true):
+    segments = _segments(m_true)
+    for a, b in segments:
         m, h = float(m_true[a]), m_hat[a:b]
         s = max(abs(m), ESTIMATE_SCALE_FLOOR_KG)
         bad = ~np.isfinite(h)
@@ -224,7 +225,7 @@ def judge_estimate(t_s, m_hat, m_true) -> tuple[str, str] | None:
     m, s = float(m_true[-1]), max(abs(float(m_true[-1])), ESTIMATE_SCALE_FLOOR_KG)
     off = abs(float(m_hat[-1]) - m)
     if off > ESTIMATE_SETTLED_REL * s:
-        a = _segments(m_true)[-1][0]
+        a = segments[-1][0]
         e_in = abs(float(m_hat[a - 1] if a else m_hat[0]) - m)
         trend = "falling" if off < e_in else "not falling"
         return "estimate_unsettled", (

@@ -118,6 +118,36 @@ def test_flat_metrics_and_summary_names():
     assert names == ["max_abs_tracking_error_deg_max", "theta_hat_final_1", "theta_hat_final_2", "samples"]
 
 
+def test_the_summary_flattens_only_the_metrics_it_names_and_gets_the_same_columns():
+    from adaptarm.studies.sweep.store import _summarised
+
+    rows = [
+        {
+            "rms_torque": 1.0,
+            "rms_torque_Nm": [2.0, 5.0],
+            "max_abs_tracking_error_deg": [1.0, 3.0],
+            "theta_hat_final": [-1.0, 2.0],
+            "samples": 5,
+            "status": "ok",
+            "peak_abs_torque_Nm": [4.0, 1.0],
+        },
+        {"rms_torque": 2.0, "rms_torque_Nm": [1.0, 1.0], "samples": 6},
+    ]
+    for metrics in (
+        ["rms_torque"],
+        ["rms_torque_Nm"],
+        ["rms_torque_Nm_max", "max_abs_tracking_error_deg_2"],
+        ["theta_hat_final", "samples", "status"],
+        ["missing", "rms"],
+    ):
+        wanted = [_summarised(m, metrics) for m in rows]
+        names = summary_names(metrics, rows)
+        assert summary_names(metrics, wanted) == names, metrics
+        for m, w in zip(rows, wanted, strict=True):
+            full, part = flat_metrics(m), flat_metrics(w)
+            assert {k: full.get(k) for k in names} == {k: part.get(k) for k in names}
+
+
 def test_an_unknown_report_metric_names_the_vector_columns(grid_only, capsys):
     sw, out, _ = grid_only
     assert main(["sweep-report", str(out), "--metric", "max_abs_tracking_error_deg"]) == 2

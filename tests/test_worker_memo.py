@@ -225,3 +225,20 @@ def test_a_workers_instants_are_shared_read_only_and_sample_the_reference_by_ide
     assert all(np.array_equal(x, y) for x, y in zip(plain.refs, a.refs, strict=True))
     assert memo.stats()["sample_instants"] == {"hits": 1, "misses": 2}
     assert samples.hits >= 1
+
+
+def test_the_final_tool_position_is_the_robots_through_the_memo_and_in_threads(puma):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from adaptarm.sim.results import _tool_position
+
+    rng = np.random.default_rng(3)
+    cases = []
+    for _ in range(30):
+        robot = puma.with_payload(Payload.point_mass(rng.uniform(0.1, 5.0), rng.uniform(-0.05, 0.05, 3)))
+        q = rng.uniform(-1.0, 1.0, puma.n)
+        cases.append((robot, q, robot.tool_position(q).tolist()))
+    with memoizing(Memo()) as memo, ThreadPoolExecutor(3) as pool:
+        got = list(pool.map(lambda c: _tool_position(c[0], c[1]), cases * 3))
+    assert got == [c[2] for c in cases] * 3
+    assert 1 <= memo.stats()["kinematics_data"]["misses"] <= 3  # one Data per thread

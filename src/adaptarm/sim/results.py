@@ -2,17 +2,32 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from adaptarm.base import memo
 from adaptarm.base.units import DEG_PER_RAD
 from adaptarm.model.robots import Robot
 from adaptarm.sim.metrics import peak_abs, relative_band_entry_time_s, rms, settling_time_s
 
 __all__ = ["SimResult"]
+
+
+def _tool_position(robot: Robot, q: np.ndarray) -> list[float]:
+    """``robot.tool_position(q)`` as a list; in a sweep worker in a Pinocchio ``Data`` kept per
+    thread for the robot's bare model (a payload changes no size of it), not a new one a run."""
+    model, bare = robot.model, robot.bare_model
+    if memo.active() is None or (model.njoints, model.nq, model.nv) != (bare.njoints, bare.nq, bare.nv):
+        return robot.tool_position(q).tolist()
+    import pinocchio as pin
+
+    data = memo.memoized("kinematics_data", (bare,), threading.get_ident(), bare.createData)
+    pin.forwardKinematics(model, data, np.asarray(q, dtype=float))  # every joint's pose anew
+    return np.array((data.oMi[robot.tool_joint_id] * robot.tool_placement).translation).tolist()
 
 
 @dataclass(repr=False)
@@ -122,7 +137,7 @@ class SimResult:
             theta_true=None,
             theta_hat_final=None,
             estimate_within_2pct_after_s=None,
-            tool_position_final_m=self.robot.tool_position(self.q[-1]).tolist() if n else None,
+            tool_position_final_m=_tool_position(self.robot, self.q[-1]) if n else None,
             controller_step_median_us=float(np.median(self.step_time_ns) / 1e3) if n else None,
             wall_time_s=self.wall_time_s,
         )

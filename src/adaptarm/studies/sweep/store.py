@@ -365,6 +365,17 @@ def run_flags(m: dict[str, Any]) -> list[str]:
     return ["torque_limited"] if m.get("torque_limited") else []
 
 
+def _summarised(m: dict[str, Any], metrics: list[str]) -> dict[str, Any]:
+    """The entries of ``m`` whose columns (:func:`flat_metrics`: ``K``, ``K_i``, ``K_max``) can be
+    named by a summarised metric ``k`` (:func:`summary_names`: ``k`` or a column ``k_...``): the
+    same summary as from every entry, without flattening the metrics no one asked for."""
+    return {
+        key: v
+        for key, v in m.items()
+        if any(key == k or key.startswith(f"{k}_") or k.startswith(f"{key}_") for k in metrics)
+    }
+
+
 def summarize(
     con: sqlite3.Connection,
     metrics: Iterable[str],
@@ -392,7 +403,8 @@ def summarize(
         rows[rid] = (st, json.loads(mj), err, base, json.loads(pj))
     ids = [r for r in (order or []) if r in rows] + sorted(set(rows) - set(order or []))
     metrics = list(metrics)
-    names = summary_names(metrics, (rows[r][1] for r in ids))
+    wanted = {rid: _summarised(rows[rid][1], metrics) for rid in ids}  # what the columns come from
+    names = summary_names(metrics, wanted.values())
     keys = list(cell_keys)
     for rid in ids:
         st, m, err, base, params = rows[rid]
@@ -404,7 +416,7 @@ def summarize(
         cell = {"base": base} | {k: params.get(k) for k in keys}
         c = cells.setdefault(json.dumps(cell, sort_keys=True), {"cell": cell, "runs": 0, "values": {}})
         c["runs"] += 1
-        flat = flat_metrics(m)
+        flat = flat_metrics(wanted[rid])
         for k in names:
             x = flat.get(k)
             if x is not None and np.isfinite(x):

@@ -17,6 +17,7 @@ from adaptarm.model.trajectories import SumOfSines
 from adaptarm.scenario import build, scenarios
 from adaptarm.scenario.cache import BuildCache
 from adaptarm.sim import native
+from adaptarm.sim.metrics import any_per_row, peak_abs
 from adaptarm.sim.samples import SampleMemo, memoized_samples, sample_reference
 from adaptarm.sim.verdict import _jumps, _worst_judged
 from adaptarm.studies.montecarlo import SCENARIO_TOML, SWEEP_TOML
@@ -116,6 +117,23 @@ def test_the_build_cache_builds_once_and_reads_an_edited_file_again(tmp_path):
     assert stats["files"] == {"hits": 1, "misses": 2} and stats["robots"] == {"hits": 1, "misses": 2}
 
 
+def test_a_scenario_file_replaced_with_the_same_size_and_time_is_read_again(tmp_path):
+    import os
+
+    path, other = tmp_path / "s.toml", tmp_path / "t.toml"
+    text = SCENARIO_TOML.replace("duration_s = 5.0", "duration_s = 0.05")
+    path.write_text(text)
+    other.write_text(text.replace("mass_kg = 1.0", "mass_kg = 2.0"))  # the same size
+    st = path.stat()
+    cache = BuildCache()
+    assert cache.load(path).payload.mass_kg == 1.0
+    os.utime(other, ns=(st.st_atime_ns, st.st_mtime_ns))
+    os.replace(other, path)  # another inode under the same name, time and size
+    assert path.stat().st_mtime_ns == st.st_mtime_ns and path.stat().st_size == st.st_size
+    assert cache.load(path).payload.mass_kg == 2.0
+    assert cache.stats()["files"] == {"hits": 0, "misses": 2}
+
+
 def test_the_sample_memo_returns_read_only_equal_samples():
     ref = SumOfSines(np.zeros(2), np.full(2, 0.1), (0.5,))
     other = SumOfSines(np.ones(2), np.full(2, 0.1), (0.5,))
@@ -194,6 +212,46 @@ def test_the_blockwise_verdict_helpers_equal_the_whole_array_forms():
         assert (got is None) == (want is None)
         if want is not None:
             assert got[1:] == want[1:] and (got[0] == want[0] or (np.isnan(got[0]) and np.isnan(want[0])))
+
+
+def test_the_fast_reductions_equal_numpys_over_the_rows_and_columns():
+    rng = np.random.default_rng(11)
+    for trial in range(60):
+        n, k = int(rng.integers(1, 20_000)), int(rng.integers(1, 9))
+        x = rng.normal(size=(n, k)) * 10.0 ** rng.uniform(-6, 6, k)
+        if trial % 4 == 0:
+            x[rng.integers(0, n, 3), rng.integers(0, k, 3)] = [np.nan, np.inf, -np.inf]
+        np.testing.assert_array_equal(peak_abs(x), np.abs(x).max(axis=0))
+        np.testing.assert_array_equal(peak_abs(x[:, 0]), np.abs(x[:, 0]).max(axis=0))
+        mask = np.abs(x) > float(rng.uniform(0.0, 3.0)) * 10.0 ** rng.uniform(-6, 6)
+        np.testing.assert_array_equal(any_per_row(mask), np.any(mask, axis=1))
+    assert any_per_row(np.zeros((4, 0), dtype=bool)).tolist() == [False] * 4
+    one = rng.normal(size=(50, 1))
+    before = one.copy()
+    np.testing.assert_array_equal(peak_abs(one), np.abs(before).max(axis=0))
+    np.testing.assert_array_equal(one, before)  # the caller's array is not touched
+
+
+def test_the_build_caches_copy_of_a_scenario_file_is_a_deep_copy():
+    import copy
+
+    from adaptarm.scenario.cache import _copy_tables
+    from adaptarm.scenario.loaders import read_toml
+
+    for path in sorted((ROOT / "scenarios").glob("*.toml")):
+        tables = read_toml(path)
+        got = _copy_tables(tables)
+        assert got == copy.deepcopy(tables)
+        stack = [(tables, got)]
+        while stack:  # no table or array shared with the cached original
+            a, b = stack.pop()
+            if isinstance(a, (dict, list)):
+                assert a is not b
+                stack += (
+                    zip(a.values(), b.values(), strict=True)
+                    if isinstance(a, dict)
+                    else zip(a, b, strict=True)
+                )
 
 
 def test_the_bench_sweep_row_has_its_keys():

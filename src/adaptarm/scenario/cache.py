@@ -3,29 +3,31 @@
 The runs of a sweep differ in a few keys (a payload, a gain, a seed); most of what a run
 builds does not depend on them. A :class:`BuildCache` keeps, for the life of one worker:
 
-- the parsed tables of each scenario file (by path, modification time and size; each run
+- the parsed tables of each scenario file (by path, inode, modification time and size; each run
   gets its own copy to apply its overrides to);
 - the built robot of each ``[robot]`` section (a :class:`~adaptarm.model.robots.Robot` is
   immutable: ``with_payload`` returns a new one), which spares the model's construction and
   its inertia checks;
 - the reference of each (``[robot]``, ``[reference]``) pair, and, through
-  :func:`adaptarm.sim.samples.memoized_samples`, its samples at the run's instants.
+  :func:`adaptarm.sim.samples.memoized_samples`, its samples at the run's instants;
+- through :func:`adaptarm.base.memo.memoizing`, what is derived from those objects alone: the
+  controller gains' inertias, the regressor's arrays, model text archives, the reference check
+  and the native models (:mod:`adaptarm.base.memo`).
 
 Keys are the sections' full values (their ``repr``) plus, for files they name, the file's
-path and modification time, so an edited file is read again. A run built through the cache
-is the run built without it, bit for bit (``tests/test_sweep_cache.py``).
+path, inode, modification time and size, so an edited or replaced file is read again. A run
+built through the cache is the run built without it, bit for bit (``tests/test_sweep_cache.py``).
 """
 
 from __future__ import annotations
 
 import contextlib
-import copy
 import threading
-from collections import OrderedDict
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from adaptarm.base.memo import LRU, Memo, memoizing
 from adaptarm.scenario import build as _build
 from adaptarm.scenario import scenarios
 from adaptarm.scenario.loaders import read_toml
@@ -35,43 +37,29 @@ from adaptarm.sim.samples import SampleMemo, memoized_samples
 __all__ = ["BuildCache", "reset_worker_cache", "worker_cache"]
 
 
-def _stamp(path: Path) -> tuple[str, int, int]:
-    """A file's identity for a cache key: its real path, modification time and size."""
+def _stamp(path: Path) -> tuple[str, int, int, int, int]:
+    """A file's identity for a cache key: the path, the file it names (device and inode: a file
+    replaced under the same name is another), its modification time and size. One ``stat``, no
+    path resolution (a link or a relative path names the file its inode says)."""
     try:
         st = path.stat()
     except OSError:
-        return str(path), -1, -1  # missing: the build refuses it, with its key named
-    return str(path.resolve()), st.st_mtime_ns, st.st_size
+        return str(path), -1, -1, -1, -1  # missing: the build refuses it, with its key named
+    return str(path), st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size
 
 
-class _LRU:
-    """A small least-recently-used map, safe to share between threads."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self.hits = 0
-        self.misses = 0
-        self._d: OrderedDict[Any, Any] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def get(self, key: Any, make: Callable[[], Any]) -> Any:
-        """The value of ``key``, made by ``make()`` (outside the lock) on a miss."""
-        with self._lock:
-            if key in self._d:
-                self._d.move_to_end(key)
-                self.hits += 1
-                return self._d[key]
-        value = make()
-        with self._lock:
-            self.misses += 1
-            self._d[key] = value
-            while len(self._d) > self.size:
-                self._d.popitem(last=False)
-        return value
+def _copy_tables(value: Any) -> Any:
+    """A copy of parsed TOML: new tables and arrays all the way down, the same (immutable) leaves
+    (str, numbers, booleans, dates): what ``copy.deepcopy`` gives, several times faster."""
+    if isinstance(value, dict):
+        return {k: _copy_tables(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_copy_tables(v) for v in value]
+    return value
 
 
 class BuildCache:
-    """Per-worker caches of scenario files, robots, references and reference samples.
+    """Per-worker caches of scenario files, robots, references, reference samples and what is derived from them.
 
     Parameters
     ----------
@@ -81,15 +69,16 @@ class BuildCache:
     """
 
     def __init__(self, size: int = 8) -> None:
-        self._files = _LRU(size)
-        self._robots = _LRU(size)
-        self._references = _LRU(size)
+        self._files = LRU(size)
+        self._robots = LRU(size)
+        self._references = LRU(size)
         self.samples = SampleMemo(size)
+        self.memo = Memo(size)
 
     def read(self, path: Path) -> dict[str, Any]:
         """The parsed tables of a scenario file, read once per version; a copy the caller may change."""
         path = Path(path)
-        return copy.deepcopy(self._files.get(_stamp(path), lambda: read_toml(path)))
+        return _copy_tables(self._files.get(_stamp(path), lambda: read_toml(path)))
 
     def load(self, path: str | Path, overrides: dict[str, Any] | None = None) -> scenarios.Scenario:
         """:func:`adaptarm.scenario.scenarios.load` through the cached file."""
@@ -116,7 +105,7 @@ class BuildCache:
     @contextlib.contextmanager
     def active(self) -> Iterator[BuildCache]:
         """Within the block, :func:`adaptarm.scenario.build.build` and the simulator use this cache."""
-        with _build.caching(self), memoized_samples(self.samples):
+        with _build.caching(self), memoized_samples(self.samples), memoizing(self.memo):
             yield self
 
     def run(self, path: str | Path, overrides: dict[str, Any] | None = None) -> SimResult:
@@ -129,7 +118,7 @@ class BuildCache:
         kinds = {"files": self._files, "robots": self._robots, "references": self._references}
         out = {k: {"hits": c.hits, "misses": c.misses} for k, c in kinds.items()}
         out["samples"] = {"hits": self.samples.hits, "misses": self.samples.misses}
-        return out
+        return out | self.memo.stats()
 
 
 _worker: BuildCache | None = None

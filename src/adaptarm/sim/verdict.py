@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from adaptarm.sim.metrics import any_per_row
+
 __all__ = [
     "DEFAULT_SETTLING_WINDOW_S",
     "DEFAULT_TRACKING_TOLERANCE_DEG",
@@ -139,7 +141,7 @@ def _jumps(t_s: np.ndarray, q_ref: np.ndarray, qd: np.ndarray | None, jump_rad: 
             half *= (0.5 * (t_s[a + 1 : b + 1] - t_s[a:b]))[:, None]
             step -= half
         np.abs(step, out=step)
-        out[a:b] = np.any(step > jump_rad, axis=1)
+        out[a:b] = any_per_row(step > jump_rad)
     return out
 
 
@@ -153,7 +155,7 @@ def _worst_judged(error: np.ndarray, judged: np.ndarray, tolerance: float) -> tu
     over, best = False, None
     for a in range(0, len(err), _CHUNK):
         w = np.abs(err[a : a + _CHUNK])
-        w[~judged[a : a + _CHUNK]] = 0.0
+        np.copyto(w, 0.0, where=~judged[a : a + _CHUNK, None])  # w[~judged] = 0, without the fancy index
         over = over or bool(np.any(w > tolerance))
         i = int(np.argmax(w))
         v = float(w.flat[i])
@@ -163,12 +165,14 @@ def _worst_judged(error: np.ndarray, judged: np.ndarray, tolerance: float) -> tu
 
 
 def judge_tracking(
-    t_s, error_rad, q_ref, restarts_s, tolerance_rad: float, window_s: float, qd_ref=None
+    t_s, error_rad, q_ref, restarts_s, tolerance_rad: float, window_s: float, qd_ref=None, judged=None
 ) -> str | None:
-    """Why the run is ``tracking_failed``, or ``None`` (:func:`settling_mask`)."""
+    """Why the run is ``tracking_failed``, or ``None`` (:func:`settling_mask`; ``judged``: that mask
+    of these arguments, already computed)."""
     if len(t_s) == 0:
         return None
-    judged = settling_mask(t_s, q_ref, restarts_s, window_s, tolerance_rad, qd_ref)
+    if judged is None:
+        judged = settling_mask(t_s, q_ref, restarts_s, window_s, tolerance_rad, qd_ref)
     found = _worst_judged(np.asarray(error_rad, float), judged, tolerance_rad)
     if found is None:
         return None
@@ -197,7 +201,8 @@ def judge_estimate(t_s, m_hat, m_true) -> tuple[str, str] | None:
     ``2 % * s`` of the final truth.
     """
     m_hat, m_true = np.asarray(m_hat, float), np.asarray(m_true, float)
-    for a, b in _segments(m_true):
+    segments = _segments(m_true)
+    for a, b in segments:
         m, h = float(m_true[a]), m_hat[a:b]
         s = max(abs(m), ESTIMATE_SCALE_FLOOR_KG)
         bad = ~np.isfinite(h)
@@ -220,7 +225,7 @@ def judge_estimate(t_s, m_hat, m_true) -> tuple[str, str] | None:
     m, s = float(m_true[-1]), max(abs(float(m_true[-1])), ESTIMATE_SCALE_FLOOR_KG)
     off = abs(float(m_hat[-1]) - m)
     if off > ESTIMATE_SETTLED_REL * s:
-        a = _segments(m_true)[-1][0]
+        a = segments[-1][0]
         e_in = abs(float(m_hat[a - 1] if a else m_hat[0]) - m)
         trend = "falling" if off < e_in else "not falling"
         return "estimate_unsettled", (
@@ -241,8 +246,8 @@ def judge_stall(theta_hat, error_rad, tolerance_rad: float) -> str | None:
     if len(th) < 2:
         return None
     held = np.zeros(len(th), dtype=bool)
-    held[1:] = np.all(th[1:] == th[:-1], axis=1)
-    large = np.any(np.abs(error_rad) > tolerance_rad, axis=1)
+    held[1:] = ~any_per_row(th[1:] != th[:-1])
+    large = any_per_row(np.abs(error_rad) > tolerance_rad)
     n_stall = int(np.count_nonzero(held & large))
     if n_stall <= STALL_FRACTION * len(th):
         return None
@@ -267,11 +272,13 @@ def judge(
     mass_index: int | None = None,
     tracking_tolerance_rad: float = np.radians(DEFAULT_TRACKING_TOLERANCE_DEG),
     settling_window_s: float = DEFAULT_SETTLING_WINDOW_S,
+    judged: np.ndarray | None = None,
 ) -> Verdict:
     """Every flag of a run (the module docstring defines each).
 
     ``diverged`` is the loop's divergence message (or ``None``); ``mass_index`` is the column of
-    the mass in ``theta_hat`` (``None``: no mass is estimated, no estimate verdict).
+    the mass in ``theta_hat`` (``None``: no mass is estimated, no estimate verdict); ``judged``
+    is the :func:`settling_mask` of these arguments when the caller has it (a sweep worker's).
     """
     reasons: dict[str, str] = {}
     if diverged:
@@ -283,7 +290,7 @@ def judge(
             reasons[est[0]] = est[1]
     if finished:
         why = judge_tracking(
-            t_s, error_rad, q_ref, event_times_s, tracking_tolerance_rad, settling_window_s, qd_ref
+            t_s, error_rad, q_ref, event_times_s, tracking_tolerance_rad, settling_window_s, qd_ref, judged
         )
         if why:
             reasons["tracking_failed"] = why

@@ -54,7 +54,6 @@ def cmd_robots(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from adaptarm.output.io import atomic_write_json
     from adaptarm.output.outputs import StagedDir, check_output_file
     from adaptarm.scenario import build, scenarios
     from adaptarm.scenario.record import load_record, scenario_record
@@ -75,27 +74,11 @@ def cmd_run(args) -> int:
     staged = StagedDir(out)  # refuses an unusable --out before the simulation runs
     if args.log:
         check_output_file(args.log, "--log")
-    res = setup.run()
+    res, canvas = _simulate(setup, plot=args.plot)
     m = res.metrics()
     with staged:
-        series_path = staged.path / f"timeseries.{args.series_format}"
-        if (
-            args.plot
-        ):  # the series is written in a thread (its CSV formatting frees the GIL) while the figure is drawn
-            from concurrent.futures import ThreadPoolExecutor
-
-            with ThreadPoolExecutor(1) as pool:
-                pending = pool.submit(res.write_timeseries, series_path, args.series_format)
-                res.plot(
-                    staged.path / "response.png",
-                    title=f"{sc.name}: {res.controller_name} on {res.robot.name}",
-                )
-                series = pending.result()
-        else:
-            series = res.write_timeseries(series_path, args.series_format)
-        atomic_write_json(staged.path / "metrics.json", m)
-        atomic_write_json(staged.path / "scenario.json", record)
-        wrote = [series.name, "metrics.json", *(["response.png"] if args.plot else [])]
+        title = f"{sc.name}: {res.controller_name} on {res.robot.name}"
+        wrote = _write_run(args, staged.path, res, canvas, m, record, title)
     if args.log:
         _write_run_log(args.log, res, sc)
     err = m["max_abs_tracking_error_deg"] or []
@@ -128,6 +111,48 @@ def cmd_run(args) -> int:
         if not code and flag != "torque_limited":
             print(f"adaptarm: warning: {res.reasons[flag]}", file=sys.stderr)
     return code
+
+
+def _simulate(setup, *, plot: bool):
+    """The run's result and, for the figure, its empty canvas, built while the loop runs.
+
+    The native loop frees the GIL, so the canvas (11 ms of matplotlib) costs no wall time.
+    """
+    if not plot:
+        return setup.run(), None
+    from concurrent.futures import ThreadPoolExecutor
+
+    from adaptarm.output.plotting import estimate_groups, result_canvas
+
+    pmap = getattr(setup.controller, "parameter_map", None)
+    panels = 3 + (len(estimate_groups(pmap.names)) if pmap is not None else 0)
+    with ThreadPoolExecutor(1) as pool:
+        pending = pool.submit(result_canvas, panels)
+        res = setup.run()
+        return res, pending.result()
+
+
+def _write_run(args, folder: Path, res, canvas, metrics: dict, record: dict, title: str) -> list[str]:
+    """Write a run's files into ``folder``; the names to report.
+
+    With the figure, the time series is written in a thread while the figure is drawn (the
+    native CSV formatter frees the GIL).
+    """
+    from adaptarm.output.io import atomic_write_json
+
+    series_path = folder / f"timeseries.{args.series_format}"
+    if args.plot:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(1) as pool:
+            pending = pool.submit(res.write_timeseries, series_path, args.series_format)
+            res.plot(folder / "response.png", title=title, canvas=canvas)
+            series = pending.result()
+    else:
+        series = res.write_timeseries(series_path, args.series_format)
+    atomic_write_json(folder / "metrics.json", metrics)
+    atomic_write_json(folder / "scenario.json", record)
+    return [series.name, "metrics.json", *(["response.png"] if args.plot else [])]
 
 
 def _flags_note(m: dict) -> str:

@@ -314,8 +314,11 @@ class SimResult:
             raise ConfigError("--format", f"must be one of {', '.join(writers)}, got {fmt!r}")
         return Path(writers[fmt](path))
 
-    def plot(self, path: str | Path | None = None, *, title: str | None = None):
-        """Joint tracking, errors, torques and (if any) parameter estimates; returns the figure."""
+    def plot(self, path: str | Path | None = None, *, title: str | None = None, canvas=None):
+        """Joint tracking, errors, torques and (if any) parameter estimates; returns the figure.
+
+        ``canvas``: an empty figure from :func:`adaptarm.output.plotting.result_canvas`.
+        """
         from adaptarm.output.plotting import plot_result
 
-        return plot_result(self, path, title=title)
+        return plot_result(self, path, title=title, canvas=canvas)

@@ -37,9 +37,14 @@ def _why(mc: dict, sweep: dict) -> str:
         "once beforehand; each command is forked from it, with the caller's streams, folder and "
         "environment); without a server (`cold`) a fresh process pays the interpreter, NumPy and "
         "Pinocchio imports first (with `--no-plot` no SciPy and no matplotlib are imported; "
-        "`tests/test_fast_cli.py` checks which modules each command imports), and this machine sets "
-        "`PYTHONDONTWRITEBYTECODE=1`, so such a process also compiles every module it imports. A "
-        "served command still pays the interpreter's start and the client's few imports. "
+        "`tests/test_fast_cli.py` checks which modules each command imports)"
+        + (
+            ", and this machine sets `PYTHONDONTWRITEBYTECODE=1`, so such a process also compiles every "
+            "module it imports"
+            if os.environ.get("PYTHONDONTWRITEBYTECODE")
+            else ""
+        )
+        + ". A served command still pays the interpreter's start and the client's few imports. "
         f"Where a Monte Carlo run's time goes (medians over its {mc['runs']} runs, in its "
         f"worker): {run * 1e3:.1f} ms per run, of which the native loop is {loop * 1e3:.1f} ms and the "
         f"Python set-up, result and metrics {max(run - loop, 0.0) * 1e3:.1f} ms; the dynamics floor is "

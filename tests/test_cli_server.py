@@ -296,3 +296,48 @@ def test_a_killed_server_leaves_no_standby_behind(tmp_path):
     assert all(_gone(p) for p in standby)
     res = _cli(env, "robots", "--path", "ur5", cwd=tmp_path, client=True)  # a dead socket: run here
     assert res.returncode == 0 and "client imported numpy: True" in res.stderr
+
+
+def test_a_crashing_command_prints_its_traceback(tmp_path):
+    script = (
+        "import sys; from adaptarm.tools import server\n"
+        "def crash(argv): raise RuntimeError('boom in ' + argv[0])\n"
+        "server.serve(crash, idle_timeout_s=120, announce=lambda line: print(line, flush=True))\n"
+    )
+    env = _env(tmp_path / "sock")
+    srv = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        assert "serving on" in srv.stdout.readline()
+        res = _cli(env, "robots", cwd=tmp_path, client=True)
+        assert res.returncode == 1 and "client imported numpy: False" in res.stderr
+        assert "Traceback" in res.stderr and "RuntimeError: boom in robots" in res.stderr
+    finally:
+        srv.terminate()
+        srv.wait(timeout=30)
+
+
+def test_a_nice_or_nohup_client_keeps_its_process_rules(served, tmp_path):
+    env, pid = served
+    res = subprocess.run(
+        ["nice", "-n", "5", sys.executable, "-c", CLIENT, "robots", "--path", "ur5"],
+        env=env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0 and "client imported numpy: True" in res.stderr  # not forwarded
+    (tmp_path / "long.toml").write_text(SCENARIO.format(duration_s=600.0, backend="python"))
+    args = [sys.executable, "-m", "adaptarm.cli", "run", "long.toml", "--out", "r", "--no-plot"]
+
+    def ignore_hangup():
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    _settled(pid, 2)
+    proc = subprocess.Popen(args, env=env, cwd=tmp_path, stderr=subprocess.PIPE, preexec_fn=ignore_hangup)
+    assert len(_settled(pid, 4)) == 4
+    proc.send_signal(signal.SIGHUP)  # as after `nohup`: the command goes on
+    time.sleep(1.0)
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err

@@ -45,7 +45,12 @@ def main(argv: list[str] | None = None, *, _server: bool = False) -> int:
     if argv is None and sys.argv[1:2] != ["serve"]:
         from adaptarm.tools.client import forward
 
-        if (code := forward(sys.argv[1:])) is not None:
+        try:
+            code = forward(sys.argv[1:])
+        except KeyboardInterrupt:  # Ctrl-C before the server took the command
+            print("adaptarm: interrupted; completed outputs were kept", file=sys.stderr)
+            return 130
+        if code is not None:
             return code
     from adaptarm.cli.commands import main as run
 

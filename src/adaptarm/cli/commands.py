@@ -864,7 +864,8 @@ def cmd_serve(args) -> int:
             print(f"adaptarm: no server runs on {client.socket_path()}")
             return 1 if args.status else 0
         if args.stop:
-            print(f"adaptarm: stopped the server (pid {client.stop()})")
+            pid = client.stop()
+            print(f"adaptarm: stopped the server (pid {pid})" if pid else "adaptarm: the server had ended")
         else:
             since = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(info["started"]))
             print(f"adaptarm: a server runs on {info['socket']} (pid {info['server_pid']}, since {since})")
@@ -875,10 +876,12 @@ def cmd_serve(args) -> int:
             f"adaptarm: serving on {info['socket']} (pid {info['server_pid']}); adaptarm serve --stop ends it"
         )
         return 0
+    started = server.fingerprint()  # before the imports: a file edited meanwhile makes it stale
     server.prepare_environment()
     _prewarm()
     server.serve(
         lambda argv: main(argv, _server=True),
+        started_fingerprint=started,
         warm=lambda: _warm_up_run(plot=False),
         idle_timeout_s=args.idle_timeout_s,
         announce=lambda line: print(line, flush=True),

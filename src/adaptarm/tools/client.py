@@ -24,7 +24,17 @@ TYPE_CHECKING = False  # typing itself is not imported: it would cost the client
 if TYPE_CHECKING:
     from typing import Any
 
-__all__ = ["MAX_REQUEST_BYTES", "forward", "ping", "socket_path", "start_detached", "stop", "supported"]
+__all__ = [
+    "MAX_REQUEST_BYTES",
+    "PID_TIMEOUT_S",
+    "forward",
+    "ping",
+    "process_limits",
+    "socket_path",
+    "start_detached",
+    "stop",
+    "supported",
+]
 
 MAX_REQUEST_BYTES = 1 << 20
 _SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
@@ -81,7 +91,8 @@ def _private_dir(folder: Path, *, create: bool) -> bool:
 
 
 def _interpreter() -> str:
-    return repr((sys.flags, sys.warnoptions, sys._xoptions, sys.executable, sys.version))  # noqa: SLF001 - -X options
+    unbuffered = getattr(sys.stdout, "write_through", None)  # python -u
+    return repr((sys.flags, sys.warnoptions, sys._xoptions, sys.executable, sys.version, unbuffered))  # noqa: SLF001 - -X options
 
 
 # --- framing: one JSON object per line, the first request line with the client's fds ---------
@@ -119,7 +130,10 @@ class _Lines:
                 return None
             self.buf += chunk
         line, self.buf = self.buf.split(b"\n", 1)
-        obj = json.loads(line)
+        try:
+            obj = json.loads(line)
+        except RecursionError:
+            raise ValueError("a request nested too deeply") from None
         if not isinstance(obj, dict):
             raise ValueError("a request is a JSON object")
         return obj
@@ -142,6 +156,31 @@ def _connect(timeout_s: float | None = None) -> socket.socket | None:
     return conn
 
 
+def _ignored() -> list[int]:
+    """The relayed signals this process ignores (``nohup``, a script's background job)."""
+    return [int(sig) for name in _SIGNALS if signal.getsignal(sig := getattr(signal, name)) is signal.SIG_IGN]
+
+
+def process_limits() -> list:
+    """What the kernel limits a process by: nice, CPU affinity, resource limits and cgroup.
+
+    A command forked by the server has the server's; it runs in its caller's process instead
+    when they differ (``nice``, ``taskset``, ``ulimit``, a batch job's cgroup).
+    """
+    import resource
+
+    names = ("RLIMIT_CPU", "RLIMIT_AS", "RLIMIT_DATA", "RLIMIT_FSIZE", "RLIMIT_NOFILE", "RLIMIT_STACK")
+    limits: list = [os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else None]
+    limits.append(sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None)
+    limits += [list(resource.getrlimit(getattr(resource, n))) for n in names if hasattr(resource, n)]
+    try:
+        with open("/proc/self/cgroup") as f:
+            limits.append(f.read())
+    except OSError:
+        limits.append(None)
+    return limits
+
+
 def _request(argv: list[str]) -> dict[str, Any]:
     umask = os.umask(0)
     os.umask(umask)
@@ -152,7 +191,12 @@ def _request(argv: list[str]) -> dict[str, Any]:
         "env": dict(os.environ),
         "umask": umask,
         "interpreter": _interpreter(),
+        "ignored": _ignored(),
+        "limits": process_limits(),
     }
+
+
+PID_TIMEOUT_S = 10.0  # a server that does not answer within this (stopped, say): run here
 
 
 def forward(argv: list[str]) -> int | None:
@@ -168,47 +212,78 @@ def forward(argv: list[str]) -> int | None:
     conn = _connect()
     if conn is None:
         return None
-    with conn:
+    with conn, _Relay(conn, request["ignored"]) as relay:
         try:
+            conn.settimeout(PID_TIMEOUT_S)
             _send(conn, request, [0, 1, 2])
             lines = _Lines(conn)
             reply = lines.read()
+            if not reply or "pid" not in reply:
+                return None  # refused (stale server, other environment) or gone: run here
+            conn.settimeout(None)
+            _send(conn, {"go": True})  # only now does the worker start
         except (OSError, ValueError):
             return None
-        if not reply or "pid" not in reply:
-            return None  # refused (stale server, other environment) or gone: run here
-        return _follow(conn, lines)
+        relay.start()
+        code = _follow(lines)
+    if code < 0:  # killed by a signal: so is this process, as a parent expects
+        signal.signal(-code, signal.SIG_DFL)
+        os.kill(os.getpid(), -code)
+        return 128 - code
+    return code
 
 
-def _follow(conn: socket.socket, lines: _Lines) -> int:
-    """Wait for the worker's exit status, relaying this process's signals to it."""
+class _Relay:
+    """Forwards SIGINT, SIGTERM and SIGHUP (those not ignored) to the worker once it runs.
 
-    def relay(signum, frame):
+    Installed before the request is sent, so that an early Ctrl-C is held, not a traceback.
+    """
+
+    def __init__(self, conn: socket.socket, ignored: list[int]) -> None:
+        self.conn, self.ignored, self.held, self.live, self.previous = conn, set(ignored), [], False, {}
+
+    def __enter__(self) -> _Relay:
+        for name in _SIGNALS:
+            sig = getattr(signal, name)
+            if int(sig) not in self.ignored:
+                self.previous[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def _on_signal(self, signum, frame) -> None:
+        if not self.live:
+            self.held.append(signum)
+            return
         with contextlib.suppress(OSError):
-            _send(conn, {"signal": signum})
+            _send(self.conn, {"signal": signum})
 
-    previous = {}
-    for name in _SIGNALS:
-        sig = getattr(signal, name)
-        previous[sig] = signal.signal(sig, relay)
-    try:
-        while True:
-            try:
-                reply = lines.read()
-            except InterruptedError:  # pragma: no cover - PEP 475 retries recv itself
-                continue
-            except (OSError, ValueError):
-                reply = None
-            if reply is None:
-                print("adaptarm: error: the server ended the command without an exit status", file=sys.stderr)
-                return 1
-            if "exit" in reply:
-                return int(reply["exit"])
-            if "killed_by" in reply:
-                return 128 + int(reply["killed_by"])
-    finally:
-        for sig, handler in previous.items():
+    def start(self) -> None:
+        self.live = True
+        for signum in self.held:
+            self._on_signal(signum, None)
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self.previous.items():
             signal.signal(sig, handler)
+        if not self.live and self.held:  # not handed over: the signal is this process's own
+            signal.raise_signal(self.held[0])
+
+
+def _follow(lines: _Lines) -> int:
+    """The worker's exit status (minus the signal that killed it)."""
+    while True:
+        try:
+            reply = lines.read()
+        except InterruptedError:  # pragma: no cover - PEP 475 retries recv itself
+            continue
+        except (OSError, ValueError):
+            reply = None
+        if reply is None:
+            print("adaptarm: error: the server ended the command without an exit status", file=sys.stderr)
+            return 1
+        if "exit" in reply:
+            return int(reply["exit"])
+        if "killed_by" in reply:
+            return -int(reply["killed_by"])
 
 
 def ping(timeout_s: float = 2.0) -> dict[str, Any] | None:
@@ -249,7 +324,9 @@ def start_detached(*, idle_timeout_s: float, timeout_s: float = 60.0) -> dict[st
     log = socket_path().with_suffix(".log")
     cmd = [sys.executable, "-m", "adaptarm.cli", "serve", "--idle-timeout-s", repr(idle_timeout_s)]
     with open(log, "ab") as out:
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out, start_new_session=True)
+        proc = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out, start_new_session=True, cwd=folder
+        )
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if (info := ping()) is not None:

@@ -54,6 +54,7 @@ from adaptarm.tools.client import (
     _private_dir,
     _send,
     ping,
+    process_limits,
     socket_path,
     supported,
 )
@@ -67,6 +68,7 @@ __all__ = ["IMPORT_TIME_ENV", "fingerprint", "import_time_env", "prepare_environ
 IMPORT_TIME_ENV = ("PYTHON", "LD_", "LC_", "LANG", "MPL", "HOME", "XDG_CONFIG_HOME", "XDG_CACHE_HOME", "TZ")
 # The server sets these to 1 before NumPy loads (as the CLI limits BLAS threads to 1 anyway), so
 # that it forks with a single thread; a client's value still reaches the command's subprocesses.
+KILL_AFTER_S = 5.0  # after the client died and SIGTERM was sent
 _THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -111,13 +113,17 @@ def import_time_env(env: dict[str, str]) -> dict[str, str]:
 def prepare_environment() -> None:
     """Before NumPy loads: one BLAS thread, so that the server forks a single-threaded process."""
     for key in _THREAD_ENV:
-        os.environ.setdefault(key, "1")
+        os.environ[key] = "1"  # the CLI limits BLAS to one thread in any case
+
+
+_SERVER_CWD = [""]  # the folder the server started in (python -m put it first on sys.path)
 
 
 def serve(
     handler: Callable[[list[str]], int],
     *,
     warm: Callable[[], None] | None = None,
+    started_fingerprint: str | None = None,
     idle_timeout_s: float = 3600.0,
     announce: Callable[[str], None] | None = None,
 ) -> None:
@@ -130,6 +136,9 @@ def serve(
         (:func:`adaptarm.cli.main`).
     idle_timeout_s : float
         The server exits after this long without a connection.
+    started_fingerprint : str, optional
+        :func:`fingerprint` taken before the server's imports (default: now), so that a file
+        edited while the server warms up makes it stale.
     warm : callable, optional
         Run by each pre-forked worker before it waits for its command (a short command, say):
         the first command of a fresh fork is slower by what it touches first, and this moves
@@ -156,8 +165,9 @@ def serve(
         "server_pid": os.getpid(),
         "socket": str(path),
         "started": time.time(),
-        "fingerprint": fingerprint(),
+        "fingerprint": started_fingerprint or fingerprint(),
     }
+    _SERVER_CWD[0] = os.getcwd()
     state["interpreter"], state["env"] = _interpreter(), import_time_env(dict(os.environ))
     if announce:
         announce(f"adaptarm: serving on {path} (pid {os.getpid()}); adaptarm serve --stop ends it")
@@ -270,23 +280,41 @@ def _standby(listener: socket.socket, taken_w: int, job: tuple, state: dict) -> 
     theirs.close()
     try:
         conn, _ = listener.accept()
-    finally:
-        os.write(taken_w, b"x")  # the server forks the next standby
-        listener.close()
-        os.close(taken_w)
-    if sys.platform.startswith("linux"):  # from here on it is a client's session: it outlives the server
+    except OSError:  # out of descriptors, say: let the server fork the next standby a second later
+        time.sleep(1.0)
+        return 1
+    # From here on this is a client's session: the server's SIGTERM (stop, stale code, idle)
+    # must not cut it between handing the command over and reporting its pid, and it outlives
+    # the server, in a session of its own (a Ctrl-C or Ctrl-Z meant for a foreground server
+    # does not reach it).
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM, signal.SIGINT, signal.SIGHUP})
+    os.write(taken_w, b"x")  # the server forks the next standby
+    listener.close()
+    os.close(taken_w)
+    with contextlib.suppress(OSError):
+        os.setsid()
+    if sys.platform.startswith("linux"):
         import ctypes
 
         with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL(None, use_errno=True).prctl(1, 0)
-    with conn, mine:
-        return _serve_one(conn, state, mine, worker)
+    try:
+        with conn, mine:
+            return _serve_one(conn, state, mine, worker)
+    finally:
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(worker, 0)  # a worker not used exits on the closed channel
 
 
 def _waiting_worker(
     channel: socket.socket, handler: Callable[[list[str]], int], warm: Callable[[], None] | None
 ) -> None:
-    """The pre-forked worker: warm up, wait for the request its standby accepts, then run it."""
+    """The pre-forked worker: warm up, wait for the request its standby accepts, then run it.
+
+    Its signals are blocked until the command starts (:func:`_worker` unblocks them), so that
+    one relayed meanwhile is not spent on the warm-up's own handlers: it reaches the command.
+    """
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM, signal.SIGINT, signal.SIGHUP})
     if warm is not None:
         with contextlib.suppress(Exception):
             warm()
@@ -313,6 +341,8 @@ def _check(request: dict[str, Any], state: dict) -> str | None:
         return "interpreter options differ"
     if import_time_env(env) != state["env"]:
         return "environment differs in a variable read at import time"
+    if request.get("limits") != process_limits():
+        return "process limits differ (nice, CPU affinity, rlimits or cgroup)"
     if fingerprint() != state["fingerprint"]:
         return "stale"
     return None
@@ -343,11 +373,17 @@ def _serve_one(conn: socket.socket, state: dict, channel: socket.socket, worker:
             with contextlib.suppress(OSError):
                 os.kill(state["server_pid"], signal.SIGTERM)
         return 0
+    _send(conn, {"pid": worker})
+    try:  # the client confirms it still waits (it runs the command itself if the pid came late)
+        go = lines.read()
+    except (OSError, ValueError):
+        go = None
+    if not (go and go.get("go") is True):
+        return 0
     conn.settimeout(None)
     _send(channel, request, lines.fds)
     for fd in lines.fds:
         os.close(fd)
-    _send(conn, {"pid": worker})
     status, usage = _wait(conn, lines, worker)
     cpu_s = usage.ru_utime + usage.ru_stime
     if os.WIFSIGNALED(status):
@@ -358,30 +394,50 @@ def _serve_one(conn: socket.socket, state: dict, channel: socket.socket, worker:
 
 
 def _wait(conn: socket.socket, lines: _Lines, pid: int) -> tuple[int, Any]:
-    """The worker's wait status and resource usage; relays the client's signals, stops the worker if the client dies."""
+    """The worker's wait status and resource usage.
+
+    Relays the client's signals; if the client dies, the worker gets SIGTERM and, after
+    :data:`KILL_AFTER_S` (the native loop does not look at signals), SIGKILL.
+    """
     import selectors
 
     sel = selectors.DefaultSelector()
     sel.register(conn, selectors.EVENT_READ)
-    pidfd = os.pidfd_open(pid) if hasattr(os, "pidfd_open") else None
-    if pidfd is not None:
+    pidfd = None
+    with contextlib.suppress(AttributeError, OSError):  # no pidfd before Linux 5.3 or in a sandbox
+        pidfd = os.pidfd_open(pid)
         sel.register(pidfd, selectors.EVENT_READ)
+    kill_at = None
     while True:
         done, status, usage = os.wait4(pid, os.WNOHANG)
         if done:
             return status, usage
-        for key, _ in sel.select(None if pidfd is not None else 0.05):
-            if key.fileobj is not conn:
-                continue
-            try:
-                msg = lines.read()
-            except (OSError, ValueError):
-                msg = None
-            if msg is None:  # the client is gone: so is the command
+        if kill_at is not None and time.monotonic() >= kill_at:
+            os.kill(pid, signal.SIGKILL)
+            kill_at = None
+        timeout = (
+            0.05 if pidfd is None else (None if kill_at is None else max(0.0, kill_at - time.monotonic()))
+        )
+        for key, _ in sel.select(timeout):
+            if key.fileobj is conn and _relay(lines, pid):
                 sel.unregister(conn)
-                os.kill(pid, signal.SIGTERM)
-            elif isinstance(msg.get("signal"), int) and msg["signal"] in _relayed():
-                os.kill(pid, msg["signal"])
+                os.kill(pid, signal.SIGTERM)  # the client is gone: so is the command
+                kill_at = time.monotonic() + KILL_AFTER_S
+
+
+def _relay(lines: _Lines, pid: int) -> bool:
+    """Relay every signal the client has sent; whether the client has gone."""
+    while True:
+        try:
+            msg = lines.read()
+        except (OSError, ValueError):
+            return True
+        if msg is None:
+            return True
+        if isinstance(msg.get("signal"), int) and msg["signal"] in _relayed():
+            os.kill(pid, msg["signal"])
+        if b"\n" not in lines.buf:
+            return False
 
 
 def _relayed() -> set[int]:
@@ -399,12 +455,23 @@ def _worker(
             os.dup2(fd, target)
             os.close(fd)
         _reopen_stdio()
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGHUP, signal.SIG_DFL)
+        with contextlib.suppress(OSError):
+            os.setsid()  # no job-control stop (SIGTTOU) on writing to the client's terminal
+        ignored = {int(n) for n in request.get("ignored", []) if isinstance(n, int)}
+        for name in ("SIGINT", "SIGHUP", "SIGTERM"):
+            sig = getattr(signal, name)
+            default = signal.default_int_handler if name == "SIGINT" else signal.SIG_DFL
+            signal.signal(sig, signal.SIG_IGN if int(sig) in ignored else default)  # as nohup left them
         os.umask(request["umask"])
         os.environ.clear()
         os.environ.update(request["env"])
+        import tempfile
+
+        tempfile.tempdir = None  # the client's TMPDIR
         sys.argv = [request.get("argv0") or "adaptarm", *request["argv"]]
+        if sys.path and sys.path[0] == _SERVER_CWD[0]:  # python -m puts the folder first
+            sys.path[0] = request["cwd"]
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGINT, signal.SIGHUP})
         try:
             os.chdir(request["cwd"])
         except OSError as exc:
@@ -424,6 +491,12 @@ def _run(handler: Callable[[list[str]], int], argv: list[str]) -> int:
             return int(exc.code or 0)
         print(exc.code, file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        sys.excepthook(*sys.exc_info())
+        return 130
+    except BaseException:  # noqa: BLE001 - a bug: the traceback a fresh process would print
+        sys.excepthook(*sys.exc_info())
+        return 1
 
 
 def _reopen_stdio() -> None:
@@ -439,8 +512,9 @@ def _reopen_stdio() -> None:
             buffered,
             encoding=getattr(old, "encoding", None) or "utf-8",
             errors=getattr(old, "errors", None) or "strict",
+            newline="\n",
             line_buffering=fd == 2 or (fd == 1 and tty),
-            write_through=fd == 2,
+            write_through=fd == 2 or bool(getattr(old, "write_through", False)),  # -u, PYTHONUNBUFFERED
         )
         setattr(sys, name, stream)
         setattr(sys, f"__{name}__", stream)
@@ -448,7 +522,10 @@ def _reopen_stdio() -> None:
 
 def _exit(code: int) -> None:
     import atexit
+    import threading
 
+    with contextlib.suppress(BaseException):
+        threading._shutdown()  # noqa: SLF001 - join the command's threads, as interpreter exit does
     with contextlib.suppress(BaseException):
         atexit._run_exitfuncs()  # noqa: SLF001 - a forked worker ends with os._exit
     for stream in (sys.stdout, sys.stderr):

@@ -10,6 +10,7 @@ import warnings
 from pathlib import Path
 
 import pytest
+from support.layers import layer_folders
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src" / "adaptarm"
@@ -74,18 +75,7 @@ def test_the_package_root_is_the_facade_and_the_layers():
     modules = {p.name for p in SRC.glob("*.py")}
     assert modules <= {"__init__.py", "__main__.py"}, modules
     folders = {p.name for p in SRC.iterdir() if p.is_dir() and p.name != "__pycache__"}
-    assert folders == {
-        "base",
-        "output",
-        "model",
-        "control",
-        "sim",
-        "scenario",
-        "identification",
-        "studies",
-        "tools",
-        "cli",
-    }
+    assert folders == layer_folders(), folders ^ layer_folders()
 
 
 MAX_FUNCTION_LINES = 80

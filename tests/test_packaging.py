@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from support.layers import layer_folders
 
 from adaptarm.output.tables import read_csv
 
@@ -100,18 +101,7 @@ def test_the_wheel_ships_no_test_tooling_and_a_layered_root(installed):
     root_modules = {p.name for p in pkg.glob("*.py")}
     assert root_modules <= {"__init__.py", "__main__.py"}, root_modules
     folders = {p.name for p in pkg.iterdir() if p.is_dir() and p.name != "__pycache__"}
-    layers = {
-        "base",
-        "output",
-        "model",
-        "control",
-        "sim",
-        "scenario",
-        "identification",
-        "studies",
-        "tools",
-        "cli",
-    }
+    layers = layer_folders()
     assert folders == layers, folders ^ layers
 
 

@@ -66,10 +66,13 @@ if TYPE_CHECKING:
 __all__ = ["IMPORT_TIME_ENV", "fingerprint", "import_time_env", "prepare_environment", "serve"]
 
 IMPORT_TIME_ENV = ("PYTHON", "LD_", "LC_", "LANG", "MPL", "HOME", "XDG_CONFIG_HOME", "XDG_CACHE_HOME", "TZ")
+KILL_AFTER_S = 5.0  # after the client died and SIGTERM was sent
 # The server sets these to 1 before NumPy loads (as the CLI limits BLAS threads to 1 anyway), so
 # that it forks with a single thread; a client's value still reaches the command's subprocesses.
-KILL_AFTER_S = 5.0  # after the client died and SIGTERM was sent
 _THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+# The signals a client relays; blocked in a standby once it holds a client, and in a worker
+# until its command starts.
+_HELD = frozenset(getattr(signal, name) for name in _SIGNALS)
 
 
 def fingerprint() -> str:
@@ -114,9 +117,6 @@ def prepare_environment() -> None:
     """Before NumPy loads: one BLAS thread, so that the server forks a single-threaded process."""
     for key in _THREAD_ENV:
         os.environ[key] = "1"  # the CLI limits BLAS to one thread in any case
-
-
-_SERVER_CWD = [""]  # the folder the server started in (python -m put it first on sys.path)
 
 
 def serve(
@@ -167,7 +167,6 @@ def serve(
         "started": time.time(),
         "fingerprint": started_fingerprint or fingerprint(),
     }
-    _SERVER_CWD[0] = os.getcwd()
     state["interpreter"], state["env"] = _interpreter(), import_time_env(dict(os.environ))
     if announce:
         announce(f"adaptarm: serving on {path} (pid {os.getpid()}); adaptarm serve --stop ends it")
@@ -235,13 +234,13 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _die_with_parent() -> None:
-    """Linux: SIGTERM this process when the server dies (a standby must not outlive it)."""
+def _parent_death_signal(sig: int) -> None:
+    """Linux: the signal this process gets when the server dies (0: none); elsewhere nothing."""
     if sys.platform.startswith("linux"):
         import ctypes
 
         with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(sig))  # PR_SET_PDEATHSIG
 
 
 def _fork_standby(listener: socket.socket, taken_w: int, server_fds: tuple, job: tuple, state: dict) -> int:
@@ -258,7 +257,7 @@ def _fork_standby(listener: socket.socket, taken_w: int, server_fds: tuple, job:
         sel.close()
         for fd in fds:
             os.close(fd)
-        _die_with_parent()
+        _parent_death_signal(signal.SIGTERM)  # a waiting standby must not outlive the server
         if os.getppid() != state["server_pid"]:
             os._exit(0)
         code = _standby(listener, taken_w, job, state)
@@ -287,17 +286,13 @@ def _standby(listener: socket.socket, taken_w: int, job: tuple, state: dict) -> 
     # must not cut it between handing the command over and reporting its pid, and it outlives
     # the server, in a session of its own (a Ctrl-C or Ctrl-Z meant for a foreground server
     # does not reach it).
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM, signal.SIGINT, signal.SIGHUP})
+    signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
     os.write(taken_w, b"x")  # the server forks the next standby
     listener.close()
     os.close(taken_w)
     with contextlib.suppress(OSError):
         os.setsid()
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None, use_errno=True).prctl(1, 0)
+    _parent_death_signal(0)
     try:
         with conn, mine:
             return _serve_one(conn, state, mine, worker)
@@ -314,7 +309,7 @@ def _waiting_worker(
     Its signals are blocked until the command starts (:func:`_worker` unblocks them), so that
     one relayed meanwhile is not spent on the warm-up's own handlers: it reaches the command.
     """
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM, signal.SIGINT, signal.SIGHUP})
+    signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
     if warm is not None:
         with contextlib.suppress(Exception):
             warm()
@@ -384,17 +379,16 @@ def _serve_one(conn: socket.socket, state: dict, channel: socket.socket, worker:
     _send(channel, request, lines.fds)
     for fd in lines.fds:
         os.close(fd)
-    status, usage = _wait(conn, lines, worker)
-    cpu_s = usage.ru_utime + usage.ru_stime
+    status = _wait(conn, lines, worker)
     if os.WIFSIGNALED(status):
-        _send(conn, {"killed_by": os.WTERMSIG(status), "worker_cpu_s": cpu_s})
+        _send(conn, {"killed_by": os.WTERMSIG(status)})
     else:
-        _send(conn, {"exit": os.waitstatus_to_exitcode(status), "worker_cpu_s": cpu_s})
+        _send(conn, {"exit": os.waitstatus_to_exitcode(status)})
     return 0
 
 
-def _wait(conn: socket.socket, lines: _Lines, pid: int) -> tuple[int, Any]:
-    """The worker's wait status and resource usage.
+def _wait(conn: socket.socket, lines: _Lines, pid: int) -> int:
+    """The worker's wait status.
 
     Relays the client's signals; if the client dies, the worker gets SIGTERM and, after
     :data:`KILL_AFTER_S` (the native loop does not look at signals), SIGKILL.
@@ -409,9 +403,9 @@ def _wait(conn: socket.socket, lines: _Lines, pid: int) -> tuple[int, Any]:
         sel.register(pidfd, selectors.EVENT_READ)
     kill_at = None
     while True:
-        done, status, usage = os.wait4(pid, os.WNOHANG)
+        done, status = os.waitpid(pid, os.WNOHANG)
         if done:
-            return status, usage
+            return status
         if kill_at is not None and time.monotonic() >= kill_at:
             os.kill(pid, signal.SIGKILL)
             kill_at = None
@@ -434,14 +428,10 @@ def _relay(lines: _Lines, pid: int) -> bool:
             return True
         if msg is None:
             return True
-        if isinstance(msg.get("signal"), int) and msg["signal"] in _relayed():
+        if isinstance(msg.get("signal"), int) and msg["signal"] in _HELD:
             os.kill(pid, msg["signal"])
         if b"\n" not in lines.buf:
             return False
-
-
-def _relayed() -> set[int]:
-    return {int(getattr(signal, name)) for name in _SIGNALS}
 
 
 def _worker(
@@ -469,9 +459,9 @@ def _worker(
 
         tempfile.tempdir = None  # the client's TMPDIR
         sys.argv = [request.get("argv0") or "adaptarm", *request["argv"]]
-        if sys.path and sys.path[0] == _SERVER_CWD[0]:  # python -m puts the folder first
+        if sys.path and sys.path[0] == os.getcwd():  # python -m put the server's folder first
             sys.path[0] = request["cwd"]
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGINT, signal.SIGHUP})
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _HELD)
         try:
             os.chdir(request["cwd"])
         except OSError as exc:

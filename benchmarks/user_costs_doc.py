@@ -87,7 +87,7 @@ def block(cli: dict, memory: dict, anim: dict, mc: dict, sweep: dict, load: tupl
         f"| peak RSS of a 60 s run with its CSV and metrics, above the baseline | {memory['peak_rss_mib_60s']:.1f} MiB "
         f"for {memory['arrays_mib_60s']:.1f} MiB of arrays = {mem:.2f} x | <= 2 x | {met(mem <= 2)} |",
         f"| sweep on one worker ({sweep['runs']} runs, {sweep['scenario']}, {sweep['backend']}) | "
-        f"{sweep['runs_per_s_per_worker']:.1f} runs/s = {fw:.0%} of the floor's {sweep['floor_bound_runs_per_s']:.1f} "
+        f"{sweep['runs_per_s_per_worker']:.1f} runs/s = {fw:.1%} of the floor's {sweep['floor_bound_runs_per_s']:.1f} "
         f"| >= 85 % | {met(fw >= 0.85)} |",
         f"| the same sweep on two workers | {sweep['two_worker_speedup']:.2f} x one worker (processes, their start-up "
         f"included); two threads in one worker {sweep['two_thread_speedup']:.2f} x | >= 1.8 x on two free cores | "

@@ -56,7 +56,12 @@ def _why(mc: dict, sweep: dict) -> str:
         f"load above: its {mc['workers']} worker processes used {mc['workers_cpu_s']:.0f} s of CPU in all "
         f"({mc['workers_cpu_s'] / mc['workers']:.0f} s each) and the parent {mc['parent_cpu_s']:.0f} s, so on "
         f"{mc['workers']} free cores the study would take about {mc['workers_cpu_s'] / mc['workers']:.0f} s; "
-        f"the rest of the {mc['wall_s']:.0f} s was waiting for a core. The sweep row's speed-ups: {sweep['note']}."
+        f"the rest of the {mc['wall_s']:.0f} s was waiting for a core. The sweep row is the best of "
+        f"{len(sweep['wall_s']['one_worker'])} one-worker sweeps (each from an empty worker cache) against the "
+        "best of the floor timed before and after them (floors "
+        + ", ".join(f"{f:.1f}" for f in sweep["floor_bound_runs_per_s_before_after"])
+        + " runs/s: the machine's speed drifts by several percent within a minute, and the floor itself is "
+        f"the best of 7 batches); its speed-ups: {sweep['note']}."
     )
 
 
@@ -88,6 +93,8 @@ def block(cli: dict, memory: dict, anim: dict, mc: dict, sweep: dict, load: tupl
         f"for {memory['arrays_mib_60s']:.1f} MiB of arrays = {mem:.2f} x | <= 2 x | {met(mem <= 2)} |",
         f"| sweep on one worker ({sweep['runs']} runs, {sweep['scenario']}, {sweep['backend']}) | "
         f"{sweep['runs_per_s_per_worker']:.1f} runs/s = {fw:.1%} of the floor's {sweep['floor_bound_runs_per_s']:.1f} "
+        f"(best of {len(sweep['wall_s']['one_worker'])} sweeps; the first, with this process's imports, "
+        f"{sweep['first_sweep_runs_per_s']:.1f} runs/s = {sweep['first_sweep_fraction_of_floor']:.1%}) "
         f"| >= 85 % | {met(fw >= 0.85)} |",
         f"| the same sweep on two workers | {sweep['two_worker_speedup']:.2f} x one worker (processes, their start-up "
         f"included); two threads in one worker {sweep['two_thread_speedup']:.2f} x | >= 1.8 x on two free cores | "

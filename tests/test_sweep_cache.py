@@ -257,9 +257,20 @@ def test_the_build_caches_copy_of_a_scenario_file_is_a_deep_copy():
 def test_the_bench_sweep_row_has_its_keys():
     from adaptarm.studies.user_costs import sweep_cost
 
-    row = sweep_cost(runs=4)
+    row = sweep_cost(runs=4, repeat=2)
     assert row["runs"] == 4
+    walls = row["wall_s"]
+    assert len(walls["one_worker"]) == 2 and len(walls["two_workers"]) == 2
+    # the headline is the best one-worker sweep; the first one (imports included) is beside it
+    assert row["runs_per_s_per_worker"] == pytest.approx(4 / min(walls["one_worker"]))
+    assert row["first_sweep_runs_per_s"] == pytest.approx(4 / walls["one_worker"][0])
+    assert row["two_worker_speedup"] == pytest.approx(min(walls["one_worker"]) / min(walls["two_workers"]))
+    floors = row["floor_bound_runs_per_s_before_after"]
+    if not np.isnan(row["floor_bound_runs_per_s"]):  # the higher floor: the fraction is not flattered
+        assert len(floors) == 2 and row["floor_bound_runs_per_s"] == max(floors)
+        assert row["fraction_of_floor"] == pytest.approx(row["runs_per_s_per_worker"] / max(floors))
     for key in (
+        "first_sweep_runs_per_s",
         "runs_per_s_per_worker",
         "floor_bound_runs_per_s",
         "two_worker_speedup",

@@ -493,7 +493,8 @@ def summary(result: dict[str, Any]) -> str:
         w = result["sweep"]
         out.append(
             f"  sweep ({w['backend']}, {w['runs']} runs): {w['runs_per_s_per_worker']:.1f} runs/s on one worker "
-            f"({w['fraction_of_floor']:.1%} of the floor's {w['floor_bound_runs_per_s']:.1f}); two workers "
+            f"({w['fraction_of_floor']:.1%} of the floor's {w['floor_bound_runs_per_s']:.1f}, best of "
+            f"{len(w['wall_s']['one_worker'])}; first sweep {w['first_sweep_fraction_of_floor']:.1%}); two workers "
             f"{w['two_worker_speedup']:.2f}x, two threads {w['two_thread_speedup']:.2f}x ({w['note']})"
         )
     if "animate" in result:

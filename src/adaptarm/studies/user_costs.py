@@ -265,31 +265,41 @@ def _sweep_wall_s(folder: Path, runs: int, tag: str, workers: int, threads: int)
     return wall
 
 
-def sweep_cost(runs: int = 200) -> dict[str, Any]:
+def sweep_cost(runs: int = 200, repeat: int = 3) -> dict[str, Any]:
     """The ``sweep`` row: ``runs`` computed-torque runs (puma560, 5 s at 1 kHz) over payload mass.
 
-    The same sweep runs on one worker, on two worker processes (their start-up included), and
-    in two threads of one process; ``floor_bound_runs_per_s`` is one worker at the dynamics
-    floor, timed in C++ in this run. The 1-minute load average before and after says whether
-    two cores were free (the speed-up targets assume they were).
+    The same sweep runs ``repeat`` times on one worker (in this process), twice on two worker
+    processes (their start-up included), and once in two threads of one process. Best of the
+    repeats, as the floor is: ``floor_bound_runs_per_s`` is one worker at the dynamics floor,
+    timed in C++ in this run as the best of 7 batches before the sweeps and 7 after them (the
+    higher floor of the two: the machine's fastest moment, so the fraction is not flattered by
+    a slow one). Each sweep starts from an empty worker cache (:func:`run_sweep` resets it), so
+    every repeat builds its robot, reference and models anew; only this process's imports are
+    warm after the first, which ``first_sweep_runs_per_s`` (that first sweep, imports included)
+    shows beside the best. The 1-minute load average before and after says whether two cores
+    were free (the speed-up targets assume they were).
     """
     import warnings
 
     from adaptarm.studies.sweep.executor import free_cpus
 
+    repeat = max(1, int(repeat))
     load0 = os.getloadavg()[0]
-    floor = floor_bound_runs_per_s()
+    floors = [floor_bound_runs_per_s()]
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # the robot's published-inertia notes, once per run
         folder = Path(tmp)
         _write_scenario(folder, 5.0)
         (folder / "bench-sweep.toml").write_text(SWEEP_TOML.format(runs=int(runs)))
-        one = _sweep_wall_s(folder, runs, "w1", 1, 1)
-        two = _sweep_wall_s(folder, runs, "w2", 2, 1)
+        ones = [_sweep_wall_s(folder, runs, f"w1-{i}", 1, 1) for i in range(repeat)]
+        floors.append(floor_bound_runs_per_s())
+        twos = [_sweep_wall_s(folder, runs, f"w2-{i}", 2, 1) for i in range(2)]
         threads = _sweep_wall_s(folder, runs, "t2", 1, 2)
     load1 = os.getloadavg()[0]
     cpus = free_cpus()
     free = cpus >= 2 and max(load0, load1) < 0.5
+    one, two = min(ones), min(twos)
+    floor = max(floors)
     per_worker = runs / one
     return {
         "scenario": "puma560, computed torque, 5 s at 1 kHz, payload mass uniform in 0-5 kg",
@@ -298,9 +308,14 @@ def sweep_cost(runs: int = 200) -> dict[str, Any]:
         "runs_per_s_per_worker": per_worker,
         "floor_bound_runs_per_s": floor,
         "fraction_of_floor": per_worker / floor,
+        "first_sweep_runs_per_s": runs / ones[0],
+        "first_sweep_fraction_of_floor": runs / ones[0] / floor,
         "two_worker_speedup": one / two,
         "two_thread_speedup": one / threads,
-        "wall_s": {"one_worker": one, "two_workers": two, "two_threads": threads},
+        "wall_s": {"one_worker": ones, "two_workers": twos, "two_threads": threads},
+        "floor_bound_runs_per_s_before_after": floors,
+        "method": f"best of {repeat} one-worker sweeps and of 2 two-worker sweeps against the best of the floor "
+        "timed before and after them; the first one-worker sweep (imports included) in first_sweep_*",
         "cpus": cpus,
         "load_1min_before": load0,
         "load_1min_after": load1,

@@ -263,6 +263,33 @@ def test_a_second_server_is_refused_and_an_idle_one_exits(served, tmp_path):
     assert not list((tmp_path / "idle").glob("*.sock"))
 
 
+def test_two_servers_started_at_once_give_one_server(tmp_path, monkeypatch):
+    # Both used to find no server to ping; the second one's unlink took the first one's socket.
+    import fcntl
+
+    env = _env(tmp_path / "sock")
+    args = [sys.executable, "-m", "adaptarm.cli", "serve", "--idle-timeout-s", "3"]
+    procs = [
+        subprocess.Popen(
+            args, env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(2)
+    ]
+    outs = [p.communicate(timeout=120) for p in procs]
+    codes = sorted(p.returncode for p in procs)
+    assert codes == [0, 2], outs
+    loser = next(err for p, (_, err) in zip(procs, outs, strict=True) if p.returncode == 2)
+    assert "already runs" in loser and loser.count("\n") == 1, loser
+    # the lock alone refuses a server, before any socket is touched
+    monkeypatch.setenv("ADAPTARM_SERVER_DIR", str(tmp_path / "sock"))
+    sock = client.socket_path()
+    with open(f"{sock}.lock", "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        res = _cli(env, "serve", "--idle-timeout-s", "3", cwd=tmp_path, timeout=60)
+    assert res.returncode == 2 and "already runs or starts" in res.stderr and res.stderr.count("\n") == 1
+    assert not sock.exists()
+
+
 def test_the_checks_of_a_request():
     state = {
         "interpreter": client._interpreter(),  # noqa: SLF001

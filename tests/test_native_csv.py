@@ -193,3 +193,48 @@ def test_other_formats_and_dtypes_go_to_savetxt(tmp_path):
 def test_a_table_of_no_columns_is_its_header(tmp_path):
     fast = write_numeric_csv(tmp_path / "f.csv", [], [], native=True)
     assert fast.read_bytes() == write_numeric_csv(tmp_path / "s.csv", [], [], native=False).read_bytes()
+
+
+@pytest.mark.parametrize("native", [False, pytest.param(True, marks=needs_native)])
+def test_a_table_of_no_rows_is_its_header(tmp_path, native):
+    # a run that stops at its first sample logs zero rows of every column (1-D and 2-D blocks)
+    blocks = [np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2, 1), dtype=np.int64)]
+    path = write_numeric_csv(tmp_path / "z.csv", ["t", "a", "b", "c", "d"], blocks, native=native)
+    assert path.read_text() == "t,a,b,c,d\n"
+
+
+def test_blocks_of_different_rows_are_refused_and_nothing_is_written(tmp_path):
+    with pytest.raises(ValueError, match=r"blocks of \[2, 3\] rows"):
+        write_numeric_csv(tmp_path / "bad.csv", ["t", "a"], [np.ones(3), np.ones(2)])
+    with pytest.raises(ValueError, match="scalar"):
+        write_numeric_csv(tmp_path / "bad.csv", ["t"], [np.float64(1.0)])
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("backend", ["python", pytest.param("native", marks=needs_native)])
+def test_a_run_that_diverges_in_its_pre_roll_writes_a_header_only_series(tmp_path, backend):
+    # Such a run logs no sample at all; its time series used to fail with NumPy's reshape error.
+    from adaptarm.scenario import build, scenarios
+
+    path = tmp_path / "s.toml"
+    path.write_text(
+        'name = "prediv"\n[robot]\nname = "puma560"\n[controller]\ntype = "pd_gravity"\n'
+        "kp_Nm_per_rad = 1e9\nkd_Nms_per_rad = 1e7\n[simulation]\nduration_s = 0.5\npre_roll_s = 0.5\n"
+        f'backend = "{backend}"\n'
+    )
+    res = build.run(scenarios.load(path))
+    assert res.status == "diverged" and len(res.t) == 0
+    lines = res.to_csv(tmp_path / "timeseries.csv").read_text().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("t_s,q_rad_1,")
+    assert res.to_csv() == lines[0] + "\n"
+    assert res.metrics()["samples"] == 0
+    names, table = res.columns()
+    assert table.shape == (0, len(names))
+    with np.load(res.to_npz(tmp_path / "timeseries.npz")) as z:
+        assert list(z.files) == names and all(z[k].shape == (0,) for k in names)
+    pytest.importorskip("pyarrow")
+    assert len(res.to_pandas()) == 0
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(res.to_parquet(tmp_path / "timeseries.parquet"))
+    assert t.num_rows == 0 and t.column_names == names

@@ -159,6 +159,30 @@ TIMING = [
 ]
 
 
+def _no_sample_run(fmt: str) -> Callable[[Path, Path], list[str]]:
+    """A run whose loop diverges in its pre-roll (an absurd position gain): it logs no sample."""
+    run = _run("controller.kp_per_s2=1e12", "simulation.pre_roll_s=0.5")
+    return lambda work, outside: [*run(work, outside), "--format", fmt]
+
+
+def _series_written(name: str) -> Callable[[Path], bool]:
+    """After a run that logged no sample: its time series (the header alone) and metrics are there."""
+    return lambda work: (work / "out" / name).is_file() and (work / "out" / "metrics.json").is_file()
+
+
+# A diverged run exits 1 with its one line, and every writer takes a table of zero rows.
+TIMING += [
+    Attack(
+        "timing extremes",
+        f"diverges in the pre-roll, no sample logged ({fmt})",
+        _no_sample_run(fmt),
+        expect=1,
+        after=_series_written(f"timeseries.{fmt}"),
+    )
+    for fmt in ("csv", "npz", "parquet")
+]
+
+
 # ----------------------------------------------------------------------------- output locations
 def _default_out(*sets: str) -> Callable[[Path, Path], list[str]]:
     def argv(work: Path, outside: Path) -> list[str]:

@@ -13,6 +13,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from adaptarm.base.arrays import as_rows
+
 __all__ = ["csv_text", "markdown_table", "read_csv", "write_csv", "write_numeric_csv"]
 
 
@@ -78,8 +80,10 @@ def write_numeric_csv(
 
     from adaptarm.output.io import atomic_file
 
-    cols = [np.asarray(b).reshape(len(b), -1) for b in blocks]
+    cols = [as_rows(np.asarray(b)) for b in blocks]
     n = len(cols[0]) if cols else 0
+    if any(len(c) != n for c in cols):
+        raise ValueError(f"blocks of {sorted({len(c) for c in cols})} rows: every block needs the same rows")
     if sum(c.shape[1] for c in cols) != len(header):
         raise ValueError(f"{len(header)} column names for {sum(c.shape[1] for c in cols)} columns")
     fast = _native_rows(cols, fmt, native)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from adaptarm.base.arrays import as_rows
+
 __all__ = [
     "any_per_row",
     "band_entry_time_s",
@@ -55,7 +57,7 @@ def settling_time_s(t: np.ndarray, x: np.ndarray, start, final, tol: float = 0.0
     :data:`MOVE_EPS` are ignored, and a signal with no moving column has settled at 0.
     """
     x = np.asarray(x, float)
-    x2 = x.reshape(len(x), -1)
+    x2 = as_rows(x)
     move = np.abs(np.asarray(final, float) - np.asarray(start, float)).reshape(-1)
     moving = move > MOVE_EPS
     if len(t) < 2:

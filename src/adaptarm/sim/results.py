@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from adaptarm.base import memo
+from adaptarm.base.arrays import as_rows
 from adaptarm.base.units import DEG_PER_RAD
 from adaptarm.model.robots import Robot
 from adaptarm.sim.metrics import peak_abs, relative_band_entry_time_s, rms, settling_time_s
@@ -217,7 +218,7 @@ class SimResult:
             for j, name in enumerate(joints):
                 cols[f"{label}[{name}]"] = arr[:, j]
         for name, arr in self.signals.items():
-            flat = arr.reshape(len(self.t), -1)
+            flat = as_rows(arr)
             names = (
                 self.parameter_names
                 if name.startswith("theta") and flat.shape[1] == len(self.parameter_names)
@@ -242,7 +243,7 @@ class SimResult:
             names += [f"{label}_{i + 1}" for i in range(n)]
             blocks.append(arr)
         for name, arr in self.signals.items():
-            flat = arr.reshape(len(self.t), -1)
+            flat = as_rows(arr)
             if flat.shape[1] == 1:
                 names.append(name)
             else:
@@ -253,7 +254,7 @@ class SimResult:
     def columns(self) -> tuple[list[str], np.ndarray]:
         """Column names and the (N, k) table written by :meth:`to_csv` (a new array)."""
         names, blocks = self.column_blocks()
-        return names, np.hstack([b.reshape(len(self.t), -1) for b in blocks])
+        return names, np.hstack([as_rows(b) for b in blocks])
 
     def to_csv(self, path: str | Path | None = None) -> str | Path:
         """The time series as CSV: streamed to ``path`` atomically (returns the path), else the text.
@@ -267,7 +268,7 @@ class SimResult:
         names, blocks = self.column_blocks()
         if path is not None:
             return write_numeric_csv(path, names, blocks)
-        table = np.hstack([b.reshape(len(self.t), -1) for b in blocks])
+        table = np.hstack([as_rows(b) for b in blocks])
         return csv_text(names, ([f"{x:.10g}" for x in row] for row in table))
 
     def to_npz(self, path: str | Path) -> Path:
@@ -277,7 +278,7 @@ class SimResult:
         names, blocks = self.column_blocks()
         arrays, k = {}, 0
         for b in blocks:
-            flat = b.reshape(len(self.t), -1)
+            flat = as_rows(b)
             for j in range(flat.shape[1]):
                 arrays[names[k]] = flat[:, j]
                 k += 1
@@ -299,7 +300,7 @@ class SimResult:
                 "--format", "parquet needs pyarrow: pip install 'adaptarm[dataframes]'"
             ) from None
         names, blocks = self.column_blocks()
-        cols = [c for b in blocks for c in b.reshape(len(self.t), -1).T]
+        cols = [c for b in blocks for c in as_rows(b).T]
         path = Path(path)
         with atomic_file(path) as f:
             pq.write_table(pa.table(dict(zip(names, cols, strict=True))), f)

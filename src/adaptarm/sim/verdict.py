@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from adaptarm.base.arrays import as_rows
 from adaptarm.sim.metrics import any_per_row
 
 __all__ = [
@@ -151,7 +152,7 @@ def _worst_judged(error: np.ndarray, judged: np.ndarray, tolerance: float) -> tu
     The result of ``np.argmax`` over the whole masked magnitude (the first maximum; a NaN
     counts as the maximum, the first one wins), computed in blocks of :data:`_CHUNK` rows.
     """
-    err = error.reshape(len(error), -1)
+    err = as_rows(error)
     over, best = False, None
     for a in range(0, len(err), _CHUNK):
         w = np.abs(err[a : a + _CHUNK])
@@ -242,7 +243,7 @@ def judge_stall(theta_hat, error_rad, tolerance_rad: float) -> str | None:
     Stalled: on more than :data:`STALL_FRACTION` of the logged samples the estimate was held
     (equal to the previous sample's) while some joint's error was beyond the tolerance.
     """
-    th = np.asarray(theta_hat, float).reshape(len(theta_hat), -1)
+    th = as_rows(np.asarray(theta_hat, float))
     if len(th) < 2:
         return None
     held = np.zeros(len(th), dtype=bool)

@@ -22,6 +22,7 @@ A command runs in this process as before (nothing is forwarded) when:
   both), or ``ADAPTARM_NO_SERVER`` is set, or the platform lacks ``fork`` or Unix sockets;
 - the client was started with interpreter options (``-X importtime``, ``-W``, ``-O``, ...) or
   with a different value of an environment variable that is read at import time
+from pathlib import Path
   (:data:`IMPORT_TIME_ENV`: ``PYTHON*``, ``LD_*``, locale, matplotlib's, ``HOME``, ``TZ``);
 - adaptarm's files changed since the server started (any ``.py`` of the package or the native
   extension), or a package was installed, upgraded or removed (the site-packages folder's
@@ -61,6 +62,7 @@ from adaptarm.tools.client import (
 
 if TYPE_CHECKING:
     from collections.abc import Callable
+    from pathlib import Path
     from typing import Any
 
 __all__ = ["IMPORT_TIME_ENV", "fingerprint", "import_time_env", "prepare_environment", "serve"]
@@ -152,6 +154,38 @@ def serve(
         raise ConfigError("serve", f"--idle-timeout-s must be > 0, got {idle_timeout_s!r}")
     path = socket_path()
     _private_dir(path.parent, create=True)
+    lock = _server_lock(path)  # held while this server lives: a second one cannot slip in
+    try:
+        _serve_locked(path, lock, handler, warm, started_fingerprint, idle_timeout_s, announce)
+    finally:
+        os.close(lock)
+
+
+def _server_lock(path: Path) -> int:
+    """An exclusive ``flock`` on ``<socket>.lock``, or one line that a server runs (or starts) there.
+
+    Two servers started in the same instant both found no server to ping, and the second
+    one's unlink took the first one's socket away; the lock makes the check and the bind one
+    step. The server's forks close it (:func:`_fork_standby`): a command still running when its
+    server stops does not keep a new server from starting.
+    """
+    import fcntl
+
+    fd = os.open(f"{path}.lock", os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise ConfigError(
+            "serve", f"a server already runs or starts on {path} (adaptarm serve --stop ends it)"
+        ) from None
+    return fd
+
+
+def _serve_locked(
+    path: Path, lock: int, handler, warm, started_fingerprint, idle_timeout_s: float, announce
+) -> None:
+    """:func:`serve` once the lock (the descriptor ``lock``) is held."""
     if ping() is not None:
         raise ConfigError("serve", f"a server already runs on {path} (adaptarm serve --stop ends it)")
     with contextlib.suppress(FileNotFoundError):
@@ -163,6 +197,7 @@ def serve(
     inode = path.stat().st_ino
     state = {
         "server_pid": os.getpid(),
+        "lock_fd": lock,
         "socket": str(path),
         "started": time.time(),
         "fingerprint": started_fingerprint or fingerprint(),
@@ -255,7 +290,7 @@ def _fork_standby(listener: socket.socket, taken_w: int, server_fds: tuple, job:
             signal.signal(getattr(signal, name), signal.SIG_DFL)
         sel, *fds = server_fds
         sel.close()
-        for fd in fds:
+        for fd in (*fds, state["lock_fd"]):
             os.close(fd)
         _parent_death_signal(signal.SIGTERM)  # a waiting standby must not outlive the server
         if os.getppid() != state["server_pid"]:

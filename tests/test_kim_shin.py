@@ -23,6 +23,16 @@ def test_lyapunov_solution_satisfies_its_equation():
     assert c.H == pytest.approx(c.B_m.T @ c.P)
 
 
+def test_the_closed_form_lyapunov_solution_is_scipys():
+    w, zeta = np.array([3.0, 4.0, 50.0]), np.array([1.0, 0.7, 0.05])
+    qp, qv = np.array([1.0, 2.0, 0.5]), np.array([1.0, 0.1, 30.0])
+    c = KimShinAMFC(
+        robots.get("puma600"), natural_frequency_rad_s=w, damping_ratio=zeta, Q_position=qp, Q_velocity=qv
+    )
+    assert c.P == pytest.approx(lyapunov_P(c.A_m, c.Q), rel=1e-12, abs=1e-15)
+    assert c.H == pytest.approx(c.B_m.T @ c.P, rel=1e-15, abs=0)
+
+
 def test_lyapunov_rejects_an_unstable_reference_model():
     with pytest.raises(ConfigError):
         lyapunov_P(np.array([[0.0, 1.0], [1.0, 0.0]]), np.eye(2))
@@ -117,6 +127,78 @@ def test_reference_model_matches_closed_form_critically_damped_step():
     closed = target * (1 - (1 + 3 * t[:, None]) * np.exp(-3 * t[:, None]))
     assert x == pytest.approx(closed, abs=1e-12)
     assert xd[0] == pytest.approx(np.zeros(2), abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "w, zeta",
+    [(3.0, 1.0), (3.0, 0.7), (3.0, 1.3), (30.0, 1.0), (1.0, 0.05), (5.0, 1 + 1e-9), (5.0, 1 - 1e-9)],
+)
+def test_the_reference_models_transition_is_the_matrix_exponential(w, zeta):
+    from scipy.linalg import expm
+
+    from adaptarm.model.trajectories import _transition
+
+    a = np.zeros((4, 4))
+    a[0, 1], a[2, 3] = 1.0, 1.0
+    a[1, 0], a[1, 1], a[1, 2] = -w * w, -2 * zeta * w, w * w
+    for dt in (1e-4, 1e-3, 5e-3, 0.1, 1.0, 3.0):
+        phi = _transition(w, zeta, dt)
+        assert phi == pytest.approx(expm(a * dt), rel=1e-12, abs=1e-12), dt
+        # a semigroup: two half steps are one step
+        half = _transition(w, zeta, dt / 2)
+        assert half @ half == pytest.approx(phi, rel=1e-11, abs=1e-12), dt
+
+
+def test_a_settled_reference_model_is_its_command_exactly():
+    # expm(A * 1e9) took dozens of squarings, whose rounding (the CPU's BLAS kernel's) moved the
+    # end of a step by 7e-8 rad, and Kim & Shin's design pose, midway to it, with it
+    r = robots.get("puma600")
+    start, target = r.poses["flat"], r.poses["raised"]
+    for command, lag in ((Step(start, target), 0.0), (SaturatedRamp(start, target, 1.0), 0.0)):
+        ref = ReferenceModel(command, [3.0, 0.5, 40.0], [1.0, 0.3, 5.0])
+        x, xd, _, rr = ref.sample_many(np.array([-1e-9, 1e3, 1e9]))
+        assert np.array_equal(x[0], start) and np.array_equal(x[1:], rr[1:] - lag)
+        assert np.array_equal(xd[1:], np.zeros((2, 3)))
+    ramp = ReferenceModel(SaturatedRamp(start, target, 1e12), 3.0, 1.0)  # still ramping at t = 1e3 s
+    x, xd, _, rr = ramp.sample_many(np.array([0.0, 1e3]))
+    slope = (target - start) / 1e12
+    assert x[1] == pytest.approx(rr[1] - 2.0 / 3.0 * slope, abs=1e-15) and xd[1] == pytest.approx(slope)
+
+
+def test_the_kim_shin_design_pose_is_midway_and_the_same_on_every_blas_kernel(tmp_path):
+    """The pose and gains, and a run's result, do not depend on the BLAS kernel the CPU picks.
+
+    OpenBLAS picks its kernel per CPU (``OPENBLAS_CORETYPE`` forces one): on an AVX-512 Xeon
+    and on an AMD EPYC the Kim & Shin stability map differed in 34 of its 120 cells, a
+    diverged cell among them, all from the design pose and the reference's transition matrix.
+    """
+    import json
+    import subprocess
+    import sys
+
+    code = (
+        "import json, warnings; warnings.simplefilter('ignore')\n"
+        "from adaptarm.output.paths import scenario_path\n"
+        "from adaptarm.scenario import build, scenarios\n"
+        "from adaptarm.studies.experiments import kim_shin1983 as ks\n"
+        "ov = {**ks.VARIANTS[ks.STABILITY_VARIANT][2], **ks.scaled_gains(3.0), "
+        "'simulation.sample_period_s': 0.001}\n"
+        "s = build.build(scenarios.load(scenario_path(ks.COMMANDS['step'][0]), ov))\n"
+        "res = s.run()\n"
+        "print(json.dumps([s.controller.q_design_rad.tolist(), s.controller.K_y.tolist(), "
+        "res.metrics()['max_abs_tracking_error_deg'], res.q[-1].tolist()]))\n"
+    )
+    outs = {}
+    for kernel in ("Prescott", "Haswell"):  # SSE3 and AVX2: every x86-64 CPU here has both
+        env = {**__import__("os").environ, "OPENBLAS_CORETYPE": kernel}
+        res = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300
+        )
+        assert res.returncode == 0, res.stderr
+        outs[kernel] = json.loads(res.stdout.strip().splitlines()[-1])
+    assert outs["Prescott"] == outs["Haswell"]
+    r = robots.get("puma600")
+    assert outs["Haswell"][0] == list(0.5 * (r.poses["flat"] + r.poses["raised"]))
 
 
 def test_full_matrix_law_matches_a_hand_computed_coupled_update(rng):

@@ -171,6 +171,9 @@ class SumOfSines(_Base):
         return q, qd, qdd, q.copy()
 
 
+_SETTLED_EXPONENT = 50.0  # exp(-50) = 2e-22: a transient below the rounding of the state itself
+
+
 class ReferenceModel(_Base):
     """Kim & Shin's reference model, eqs. (3)-(4): ``x'' + 2 zeta w x' + w^2 x = w^2 r``.
 
@@ -220,17 +223,17 @@ class ReferenceModel(_Base):
         return np.vstack([np.zeros((self.n, self.n)), np.diag(self.omega**2)])
 
     def _phi(self, dt: float) -> np.ndarray:
+        """The transition matrices over ``dt`` of ``[x, x', r, r']``, one 4 x 4 per joint (cached).
+
+        In closed form (:func:`_transition`), not ``scipy.linalg.expm``: expm's products run on
+        the BLAS kernel the CPU selects, whose rounding differs in the last bit from one CPU to
+        the next, and a sensitive closed loop (Kim & Shin's at 1 ms) turned that into a
+        different tracking error on another machine.
+        """
         key = round(dt, 12)
         phi = self._cache.get(key)
         if phi is None:
-            w2, c = self.omega**2, 2 * self.zeta * self.omega
-            a = np.zeros((self.n, 4, 4))
-            a[:, 0, 1] = 1.0
-            a[:, 1, 0], a[:, 1, 1], a[:, 1, 2] = -w2, -c, w2
-            a[:, 2, 3] = 1.0
-            from scipy.linalg import expm  # imported here: SciPy costs 0.3 s of start-up
-
-            phi = np.stack([expm(ai * dt) for ai in a])
+            phi = np.stack([_transition(w, z, dt) for w, z in zip(self.omega, self.zeta, strict=True)])
             if len(self._cache) < 4096:
                 self._cache[key] = phi
         return phi
@@ -238,7 +241,31 @@ class ReferenceModel(_Base):
     def _propagate(self, z: np.ndarray, dt: float) -> np.ndarray:
         if dt <= 0.0:
             return z
-        return np.einsum("nij,nj->ni", self._phi(dt), z)
+        settled = self._settled(dt)
+        out = z.copy() if settled.all() else np.einsum("nij,nj->ni", self._phi(dt), z)
+        if settled.any():
+            # The transient is below 1e-21 of the state: the exact solution is the forced one,
+            # x = r(t) - 2 zeta r' / w (the ramp's lag), x' = r'. expm(A dt) of so long an
+            # interval takes dozens of squarings, whose rounding (the BLAS kernel's, so the
+            # CPU's) is amplified to 1e-7 rad: the design pose at t = 1e9 s moved by that much.
+            r = z[settled, 2] + z[settled, 3] * dt
+            rd = z[settled, 3]
+            out[settled, 0] = r - 2.0 * self.zeta[settled] * rd / self.omega[settled]
+            out[settled, 1] = rd
+            out[settled, 2] = r
+            out[settled, 3] = rd
+        return out
+
+    def _settled(self, dt: float) -> np.ndarray:
+        """Per joint: whether a transient has decayed below ``exp(-_SETTLED_EXPONENT)`` within ``dt``.
+
+        The slowest mode decays as ``exp(-sigma t)``, ``sigma = zeta w`` when underdamped and
+        ``w / (zeta + sqrt(zeta^2 - 1))`` otherwise, times at most ``1 + w t`` (the critically
+        damped ``t exp(-w t)`` term).
+        """
+        z, w = self.zeta, self.omega
+        sigma = np.where(z < 1.0, z * w, w / (z + np.sqrt(np.maximum(z * z - 1.0, 0.0))))
+        return sigma * dt - np.log1p(w * dt) > _SETTLED_EXPONENT
 
     def sample_many(self, t_s):
         t = np.asarray(t_s, dtype=float)
@@ -267,6 +294,50 @@ class ReferenceModel(_Base):
         x, xd = out[:, :, 0], out[:, :, 1]
         xdd = self.omega**2 * (r_all - x) - 2 * self.zeta * self.omega * xd
         return x, xd, xdd, r_all
+
+
+def _transition(w: float, zeta: float, dt: float) -> np.ndarray:
+    """``exp(A dt)`` of ``[x, x', r, r']`` under ``x'' + 2 zeta w x' + w^2 x = w^2 r`` with ``r'' = 0``.
+
+    The forced solution of a ramp ``r + r' t`` is ``x_p = r + r' t - k r'`` (``k = 2 zeta / w``,
+    the ramp's lag); the rest, ``e = x - x_p``, is free: with ``E = exp(-zeta w t)``,
+    ``b^2 = w^2 (zeta^2 - 1)``, ``c = cosh(b t)`` and ``s = sinh(b t) / b`` (``cos`` and ``sin``
+    when ``b^2 < 0``; ``s = t`` when ``b = 0``),
+
+        e(t)  = E [(c + zeta w s) e(0) + s e'(0)]
+        e'(t) = E [(c - zeta w s) e'(0) - w^2 s e(0)].
+
+    Scalar ``math`` functions throughout (the C library's, not a SIMD variant chosen per CPU),
+    so the matrix is the same on every machine. Checked against ``scipy.linalg.expm`` in
+    tests/test_trajectories.py.
+    """
+    import math
+
+    b2 = w * w * (zeta * zeta - 1.0)
+    b = math.sqrt(abs(b2))
+    decay = math.exp(-zeta * w * dt)
+    if b2 > 0 and b * dt >= 1.0:  # the two real modes apart: E c and E s from them (no overflow)
+        slow = math.exp(-w / (zeta + math.sqrt(zeta * zeta - 1.0)) * dt)
+        fast = math.exp(-(zeta * w + b) * dt)
+        ec, es = 0.5 * (slow + fast), 0.5 * (slow - fast) / b
+    elif b2 > 0:
+        ec, es = decay * math.cosh(b * dt), decay * math.sinh(b * dt) / b
+    elif b2 < 0:
+        ec, es = decay * math.cos(b * dt), decay * math.sin(b * dt) / b
+    else:
+        ec, es = decay, decay * dt
+    a, bb = ec + zeta * w * es, es  # e(t) = a e0 + bb e0'
+    cc, dd = ec - zeta * w * es, -w * w * es  # e'(t) = cc e0' + dd e0
+    k = 2.0 * zeta / w
+    # e0 = x - r + k r', e0' = x' - r'; x(t) = r + r' t - k r' + e(t), x'(t) = r' + e'(t)
+    return np.array(
+        [
+            [a, bb, 1.0 - a, dt - k + a * k - bb],
+            [dd, cc, -dd, 1.0 - cc + dd * k],
+            [0.0, 0.0, 1.0, dt],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
 
 
 class Sampled(_Base):

@@ -56,6 +56,7 @@ __all__ = [
     "KimShinAMFC",
     "KimShinConfig",
     "lyapunov_P",
+    "reference_model_P",
 ]
 
 
@@ -70,6 +71,31 @@ def lyapunov_P(a_m: np.ndarray, q: np.ndarray) -> np.ndarray:
     if np.linalg.eigvalsh(p)[0] <= 0:
         raise ConfigError("controller.Q", "the Lyapunov solution is not positive definite")
     return p
+
+
+def reference_model_P(
+    omega: np.ndarray, zeta: np.ndarray, q_position: np.ndarray, q_velocity: np.ndarray
+) -> np.ndarray:
+    """:func:`lyapunov_P` of the decoupled reference model (eq. 4) and a diagonal ``Q``, in closed form.
+
+    Per joint, with ``A = [[0, 1], [-a, -b]]`` (``a = w^2``, ``b = 2 zeta w``) and
+    ``Q = diag(q_p, q_v)``, the entries of ``A^T P + P A = -Q`` give ``p12 = q_p / (2 a)``,
+    ``p22 = (q_v + 2 p12) / (2 b)`` and ``p11 = a p22 + b p12``. Every input is positive, so
+    ``A`` is Hurwitz and ``P`` positive definite. Elementwise arithmetic, not LAPACK's
+    Bartels-Stewart solver, whose rounding follows the BLAS kernel the CPU selects: ``H`` differed
+    in its last bit between two machines, and Kim & Shin's sensitive 1 ms loop made that a
+    different tracking error (tests/test_kim_shin.py).
+
+    Returns
+    -------
+    ndarray (2n, 2n)
+        ``[[diag p11, diag p12], [diag p12, diag p22]]``.
+    """
+    a, b = omega * omega, 2.0 * zeta * omega
+    p12 = q_position / (2.0 * a)
+    p22 = (q_velocity + 2.0 * p12) / (2.0 * b)
+    p11 = a * p22 + b * p12
+    return np.block([[np.diag(p11), np.diag(p12)], [np.diag(p12), np.diag(p22)]])
 
 
 def _nonneg(field: str, value, n: int, *, strict: bool, max_value: float = 1e12) -> np.ndarray:
@@ -169,8 +195,9 @@ class KimShinAMFC(TwinState):
         self.A_m = np.block([[z, np.eye(n)], [-np.diag(w**2), -np.diag(2 * self.zeta * w)]])
         self.B_m = np.vstack([z, np.diag(w**2)])
         self.Q = np.diag(np.concatenate([qp, qv]))
-        self.P = lyapunov_P(self.A_m, self.Q)
-        self.H = self.B_m.T @ self.P  # (n, 2n)
+        self.P = reference_model_P(w, self.zeta, qp, qv)  # = lyapunov_P(A_m, Q), in closed form
+        # H = B_m^T P (n, 2n) = diag(w^2) [P_21, P_22]: elementwise, the same on every CPU
+        self.H = np.hstack([np.diag(w * w * np.diag(self.P, n)), np.diag(w * w * np.diag(self.P)[n:])])
 
         # Linear model-following gains from D(q_design), eq. below (13).
         D = self._inertia(self.q_design_rad)

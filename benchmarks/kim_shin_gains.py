@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/kim_shin_gains.py sensitivity   # ~5 min: table for the docs
     .venv/bin/python benchmarks/kim_shin_gains.py map           # ~1 min: the stability map
     .venv/bin/python benchmarks/kim_shin_gains.py search        # ~15 min: the gain search log
+    .venv/bin/python benchmarks/kim_shin_gains.py recheck       # the earlier search's stable sets again
     .venv/bin/python benchmarks/kim_shin_gains.py docs          # rewrite the generated docs blocks
 
 "(a)" in the outputs is ``kim_shin1983.STABILITY_VARIANT`` (``puma560_limits``): no pre-roll, torque
@@ -159,6 +160,59 @@ def search() -> None:
     log.close()
 
 
+# The 14 sets the search's previous run judged stable at T = 1, 2 and 5 ms with every load and
+# both commands (its log, commit 194cc2e), when the design pose still carried the CPU's BLAS
+# rounding; `recheck` evaluates them again with the exact pose.
+EARLIER_FEASIBLE = [
+    (8000, 16000, 30, 60),
+    (4000, 16000, 30, 60),
+    (8000, 32000, 30, 60),
+    (8000, 16000, 60, 60),
+    (8000, 16000, 15, 60),
+    (8000, 16000, 30, 30),
+    (11313.7, 16000, 30, 60),
+    (11313.7, 22627.4, 30, 60),
+    (11313.7, 16000, 30, 42.4264),
+    (9513.66, 16000, 30, 60),
+    (11313.7, 19027.3, 30, 60),
+    (11313.7, 16000, 35.6762, 60),
+    (9513.66, 16000, 35.6762, 60),
+    (11313.7, 19027.3, 35.6762, 60),
+]
+
+
+def recheck() -> str:
+    """The earlier run's stable sets evaluated again: benchmarks/output/kim_shin_recheck.md."""
+    rows = [
+        "| F | M | F' | M' | worst ratio (a) | cells lost | unstable cases |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    stable = []
+    for values in EARLIER_FEASIBLE:
+        r = ks.evaluate_gains(dict(zip(KEYS, map(float, values), strict=True)))
+        bad = r["unstable_cases"]
+        if not bad:
+            stable.append((r["worst_ratio"], values))
+        rows.append(
+            "| "
+            + " | ".join(f"{v:g}" for v in values)
+            + f" | {r['worst_ratio']:.3f} | {r['cells_lost']} of 18 | "
+            + (", ".join(bad) if bad else "none")
+            + " |"
+        )
+    best = min(stable) if stable else None
+    summary = f"Stable again: {len(stable)} of {len(EARLIER_FEASIBLE)}" + (
+        f"; the best, F = {best[1][0]:g}, M = {best[1][1]:g}, F' = {best[1][2]:g}, M' = {best[1][3]:g}, "
+        f"has worst ratio {best[0]:.3f}."
+        if best
+        else "."
+    )
+    text = "\n".join([*rows, "", summary]) + "\n"
+    (OUT / "kim_shin_recheck.md").write_text(text)
+    print(text)
+    return text
+
+
 def _replace_block(text: str, name: str, body: str) -> str:
     pattern = re.compile(rf"(<!-- generated:{name} -->\n).*?(<!-- end:{name} -->)", re.S)
     if not pattern.search(text):
@@ -179,11 +233,14 @@ def docs() -> None:
     text = _replace_block(
         text, "search", "\n".join(f"    {line}" for line in log if not line.startswith("["))
     )
+    text = _replace_block(text, "recheck", (OUT / "kim_shin_recheck.md").read_text())
     DOC.write_text(text)
 
 
 if __name__ == "__main__":
     OUT.mkdir(exist_ok=True)
-    what = sys.argv[1:] or ["sensitivity", "map", "search", "docs"]
+    what = sys.argv[1:] or ["sensitivity", "map", "search", "recheck", "docs"]
     for w in what:
-        {"sensitivity": sensitivity, "map": stability, "search": search, "docs": docs}[w]()
+        {"sensitivity": sensitivity, "map": stability, "search": search, "recheck": recheck, "docs": docs}[
+            w
+        ]()

@@ -170,7 +170,7 @@ def test_the_kim_shin_design_pose_is_midway_and_the_same_on_every_blas_kernel(tm
 
     OpenBLAS picks its kernel per CPU (``OPENBLAS_CORETYPE`` forces one): on an AVX-512 Xeon
     and on an AMD EPYC the Kim & Shin stability map differed in 34 of its 120 cells, a
-    diverged cell among them, all from the design pose and the reference's transition matrix.
+    diverged cell among them, from the design pose, the reference's transition matrix and the Lyapunov solution.
     """
     import json
     import subprocess

@@ -87,3 +87,16 @@ def test_docs_quote_the_committed_sensitivity_table_and_search_log():
     summary = [f"    {line}" for line in log if not line.startswith("[")]
     assert _block("search").rstrip("\n").splitlines() == summary
     assert any("A gain set that wins every cell" in line for line in log)
+    assert _block("recheck").strip() == (OUT / "kim_shin_recheck.md").read_text().strip()
+
+
+def test_a_rechecked_set_is_stable_as_the_committed_table_says():
+    # one row of benchmarks/output/kim_shin_recheck.md, evaluated again (about 2 s)
+    import sys
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from kim_shin_gains import EARLIER_FEASIBLE, KEYS
+
+    row = (OUT / "kim_shin_recheck.md").read_text().splitlines()[2]
+    r = ks.evaluate_gains(dict(zip(KEYS, map(float, EARLIER_FEASIBLE[0]), strict=True)))
+    assert f"| {r['worst_ratio']:.3f} |" in row and ("none" in row) == (not r["unstable_cases"])

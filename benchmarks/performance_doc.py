@@ -9,11 +9,12 @@ benchmarks/sweep_speedup.py, and writes their figures into docs/performance.md.
 from __future__ import annotations
 
 import json
-import platform
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from adaptarm.base.machine import cpu_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,14 +36,7 @@ def main() -> None:
         run(str(ROOT / "benchmarks" / "compare_backends.py"), "--json", str(cb))
         bench, result, speed = md.read_text().strip(), json.loads(js.read_text()), json.loads(sp.read_text())
         cmpb = json.loads(cb.read_text())
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     m = result["machine"]
     rps = result["runs_per_s_per_core"]
     floor = result["baseline"]["puma560"]["floor_4aba_1rnea_cpp"]

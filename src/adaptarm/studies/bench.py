@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from adaptarm.base.machine import cpu_model
 from adaptarm.model import robots
 from adaptarm.model.payload import ParameterMap, Payload
 from adaptarm.model.trajectories import SumOfSines
@@ -170,7 +171,7 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
     result: dict[str, Any] = {
         "machine": {
             "python": platform.python_version(),
-            "processor": platform.processor() or platform.machine(),
+            "processor": cpu_model(),
             "pinocchio": pin.__version__,
             "numpy": np.__version__,
         },

@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from adaptarm.base.machine import cpu_model
 from adaptarm.base.version import __version__
 from adaptarm.output.io import atomic_write_text
 from adaptarm.studies.experiments import Section
@@ -43,7 +44,7 @@ def machine_line() -> str:
             blas = cfg.get("Build Dependencies", {}).get("blas", {}).get("name", "")
     except Exception:  # noqa: BLE001 - purely informational
         blas = ""
-    cpu = platform.processor() or platform.machine()
+    cpu = cpu_model()
     return (
         f"{platform.node() or 'host'}: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
         + (f", BLAS {blas}" if blas else "")

@@ -30,12 +30,13 @@ def _load() -> float:
     return os.getloadavg()[0]
 
 
-def _why(mc: dict, sweep: dict) -> str:
+def _why(mc: dict, sweep: dict, cli: dict) -> str:
     """The reasons under the table, from the figures themselves."""
     loop, run, floor = mc["median_loop_s"], mc["median_run_s"], mc["floor_run_s"]
     goal = "meets" if mc["goal_met"] else "misses"
     return (
-        "The `adaptarm run` rows are measured with `adaptarm serve` running (its own server, started "
+        f"The `adaptarm run` rows (each the best of {cli.get('repeat', 3)} runs, as the API's figure is) are "
+        "measured with `adaptarm serve` running (its own server, started "
         "once beforehand; each command is forked from it, with the caller's streams, folder and "
         "environment); without a server (`cold`) a fresh process pays the interpreter, NumPy and "
         "Pinocchio imports first (with `--no-plot` no SciPy and no matplotlib are imported; "

@@ -78,7 +78,7 @@ def _run_walls(sc_path: Path, folder: Path, repeat: int, env: dict[str, str]) ->
     return plot, no_plot
 
 
-def cli_costs(repeat: int = 3) -> dict[str, Any]:
+def cli_costs(repeat: int = 5) -> dict[str, Any]:
     """Wall times of ``adaptarm run`` with and without the plot, served and cold, and of the API.
 
     ``run_plot_s`` and ``run_no_plot_s`` are measured with ``adaptarm serve`` running (its own
@@ -112,6 +112,7 @@ def cli_costs(repeat: int = 3) -> dict[str, Any]:
         "scenario": "puma560, computed torque, 5 s at 1 kHz",
         "backend": _backend(),
         "server": True,
+        "repeat": int(repeat),
         "run_plot_s": plot,
         "run_no_plot_s": no_plot,
         "api_s": api,

@@ -109,7 +109,7 @@ def block(cli: dict, memory: dict, anim: dict, mc: dict, sweep: dict, load: tupl
         f"{mc['runs_per_s']:.1f} runs/s; the dynamics floor allows {mc['floor_bound_runs_per_s']:.1f} runs/s "
         f"({mc['fraction_of_floor']:.0%} of it) | < 300 s | {met(mc['goal_met'])} |",
         "",
-        _why(mc, sweep),
+        _why(mc, sweep, cli),
         "",
         END,
     ]

@@ -244,10 +244,10 @@ class ReferenceModel(_Base):
         settled = self._settled(dt)
         out = z.copy() if settled.all() else np.einsum("nij,nj->ni", self._phi(dt), z)
         if settled.any():
-            # The transient is below 1e-21 of the state: the exact solution is the forced one,
-            # x = r(t) - 2 zeta r' / w (the ramp's lag), x' = r'. expm(A dt) of so long an
-            # interval takes dozens of squarings, whose rounding (the BLAS kernel's, so the
-            # CPU's) is amplified to 1e-7 rad: the design pose at t = 1e9 s moved by that much.
+            # The transient is below 1e-21 of the state: the solution is the forced one,
+            # x = r(t) - 2 zeta r' / w (the ramp's lag), x' = r', written directly (no matrix
+            # is cached for a one-off interval such as the design pose's t = 1e9 s, which
+            # expm(A dt) used to get 7e-8 rad wrong through dozens of squarings).
             r = z[settled, 2] + z[settled, 3] * dt
             rd = z[settled, 3]
             out[settled, 0] = r - 2.0 * self.zeta[settled] * rd / self.omega[settled]
@@ -309,7 +309,7 @@ def _transition(w: float, zeta: float, dt: float) -> np.ndarray:
 
     Scalar ``math`` functions throughout (the C library's, not a SIMD variant chosen per CPU),
     so the matrix is the same on every machine. Checked against ``scipy.linalg.expm`` in
-    tests/test_trajectories.py.
+    tests/test_kim_shin.py.
     """
     import math
 

@@ -76,7 +76,7 @@ def lyapunov_P(a_m: np.ndarray, q: np.ndarray) -> np.ndarray:
 def reference_model_P(
     omega: np.ndarray, zeta: np.ndarray, q_position: np.ndarray, q_velocity: np.ndarray
 ) -> np.ndarray:
-    """:func:`lyapunov_P` of the decoupled reference model (eq. 4) and a diagonal ``Q``, in closed form.
+    """:func:`lyapunov_P` (eq. 13) of the decoupled reference model (eq. 4) and a diagonal ``Q``, in closed form.
 
     Per joint, with ``A = [[0, 1], [-a, -b]]`` (``a = w^2``, ``b = 2 zeta w``) and
     ``Q = diag(q_p, q_v)``, the entries of ``A^T P + P A = -Q`` give ``p12 = q_p / (2 a)``,

@@ -153,3 +153,20 @@ def test_an_unknown_report_metric_names_the_vector_columns(grid_only, capsys):
     assert main(["sweep-report", str(out), "--metric", "max_abs_tracking_error_deg"]) == 2
     err = capsys.readouterr().err
     assert "max_abs_tracking_error_deg_max" in err and json.dumps("x") not in err
+
+
+def test_a_sweep_whose_runs_log_no_sample_reports_why_it_has_no_values(tmp_path, capsys):
+    # Each run diverges in its pre-roll (an absurd position gain): its metrics are None. The
+    # report used to say "no column" of a metric every run has, sending the user after a typo.
+    sw = _spec(
+        tmp_path,
+        '[grid]\n"controller.kp_per_s2" = [1e12, 1e13]\n"simulation.pre_roll_s" = [0.5]\n',
+    )
+    info = run_sweep(sw, tmp_path / "out", workers=1)
+    assert info["new"] == 2 and info["summary"]["status"] == {"diverged": 2}
+    assert main(["sweep-report", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no run has a value" in err and "diverged 2" in err, err
+    assert not (tmp_path / "out" / "results.csv").exists()
+    assert main(["sweep-report", str(tmp_path / "out"), "--metric", "no_such_metric"]) == 2
+    assert "no column 'no_such_metric'" in capsys.readouterr().err

@@ -14,6 +14,8 @@ the 5-95 % band over the Monte Carlo runs when a point has several.
 from __future__ import annotations
 
 import json
+import re
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -104,15 +106,34 @@ def sweep_report(
         raise ConfigError("sweep-report", f"no rows to report in {db}")
     header, body = results_table(rows)
     if metric not in header:
-        vectors = sorted({h[: -len("_max")] for h in header if h.endswith("_max")})
-        hint = f" (a vector metric: {metric}_max or {metric}_1 ...)" if metric in vectors else ""
-        raise ConfigError("sweep-report --metric", f"no column {metric!r} in results.csv{hint}")
+        raise ConfigError("sweep-report --metric", _missing_metric(metric, header, rows))
     write_csv(out / "results.csv", header, body)
     mc = set(sw.random_axes) if sw is not None else _distinct_keys(rows)
     plot = out / "sweep.png"
     labels = _plot(series_points(rows, metric, x_key, mc), metric, x_key, f"sweep {out.name}", plot)
     (out / "sweep_legend.txt").write_text("\n".join(labels) + "\n")
     return [out / "results.csv", plot]
+
+
+def _missing_metric(metric: str, header: list[str], rows: list[dict[str, Any]]) -> str:
+    """Why ``metric`` is no column of results.csv: a name no run knows, or one no run has a value of.
+
+    A run that logged no sample (it diverged in its pre-roll) or failed has its metrics as
+    ``None`` or none at all; when every run is such a run the column is absent, and saying only
+    "no column" would send the user looking for a typo.
+    """
+    vectors = sorted({h[: -len("_max")] for h in header if h.endswith("_max")})
+    if metric in vectors:
+        return f"no column {metric!r} in results.csv (a vector metric: {metric}_max or {metric}_1 ...)"
+    base = re.sub(r"_(max|\d+)$", "", metric)
+    if any(base in r["metrics"] or metric in r["metrics"] for r in rows):
+        statuses = Counter(r["status"] for r in rows)
+        told = ", ".join(f"{k} {n}" for k, n in sorted(statuses.items()))
+        return (
+            f"{metric!r}: no run has a value of it ({len(rows)} runs: {told}); a run that failed or "
+            "logged no sample (it diverged in its pre-roll) has none"
+        )
+    return f"no column {metric!r} in results.csv"
 
 
 def _distinct_keys(rows: list[dict[str, Any]]) -> set[str]:

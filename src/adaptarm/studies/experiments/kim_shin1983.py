@@ -132,8 +132,13 @@ def table_rows(results: dict[float, SimResult], paper: dict, variant: str = "") 
         met = res.metrics()
         err = met["max_abs_tracking_error_deg"]
         sat = met.get("saturated_samples")
+        # A diverged run's error and torque are inf, as in the stability map: the values at the
+        # instant the loop stopped (1e17 deg, 1e108 N m) mean nothing beyond "diverged" and
+        # turn on every last bit of the run.
+        diverged = "diverged" in res.flags
         for j in range(3):
-            e = float(err[j]) if err else float("nan")
+            e = float("inf") if diverged else float(err[j]) if err else float("nan")
+            tau = float("inf") if diverged else float(met["peak_abs_torque_Nm"][j]) if err else float("nan")
             rows.append(
                 {
                     "variant": variant,
@@ -141,8 +146,8 @@ def table_rows(results: dict[float, SimResult], paper: dict, variant: str = "") 
                     "joint": j + 1,
                     "paper_max_error_deg": paper[m][j],
                     "measured_max_error_deg": e,
-                    "ratio": e / paper[m][j] if "diverged" not in res.flags else float("inf"),
-                    "peak_abs_torque_Nm": float(met["peak_abs_torque_Nm"][j]) if err else float("nan"),
+                    "ratio": e / paper[m][j],
+                    "peak_abs_torque_Nm": tau,
                     "torque_limit_Nm": float(res.robot.torque_limits_Nm[j]),
                     "saturated_samples": int(sat[j]) if sat else 0,
                     "status": res.status,

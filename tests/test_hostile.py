@@ -390,17 +390,28 @@ def test_gravity_torque_without_data_equals_pinocchio_rnea():
 
 
 def test_inspect_of_a_1000_link_chain_stays_under_500_mb(tmp_path):
-    import resource
-
     from support.hostile_round3 import _chain
 
     urdf = tmp_path / "chain.urdf"
     urdf.write_text(_chain(1000))
-    code = "import sys; from adaptarm.cli import main; sys.exit(main(['inspect', sys.argv[1]]))"
+    # The child reports its own peak: RUSAGE_CHILDREN is the largest of every child this test
+    # process has waited for (and on Linux a child inherits its parent's mark across
+    # vfork + exec), so it read 536 MB once after a larger child elsewhere in the suite.
+    code = (
+        "import resource, sys\n"
+        "from adaptarm.cli import main\n"
+        "rc = main(['inspect', sys.argv[1]])\n"
+        "try:\n"
+        "    kib = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM:'))\n"
+        "except (OSError, StopIteration):\n"
+        "    kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "print('peak_kib', kib, file=sys.stderr)\n"
+        "sys.exit(rc)\n"
+    )
     res = subprocess.run([sys.executable, "-c", code, str(urdf)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr[-500:]
     assert "joints (1000 coordinates)" in res.stdout
-    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    peak_mb = int(res.stderr.rsplit("peak_kib", 1)[1].split()[0]) / 1024
     assert peak_mb < 500, peak_mb
 
 

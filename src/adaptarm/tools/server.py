@@ -22,7 +22,6 @@ A command runs in this process as before (nothing is forwarded) when:
   both), or ``ADAPTARM_NO_SERVER`` is set, or the platform lacks ``fork`` or Unix sockets;
 - the client was started with interpreter options (``-X importtime``, ``-W``, ``-O``, ...) or
   with a different value of an environment variable that is read at import time
-from pathlib import Path
   (:data:`IMPORT_TIME_ENV`: ``PYTHON*``, ``LD_*``, locale, matplotlib's, ``HOME``, ``TZ``);
 - adaptarm's files changed since the server started (any ``.py`` of the package or the native
   extension), or a package was installed, upgraded or removed (the site-packages folder's
@@ -61,7 +60,7 @@ from adaptarm.tools.client import (
 )
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterator
     from pathlib import Path
     from typing import Any
 
@@ -154,15 +153,39 @@ def serve(
         raise ConfigError("serve", f"--idle-timeout-s must be > 0, got {idle_timeout_s!r}")
     path = socket_path()
     _private_dir(path.parent, create=True)
-    lock = _server_lock(path)  # held while this server lives: a second one cannot slip in
-    try:
-        _serve_locked(path, lock, handler, warm, started_fingerprint, idle_timeout_s, announce)
-    finally:
-        os.close(lock)
+    with _server_lock(path) as lock:  # held while this server lives: a second one cannot slip in
+        if ping() is not None:
+            raise ConfigError("serve", f"a server already runs on {path} (adaptarm serve --stop ends it)")
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()  # a socket left by a server that was killed
+        listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        listener.bind(str(path))
+        os.chmod(path, 0o600)
+        listener.listen(64)
+        inode = path.stat().st_ino
+        state = {
+            "server_pid": os.getpid(),
+            "lock_fd": lock,
+            "socket": str(path),
+            "started": time.time(),
+            "fingerprint": started_fingerprint or fingerprint(),
+        }
+        state["interpreter"], state["env"] = _interpreter(), import_time_env(dict(os.environ))
+        if announce:
+            announce(f"adaptarm: serving on {path} (pid {os.getpid()}); adaptarm serve --stop ends it")
+        try:
+            _accept_loop(listener, (handler, warm), state, idle_timeout_s)
+        finally:
+            listener.close()
+            with contextlib.suppress(OSError):
+                if path.stat().st_ino == inode:
+                    path.unlink()
 
 
-def _server_lock(path: Path) -> int:
-    """An exclusive ``flock`` on ``<socket>.lock``, or one line that a server runs (or starts) there.
+@contextlib.contextmanager
+def _server_lock(path: Path) -> Iterator[int]:
+    """An exclusive ``flock`` on ``<socket>.lock`` (its descriptor), or one line that a server runs
+    (or starts) there.
 
     Two servers started in the same instant both found no server to ping, and the second
     one's unlink took the first one's socket away; the lock makes the check and the bind one
@@ -173,45 +196,15 @@ def _server_lock(path: Path) -> int:
 
     fd = os.open(f"{path}.lock", os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        raise ConfigError(
-            "serve", f"a server already runs or starts on {path} (adaptarm serve --stop ends it)"
-        ) from None
-    return fd
-
-
-def _serve_locked(
-    path: Path, lock: int, handler, warm, started_fingerprint, idle_timeout_s: float, announce
-) -> None:
-    """:func:`serve` once the lock (the descriptor ``lock``) is held."""
-    if ping() is not None:
-        raise ConfigError("serve", f"a server already runs on {path} (adaptarm serve --stop ends it)")
-    with contextlib.suppress(FileNotFoundError):
-        path.unlink()  # a socket left by a server that was killed
-    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    listener.bind(str(path))
-    os.chmod(path, 0o600)
-    listener.listen(64)
-    inode = path.stat().st_ino
-    state = {
-        "server_pid": os.getpid(),
-        "lock_fd": lock,
-        "socket": str(path),
-        "started": time.time(),
-        "fingerprint": started_fingerprint or fingerprint(),
-    }
-    state["interpreter"], state["env"] = _interpreter(), import_time_env(dict(os.environ))
-    if announce:
-        announce(f"adaptarm: serving on {path} (pid {os.getpid()}); adaptarm serve --stop ends it")
-    try:
-        _accept_loop(listener, (handler, warm), state, idle_timeout_s)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise ConfigError(
+                "serve", f"a server already runs or starts on {path} (adaptarm serve --stop ends it)"
+            ) from None
+        yield fd
     finally:
-        listener.close()
-        with contextlib.suppress(OSError):
-            if path.stat().st_ino == inode:
-                path.unlink()
+        os.close(fd)
 
 
 def _accept_loop(listener: socket.socket, job: tuple, state: dict, idle_timeout_s: float) -> None:

@@ -196,8 +196,7 @@ class KimShinAMFC(TwinState):
         self.B_m = np.vstack([z, np.diag(w**2)])
         self.Q = np.diag(np.concatenate([qp, qv]))
         self.P = reference_model_P(w, self.zeta, qp, qv)  # = lyapunov_P(A_m, Q), in closed form
-        # H = B_m^T P (n, 2n) = diag(w^2) [P_21, P_22]: elementwise, the same on every CPU
-        self.H = np.hstack([np.diag(w * w * np.diag(self.P, n)), np.diag(w * w * np.diag(self.P)[n:])])
+        self.H = self.B_m.T @ self.P  # (n, 2n); every product but one per entry is an exact zero
 
         # Linear model-following gains from D(q_design), eq. below (13).
         D = self._inertia(self.q_design_rad)

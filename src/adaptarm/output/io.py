@@ -1,6 +1,8 @@
 """Atomic file output: write to a temporary file in the same folder, then rename into place.
 
 A crash or Ctrl-C leaves either the old file or the complete new one, never a truncated one.
+:func:`held_lock` is the one exclusive lock file of the package (a sweep's folder, a server's
+socket).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_json",
     "atomic_write_text",
+    "held_lock",
     "read_text_capped",
 ]
 
@@ -119,3 +122,30 @@ def atomic_savefig(fig, path: Path, **kwargs) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format=Path(path).suffix.lstrip(".") or "png", **kwargs)
     atomic_write_bytes(Path(path), buf.getvalue())
+
+
+@contextlib.contextmanager
+def held_lock(lock: Path, field: str, busy: str, *, mode: int = 0o644) -> Iterator[int]:
+    """Hold an exclusive ``flock`` on the file ``lock`` (made if missing); yields its descriptor.
+
+    Raises :class:`~adaptarm.base.errors.ConfigError` on ``field``: ``busy`` when another
+    process holds it, the OS's reason when the file cannot be opened. The lock goes when the
+    block ends, or with the last process holding the descriptor (a fork keeps it until it
+    closes it).
+    """
+    import fcntl
+
+    from adaptarm.base.errors import ConfigError
+
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, mode)
+    except OSError as exc:
+        raise ConfigError(field, f"cannot write {lock}: {exc.strerror or exc}") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ConfigError(field, busy) from None
+        yield fd
+    finally:
+        os.close(fd)

@@ -60,7 +60,7 @@ from adaptarm.tools.client import (
 )
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Iterator
+    from collections.abc import Callable
     from pathlib import Path
     from typing import Any
 
@@ -182,29 +182,18 @@ def serve(
                     path.unlink()
 
 
-@contextlib.contextmanager
-def _server_lock(path: Path) -> Iterator[int]:
-    """An exclusive ``flock`` on ``<socket>.lock`` (its descriptor), or one line that a server runs
-    (or starts) there.
+def _server_lock(path: Path):
+    """An exclusive lock on ``<socket>.lock`` (:func:`~adaptarm.output.io.held_lock`; its descriptor).
 
     Two servers started in the same instant both found no server to ping, and the second
     one's unlink took the first one's socket away; the lock makes the check and the bind one
     step. The server's forks close it (:func:`_fork_standby`): a command still running when its
     server stops does not keep a new server from starting.
     """
-    import fcntl
+    from adaptarm.output.io import held_lock
 
-    fd = os.open(f"{path}.lock", os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            raise ConfigError(
-                "serve", f"a server already runs or starts on {path} (adaptarm serve --stop ends it)"
-            ) from None
-        yield fd
-    finally:
-        os.close(fd)
+    busy = f"a server already runs or starts on {path} (adaptarm serve --stop ends it)"
+    return held_lock(path.with_name(path.name + ".lock"), "serve", busy, mode=0o600)
 
 
 def _accept_loop(listener: socket.socket, job: tuple, state: dict, idle_timeout_s: float) -> None:

@@ -11,7 +11,6 @@ of the current spec's run IDs.
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import json
 import os
@@ -24,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from adaptarm.base.errors import ConfigError
-from adaptarm.output.io import _clean
+from adaptarm.output.io import _clean, held_lock
 
 __all__ = [
     "APPLICATION_ID",
@@ -210,21 +209,9 @@ def bind_spec(con: sqlite3.Connection, path: Path, name: str, spec_file: Path) -
 @contextlib.contextmanager
 def exclusive(out_dir: Path) -> Iterator[None]:
     """Hold ``out_dir/.sweep.lock`` so that two sweeps never work on one folder at once."""
-    lock = Path(out_dir) / ".sweep.lock"
-    try:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
-    except OSError as exc:
-        raise ConfigError("--out", f"cannot write {lock}: {exc.strerror or exc}") from None
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ConfigError(
-                "--out", f"another sweep is running on {out_dir}; wait for it or use another --out"
-            ) from None
+    busy = f"another sweep is running on {out_dir}; wait for it or use another --out"
+    with held_lock(Path(out_dir) / ".sweep.lock", "--out", busy):
         yield
-    finally:
-        os.close(fd)
 
 
 def done_ids(con: sqlite3.Connection, *, retry_failed: bool = True) -> set[str]:
